@@ -1,0 +1,1 @@
+"""firl_torchrl.envs (see shared/DESIGN.md)."""

@@ -1,0 +1,1 @@
+"""firl_torchrl.evaluation (see shared/DESIGN.md)."""

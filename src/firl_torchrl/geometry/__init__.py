@@ -1,0 +1,23 @@
+"""Pure-torch geometry of the FiRL cost: Finsler cost terms and the induced quasi-metric."""
+
+from firl_torchrl.geometry.cost import (
+    FinslerCost,
+    SlopeBeta,
+    check_finite,
+    check_mass_matrix,
+    drift_cost,
+    energy_cost,
+    finsler_cost,
+    friction_cost,
+)
+
+__all__ = [
+    "FinslerCost",
+    "SlopeBeta",
+    "check_finite",
+    "check_mass_matrix",
+    "drift_cost",
+    "energy_cost",
+    "finsler_cost",
+    "friction_cost",
+]

@@ -1,0 +1,31 @@
+"""TensorDict key names shared by every part of firl-torchrl (one concept, one place).
+
+The physics keys are written by :class:`~firl_torchrl.transforms.MujocoKinematics` (or by an
+env that computes them itself, such as ``DirectionalTerrain``) and read by
+:class:`~firl_torchrl.transforms.FinslerTransform`.
+
+=========================  ============  ===================================================
+key                        shape         meaning
+=========================  ============  ===================================================
+``("physics", "qvel")``     ``[..., nv]``  generalised velocity ``v`` of the energy term
+``("physics", "mass_matrix")`` ``[..., nv, nv]`` joint-space mass matrix ``M(x)`` (SPD)
+``("physics", "body_linvel")`` ``[..., 3]``  root-body linear velocity, world frame
+``("physics", "up")``       ``[..., 3]``   uphill unit vector in the terrain tangent plane
+``("physics", "normal")``   ``[..., 3]``   terrain unit normal (pointing away from the ground)
+``("physics", "heading")``  ``[..., 3]``   body heading projected into the tangent plane, unit
+``"finsler_cost"``          ``[..., 1]``   the local cost ``F(x, v)`` (float32)
+=========================  ============  ===================================================
+"""
+
+from __future__ import annotations
+
+PHYSICS = "physics"
+QVEL = (PHYSICS, "qvel")
+MASS_MATRIX = (PHYSICS, "mass_matrix")
+BODY_LINVEL = (PHYSICS, "body_linvel")
+UP = (PHYSICS, "up")
+NORMAL = (PHYSICS, "normal")
+HEADING = (PHYSICS, "heading")
+PHYSICS_KEYS = (QVEL, MASS_MATRIX, BODY_LINVEL, UP, NORMAL, HEADING)
+
+FINSLER_COST = "finsler_cost"

@@ -1,0 +1,1 @@
+"""firl_torchrl.modules (see shared/DESIGN.md)."""

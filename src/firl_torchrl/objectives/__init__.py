@@ -1,0 +1,1 @@
+"""firl_torchrl.objectives (see shared/DESIGN.md)."""

@@ -1,0 +1,1 @@
+"""firl_torchrl.recipes (see shared/DESIGN.md)."""

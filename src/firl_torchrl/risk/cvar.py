@@ -1,0 +1,121 @@
+"""Conditional value at risk (CVaR) of discrete distributions: samples, quantiles, atoms.
+
+One helper owns the sign convention of the whole library (shared/DESIGN.md): a *cost* is
+non-negative and its worst tail is the **upper** tail; a *return* has its worst tail in the
+**lower** tail, and ``cvar(x, a, "upper") == -cvar(-x, a, "lower")``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import torch
+
+Tail = Literal["upper", "lower"]
+
+__all__ = ["Tail", "cvar", "check_alpha"]
+
+
+def check_alpha(alpha: float | torch.Tensor, name: str = "alpha") -> float:
+    """Validate a CVaR level and return it as a Python float.
+
+    Raises:
+        ValueError: when ``alpha`` is not a finite number in ``(0, 1]``. Nothing is clamped.
+    """
+    if isinstance(alpha, torch.Tensor):
+        if alpha.numel() != 1:
+            raise ValueError(
+                f"{name} must be a scalar in (0, 1], got a tensor of shape {tuple(alpha.shape)}."
+            )
+        alpha = alpha.item()
+    try:
+        value = float(alpha)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number in (0, 1], got {alpha!r}.") from None
+    if not math.isfinite(value) or not (0.0 < value <= 1.0):
+        raise ValueError(
+            f"{name} must lie in (0, 1] (the fraction of the distribution kept in the tail; "
+            f"{name}=1 is the mean), got {name}={alpha!r}."
+        )
+    return value
+
+
+def cvar(
+    values: torch.Tensor,
+    alpha: float | torch.Tensor,
+    tail: Tail = "upper",
+    dim: int = -1,
+    weights: torch.Tensor | None = None,
+) -> torch.Tensor:
+    r"""Exact CVaR of a discrete distribution along ``dim``.
+
+    The distribution puts mass ``w_i`` on atom ``x_i`` (``w_i = 1/K`` when ``weights`` is
+    ``None``: K samples, or the K quantiles of a piecewise-constant quantile function such as
+    a quantile critic's output). With atoms sorted from worst to best,
+    ``x_(1) >= x_(2) >= ...`` for ``tail="upper"``,
+
+    .. math::
+
+        \mathrm{CVaR}_\alpha = \frac{1}{\alpha} \sum_i x_{(i)}
+            \min\big(w_{(i)},\ [\alpha - \textstyle\sum_{j<i} w_{(j)}]_+\big),
+
+    i.e. the mean of the worst ``alpha``-fraction of the probability mass (Rockafellar &
+    Uryasev 2002; Acerbi & Tasche 2002). A fractional atom is split exactly, so
+    ``alpha * K`` need not be an integer. ``alpha=1`` gives the mean. The atoms are sorted
+    inside, so crossing quantiles are handled. The result is differentiable in ``values``
+    (and in ``weights``).
+
+    Args:
+        values: tensor ``[..., K, ...]`` of atoms (samples or quantiles) along ``dim``.
+        alpha: tail fraction in ``(0, 1]``.
+        tail: ``"upper"`` (worst = large, costs) or ``"lower"`` (worst = small, returns).
+            ``cvar(x, a, "upper") == -cvar(-x, a, "lower")``.
+        dim: the atom dimension, reduced away.
+        weights: optional probabilities broadcastable to ``values``; non-negative, summing to
+            one along ``dim``.
+
+    Returns:
+        tensor with ``dim`` removed.
+
+    Examples:
+        >>> import torch
+        >>> from firl_torchrl.risk import cvar
+        >>> x = torch.tensor([1.0, 2.0, 3.0, 4.0])
+        >>> cvar(x, 0.5)  # mean of the two largest
+        tensor(3.5000)
+        >>> cvar(x, 0.5, tail="lower")
+        tensor(1.5000)
+        >>> cvar(x, 0.375)  # 0.25 of mass at 4, 0.125 at 3
+        tensor(3.6667)
+    """
+    a = check_alpha(alpha)
+    if tail not in ("upper", "lower"):
+        raise ValueError(f"tail must be 'upper' (costs) or 'lower' (returns), got tail={tail!r}.")
+    if not isinstance(values, torch.Tensor):
+        raise TypeError(f"values must be a torch.Tensor, got {type(values).__name__}.")
+    if values.ndim == 0:
+        raise ValueError("values must have at least one dimension holding the atoms.")
+    if not values.is_floating_point():
+        values = values.float()
+    if weights is not None:
+        weights = torch.broadcast_to(weights.to(values.dtype), values.shape)
+        if (weights < 0).any():
+            raise ValueError("weights must be non-negative probabilities.")
+        total = weights.sum(dim)
+        if not torch.allclose(total, torch.ones_like(total), atol=1e-5):
+            raise ValueError(
+                f"weights must sum to 1 along dim={dim}; got sums in "
+                f"[{total.min().item():.6g}, {total.max().item():.6g}]. Normalise them first."
+            )
+    sorted_vals, order = torch.sort(values, dim=dim, descending=(tail == "upper"))
+    if weights is None:
+        k = values.shape[dim]
+        shape = [1] * values.ndim
+        shape[dim] = k
+        w = torch.full(shape, 1.0 / k, dtype=values.dtype, device=values.device)
+    else:
+        w = torch.gather(weights, dim, order)
+    mass_before = torch.cumsum(w, dim=dim) - w
+    take = torch.minimum(w, (a - mass_before).clamp_min(0.0))
+    return (take * sorted_vals).sum(dim) / a

@@ -1,0 +1,1 @@
+"""TorchRL transforms of firl-torchrl."""
