@@ -13,6 +13,9 @@ key                        shape         meaning
 ``("physics", "up")``       ``[..., 3]``   uphill unit vector in the terrain tangent plane
 ``("physics", "normal")``   ``[..., 3]``   terrain unit normal (pointing away from the ground)
 ``("physics", "heading")``  ``[..., 3]``   body heading projected into the tangent plane, unit
+``("physics", "power")``    ``[..., 1]``   mechanical power ``sum_j |actuator_force_j * actuator_velocity_j|`` (W)
+``("physics", "contact_force")`` ``[..., 1]`` peak contact normal force at this state (N)
+``("physics", "root_pos")`` ``[..., 3]``   root-body position, world frame (m)
 ``"finsler_cost"``          ``[..., 1]``   the local cost ``F(x, v)`` (float32)
 =========================  ============  ===================================================
 """
@@ -26,6 +29,13 @@ BODY_LINVEL = (PHYSICS, "body_linvel")
 UP = (PHYSICS, "up")
 NORMAL = (PHYSICS, "normal")
 HEADING = (PHYSICS, "heading")
-PHYSICS_KEYS = (QVEL, MASS_MATRIX, BODY_LINVEL, UP, NORMAL, HEADING)
+POWER = (PHYSICS, "power")
+CONTACT_FORCE = (PHYSICS, "contact_force")
+ROOT_POS = (PHYSICS, "root_pos")
+#: the keys FinslerTransform reads by default
+COST_KEYS = (QVEL, MASS_MATRIX, BODY_LINVEL, UP, NORMAL, HEADING)
+#: the evaluation quantities MujocoKinematics also writes (``extras=True``)
+EXTRA_KEYS = (POWER, CONTACT_FORCE, ROOT_POS)
+PHYSICS_KEYS = COST_KEYS + EXTRA_KEYS
 
 FINSLER_COST = "finsler_cost"
