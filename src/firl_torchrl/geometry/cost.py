@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from typing import Union
 
 import torch
 from torch import nn
@@ -46,8 +45,8 @@ __all__ = [
     "check_finite",
 ]
 
-Number = Union[float, int]
-BetaSpec = Union[Number, torch.Tensor, Callable[..., torch.Tensor], str, tuple]
+Number = float | int
+BetaSpec = Number | torch.Tensor | Callable[..., torch.Tensor] | str | tuple
 
 
 def _safe_sqrt(q: torch.Tensor) -> torch.Tensor:

@@ -1,1 +1,6 @@
 """TorchRL transforms of firl-torchrl."""
+
+from firl_torchrl.transforms.finsler import FinslerTransform
+from firl_torchrl.transforms.kinematics import MujocoKinematics, mujoco_handles
+
+__all__ = ["FinslerTransform", "MujocoKinematics", "mujoco_handles"]

@@ -1,0 +1,248 @@
+"""``FinslerTransform``: the FiRL local cost ``F(x, v)`` as a pure-TensorDict TorchRL transform."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
+from torchrl.data import Composite, Unbounded
+from torchrl.envs import Transform
+
+from firl_torchrl import keys
+from firl_torchrl.geometry.cost import BetaSpec, FinslerCost, check_finite
+
+__all__ = ["FinslerTransform"]
+
+TASK_REWARD = "task_reward"
+
+
+class FinslerTransform(Transform):
+    r"""Writes the Finsler cost ``F(x, v)`` under ``"finsler_cost"`` (``[..., 1]``, float32).
+
+    .. math::
+
+        F(x,v) = w_e \sqrt{\dot q^\top M \dot q} + w_d \beta(x) [u^\top v]_+
+                 + w_f \lambda \lVert v_\perp \rVert
+
+    (see :mod:`firl_torchrl.geometry.cost`). The transform reads **only TensorDict keys**,
+    so the same object works
+
+    * in a single env, inside or around :class:`~torchrl.envs.SerialEnv` /
+      :class:`~torchrl.envs.ParallelEnv` (the physics keys come from
+      :class:`~firl_torchrl.transforms.MujocoKinematics` inside each worker, or from an env
+      that writes them itself);
+    * on a hand-built TensorDict, in :class:`~torchrl.envs.Compose` and in
+      ``nn.Sequential`` before a module;
+    * appended to a :class:`~torchrl.data.ReplayBuffer`, where it relabels the sampled
+      transitions (root and ``"next"``) with its own weights and gives the numbers the online
+      computation would give.
+
+    The cost is declared in the observation spec, so it is written at reset and at every step.
+    With ``reward_coef > 0`` the transform also shapes the reward,
+    ``reward = task_reward - reward_coef * finsler_cost``, and keeps the untouched reward under
+    ``"task_reward"``, so relabelling stored data with new weights is exact and idempotent.
+    There is no inverse.
+
+    Two modes:
+
+    * **physics** (default): the in-keys are the ``("physics", ...)`` keys of
+      :mod:`firl_torchrl.keys`. Any of them may be renamed through the ``*_key`` arguments.
+      ``mass_matrix_key=None`` uses ``M = I``; ``up_key``, ``normal_key`` or ``heading_key`` set
+      to ``None`` use the fixed vectors ``up``, ``normal``, ``heading``.
+    * **velocity only**: ``velocity_key="..."`` names one velocity entry of any env; it is
+      used both as ``qvel`` and as the body velocity, with ``M = I`` and the fixed ``up``,
+      ``normal`` and ``heading`` vectors (whose length must match the velocity's last dim).
+
+    Args:
+        w_energy, w_drift, w_friction: non-negative term weights.
+        beta: drift scale: a constant, a callable of the step's TensorDict (e.g.
+            :class:`~firl_torchrl.geometry.SlopeBeta`) or a key holding it.
+        lam: lateral-friction coefficient.
+        reward_coef: if positive, subtract ``reward_coef * finsler_cost`` from the reward.
+        velocity_key: velocity-only mode (see above).
+        qvel_key, mass_matrix_key, body_linvel_key, up_key, normal_key, heading_key: in-keys.
+        up, normal, heading: fixed vectors used when the corresponding key is ``None``.
+        out_key: where the cost is written.
+        reward_key: the reward entry shaped when ``reward_coef > 0``.
+        validate: check finiteness and the mass matrix (SPD, shape) on every call; a
+            non-finite velocity raises a ``ValueError`` naming the key.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from firl_torchrl import FinslerTransform
+        >>> # velocity-only mode: uphill is +x, climbing at 1 m/s pays the drift term
+        >>> t = FinslerTransform(velocity_key="vel", w_drift=2.0, up=(1.0, 0.0, 0.0))
+        >>> td = TensorDict({"vel": torch.tensor([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]])}, [2])
+        >>> t(td)["finsler_cost"].squeeze(-1)
+        tensor([3., 1.])
+    """
+
+    def __init__(
+        self,
+        w_energy: float = 1.0,
+        w_drift: float = 1.0,
+        w_friction: float = 1.0,
+        beta: BetaSpec = 1.0,
+        lam: float = 1.0,
+        *,
+        reward_coef: float = 0.0,
+        velocity_key: NestedKey | None = None,
+        qvel_key: NestedKey = keys.QVEL,
+        mass_matrix_key: NestedKey | None = keys.MASS_MATRIX,
+        body_linvel_key: NestedKey = keys.BODY_LINVEL,
+        up_key: NestedKey | None = keys.UP,
+        normal_key: NestedKey | None = keys.NORMAL,
+        heading_key: NestedKey | None = keys.HEADING,
+        up: Sequence[float] | torch.Tensor = (0.0, 0.0, 1.0),
+        normal: Sequence[float] | torch.Tensor = (0.0, 0.0, 1.0),
+        heading: Sequence[float] | torch.Tensor = (1.0, 0.0, 0.0),
+        out_key: NestedKey = keys.FINSLER_COST,
+        reward_key: NestedKey = "reward",
+        validate: bool = True,
+    ) -> None:
+        if not (isinstance(reward_coef, (int, float)) and reward_coef >= 0):
+            raise ValueError(
+                f"reward_coef must be a non-negative number (reward = task_reward - "
+                f"reward_coef * finsler_cost), got reward_coef={reward_coef!r}."
+            )
+        if velocity_key is not None:
+            qvel_key = body_linvel_key = velocity_key
+            mass_matrix_key = up_key = normal_key = heading_key = None
+        self.qvel_key, self.mass_matrix_key = qvel_key, mass_matrix_key
+        self.body_linvel_key, self.up_key = body_linvel_key, up_key
+        self.normal_key, self.heading_key = normal_key, heading_key
+        self.velocity_key = velocity_key
+        in_keys = [
+            k
+            for k in (qvel_key, mass_matrix_key, body_linvel_key, up_key, normal_key, heading_key)
+            if k is not None
+        ]
+        in_keys = list(dict.fromkeys(in_keys))  # velocity-only mode reads one key
+        super().__init__(in_keys=in_keys, out_keys=[out_key])
+        self.cost = FinslerCost(w_energy, w_drift, w_friction, beta, lam, validate=validate)
+        self.register_buffer("up_vector", torch.as_tensor(up, dtype=torch.float32))
+        self.register_buffer("normal_vector", torch.as_tensor(normal, dtype=torch.float32))
+        self.register_buffer("heading_vector", torch.as_tensor(heading, dtype=torch.float32))
+        self.reward_coef = float(reward_coef)
+        self.reward_key = reward_key
+        self.validate = validate
+
+    @property
+    def out_key(self) -> NestedKey:
+        return self.out_keys[0]
+
+    # -- the computation, on one TensorDict level ---------------------------------------
+    def _get(self, td: TensorDictBase, key: NestedKey) -> torch.Tensor:
+        value = td.get(key, None)
+        if value is None:
+            if self.velocity_key is not None:
+                hint = f"FinslerTransform(velocity_key={self.velocity_key!r}) reads only that key"
+            else:
+                hint = (
+                    "the physics keys are written by firl_torchrl.MujocoKinematics: put it "
+                    "before FinslerTransform, inside each worker env; for an env without "
+                    "MuJoCo physics use FinslerTransform(velocity_key=<your velocity key>)"
+                )
+            raise KeyError(
+                f"FinslerTransform needs the key {key!r}, missing from the data; {hint}."
+            )
+        return value
+
+    def _fixed(self, name: str, key: NestedKey | None, td: TensorDictBase) -> torch.Tensor:
+        if key is not None:
+            return self._get(td, key)
+        return getattr(self, name)
+
+    def compute(self, td: TensorDictBase) -> torch.Tensor:
+        """``F`` for one TensorDict level, shape ``[*td.batch_size, 1]`` (float32)."""
+        qvel = self._get(td, self.qvel_key)
+        vel = self._get(td, self.body_linvel_key)
+        if self.validate:
+            check_finite(f"qvel (key {self.qvel_key!r})", qvel)
+            check_finite(f"body_linvel (key {self.body_linvel_key!r})", vel)
+        mass = self._get(td, self.mass_matrix_key) if self.mass_matrix_key is not None else None
+        up = self._fixed("up_vector", self.up_key, td)
+        normal = self._fixed("normal_vector", self.normal_key, td)
+        heading = self._fixed("heading_vector", self.heading_key, td)
+        if self.validate and up.shape[-1] != vel.shape[-1]:
+            raise ValueError(
+                f"the up/normal/heading vectors have dimension {up.shape[-1]} but the velocity "
+                f"{self.body_linvel_key!r} has {vel.shape[-1]}: pass up=, normal=, heading= of "
+                "matching length."
+            )
+        f = self.cost(qvel, vel, up, normal, heading, mass, state=td)
+        return f.to(torch.float32).unsqueeze(-1)
+
+    def _write_cost(self, td: TensorDictBase, shape_reward: bool) -> TensorDictBase:
+        f = self.compute(td)
+        td.set(self.out_key, f)
+        if shape_reward and self.reward_coef > 0:
+            task_reward = td.get(TASK_REWARD, None)
+            if task_reward is None:
+                task_reward = td.get(self.reward_key, None)
+                if task_reward is None:
+                    raise KeyError(
+                        f"reward_coef={self.reward_coef} shapes {self.reward_key!r}, which is "
+                        "missing; set reward_key= or reward_coef=0."
+                    )
+                td.set(TASK_REWARD, task_reward)
+            td.set(self.reward_key, task_reward - self.reward_coef * f.to(task_reward.dtype))
+        return td
+
+    # -- Transform API --------------------------------------------------------------------
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        # env.step: next_tensordict holds the new observation and the reward of the step.
+        has_reward = next_tensordict.get(self.reward_key, None) is not None
+        return self._write_cost(next_tensordict, shape_reward=has_reward)
+
+    def _reset(
+        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
+    ) -> TensorDictBase:
+        self._write_cost(tensordict_reset, shape_reward=False)
+        if self.reward_coef > 0:
+            # declared in the observation spec, so present (as zeros) at reset too
+            spec = self.parent.full_reward_spec[self.reward_key]
+            tensordict_reset.set(TASK_REWARD, spec.zero())
+        return tensordict_reset
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Compute (or relabel) the cost on stored or hand-built data.
+
+        Both the root level and, when present, the ``"next"`` level are written; the reward,
+        which belongs to ``"next"`` in a TorchRL transition, is shaped there when
+        ``reward_coef > 0`` (or at the root for a flat TensorDict that holds a reward).
+        """
+        nxt = tensordict.get("next", None)
+        if nxt is not None:
+            if all(nxt.get(k, None) is not None for k in self.in_keys):
+                self._write_cost(nxt, shape_reward=True)
+            if all(tensordict.get(k, None) is not None for k in self.in_keys):
+                self._write_cost(tensordict, shape_reward=False)
+            return tensordict
+        return self._write_cost(tensordict, shape_reward=True)
+
+    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        return tensordict
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        observation_spec[self.out_key] = Unbounded(
+            shape=(*observation_spec.shape, 1),
+            dtype=torch.float32,
+            device=observation_spec.device,
+        )
+        if self.reward_coef > 0:
+            parent = self.parent
+            reward_spec = parent.full_reward_spec[self.reward_key] if parent is not None else None
+            observation_spec[TASK_REWARD] = (
+                reward_spec.clone()
+                if reward_spec is not None
+                else Unbounded(shape=(*observation_spec.shape, 1), device=observation_spec.device)
+            )
+        return observation_spec
+
+    def __repr__(self) -> str:
+        mode = f"velocity_key={self.velocity_key!r}" if self.velocity_key else "physics keys"
+        return f"{type(self).__name__}({self.cost.extra_repr()}, reward_coef={self.reward_coef}, {mode})"
