@@ -1,0 +1,395 @@
+r"""Batched MuJoCo envs: one TensorDict step advances ``N`` ``MjData`` of one ``MjModel``.
+
+TorchRL's per-step overhead (spec checks, TensorDict building, transforms) is paid once per
+batch instead of once per simulation, which is what lets a sloped Hopper inside TorchRL run
+several times faster than ``GymEnv`` around gymnasium's ``Hopper-v5``
+(``benchmarks/env_throughput.py``).
+
+:class:`SlopedGymBatchEnv` reproduces gymnasium's v5 ``Hopper`` / ``Walker2d`` /
+``HalfCheetah`` step, reward, termination and reset exactly (the formulas of
+``gymnasium/envs/mujoco/{hopper,walker2d,half_cheetah}_v5.py``, with gymnasium's own default
+arguments read from those classes); ``tests/test_envs_mujoco.py`` checks equality against
+gymnasium for the same actions and initial states, and after ``set_seed(s)`` sim ``i`` resets
+like gymnasium's ``env.reset(seed=s + i)``. The one omission is gymnasium's
+``mj_rnePostConstraint`` after each step: it only fills ``cacc``/``cfrc_*``, which no
+observation or reward of these tasks reads, and leaves the state untouched.
+
+Every env here implements ``mujoco_handles()`` (the protocol ``MujocoKinematics`` reads).
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import mujoco
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from firl_torchrl.envs.sloped import SLOPED_ROBOTS, slope_axes, sloped_xml
+
+__all__ = ["Wind", "GymLocomotionRules", "gym_rules", "SlopedGymBatchEnv"]
+
+
+class Wind:
+    r"""Along-slope wind: a force on the root body, ``f_t = mean + gust * x_t``.
+
+    ``x_t`` is a unit-variance Ornstein-Uhlenbeck process sampled exactly at the env step
+    ``dt``: ``x_{t+dt} = rho x_t + sqrt(1 - rho^2) eps``, ``rho = exp(-dt / tau)``,
+    ``eps ~ N(0, 1)``, ``x_0 ~ N(0, 1)``. The force acts along the uphill tangent ``t`` of
+    the slope (``xfrc_applied[root, :3] = f t``): positive pushes the robot forward/uphill,
+    negative is a headwind. Planar robots ignore a lateral force, so wind for them is along
+    the slope (shared/DESIGN.md).
+
+    Args:
+        mean: mean force in newtons.
+        gust: standard deviation of the gusts in newtons (``>= 0``; 0 = steady wind).
+        tau: correlation time of the gusts in seconds (``> 0``).
+
+    Examples:
+        >>> from firl_torchrl.envs.batched import Wind
+        >>> Wind.from_override(20.0)
+        Wind(mean=20.0, gust=0.0, tau=0.5)
+        >>> Wind.from_override({"mean": -10.0, "gust": 5.0})
+        Wind(mean=-10.0, gust=5.0, tau=0.5)
+    """
+
+    FIELDS = ("mean", "gust", "tau")
+
+    def __init__(self, mean: float = 0.0, gust: float = 0.0, tau: float = 0.5) -> None:
+        for name, value in (("mean", mean), ("gust", gust), ("tau", tau)):
+            if not (isinstance(value, (int, float)) and math.isfinite(value)):
+                raise ValueError(f"wind {name} must be a finite number, got {name}={value!r}")
+        if gust < 0:
+            raise ValueError(f"wind gust must be >= 0 (a standard deviation), got gust={gust}")
+        if tau <= 0:
+            raise ValueError(f"wind tau must be > 0 seconds, got tau={tau}")
+        self.mean, self.gust, self.tau = float(mean), float(gust), float(tau)
+
+    def __repr__(self) -> str:
+        return f"Wind(mean={self.mean}, gust={self.gust}, tau={self.tau})"
+
+    @classmethod
+    def from_override(cls, wind: Any) -> Wind | None:
+        """``None``/``0`` -> no wind; a number -> steady force; a mapping -> ``Wind(**mapping)``."""
+        if wind is None or isinstance(wind, Wind):
+            return wind
+        if isinstance(wind, bool):
+            raise TypeError(f"wind must be None, a force in N or a mapping, got wind={wind!r}")
+        if isinstance(wind, (int, float)):
+            return None if wind == 0 else cls(mean=float(wind))
+        if isinstance(wind, Mapping):
+            unknown = set(wind) - set(cls.FIELDS)
+            if unknown:
+                raise ValueError(
+                    f"unknown wind field(s) {sorted(unknown)}; valid fields: {list(cls.FIELDS)}"
+                )
+            return cls(**wind)
+        raise TypeError(
+            f"wind must be None, a force in newtons, or a mapping with {list(cls.FIELDS)}; "
+            f"got wind={wind!r}"
+        )
+
+    def initial(self, rng: np.random.Generator) -> float:
+        """A stationary draw of the gust state ``x_0``."""
+        return float(rng.standard_normal()) if self.gust > 0 else 0.0
+
+    def advance(self, x: float, dt: float, rng: np.random.Generator) -> float:
+        """One exact OU transition of the gust state over ``dt`` seconds."""
+        if self.gust == 0:
+            return 0.0
+        rho = math.exp(-dt / self.tau)
+        return rho * x + math.sqrt(1.0 - rho * rho) * float(rng.standard_normal())
+
+    def force(self, x: float) -> float:
+        """The along-slope force (N) at gust state ``x``."""
+        return self.mean + self.gust * x
+
+
+class GymLocomotionRules:
+    """gymnasium v5's reward, termination, observation and reset rules for one robot.
+
+    The numbers are gymnasium's own defaults, read from the ``__init__`` signature of
+    ``HopperEnv`` / ``Walker2dEnv`` / ``HalfCheetahEnv`` (``overrides`` replace them, as
+    keyword arguments of ``gym.make`` would); the structure (which checks apply, whether
+    ``qvel`` is clipped, uniform or normal velocity noise) follows each ``*_v5.py``.
+    """
+
+    _CLASSES = {
+        "Hopper": "gymnasium.envs.mujoco.hopper_v5:HopperEnv",
+        "Walker2d": "gymnasium.envs.mujoco.walker2d_v5:Walker2dEnv",
+        "HalfCheetah": "gymnasium.envs.mujoco.half_cheetah_v5:HalfCheetahEnv",
+    }
+
+    def __init__(self, robot: str, **overrides: Any) -> None:
+        import importlib
+
+        if robot not in self._CLASSES:
+            raise ValueError(f"robot must be one of {sorted(self._CLASSES)}, got {robot!r}")
+        module, cls_name = self._CLASSES[robot].split(":")
+        cls = getattr(importlib.import_module(module), cls_name)
+        params = {
+            k: p.default
+            for k, p in inspect.signature(cls.__init__).parameters.items()
+            if p.default is not inspect.Parameter.empty
+        }
+        unknown = set(overrides) - set(params)
+        if unknown:
+            raise ValueError(
+                f"unknown {cls_name} argument(s) {sorted(unknown)}; valid: {sorted(params)}"
+            )
+        params.update(overrides)
+        if not params.get("exclude_current_positions_from_observation", True):
+            raise ValueError(
+                "exclude_current_positions_from_observation=False is not supported here; the "
+                "x position is in the physics keys (root_pos)."
+            )
+        self.robot = robot
+        self.params = params
+        self.frame_skip = int(params["frame_skip"])
+        self.forward_reward_weight = float(params["forward_reward_weight"])
+        self.ctrl_cost_weight = float(params["ctrl_cost_weight"])
+        self.healthy_reward = float(params.get("healthy_reward", 0.0))
+        self.terminate_when_unhealthy = bool(params.get("terminate_when_unhealthy", False))
+        self.reset_noise_scale = float(params["reset_noise_scale"])
+        # hopper_v5 / walker2d_v5 clip qvel to [-10, 10] in _get_obs; half_cheetah_v5 does not
+        self.clip_qvel = robot in ("Hopper", "Walker2d")
+        # half_cheetah_v5 draws qvel noise from scale * N(0, 1); the others from U(-s, s)
+        self.normal_qvel_noise = robot == "HalfCheetah"
+        self.has_health = robot in ("Hopper", "Walker2d")
+
+    def observation(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+        """``concat(qpos[..., 1:], clip(qvel, -10, 10))`` (no clip for HalfCheetah)."""
+        vel = np.clip(qvel, -10, 10) if self.clip_qvel else qvel
+        return np.concatenate((qpos[..., 1:], vel), axis=-1)
+
+    def is_healthy(self, qpos: np.ndarray, qvel: np.ndarray) -> np.ndarray:
+        """gymnasium's ``is_healthy`` (strict inequalities), batched over leading dims."""
+        if not self.has_health:
+            return np.ones(qpos.shape[:-1], dtype=bool)
+        z, angle = qpos[..., 1], qpos[..., 2]
+        min_z, max_z = self.params["healthy_z_range"]
+        min_a, max_a = self.params["healthy_angle_range"]
+        healthy = (min_z < z) & (z < max_z) & (min_a < angle) & (angle < max_a)
+        if self.robot == "Hopper":  # state_vector()[2:] inside healthy_state_range
+            lo, hi = self.params["healthy_state_range"]
+            state = np.concatenate((qpos, qvel), axis=-1)[..., 2:]
+            healthy &= np.all((lo < state) & (state < hi), axis=-1)
+        return healthy
+
+    def reward(self, x_velocity: np.ndarray, action: np.ndarray, healthy: np.ndarray) -> np.ndarray:
+        """``w_fwd * dx/dt + healthy * healthy_reward - w_ctrl * sum(action^2)``."""
+        ctrl_cost = self.ctrl_cost_weight * np.sum(np.square(action), axis=-1)
+        forward = self.forward_reward_weight * x_velocity
+        if self.has_health:
+            forward = forward + healthy * self.healthy_reward
+        return forward - ctrl_cost
+
+    def reset_state(
+        self, init_qpos: np.ndarray, init_qvel: np.ndarray, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """gymnasium's ``reset_model`` draws, in the same order from the same generator."""
+        s = self.reset_noise_scale
+        qpos = init_qpos + rng.uniform(low=-s, high=s, size=init_qpos.shape[0])
+        if self.normal_qvel_noise:
+            qvel = init_qvel + s * rng.standard_normal(init_qvel.shape[0])
+        else:
+            qvel = init_qvel + rng.uniform(low=-s, high=s, size=init_qvel.shape[0])
+        return qpos, qvel
+
+
+def gym_rules(robot: str, **overrides: Any) -> GymLocomotionRules:
+    """Shorthand for :class:`GymLocomotionRules`."""
+    return GymLocomotionRules(robot, **overrides)
+
+
+def _seed_rng(seed: int | None) -> np.random.Generator:
+    # identical to gymnasium.utils.seeding.np_random(seed)
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed)))
+
+
+class SlopedGymBatchEnv(EnvBase):
+    """``num_envs`` sloped gymnasium walkers stepped in one TensorDict step.
+
+    Same model, observation, reward and termination as ``gym.make("Hopper-v5",
+    xml_file=sloped_xml("Hopper", slope_deg))`` (likewise ``Walker2d``, ``HalfCheetah``);
+    ``max_episode_steps`` truncation is left to a ``StepCounter`` (``make_env`` adds it).
+
+    Args:
+        robot: ``"Hopper"``, ``"Walker2d"`` or ``"HalfCheetah"``.
+        slope_deg: slope in degrees; positive means forward goes uphill.
+        num_envs: number of simulations; ``None`` gives an unbatched env (``batch_size=[]``).
+        wind: ``None``, a steady along-slope force (N) or a :class:`Wind` / mapping.
+        seed: seed of the reset noise and gusts (sim ``i`` uses ``seed + i``).
+        device: torch device of the outputs (the physics runs on CPU).
+        **gym_kwargs: gymnasium ``*Env`` arguments (``ctrl_cost_weight``, ...).
+
+    Examples:
+        >>> from firl_torchrl.envs.batched import SlopedGymBatchEnv
+        >>> env = SlopedGymBatchEnv("Hopper", 12.0, num_envs=4, seed=0)
+        >>> td = env.rollout(3)
+        >>> td["next", "observation"].shape
+        torch.Size([4, 3, 11])
+        >>> len(env.mujoco_handles())
+        4
+    """
+
+    def __init__(
+        self,
+        robot: str,
+        slope_deg: float,
+        num_envs: int | None = None,
+        *,
+        wind: Any = None,
+        seed: int | None = None,
+        device: str | torch.device = "cpu",
+        **gym_kwargs: Any,
+    ) -> None:
+        if robot not in SLOPED_ROBOTS:
+            raise ValueError(f"robot must be one of {sorted(SLOPED_ROBOTS)}, got robot={robot!r}")
+        if num_envs is not None and (
+            isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1
+        ):
+            raise ValueError(f"num_envs must be a positive int or None, got num_envs={num_envs!r}")
+        self._n = 1 if num_envs is None else num_envs
+        batch = torch.Size([]) if num_envs is None else torch.Size([num_envs])
+        super().__init__(device=device, batch_size=batch)
+        self.robot, self.slope_deg = robot, float(slope_deg)
+        self.rules = GymLocomotionRules(robot, **gym_kwargs)
+        self.xml_file = sloped_xml(robot, self.slope_deg)
+        self.model = mujoco.MjModel.from_xml_path(self.xml_file)
+        self.datas = [mujoco.MjData(self.model) for _ in range(self._n)]
+        self.init_qpos = self.datas[0].qpos.ravel().copy()
+        self.init_qvel = self.datas[0].qvel.ravel().copy()
+        self.dt = self.model.opt.timestep * self.rules.frame_skip
+        self.wind = Wind.from_override(wind)
+        self.tangent, self.normal = slope_axes(self.slope_deg)
+        self._root = mujoco.mj_name2id(
+            self.model, mujoco.mjtObj.mjOBJ_BODY, SLOPED_ROBOTS[robot]["root_body"]
+        )
+        self._gust = np.zeros(self._n)
+        self._qpos = np.zeros((self._n, self.model.nq))
+        self._qvel = np.zeros((self._n, self.model.nv))
+        self._rngs = [_seed_rng(None) for _ in range(self._n)]
+        self._make_specs()
+        if seed is not None:
+            self.set_seed(seed)
+
+    # ------------------------------------------------------------------ protocol
+    def mujoco_handles(self) -> list[tuple[mujoco.MjModel, mujoco.MjData]]:
+        """``(MjModel, MjData)`` per simulation, in batch order (read by MujocoKinematics)."""
+        return [(self.model, d) for d in self.datas]
+
+    # ------------------------------------------------------------------ specs
+    def _make_specs(self) -> None:
+        b = self.batch_size
+        obs_dim = self.model.nq - 1 + self.model.nv
+        low, high = self.model.actuator_ctrlrange.T.astype(np.float32)
+        shape = (*b, self.model.nu)
+        self.action_spec = Bounded(
+            low=torch.as_tensor(low).expand(shape).clone(),
+            high=torch.as_tensor(high).expand(shape).clone(),
+            shape=shape,
+            dtype=torch.float32,
+            device=self.device,
+        )
+        self.observation_spec = Composite(
+            observation=Unbounded((*b, obs_dim), dtype=torch.float64, device=self.device),
+            shape=b,
+            device=self.device,
+        )
+        self.reward_spec = Unbounded((*b, 1), dtype=torch.float32, device=self.device)
+        done = Categorical(2, shape=(*b, 1), dtype=torch.bool, device=self.device)
+        self.done_spec = Composite(
+            done=done, terminated=done.clone(), truncated=done.clone(), shape=b, device=self.device
+        )
+
+    # ------------------------------------------------------------------ helpers
+    def _out(self, arr: np.ndarray, dtype: torch.dtype) -> torch.Tensor:
+        t = torch.from_numpy(np.ascontiguousarray(arr)).to(dtype)
+        if not self.batch_size:
+            t = t.squeeze(0)
+        return t.to(self.device) if self.device != torch.device("cpu") else t
+
+    def _set_seed(self, seed: int | None) -> None:
+        self._rngs = [_seed_rng(None if seed is None else seed + i) for i in range(self._n)]
+
+    def set_state(self, index: int, qpos: Sequence[float], qvel: Sequence[float]) -> None:
+        """Set sim ``index`` to ``(qpos, qvel)`` like gymnasium's ``MujocoEnv.set_state``."""
+        d = self.datas[index]
+        d.qpos[:] = np.asarray(qpos, dtype=np.float64)
+        d.qvel[:] = np.asarray(qvel, dtype=np.float64)
+        mujoco.mj_forward(self.model, d)
+        self._qpos[index] = d.qpos
+        self._qvel[index] = d.qvel
+
+    def observation_of(self, index: int) -> np.ndarray:
+        """gymnasium's ``_get_obs`` for sim ``index`` (float64)."""
+        return self.rules.observation(self._qpos[index], self._qvel[index])
+
+    # ------------------------------------------------------------------ reset / step
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
+        if tensordict is not None and "_reset" in tensordict.keys():
+            mask = tensordict["_reset"].reshape(-1).cpu().numpy()
+            indices = np.flatnonzero(mask)
+        else:
+            indices = range(self._n)
+        for i in indices:
+            d = self.datas[i]
+            mujoco.mj_resetData(self.model, d)
+            qpos, qvel = self.rules.reset_state(self.init_qpos, self.init_qvel, self._rngs[i])
+            self.set_state(i, qpos, qvel)
+            if self.wind is not None:
+                self._gust[i] = self.wind.initial(self._rngs[i])
+        obs = self.rules.observation(self._qpos, self._qvel)
+        false = torch.zeros((*self.batch_size, 1), dtype=torch.bool, device=self.device)
+        return TensorDict(
+            {
+                "observation": self._out(obs, torch.float64),
+                "done": false,
+                "terminated": false.clone(),
+                "truncated": false.clone(),
+            },
+            batch_size=self.batch_size,
+            device=self.device,
+        )
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict["action"].detach().reshape(self._n, -1).cpu().numpy()
+        action = action.astype(np.float32, copy=False)
+        model, fs = self.model, self.rules.frame_skip
+        x_before = self._qpos[:, 0].copy()
+        wind = self.wind
+        for i, d in enumerate(self.datas):
+            d.ctrl[:] = action[i]
+            if wind is not None:
+                d.xfrc_applied[self._root, :3] = wind.force(self._gust[i]) * self.tangent
+            mujoco.mj_step(model, d, nstep=fs)
+            self._qpos[i] = d.qpos
+            self._qvel[i] = d.qvel
+            if wind is not None:
+                self._gust[i] = wind.advance(self._gust[i], self.dt, self._rngs[i])
+        x_velocity = (self._qpos[:, 0] - x_before) / self.dt
+        healthy = self.rules.is_healthy(self._qpos, self._qvel)
+        reward = self.rules.reward(x_velocity, action, healthy)
+        terminated = (
+            ~healthy if self.rules.terminate_when_unhealthy else np.zeros(self._n, dtype=bool)
+        )
+        obs = self.rules.observation(self._qpos, self._qvel)
+        term = self._out(terminated[:, None], torch.bool)
+        return TensorDict(
+            {
+                "observation": self._out(obs, torch.float64),
+                "reward": self._out(reward[:, None], torch.float32),
+                "done": term.clone(),
+                "terminated": term,
+                "truncated": torch.zeros_like(term),
+            },
+            batch_size=self.batch_size,
+            device=self.device,
+        )
