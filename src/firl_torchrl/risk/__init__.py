@@ -1,5 +1,21 @@
 """Risk measures and distributional-RL mathematics in pure torch (no TorchRL env code)."""
 
 from firl_torchrl.risk.cvar import Tail, check_alpha, cvar
+from firl_torchrl.risk.quantile import (
+    distributional_td_target,
+    quantile_huber_loss,
+    quantile_levels,
+)
+from firl_torchrl.risk.tabular import CVaRBellmanOperator, ValueIterationResult, value_iteration
 
-__all__ = ["Tail", "check_alpha", "cvar"]
+__all__ = [
+    "CVaRBellmanOperator",
+    "ValueIterationResult",
+    "value_iteration",
+    "Tail",
+    "check_alpha",
+    "cvar",
+    "distributional_td_target",
+    "quantile_huber_loss",
+    "quantile_levels",
+]
