@@ -35,7 +35,7 @@ import math
 import os
 import tempfile
 import warnings
-from functools import lru_cache
+from functools import cache, lru_cache
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -61,7 +61,7 @@ __all__ = [
 ]
 
 
-@lru_cache(maxsize=None)
+@cache
 def task_data(name: str) -> dict[str, Any]:
     """Load the JSON task spec ``name`` shipped in ``firl_torchrl/envs/data`` (top-level ``envs/``).
 
@@ -191,12 +191,14 @@ def tilt_planar_spec(
             raise ValueError(f"{name!r} must be a slide joint of {root_body!r}")
     if floor_geom is None or body is None:
         raise ValueError(f"spec lacks floor={floor!r} or root_body={root_body!r}")
-    if not np.allclose(np.asarray(body.quat), [1, 0, 0, 0]):
+    quat_kind = mujoco.mjtOrientation.mjORIENTATION_QUAT
+    if body.alt.type != quat_kind or not np.allclose(np.asarray(body.quat), [1, 0, 0, 0]):
         raise ValueError(f"root_body={root_body!r} must be world-aligned (quat 1 0 0 0)")
 
     stock_clearance = _clearance_of(spec, floor)
     t, n = slope_axes(slope_deg)
     rot = np.array([[t[0], 0.0, n[0]], [0.0, 1.0, 0.0], [t[2], 0.0, n[2]]])  # x->t, z->n
+    floor_geom.alt.type = quat_kind  # an XML zaxis=/euler= would override the quat
     floor_geom.quat = floor_quat(slope_deg)
     floor_geom.pos = rot @ np.asarray(floor_geom.pos)
     jx.axis = t
