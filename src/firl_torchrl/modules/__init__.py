@@ -1,1 +1,23 @@
-"""firl_torchrl.modules (see shared/DESIGN.md)."""
+"""firl_torchrl.modules: the quantile critic and actor builders (TensorDictModules).
+
+See shared/DESIGN.md. The critic writes ``"state_value_quantiles"`` ``[..., K]``; the actors
+are :class:`~torchrl.modules.ProbabilisticActor` instances that write ``"action"`` and its
+log-probability.
+"""
+
+from firl_torchrl.modules.actors import make_categorical_actor, make_tanh_normal_actor
+from firl_torchrl.modules.critics import (
+    STATE_VALUE_QUANTILES,
+    VALUE_TARGET_QUANTILES,
+    make_quantile_critic,
+    orthogonal_init_,
+)
+
+__all__ = [
+    "STATE_VALUE_QUANTILES",
+    "VALUE_TARGET_QUANTILES",
+    "make_categorical_actor",
+    "make_quantile_critic",
+    "make_tanh_normal_actor",
+    "orthogonal_init_",
+]

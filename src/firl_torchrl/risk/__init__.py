@@ -1,6 +1,11 @@
 """Risk measures and distributional-RL mathematics in pure torch (no TorchRL env code)."""
 
 from firl_torchrl.risk.cvar import Tail, check_alpha, cvar
+from firl_torchrl.risk.quantile import (
+    distributional_td_target,
+    quantile_huber_loss,
+    quantile_levels,
+)
 from firl_torchrl.risk.tabular import CVaRBellmanOperator, ValueIterationResult, value_iteration
 
 __all__ = [
@@ -10,4 +15,7 @@ __all__ = [
     "Tail",
     "check_alpha",
     "cvar",
+    "distributional_td_target",
+    "quantile_huber_loss",
+    "quantile_levels",
 ]

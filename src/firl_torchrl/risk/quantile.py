@@ -1,0 +1,226 @@
+"""Quantile levels, the quantile-Huber loss and distributional TD targets (pure torch).
+
+Conventions (the whole library uses them):
+
+* a quantile critic predicts ``K`` atoms ``theta_1..theta_K`` of a return (or cost)
+  distribution at the midpoint levels ``tau_i = (2i - 1) / (2K)`` (Dabney et al. 2018,
+  "Distributional Reinforcement Learning with Quantile Regression", Lemma 2: the midpoints
+  minimise the 1-Wasserstein distance of a K-atom quantile approximation);
+* atoms live on the last dimension, ``[..., K]``;
+* targets are samples ``[..., M]`` of the distribution to fit (in TD learning, the ``K'``
+  atoms of the bootstrapped target distribution).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+import torch
+
+__all__ = [
+    "quantile_levels",
+    "quantile_huber_loss",
+    "distributional_td_target",
+]
+
+
+def quantile_levels(
+    num_quantiles: int,
+    *,
+    dtype: torch.dtype | None = None,
+    device: torch.device | str | None = None,
+) -> torch.Tensor:
+    r"""Midpoint quantile levels :math:`\hat\tau_i = \frac{2i - 1}{2K}`, ``i = 1..K``.
+
+    Reference: Dabney et al. 2018 (QR-DQN), Lemma 2.
+
+    Args:
+        num_quantiles: ``K >= 1``.
+
+    Keyword Args:
+        dtype: floating dtype (default: torch's default dtype).
+        device: device of the result.
+
+    Returns:
+        tensor ``[K]``, strictly increasing in ``(0, 1)``, symmetric about 1/2.
+
+    Examples:
+        >>> from firl_torchrl.risk import quantile_levels
+        >>> quantile_levels(4)
+        tensor([0.1250, 0.3750, 0.6250, 0.8750])
+    """
+    if isinstance(num_quantiles, bool) or not isinstance(num_quantiles, int):
+        raise TypeError(
+            f"num_quantiles must be a positive int, got {num_quantiles!r} "
+            f"({type(num_quantiles).__name__})."
+        )
+    if num_quantiles < 1:
+        raise ValueError(f"num_quantiles must be >= 1, got num_quantiles={num_quantiles}.")
+    i = torch.arange(1, num_quantiles + 1, dtype=torch.float64, device=device)
+    taus = (2 * i - 1) / (2 * num_quantiles)
+    return taus.to(dtype or torch.get_default_dtype())
+
+
+def _check_kappa(kappa: float) -> float:
+    try:
+        k = float(kappa)
+    except (TypeError, ValueError):
+        raise ValueError(f"kappa must be a number >= 0, got {kappa!r}.") from None
+    if not math.isfinite(k) or k < 0:
+        raise ValueError(
+            f"kappa must be a finite number >= 0 (0 gives the pinball loss), got kappa={kappa!r}."
+        )
+    return k
+
+
+def quantile_huber_loss(
+    pred: torch.Tensor,
+    target: torch.Tensor,
+    taus: torch.Tensor,
+    kappa: float = 1.0,
+    *,
+    quantile_reduction: Literal["sum", "mean"] = "sum",
+) -> torch.Tensor:
+    r"""Quantile-Huber loss of predicted quantiles against target samples.
+
+    For every pair (predicted atom ``i``, target sample ``j``) with ``u_ij = y_j - theta_i``:
+
+    .. math::
+
+        \rho^\kappa_{\tau}(u) = |\tau - \mathbb{1}\{u < 0\}|\ \frac{L_\kappa(u)}{\kappa},
+        \qquad
+        L_\kappa(u) = \begin{cases} \tfrac12 u^2 & |u| \le \kappa \\
+                                    \kappa (|u| - \tfrac12 \kappa) & \text{otherwise,}
+                      \end{cases}
+
+        \mathcal{L}(\theta, y) = \sum_{i=1}^{K} \frac{1}{M} \sum_{j=1}^{M}
+            \rho^\kappa_{\tau_i}(y_j - \theta_i).
+
+    Choices (implementations disagree; these are ours):
+
+    * **divides by kappa**, as in IQN (Dabney et al. 2018b, eq. 3) and most modern code;
+      QR-DQN (Dabney et al. 2018a, eq. 10) does not. With the division,
+      ``L_kappa(u)/kappa -> |u|`` as ``kappa -> 0``, so ``kappa=0`` *is* the pure quantile
+      (pinball) loss :math:`|\tau - \mathbb 1\{u<0\}|\,|u|` and the loss is continuous in
+      ``kappa``; the gradient of a large error is ``tau`` or ``1 - tau`` whatever
+      ``kappa``. At ``kappa=1`` both conventions agree.
+    * **sums over predicted quantiles and averages over target samples** (QR-DQN / IQN),
+      so the scale does not depend on the number of target samples. Pass
+      ``quantile_reduction="mean"`` to average over the predicted quantiles too.
+    * no reduction over batch dimensions: a :class:`~torchrl.objectives.LossModule` applies
+      its own ``reduction`` and masks on top.
+    * ``target`` is **not** detached here (a pure function); TD losses should pass
+      ``target.detach()``.
+
+    Args:
+        pred: predicted quantiles ``[..., K]``.
+        target: target samples ``[..., M]``; batch dimensions broadcast with ``pred``'s.
+        taus: quantile levels of ``pred``, ``[K]`` (or broadcastable to ``pred``), in (0, 1).
+        kappa: Huber threshold ``>= 0``; ``0`` gives the pinball loss.
+
+    Keyword Args:
+        quantile_reduction: ``"sum"`` (default) or ``"mean"`` over the ``K`` predicted atoms.
+
+    Returns:
+        the loss per batch element, shape ``broadcast(pred.shape[:-1], target.shape[:-1])``.
+
+    Examples:
+        >>> import torch
+        >>> from firl_torchrl.risk import quantile_huber_loss, quantile_levels
+        >>> taus = quantile_levels(2)  # [0.25, 0.75]
+        >>> pred = torch.tensor([0.0, 0.0])
+        >>> target = torch.tensor([1.0])
+        >>> # u = 1 > 0 for both atoms: pinball = 0.25*1 + 0.75*1
+        >>> quantile_huber_loss(pred, target, taus, kappa=0.0)
+        tensor(1.)
+        >>> # |u| <= kappa: 0.25*0.5 + 0.75*0.5
+        >>> quantile_huber_loss(pred, target, taus, kappa=1.0)
+        tensor(0.5000)
+    """
+    if not isinstance(pred, torch.Tensor) or not isinstance(target, torch.Tensor):
+        raise TypeError(
+            "pred and target must be torch.Tensors, got "
+            f"{type(pred).__name__} and {type(target).__name__}."
+        )
+    if pred.ndim == 0 or target.ndim == 0:
+        raise ValueError(
+            "pred [..., K] and target [..., M] need a last dimension holding the atoms; got "
+            f"pred.shape={tuple(pred.shape)}, target.shape={tuple(target.shape)}. Use "
+            "x.unsqueeze(-1) for a single atom."
+        )
+    k = _check_kappa(kappa)
+    if quantile_reduction not in ("sum", "mean"):
+        raise ValueError(f"quantile_reduction must be 'sum' or 'mean', got {quantile_reduction!r}.")
+    taus = torch.as_tensor(taus, dtype=pred.dtype, device=pred.device)
+    if taus.ndim == 0 or taus.shape[-1] != pred.shape[-1]:
+        raise ValueError(
+            f"taus must have the number of predicted quantiles on its last dim "
+            f"(K={pred.shape[-1]}), got taus.shape={tuple(taus.shape)}. Use quantile_levels(K)."
+        )
+    if ((taus <= 0) | (taus >= 1)).any() or not torch.isfinite(taus).all():
+        raise ValueError("taus must lie strictly inside (0, 1).")
+    try:
+        torch.broadcast_shapes(pred.shape[:-1], target.shape[:-1])
+    except RuntimeError:
+        raise ValueError(
+            f"the batch dimensions of pred {tuple(pred.shape)} and target "
+            f"{tuple(target.shape)} do not broadcast (atoms are on the last dim)."
+        ) from None
+    # u[..., i, j] = y_j - theta_i
+    u = target.unsqueeze(-2) - pred.unsqueeze(-1)
+    weight = torch.abs(taus.unsqueeze(-1) - (u.detach() < 0).to(u.dtype))
+    abs_u = u.abs()
+    if k == 0.0:
+        huber_over_k = abs_u
+    else:
+        huber_over_k = torch.where(abs_u <= k, 0.5 * u.pow(2) / k, abs_u - 0.5 * k)
+    per_pair = weight * huber_over_k
+    per_atom = per_pair.mean(-1)
+    return per_atom.sum(-1) if quantile_reduction == "sum" else per_atom.mean(-1)
+
+
+def distributional_td_target(
+    reward: torch.Tensor,
+    next_quantiles: torch.Tensor,
+    gamma: float | torch.Tensor,
+    terminated: torch.Tensor,
+) -> torch.Tensor:
+    r"""One-step distributional Bellman target, atom by atom.
+
+    .. math::
+
+        y_{t,i} = r_t + \gamma\,(1 - \mathrm{terminated}_t)\, Z_i(x_{t+1})
+
+    (Bellemare et al. 2017; Dabney et al. 2018). Bootstraps on **truncation** (``done`` but
+    not ``terminated``: the episode was cut, the state still has a future) and not on
+    **termination**.
+
+    Args:
+        reward: ``[..., 1]`` (or ``[...]``, unsqueezed).
+        next_quantiles: ``[..., K]`` atoms of the target distribution at the next state.
+        gamma: discount, scalar or broadcastable to ``reward``.
+        terminated: boolean ``[..., 1]`` (or ``[...]``).
+
+    Returns:
+        ``[..., K]`` target atoms.
+
+    Examples:
+        >>> import torch
+        >>> from firl_torchrl.risk import distributional_td_target
+        >>> distributional_td_target(
+        ...     torch.tensor([1.0]), torch.tensor([0.0, 2.0]), 0.5, torch.tensor([False])
+        ... )
+        tensor([1., 2.])
+    """
+    if reward.ndim == next_quantiles.ndim - 1:
+        reward = reward.unsqueeze(-1)
+    if terminated.ndim == next_quantiles.ndim - 1:
+        terminated = terminated.unsqueeze(-1)
+    if reward.shape[-1] != 1 or terminated.shape[-1] != 1:
+        raise ValueError(
+            "reward and terminated must have a trailing singleton dim (TorchRL's [..., 1]); "
+            f"got reward.shape={tuple(reward.shape)}, terminated.shape={tuple(terminated.shape)}."
+        )
+    not_terminated = (~terminated.bool()).to(next_quantiles.dtype)
+    return reward + gamma * not_terminated * next_quantiles
