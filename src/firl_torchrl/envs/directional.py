@@ -1,0 +1,524 @@
+r"""``DirectionalTerrain``: the fast, torch-batched 2-D task of the FiRL problem picture.
+
+A point robot with inertia crosses a slope to a goal. The terrain is a height field
+``z = h(y)`` over the horizontal plane (``x`` runs across the slope along a contour line,
+``y`` uphill):
+
+.. math::
+
+    h(y) = g_0\, y + (g_1 - g_0)\, w\, \mathrm{softplus}\big((y - y_s)/w\big),
+    \qquad h'(y) = g_0 + (g_1 - g_0)\, \sigma\big((y - y_s)/w\big),
+
+with ``g0 = tan(slope_deg)`` (12 deg by default) and ``g1 = tan(steep_deg)``: above
+``y_s = steep_y`` the ground steepens to ``steep_deg`` (the uphill high-cost region: more
+gravity to fight, and a larger drift cost with a slope-dependent ``beta``). The start is at
+``(0, 0)``, the goal at ``(8, 0)`` on the same contour line, and the straight line between
+them crosses a **slip zone**, a disc of radius ``slip_radius`` about ``(4, 0)``: at every step
+spent inside it the robot slips with probability ``slip_prob`` and the episode terminates as a
+fall (the rare failure). A lateral wind (a constant force plus Ornstein-Uhlenbeck gusts) blows.
+Going around the disc (downhill, then climbing back to the goal's contour; the uphill side
+is steep) costs a little more distance, climbing energy and Finsler drift, but is safe: a
+risk-neutral policy goes straight through, a CVaR policy on the Finsler cost curves around.
+
+**Dynamics** (exact Lagrangian of a bead of mass ``m`` on the surface, generalised
+coordinates ``q = (x, y)``, semi-implicit Euler with step ``dt``):
+
+.. math::
+
+    M(q) = m \begin{pmatrix} 1 & 0 \\ 0 & 1 + h'^2 \end{pmatrix}, \qquad
+    M \ddot q = Q - \begin{pmatrix} 0 \\ m h' h'' \dot y^2 + m g h' \end{pmatrix},
+    \qquad Q = f_{max}\, a + W - \tfrac{c}{m} M \dot q,
+
+``a`` the action in ``[-1, 1]^2`` (actuator saturation: values outside are saturated, the way
+a motor's torque limit is), ``W`` the horizontal wind force and ``c`` a viscous drag on the
+world velocity. The body heading ``psi`` follows the direction of travel with time constant
+``1/turn_rate`` (a point robot with yaw inertia), so gusts and sharp turns show up as
+lateral slip in the Finsler friction term.
+
+**Keys written** (float32; the same ``("physics", ...)`` keys as
+:class:`~firl_torchrl.transforms.MujocoKinematics`, so
+:class:`~firl_torchrl.transforms.FinslerTransform` works unchanged):
+
+* ``"observation"`` ``[N, 8]``: ``x, y, vx, vy, goal_x - x, goal_y - y, cos psi, sin psi``;
+* ``"success"`` / ``"fall"`` ``[N, 1]`` bool, observation entries: the goal was reached /
+  the robot slipped at this step (``False`` at reset). Both imply ``terminated``;
+* ``keys.QVEL`` ``[N, 2]`` = ``(vx, vy)``; ``keys.MASS_MATRIX`` ``[N, 2, 2]`` = ``M(q)``;
+* ``keys.BODY_LINVEL`` ``[N, 3]`` = ``(vx, vy, h' vy)``; ``keys.ROOT_POS`` = ``(x, y, h)``;
+* ``keys.NORMAL`` = ``(0, -h', 1)/sqrt(1 + h'^2)``; ``keys.UP`` = gravity's opposite
+  projected into the tangent plane, unit (zeros on flat ground); ``keys.HEADING`` = the
+  tangent vector whose plan view points along ``psi``, projected into the (reported) tangent
+  plane. With ``normal_noise_deg > 0`` the reported normal is tilted about a random tangent
+  axis by an angle ``~ N(0, sigma)`` each step, and up/heading follow it (perception noise,
+  as in MujocoKinematics); the physics never sees the noise;
+* ``keys.POWER`` ``[N, 1]`` = ``|f_max a_x vx| + |f_max a_y vy|`` (W), the
+  ``sum_j |tau_j qvel_j|`` of the MuJoCo tasks, at the end of the step;
+* ``keys.CONTACT_FORCE`` ``[N, 1]``: the normal force of the ground on the bead,
+  ``m (g + h'' vy^2) / sqrt(1 + h'^2)``, plus an impact spike ``m |v| / impact_time`` at the
+  step the robot slips (the fall stops its momentum within ``impact_time``).
+
+**Reward** (the task's own; the Finsler cost is added by FinslerTransform):
+``progress_weight * (d_{t-1} - d_t) - ctrl_cost_weight * ||a||^2 + goal_bonus * success``,
+``d`` the horizontal distance to the goal.
+
+**Done**: goal reached (``d < goal_radius``) -> ``terminated`` and ``success``; slip ->
+``terminated`` and ``fall`` (a slip wins if both happen); ``horizon`` steps ->
+``truncated``. Finished envs are reset the TorchRL way, per env, through the ``"_reset"``
+mask (``env.rollout(..., break_when_any_done=False)``, ``step_and_maybe_reset``, collectors).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from firl_torchrl import keys
+
+__all__ = ["DirectionalTerrain", "SUCCESS", "FALL"]
+
+#: observation entry: the goal was reached at this step
+SUCCESS = "success"
+#: observation entry: the robot slipped (fell) at this step
+FALL = "fall"
+
+_GRAVITY = 9.81
+#: initial heading "velocity" (m/s) pointing at the goal: the robot starts facing it
+_HEADING_SEED = 1e-3
+#: (name, shape, first row) of the physics keys in the output buffer of ``_outputs``
+_PHYSICS_LAYOUT = (
+    ("qvel", (2,), 9),
+    ("mass_matrix", (2, 2), 11),
+    ("body_linvel", (3,), 15),
+    ("up", (3,), 18),
+    ("normal", (3,), 21),
+    ("heading", (3,), 24),
+    ("power", (1,), 27),
+    ("contact_force", (1,), 28),
+    ("root_pos", (3,), 29),
+)
+
+
+def _pair(name: str, value: float | Sequence[float], default_y: bool) -> tuple[float, float]:
+    if isinstance(value, (int, float)):
+        value = float(value)
+        if not math.isfinite(value):
+            raise ValueError(f"{name} must be finite, got {name}={value!r}.")
+        return (0.0, value) if default_y else (value, value)
+    try:
+        pair = tuple(float(v) for v in value)
+    except TypeError:
+        raise TypeError(f"{name} must be a number or a pair of numbers, got {value!r}.") from None
+    if len(pair) != 2 or not all(math.isfinite(v) for v in pair):
+        raise ValueError(f"{name} must be a finite pair (x, y), got {name}={value!r}.")
+    return pair
+
+
+def _positive(name: str, value: float, allow_zero: bool = False) -> float:
+    ok = isinstance(value, (int, float)) and math.isfinite(value)
+    ok = ok and (value >= 0 if allow_zero else value > 0)
+    if not ok:
+        bound = ">= 0" if allow_zero else "> 0"
+        raise ValueError(f"{name} must be a finite number {bound}, got {name}={value!r}.")
+    return float(value)
+
+
+def _unit(v: torch.Tensor) -> torch.Tensor:
+    n = torch.linalg.vector_norm(v, dim=-1, keepdim=True)
+    return v / n.clamp_min(1e-12)
+
+
+class DirectionalTerrain(EnvBase):
+    r"""Batched point robot on a 12 deg slope with a slip zone, a steep uphill band and wind.
+
+    See the module docstring for the terrain, the dynamics and every key. All state lives in
+    ``[N]``-shaped tensors on ``device`` and every step is a handful of vectorised torch ops
+    (no Python loop over envs).
+
+    Args:
+        num_envs: number of robots ``N`` (the env's batch size is ``[N]``).
+        slope_deg: slope of the base terrain, degrees in ``[0, 60)``.
+        wind: constant horizontal wind force (N). A number is the lateral (``y``, uphill
+            positive) component; a pair is ``(W_x, W_y)``.
+        normal_noise_deg: std (degrees) of the perception noise on the reported normal.
+        seed: seed of the env's generator (slips, gusts, starts, noise); ``None`` draws one
+            from torch's global generator, so ``torch.manual_seed`` makes it reproducible.
+        device: where the state and the outputs live.
+
+    Keyword Args:
+        steep_deg: slope of the uphill high-cost region (``>= slope_deg``).
+        steep_y: where (``y``, m) the ground steepens; ``steep_width``: width of the bend.
+        slip_center, slip_radius, slip_prob: the slip disc and the per-step slip probability
+            inside it.
+        start, goal: start and goal (plan coordinates, m); ``start_noise``: half-width of the
+            uniform start randomisation per axis; ``goal_radius``: success radius.
+        gust_std, gust_tau: stationary std (N, per axis) and correlation time (s) of the OU
+            gusts added to ``wind``.
+        mass, max_force, drag, turn_rate, impact_time: physical constants (kg, N, N s/m,
+            1/s, s).
+        dt: control step (s); ``horizon``: steps before truncation.
+        progress_weight, ctrl_cost_weight, goal_bonus: reward terms.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl.envs.utils import check_env_specs
+        >>> from firl_torchrl.envs.directional import DirectionalTerrain
+        >>> env = DirectionalTerrain(num_envs=8, seed=0)
+        >>> check_env_specs(env)
+        >>> td = env.rollout(50, break_when_any_done=False)
+        >>> td["next", "physics", "power"].shape
+        torch.Size([8, 50, 1])
+        >>> env.dt
+        0.05
+    """
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        slope_deg: float = 12.0,
+        wind: float | Sequence[float] = 0.5,
+        normal_noise_deg: float = 0.0,
+        seed: int | None = None,
+        device: torch.device | str = "cpu",
+        *,
+        steep_deg: float = 26.0,
+        steep_y: float = 1.2,
+        steep_width: float = 0.15,
+        slip_center: Sequence[float] = (4.0, 0.0),
+        slip_radius: float = 1.0,
+        slip_prob: float = 0.01,
+        start: Sequence[float] = (0.0, 0.0),
+        goal: Sequence[float] = (8.0, 0.0),
+        start_noise: float = 0.25,
+        goal_radius: float = 0.4,
+        gust_std: float = 0.5,
+        gust_tau: float = 1.0,
+        mass: float = 1.0,
+        max_force: float = 6.0,
+        drag: float = 2.0,
+        turn_rate: float = 4.0,
+        impact_time: float = 0.02,
+        dt: float = 0.05,
+        horizon: int = 200,
+        progress_weight: float = 1.0,
+        ctrl_cost_weight: float = 0.01,
+        goal_bonus: float = 1.0,
+    ) -> None:
+        if not (isinstance(num_envs, int) and num_envs >= 1):
+            raise ValueError(f"num_envs must be an int >= 1, got num_envs={num_envs!r}.")
+        if not (isinstance(slope_deg, (int, float)) and 0.0 <= slope_deg < 60.0):
+            raise ValueError(f"slope_deg must lie in [0, 60) degrees, got slope_deg={slope_deg!r}.")
+        if not (isinstance(steep_deg, (int, float)) and slope_deg <= steep_deg < 80.0):
+            raise ValueError(
+                f"steep_deg must lie in [slope_deg, 80) = [{slope_deg}, 80) degrees, got "
+                f"steep_deg={steep_deg!r}; use steep_deg=slope_deg for a uniform slope."
+            )
+        if not (isinstance(slip_prob, (int, float)) and 0.0 <= slip_prob <= 1.0):
+            raise ValueError(f"slip_prob must lie in [0, 1], got slip_prob={slip_prob!r}.")
+        if not (isinstance(horizon, int) and horizon >= 1):
+            raise ValueError(f"horizon must be an int >= 1, got horizon={horizon!r}.")
+        for name, value, zero_ok in (
+            ("normal_noise_deg", normal_noise_deg, True),
+            ("steep_width", steep_width, False),
+            ("slip_radius", slip_radius, True),
+            ("start_noise", start_noise, True),
+            ("goal_radius", goal_radius, False),
+            ("gust_std", gust_std, True),
+            ("gust_tau", gust_tau, False),
+            ("mass", mass, False),
+            ("max_force", max_force, False),
+            ("drag", drag, True),
+            ("turn_rate", turn_rate, True),
+            ("impact_time", impact_time, False),
+            ("dt", dt, False),
+            ("ctrl_cost_weight", ctrl_cost_weight, True),
+        ):
+            _positive(name, value, allow_zero=zero_ok)
+        super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        self.num_envs = num_envs
+        self.slope_deg, self.steep_deg = float(slope_deg), float(steep_deg)
+        self.steep_y, self.steep_width = float(steep_y), float(steep_width)
+        self.wind = _pair("wind", wind, default_y=True)
+        self.normal_noise_deg = float(normal_noise_deg)
+        self.slip_center = _pair("slip_center", slip_center, default_y=False)
+        self.slip_radius, self.slip_prob = float(slip_radius), float(slip_prob)
+        self.start = _pair("start", start, default_y=False)
+        self.goal = _pair("goal", goal, default_y=False)
+        self.start_noise, self.goal_radius = float(start_noise), float(goal_radius)
+        self.gust_std, self.gust_tau = float(gust_std), float(gust_tau)
+        self.mass, self.max_force, self.drag = float(mass), float(max_force), float(drag)
+        self.turn_rate, self.impact_time = float(turn_rate), float(impact_time)
+        self.dt, self.horizon = float(dt), int(horizon)
+        self.progress_weight = float(progress_weight)
+        self.ctrl_cost_weight, self.goal_bonus = float(ctrl_cost_weight), float(goal_bonus)
+        self._g0 = math.tan(math.radians(self.slope_deg))
+        self._g1 = math.tan(math.radians(self.steep_deg))
+        self._gust_decay = math.exp(-self.dt / self.gust_tau)
+        self._gust_kick = self.gust_std * math.sqrt(1.0 - self._gust_decay**2)
+        self._heading_gain = 1.0 - math.exp(-self.turn_rate * self.dt)
+
+        n, dev = num_envs, self.device
+        # structure-of-arrays state, one contiguous row per quantity (fast on CPU):
+        # x, y, vx, vy, sx, sy (low-passed velocity: the heading), gust_x, gust_y, dist
+        self._state = torch.zeros(9, n, device=dev)
+        self._steps = torch.zeros(n, dtype=torch.int64, device=dev)
+        face = (self.goal[0] - self.start[0], self.goal[1] - self.start[1])
+        norm = math.hypot(*face)
+        self._face = (face[0] / norm, face[1] / norm) if norm > 0 else (1.0, 0.0)
+        self._zeros = torch.zeros(n, device=dev)
+        self._mass_row = torch.full((n,), self.mass, device=dev)
+        self._generator = torch.Generator(device=dev)
+        self._make_specs()
+        if seed is None:
+            seed = int(torch.randint(0, 2**62, (), dtype=torch.int64).item())
+        self.set_seed(seed)
+
+    # -- specs -----------------------------------------------------------------------------
+    def _make_specs(self) -> None:
+        bs, dev = self.batch_size, self.device
+
+        def box(*shape: int) -> Unbounded:
+            return Unbounded(shape=(*bs, *shape), dtype=torch.float32, device=dev)
+
+        def flag() -> Categorical:
+            return Categorical(n=2, shape=(*bs, 1), dtype=torch.bool, device=dev)
+
+        physics = Composite(
+            {name: box(*shape) for name, shape, _ in _PHYSICS_LAYOUT}, shape=bs, device=dev
+        )
+        self.observation_spec = Composite(
+            {"observation": box(8), SUCCESS: flag(), FALL: flag(), keys.PHYSICS: physics},
+            shape=bs,
+            device=dev,
+        )
+        self.action_spec = Bounded(-1.0, 1.0, shape=(*bs, 2), dtype=torch.float32, device=dev)
+        self.reward_spec = box(1)
+        self.done_spec = Composite(
+            {"done": flag(), "terminated": flag(), "truncated": flag()}, shape=bs, device=dev
+        )
+
+    # -- terrain ------------------------------------------------------------------------
+    def height(self, y: torch.Tensor) -> torch.Tensor:
+        """Terrain height ``h(y)`` (m), any shape."""
+        w = self.steep_width
+        return self._g0 * y + (self._g1 - self._g0) * w * torch.nn.functional.softplus(
+            (y - self.steep_y) / w
+        )
+
+    def gradient(self, y: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(h'(y), h''(y))``, any shape."""
+        s = torch.sigmoid((y - self.steep_y) / self.steep_width)
+        dh = self._g0 + (self._g1 - self._g0) * s
+        ddh = ((self._g1 - self._g0) / self.steep_width) * s * (1.0 - s)
+        return dh, ddh
+
+    def slope_angle(self, y: torch.Tensor) -> torch.Tensor:
+        """Local slope angle ``atan(h'(y))`` (radians), any shape."""
+        return torch.atan(self.gradient(y)[0])
+
+    # -- TorchRL API --------------------------------------------------------------------
+    def _set_seed(self, seed: int | None) -> None:
+        if seed is None:
+            seed = int(torch.randint(0, 2**62, (), dtype=torch.int64).item())
+        self._generator.manual_seed(int(seed))
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        mask = tensordict.get("_reset", None) if tensordict is not None else None
+        n, dev, gen, st = self.num_envs, self.device, self._generator, self._state
+        fresh = torch.empty_like(st)
+        fresh[0:2] = torch.rand(2, n, generator=gen, device=dev)
+        fresh[0].mul_(2.0 * self.start_noise).add_(self.start[0] - self.start_noise)
+        fresh[1].mul_(2.0 * self.start_noise).add_(self.start[1] - self.start_noise)
+        fresh[2:4] = 0.0
+        fresh[4] = _HEADING_SEED * self._face[0]
+        fresh[5] = _HEADING_SEED * self._face[1]
+        fresh[6:8] = torch.randn(2, n, generator=gen, device=dev).mul_(self.gust_std)
+        fresh[8] = torch.hypot(fresh[0] - self.goal[0], fresh[1] - self.goal[1])
+        if mask is None:
+            st.copy_(fresh)
+            self._steps.zero_()
+        else:
+            m = mask.reshape(n)
+            st.copy_(torch.where(m, fresh, st))
+            self._steps.masked_fill_(m, 0)
+        dh, ddh = self.gradient(st[1])
+        inv_s = torch.rsqrt(1.0 + dh * dh)
+        contact = (_GRAVITY + ddh * st[3] * st[3]) * inv_s * self.mass
+        z = self._zeros
+        flags = torch.zeros(5, n, dtype=torch.bool, device=dev)
+        return self._outputs(dh, inv_s, None, z, contact, flags)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        n, dev, gen, st = self.num_envs, self.device, self._generator, self._state
+        m, dt = self.mass, self.dt
+        act = tensordict.get("action").to(torch.float32).clamp(-1.0, 1.0).T.contiguous()
+        x, y, vx, vy, sx, sy, gx, gy, dist = st.unbind(0)
+
+        # generalised forces on q = (x, y) and the Lagrangian acceleration
+        dh, ddh = self.gradient(y)
+        metric = dh * dh + 1.0
+        fx = act[0] * self.max_force
+        fy = act[1] * self.max_force
+        ax = (fx + gx + self.wind[0] - self.drag * vx) / m
+        ay = (
+            fy + gy + self.wind[1] - self.drag * metric * vy - m * dh * (ddh * vy * vy + _GRAVITY)
+        ) / (m * metric)
+        vx.add_(ax, alpha=dt)
+        vy.add_(ay, alpha=dt)
+        x.add_(vx, alpha=dt)
+        y.add_(vy, alpha=dt)
+        power = (fx * vx).abs_() + (fy * vy).abs_()
+        # heading: direction of the velocity low-passed with time constant 1 / turn_rate
+        sx.add_(vx - sx, alpha=self._heading_gain)
+        sy.add_(vy - sy, alpha=self._heading_gain)
+        # OU gusts (exact discretisation)
+        st[6:8].mul_(self._gust_decay).add_(
+            torch.randn(2, n, generator=gen, device=dev), alpha=self._gust_kick
+        )
+        self._steps.add_(1)
+
+        # events
+        new_dist = torch.hypot(x - self.goal[0], y - self.goal[1])
+        progress = dist - new_dist
+        dist.copy_(new_dist)
+        in_zone = torch.hypot(x - self.slip_center[0], y - self.slip_center[1]) < self.slip_radius
+        fall = in_zone & (torch.rand(n, generator=gen, device=dev) < self.slip_prob)
+        success = (new_dist < self.goal_radius) & ~fall
+        terminated = fall | success
+        truncated = (self._steps >= self.horizon) & ~terminated
+        flags = torch.stack((success, fall, terminated | truncated, terminated, truncated), 0)
+
+        dh, ddh = self.gradient(y)
+        inv_s = torch.rsqrt(1.0 + dh * dh)
+        contact = (_GRAVITY + ddh * vy * vy) * inv_s * m
+        if self.slip_prob > 0:
+            contact = contact + fall * (torch.hypot(vx, vy) * (m / self.impact_time))
+        reward = (
+            progress * self.progress_weight
+            - (act * act).sum(0) * self.ctrl_cost_weight
+            + success * self.goal_bonus
+        )
+        return self._outputs(dh, inv_s, reward, power, contact, flags)
+
+    # -- outputs ------------------------------------------------------------------------
+    def _outputs(
+        self,
+        dh: torch.Tensor,
+        inv_s: torch.Tensor,
+        reward: torch.Tensor | None,
+        power: torch.Tensor,
+        contact: torch.Tensor,
+        flags: torch.Tensor,
+    ) -> TensorDictBase:
+        """One TensorDict with the observation, reward, flags and physics keys.
+
+        Every float output is a row of one ``[32, N]`` buffer built by a single
+        ``torch.stack`` (the keys are ``[N, k]`` views of its transpose), the flags rows of
+        one ``[5, N]`` bool buffer.
+        """
+        x, y, vx, vy, sx, sy, _, _, _ = self._state.unbind(0)
+        z = self._zeros
+        # heading: plan direction of the low-passed velocity, lifted onto the surface
+        inv_h = 1.0 / torch.hypot(sx, sy).clamp_min(1e-30)
+        hx, hy = sx * inv_h, sy * inv_h
+        inv_l = torch.rsqrt(1.0 + dh * dh * hy * hy)
+        up_y, up_z = inv_s, dh * inv_s
+        if self._g0 < 1e-6:  # up is zero on flat ground (the MujocoKinematics convention)
+            sloped = dh > 1e-6
+            up_y, up_z = up_y * sloped, up_z * sloped
+        rows = torch.stack(
+            (
+                # observation (8)
+                x,
+                y,
+                vx,
+                vy,
+                self.goal[0] - x,
+                self.goal[1] - y,
+                hx,
+                hy,
+                self._zeros if reward is None else reward,
+                # physics: qvel (2), mass_matrix (4), body_linvel (3), up, normal, heading
+                vx,
+                vy,
+                self._mass_row,
+                z,
+                z,
+                (dh * dh + 1.0) * self.mass,
+                vx,
+                vy,
+                dh * vy,
+                z,
+                up_y,
+                up_z,
+                z,
+                -dh * inv_s,
+                inv_s,
+                hx * inv_l,
+                hy * inv_l,
+                dh * hy * inv_l,
+                power,
+                contact,
+                x,
+                y,
+                self.height(y),
+            ),
+            0,
+        ).T
+        n = self.num_envs
+        physics = {
+            name: rows[:, start : start + math.prod(shape)].reshape(n, *shape)
+            for name, shape, start in _PHYSICS_LAYOUT
+        }
+        if self.normal_noise_deg > 0:
+            normal = self._noisy(physics["normal"])
+            up = -normal[:, 2:3] * normal
+            up[:, 2] += 1.0
+            up_norm = torch.linalg.vector_norm(up, dim=-1, keepdim=True)
+            physics["up"] = torch.where(up_norm > 1e-6, up / up_norm.clamp_min(1e-12), 0.0)
+            heading = physics["heading"]
+            heading = heading - (heading * normal).sum(-1, keepdim=True) * normal
+            physics["heading"] = _unit(heading)
+            physics["normal"] = normal
+        flags = flags.T
+        out = {
+            "observation": rows[:, 0:8],
+            keys.PHYSICS: physics,
+            SUCCESS: flags[:, 0:1],
+            FALL: flags[:, 1:2],
+            "done": flags[:, 2:3],
+            "terminated": flags[:, 3:4],
+            "truncated": flags[:, 4:5],
+        }
+        if reward is not None:  # a step (no reward at reset)
+            out["reward"] = rows[:, 8:9]
+        return TensorDict(out, batch_size=self.batch_size, device=self.device)
+
+    def _noisy(self, normal: torch.Tensor) -> torch.Tensor:
+        """Tilt ``normal`` by an angle ``~ N(0, sigma)`` about a random tangent axis."""
+        n, dev, gen = self.num_envs, self.device, self._generator
+        axis = _unit(torch.linalg.cross(normal, torch.randn(n, 3, generator=gen, device=dev)))
+        angle = math.radians(self.normal_noise_deg) * torch.randn(n, 1, generator=gen, device=dev)
+        # Rodrigues' rotation about an axis orthogonal to the normal
+        return normal * torch.cos(angle) + torch.linalg.cross(axis, normal) * torch.sin(angle)
+
+    # -- state access (tests, scripted evaluation) -------------------------------------
+    @property
+    def position(self) -> torch.Tensor:
+        """Plan position ``[N, 2]`` (a copy)."""
+        return self._state[0:2].T.clone()
+
+    @property
+    def velocity(self) -> torch.Tensor:
+        """Generalised velocity ``[N, 2]`` (a copy)."""
+        return self._state[2:4].T.clone()
+
+    def __repr__(self) -> str:
+        return (
+            f"{type(self).__name__}(num_envs={self.num_envs}, slope_deg={self.slope_deg}, "
+            f"steep_deg={self.steep_deg}, wind={self.wind}, slip_prob={self.slip_prob}, "
+            f"normal_noise_deg={self.normal_noise_deg}, device={self.device})"
+        )
