@@ -50,18 +50,20 @@ BetaSpec = Number | torch.Tensor | Callable[..., torch.Tensor] | str | tuple
 
 
 def _safe_sqrt(q: torch.Tensor) -> torch.Tensor:
-    """``sqrt(max(q, 0))`` with a zero (sub)gradient where ``q <= 0``."""
+    """``sqrt(max(q, 0))``; under autograd, with a zero (sub)gradient where ``q <= 0``."""
+    if not q.requires_grad:
+        return q.clamp_min(0.0).sqrt()
     positive = q > 0
     return torch.where(positive, torch.sqrt(torch.where(positive, q, torch.ones_like(q))), 0.0)
 
 
 def _norm(x: torch.Tensor) -> torch.Tensor:
-    """Euclidean norm over the last dim with a finite gradient at zero."""
-    return _safe_sqrt((x * x).sum(-1))
+    """Euclidean norm over the last dim (torch's gradient at zero is zero)."""
+    return torch.linalg.vector_norm(x, dim=-1)
 
 
 def _dot(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    return (a * b).sum(-1)
+    return torch.linalg.vecdot(a, b)
 
 
 def check_finite(name: str, value: torch.Tensor) -> None:
@@ -131,7 +133,7 @@ def energy_cost(qvel: torch.Tensor, mass_matrix: torch.Tensor | None = None) -> 
     """
     if mass_matrix is None:
         return _norm(qvel)
-    quad = torch.einsum("...i,...ij,...j->...", qvel, mass_matrix, qvel)
+    quad = (qvel.unsqueeze(-2) @ mass_matrix @ qvel.unsqueeze(-1))[..., 0, 0]
     return _safe_sqrt(quad)
 
 
@@ -158,7 +160,7 @@ def drift_cost(
         >>> drift_cost(torch.tensor([2.0, 1.0, 0.0]), up), drift_cost(torch.tensor([-2.0, 1.0, 0.0]), up)
         (tensor(2.), tensor(0.))
     """
-    return beta * torch.relu(_dot(velocity, up))
+    return _scale(beta, torch.relu(_dot(velocity, up)))
 
 
 def friction_cost(
@@ -171,12 +173,14 @@ def friction_cost(
 
     ``v_t = v - (n^T v) n`` is the velocity in the terrain tangent plane, ``h`` the heading
     projected into that plane and normalised, and ``v_perp = v_t - (h^T v_t) h`` its lateral
-    part. Symmetric seminorm of ``v``: 1-homogeneous and subadditive.
+    part. Symmetric seminorm of ``v``: 1-homogeneous and subadditive. In 3-D this equals
+    ``|v^T (n x h)| / |n x h|``, which is how it is computed. A heading with no tangential
+    part (along the normal) defines no lateral direction: the term is then 0.
 
     Args:
         velocity: ``[..., 3]`` body linear velocity (world frame).
-        heading: ``[..., 3]`` body forward direction (any length; projected and normalised).
-        normal: ``[..., 3]`` terrain unit normal.
+        heading: ``[..., d]`` body forward direction (any length; projected and normalised).
+        normal: ``[..., d]`` terrain **unit** normal.
         lam: non-negative friction coefficient, number or ``[...]`` tensor.
 
     Returns:
@@ -189,12 +193,19 @@ def friction_cost(
         >>> friction_cost(torch.tensor([5.0, -2.0, 3.0]), h, n)
         tensor(2.)
     """
-    v_t = velocity - _dot(velocity, normal).unsqueeze(-1) * normal
-    h_t = heading - _dot(heading, normal).unsqueeze(-1) * normal
-    h_norm = _norm(h_t).unsqueeze(-1)
-    h_t = h_t / torch.where(h_norm > 0, h_norm, torch.ones_like(h_norm))
-    v_perp = v_t - _dot(v_t, h_t).unsqueeze(-1) * h_t
-    return lam * _norm(v_perp)
+    if velocity.shape[-1] == 3:
+        # l = n x h spans the lateral direction: n x h = n x h_t and |n x h_t| = |h_t| for a
+        # unit normal, so |v_perp| = |v . l| / |l| (the fast path: six small tensor ops).
+        lateral = torch.linalg.cross(normal, heading)
+        length = _norm(lateral)
+        slip = _dot(velocity, lateral).abs() / length.clamp_min(1e-12)
+    else:
+        v_t = velocity - _dot(velocity, normal).unsqueeze(-1) * normal
+        h_t = heading - _dot(heading, normal).unsqueeze(-1) * normal
+        length = _norm(h_t)
+        h_t = h_t / length.clamp_min(1e-12).unsqueeze(-1)
+        slip = _norm(v_t - _dot(v_t, h_t).unsqueeze(-1) * h_t) * (length > 1e-12)
+    return _scale(lam, slip)
 
 
 def _check_weight(name: str, value: Number | torch.Tensor) -> None:
@@ -270,11 +281,30 @@ def finsler_cost(
         check_finite("body_linvel", body_linvel)
         if mass_matrix is not None:
             check_mass_matrix(mass_matrix, qvel)
-    return (
-        w_energy * energy_cost(qvel, mass_matrix)
-        + w_drift * drift_cost(body_linvel, up, beta)
-        + w_friction * friction_cost(body_linvel, heading, normal, lam)
-    )
+    # terms whose (Python number) weight is zero are skipped, not computed and multiplied by 0
+    total = None
+    if not _is_zero(w_energy):
+        total = _scale(w_energy, energy_cost(qvel, mass_matrix))
+    if not (_is_zero(w_drift) or _is_zero(beta)):
+        term = drift_cost(body_linvel, up, w_drift * beta)
+        total = term if total is None else total + term
+    if not (_is_zero(w_friction) or _is_zero(lam)):
+        term = friction_cost(body_linvel, heading, normal, w_friction * lam)
+        total = term if total is None else total + term
+    if total is None:
+        total = torch.zeros(
+            body_linvel.shape[:-1], dtype=body_linvel.dtype, device=body_linvel.device
+        )
+    return total
+
+
+def _is_zero(w: Number | torch.Tensor) -> bool:
+    return isinstance(w, (int, float)) and w == 0
+
+
+def _scale(w: Number | torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """``w * x``, skipping the multiplication for a Python weight of exactly 1."""
+    return x if isinstance(w, (int, float)) and w == 1 else w * x
 
 
 class SlopeBeta:
@@ -322,6 +352,10 @@ class SlopeBeta:
         return f"SlopeBeta(base={self.base}, gain={self.gain}, normal_key={self.normal_key!r})"
 
 
+def _clear_float_cache(module: FinslerCost, _incompatible_keys) -> None:
+    module._floats.clear()
+
+
 class FinslerCost(nn.Module):
     r"""``nn.Module`` holding the weights of the Finsler cost ``F(x, v)``.
 
@@ -338,7 +372,12 @@ class FinslerCost(nn.Module):
         w_energy, w_drift, w_friction: non-negative term weights.
         beta: drift scale (see above).
         lam: non-negative lateral-friction coefficient.
-        validate: check inputs on every call (see :func:`finsler_cost`).
+        validate: ``"first"`` (default) checks the weights, the finiteness of the inputs and
+            that ``M`` is SPD and shaped ``[..., nv, nv]`` on the first call, then only that the
+            output is finite (one reduction), re-running the full diagnosis, which raises an
+            error naming the input, whenever it is not; ``"always"`` runs the full check on
+            every call; ``"never"`` skips all checks. ``True``/``False`` mean
+            ``"always"``/``"never"``.
 
     Examples:
         >>> import torch
@@ -359,7 +398,7 @@ class FinslerCost(nn.Module):
         w_friction: float = 1.0,
         beta: BetaSpec = 1.0,
         lam: float = 1.0,
-        validate: bool = True,
+        validate: bool | str = "first",
     ) -> None:
         super().__init__()
         for name, w in (
@@ -382,7 +421,18 @@ class FinslerCost(nn.Module):
             _check_weight("beta", beta)
             beta_const = float(beta)
         self.register_buffer("beta", torch.as_tensor(beta_const, dtype=torch.float32))
+        if validate is True or validate is False:
+            validate = "always" if validate else "never"
+        if validate not in ("first", "always", "never"):
+            raise ValueError(
+                f"validate must be 'first', 'always', 'never' or a bool, got {validate!r}."
+            )
         self.validate = validate
+        self._validated = False
+        # Python-float copies of the constant weights for the hot path; refreshed by
+        # load_state_dict (the buffers are the source of truth).
+        self._floats: dict[str, float] = {}
+        self.register_load_state_dict_post_hook(_clear_float_cache)
 
     @property
     def needs_state(self) -> bool:
@@ -427,25 +477,45 @@ class FinslerCost(nn.Module):
     ) -> torch.Tensor:
         """``F(x, v)`` of shape ``[...]`` (see :func:`finsler_cost`)."""
         beta = self.resolve_beta(state, body_linvel.shape[:-1])
-        if self.validate:
-            check_finite("qvel", qvel)
-            check_finite("body_linvel", body_linvel)
-            if mass_matrix is not None:
-                check_mass_matrix(mass_matrix, qvel)
-        return finsler_cost(
-            qvel,
-            body_linvel,
-            up,
-            normal,
-            heading,
-            mass_matrix,
-            w_energy=self.w_energy,
-            w_drift=self.w_drift,
-            w_friction=self.w_friction,
-            beta=beta,
-            lam=self.lam,
+        args = (qvel, body_linvel, up, normal, heading, mass_matrix)
+        full = self.validate == "always" or (self.validate == "first" and not self._validated)
+        if full:
+            self._diagnose(*args)
+            self._validated = True
+        # constant weights enter as Python floats: cheaper scalar ops, and zero terms skipped
+        w = self._floats
+        if not w:
+            w.update(
+                {
+                    k: float(getattr(self, k))
+                    for k in ("w_energy", "w_drift", "w_friction", "lam", "beta")
+                }
+            )
+        f = finsler_cost(
+            *args,
+            w_energy=w["w_energy"],
+            w_drift=w["w_drift"],
+            w_friction=w["w_friction"],
+            beta=beta if self.needs_state else w["beta"],
+            lam=w["lam"],
             validate=False,
         )
+        if self.validate != "never" and not math.isfinite(float(f.sum())):
+            self._diagnose(*args)
+            raise ValueError(
+                "the Finsler cost is not finite although its inputs are: check the weights and "
+                "the state-dependent beta."
+            )
+        return f
+
+    @staticmethod
+    def _diagnose(qvel, body_linvel, up, normal, heading, mass_matrix) -> None:
+        check_finite("qvel", qvel)
+        check_finite("body_linvel", body_linvel)
+        for name, value in (("up", up), ("normal", normal), ("heading", heading)):
+            check_finite(name, value)
+        if mass_matrix is not None:
+            check_mass_matrix(mass_matrix, qvel)
 
     def extra_repr(self) -> str:
         beta = self.beta_fn or self.beta_key or float(self.beta)

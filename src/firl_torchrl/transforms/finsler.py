@@ -11,7 +11,7 @@ from torchrl.data import Composite, Unbounded
 from torchrl.envs import Transform
 
 from firl_torchrl import keys
-from firl_torchrl.geometry.cost import BetaSpec, FinslerCost, check_finite
+from firl_torchrl.geometry.cost import BetaSpec, FinslerCost
 
 __all__ = ["FinslerTransform"]
 
@@ -66,8 +66,11 @@ class FinslerTransform(Transform):
         up, normal, heading: fixed vectors used when the corresponding key is ``None``.
         out_key: where the cost is written.
         reward_key: the reward entry shaped when ``reward_coef > 0``.
-        validate: check finiteness and the mass matrix (SPD, shape) on every call; a
-            non-finite velocity raises a ``ValueError`` naming the key.
+        validate: ``"first"`` (default): the full input check (finite velocities, an SPD mass
+            matrix of shape ``[..., nv, nv]``) on the first call, then a finiteness check of the
+            cost on every call that re-runs the full check when it fails, so a non-finite
+            velocity raises a ``ValueError`` naming the key; ``"always"``/``True``: the full
+            check on every call; ``"never"``/``False``: none.
 
     Examples:
         >>> import torch
@@ -101,7 +104,7 @@ class FinslerTransform(Transform):
         heading: Sequence[float] | torch.Tensor = (1.0, 0.0, 0.0),
         out_key: NestedKey = keys.FINSLER_COST,
         reward_key: NestedKey = "reward",
-        validate: bool = True,
+        validate: bool | str = "first",
     ) -> None:
         if not (isinstance(reward_coef, (int, float)) and reward_coef >= 0):
             raise ValueError(
@@ -128,7 +131,6 @@ class FinslerTransform(Transform):
         self.register_buffer("heading_vector", torch.as_tensor(heading, dtype=torch.float32))
         self.reward_coef = float(reward_coef)
         self.reward_key = reward_key
-        self.validate = validate
 
     @property
     def out_key(self) -> NestedKey:
@@ -160,20 +162,20 @@ class FinslerTransform(Transform):
         """``F`` for one TensorDict level, shape ``[*td.batch_size, 1]`` (float32)."""
         qvel = self._get(td, self.qvel_key)
         vel = self._get(td, self.body_linvel_key)
-        if self.validate:
-            check_finite(f"qvel (key {self.qvel_key!r})", qvel)
-            check_finite(f"body_linvel (key {self.body_linvel_key!r})", vel)
         mass = self._get(td, self.mass_matrix_key) if self.mass_matrix_key is not None else None
         up = self._fixed("up_vector", self.up_key, td)
         normal = self._fixed("normal_vector", self.normal_key, td)
         heading = self._fixed("heading_vector", self.heading_key, td)
-        if self.validate and up.shape[-1] != vel.shape[-1]:
+        if up.shape[-1] != vel.shape[-1]:
             raise ValueError(
                 f"the up/normal/heading vectors have dimension {up.shape[-1]} but the velocity "
                 f"{self.body_linvel_key!r} has {vel.shape[-1]}: pass up=, normal=, heading= of "
                 "matching length."
             )
-        f = self.cost(qvel, vel, up, normal, heading, mass, state=td)
+        try:
+            f = self.cost.forward(qvel, vel, up, normal, heading, mass, state=td)
+        except ValueError as err:
+            raise ValueError(f"{err} (FinslerTransform in-keys: {self.in_keys})") from None
         return f.to(torch.float32).unsqueeze(-1)
 
     def _write_cost(self, td: TensorDictBase, shape_reward: bool) -> TensorDictBase:

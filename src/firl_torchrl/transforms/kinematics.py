@@ -12,7 +12,7 @@ import math
 import mujoco
 import numpy as np
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import EnvBase, Transform
 from torchrl.envs.batched_envs import BatchedEnvBase
@@ -60,26 +60,19 @@ def mujoco_handles(env: EnvBase) -> list[tuple[mujoco.MjModel, mujoco.MjData]]:
     )
 
 
-def _unit(x: np.ndarray) -> np.ndarray:
-    n = np.linalg.norm(x)
-    return x / n if n > 1e-9 else np.zeros_like(x)
+def _unit(x: np.ndarray, eps: float = 1e-9) -> np.ndarray:
+    """``x / |x|``, or zeros when ``|x| <= eps`` (no direction)."""
+    n = math.sqrt(float(x @ x))
+    return x / n if n > eps else np.zeros_like(x)
 
 
-class _Layout:
-    """Offsets of each key in the flat per-sim float64 row written every step."""
-
-    def __init__(self, nv: int, extras: bool) -> None:
-        sizes = [(keys.QVEL, (nv,)), (keys.MASS_MATRIX, (nv, nv))]
-        sizes += [(k, (3,)) for k in (keys.BODY_LINVEL, keys.UP, keys.NORMAL, keys.HEADING)]
-        if extras:
-            sizes += [(keys.POWER, (1,)), (keys.CONTACT_FORCE, (1,)), (keys.ROOT_POS, (3,))]
-        self.entries = []
-        offset = 0
-        for key, shape in sizes:
-            size = math.prod(shape)
-            self.entries.append((key, shape, offset, offset + size))
-            offset += size
-        self.width = offset
+def _layout(nv: int, extras: bool) -> dict[str, tuple[int, ...]]:
+    """The per-sim shape of each entry of the ``"physics"`` sub-TensorDict."""
+    shapes = {"qvel": (nv,), "mass_matrix": (nv, nv)}
+    shapes.update({k: (3,) for k in ("body_linvel", "up", "normal", "heading")})
+    if extras:
+        shapes.update(power=(1,), contact_force=(1,), root_pos=(3,))
+    return shapes
 
 
 class MujocoKinematics(Transform):
@@ -154,7 +147,7 @@ class MujocoKinematics(Transform):
         self.normal_noise_deg = float(normal_noise_deg)
         self.extras = extras
         self._rng = np.random.default_rng(seed)
-        self._layout: _Layout | None = None
+        self._shapes: dict[str, tuple[int, ...]] = {}
         super().__init__(
             in_keys=[], out_keys=list(keys.COST_KEYS + (keys.EXTRA_KEYS if extras else ()))
         )
@@ -203,7 +196,8 @@ class MujocoKinematics(Transform):
                 ids[id(m)] = (root, floor, against, m.nu > 0)
             self.__dict__["_handles"] = handles
             self.__dict__["_ids"] = ids
-            self._layout = _Layout(handles[0][0].nv, self.extras)
+            self._shapes = _layout(handles[0][0].nv, self.extras)
+            self.__dict__["_scratch"] = np.empty((handles[0][0].nv,) * 2)
         return handles
 
     def reset_parent(self) -> None:
@@ -219,56 +213,61 @@ class MujocoKinematics(Transform):
         # Rodrigues' rotation of ``normal`` about ``axis`` (axis is orthogonal to normal).
         return normal * math.cos(angle) + np.cross(axis, normal) * math.sin(angle)
 
-    def _fill(self, m: mujoco.MjModel, d: mujoco.MjData, row: np.ndarray) -> None:
+    def _fill(self, m: mujoco.MjModel, d: mujoco.MjData, out: dict, i: int) -> None:
+        """Write sim ``i``'s entries into the float32 arrays ``out[name][i]``."""
         root, floor, against, actuated = self.__dict__["_ids"][id(m)]
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
         mujoco.mj_makeM(m, d)
         mujoco.mj_comVel(m, d)
-        nv = m.nv
-        row[:nv] = d.qvel
-        mujoco.mj_fullM(m, d, row[nv : nv + nv * nv].reshape(nv, nv))
-        o = nv + nv * nv
+        out["qvel"][i] = d.qvel
+        scratch = self.__dict__["_scratch"]
+        mujoco.mj_fullM(m, d, scratch)
+        out["mass_matrix"][i] = scratch
         vel6 = np.empty(6)
         mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, root, vel6, 0)
-        row[o : o + 3] = vel6[3:]
+        out["body_linvel"][i] = vel6[3:]
         normal = d.geom_xmat[floor].reshape(3, 3)[:, 2] if floor >= 0 else against
         if self.normal_noise_deg > 0:
             normal = self._noisy(normal)
-        up = against - np.dot(against, normal) * normal
-        up = _unit(up) if np.linalg.norm(up) > 1e-6 else np.zeros(3)
+        out["normal"][i] = normal
+        out["up"][i] = _unit(against - float(against @ normal) * normal, eps=1e-6)
         heading = d.xmat[root].reshape(3, 3)[:, 0]
-        heading = _unit(heading - np.dot(heading, normal) * normal)
-        row[o + 3 : o + 6] = up
-        row[o + 6 : o + 9] = normal
-        row[o + 9 : o + 12] = heading
+        out["heading"][i] = _unit(heading - float(heading @ normal) * normal)
         if self.extras:
-            o += 12
-            row[o] = np.abs(d.actuator_force * d.actuator_velocity).sum() if actuated else 0.0
+            out["power"][i] = (
+                float(np.abs(d.actuator_force * d.actuator_velocity).sum()) if actuated else 0.0
+            )
             peak = 0.0
             if d.ncon:
                 f6 = np.empty(6)
-                for i in range(d.ncon):
-                    mujoco.mj_contactForce(m, d, i, f6)
+                for c in range(d.ncon):
+                    mujoco.mj_contactForce(m, d, c, f6)
                     peak = max(peak, abs(f6[0]))
-            row[o + 1] = peak
-            row[o + 2 : o + 5] = d.xpos[root]
+            out["contact_force"][i] = peak
+            out["root_pos"][i] = d.xpos[root]
 
     def _write(self, tensordict: TensorDictBase) -> TensorDictBase:
         handles = self._resolve()
-        layout = self._layout
-        buf = np.empty((len(handles), layout.width), dtype=np.float64)
-        for row, (m, d) in zip(buf, handles):
-            self._fill(m, d, row)
-        flat = torch.from_numpy(buf).to(torch.float32)
         batch = tensordict.batch_size
-        if flat.shape[0] != max(1, math.prod(batch)):
-            raise RuntimeError(
-                f"the env has batch size {tuple(batch)} but exposes {flat.shape[0]} simulators."
+        n = len(handles)
+        if n != math.prod(batch):
+            raise RuntimeError(f"the env has batch size {tuple(batch)} but exposes {n} simulators.")
+        out = {k: np.empty((n, *shape), dtype=np.float32) for k, shape in self._shapes.items()}
+        for i, (m, d) in enumerate(handles):
+            self._fill(m, d, out, i)
+        # fresh arrays every call, so the tensors never alias an earlier step's data
+        source = {k: torch.from_numpy(a.reshape(*batch, *self._shapes[k])) for k, a in out.items()}
+        physics = tensordict.get(keys.PHYSICS, None)
+        if physics is None:
+            tensordict._set_str(
+                keys.PHYSICS,
+                TensorDict._new_unsafe(source, batch_size=batch, device=tensordict.device),
+                validated=True,
+                inplace=False,
             )
-        flat = flat.reshape(*batch, layout.width)
-        for key, shape, start, stop in layout.entries:
-            tensordict.set(key, flat[..., start:stop].reshape(*batch, *shape))
+        else:
+            physics.update(source)
         return tensordict
 
     # -- Transform API --------------------------------------------------------------------
@@ -300,8 +299,8 @@ class MujocoKinematics(Transform):
         def spec(*shape: int) -> Unbounded:
             return Unbounded(shape=(*batch, *shape), dtype=torch.float32, device=device)
 
-        for key, shape, _, _ in self._layout.entries:
-            observation_spec[key] = spec(*shape)
+        for name, shape in self._shapes.items():
+            observation_spec[keys.PHYSICS, name] = spec(*shape)
         return observation_spec
 
     def __repr__(self) -> str:

@@ -1,0 +1,84 @@
+"""Rollout frames/s of Hopper-v5 in TorchRL with and without the FiRL transforms.
+
+Three setups, measured in one process and interleaved round by round so that machine load
+hits them alike:
+
+1. plain ``GymEnv("Hopper-v5")``;
+2. with TorchRL's own ``DoubleToFloat`` (the per-step cost of one stock transform);
+3. with ``MujocoKinematics`` + ``FinslerTransform`` (our two transforms).
+
+Prints the median frames/s of each and the ratios to plain, and writes the table to
+``docs/bench_transform_overhead.md``. Goal (issue 2): setup 3 keeps >= 75% of plain frames/s.
+
+Run: ``python benchmarks/transform_overhead.py [--frames 2000] [--rounds 5]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import statistics
+import time
+from pathlib import Path
+
+import torch
+from torchrl.envs import Compose, DoubleToFloat, GymEnv, TransformedEnv
+
+from firl_torchrl import FinslerTransform, MujocoKinematics
+
+
+def make(setup: str):
+    env = GymEnv("Hopper-v5")
+    if setup == "plain":
+        return env
+    if setup == "DoubleToFloat":
+        return TransformedEnv(env, DoubleToFloat())
+    if setup == "MujocoKinematics+FinslerTransform":
+        return TransformedEnv(env, Compose(MujocoKinematics(), FinslerTransform()))
+    raise ValueError(setup)
+
+
+def frames_per_second(env, frames: int) -> float:
+    env.rollout(50, break_when_any_done=False)  # warm-up
+    t0 = time.perf_counter()
+    env.rollout(frames, break_when_any_done=False)
+    return frames / (time.perf_counter() - t0)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=2000)
+    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--out", type=Path, default=Path("docs/bench_transform_overhead.md"))
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    setups = ["plain", "DoubleToFloat", "MujocoKinematics+FinslerTransform"]
+    envs = {s: make(s) for s in setups}
+    for env in envs.values():
+        env.set_seed(0)
+    results: dict[str, list[float]] = {s: [] for s in setups}
+    for r in range(args.rounds):
+        for s in setups:
+            results[s].append(frames_per_second(envs[s], args.frames))
+        print(f"round {r + 1}/{args.rounds}: " + ", ".join(f"{s} {results[s][-1]:.0f}" for s in setups))
+    med = {s: statistics.median(v) for s, v in results.items()}
+    lines = [
+        "| setup | frames/s (median) | ratio to plain |",
+        "|---|---:|---:|",
+        *[f"| {s} | {med[s]:.0f} | {med[s] / med['plain']:.2f} |" for s in setups],
+    ]
+    table = "\n".join(lines)
+    print(table)
+    header = (
+        "# Transform overhead on Hopper-v5 (TorchRL rollout, random actions)\n\n"
+        f"`python benchmarks/transform_overhead.py --frames {args.frames} --rounds {args.rounds}`"
+        f" on {platform.processor() or platform.machine()}, torch threads = 1; setups interleaved"
+        " in one process, median over rounds.\n\n"
+    )
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(header + table + "\n")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
