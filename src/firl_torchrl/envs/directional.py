@@ -40,8 +40,10 @@ lateral slip in the Finsler friction term.
 :class:`~firl_torchrl.transforms.FinslerTransform` works unchanged):
 
 * ``"observation"`` ``[N, 8]``: ``x, y, vx, vy, goal_x - x, goal_y - y, cos psi, sin psi``;
-* ``"success"`` / ``"fall"`` ``[N, 1]`` bool, observation entries: the goal was reached /
-  the robot slipped at this step (``False`` at reset). Both imply ``terminated``;
+* ``("task", "success")`` / ``("task", "fall")`` ``[N, 1]`` bool, observation entries (the
+  same keys as every registered task, ``firl_torchrl.envs.TASK_SUCCESS`` / ``TASK_FALL``):
+  the goal was reached / the robot slipped at this step (``False`` at reset). Both imply
+  ``terminated``;
 * ``keys.QVEL`` ``[N, 2]`` = ``(vx, vy)``; ``keys.MASS_MATRIX`` ``[N, 2, 2]`` = ``M(q)``;
 * ``keys.BODY_LINVEL`` ``[N, 3]`` = ``(vx, vy, h' vy)``; ``keys.ROOT_POS`` = ``(x, y, h)``;
 * ``keys.NORMAL`` = ``(0, -h', 1)/sqrt(1 + h'^2)``; ``keys.UP`` = gravity's opposite
@@ -78,12 +80,7 @@ from torchrl.envs import EnvBase
 
 from firl_torchrl import keys
 
-__all__ = ["DirectionalTerrain", "SUCCESS", "FALL"]
-
-#: observation entry: the goal was reached at this step
-SUCCESS = "success"
-#: observation entry: the robot slipped (fell) at this step
-FALL = "fall"
+__all__ = ["DirectionalTerrain"]
 
 _GRAVITY = 9.81
 #: initial heading "velocity" (m/s) pointing at the goal: the robot starts facing it
@@ -290,7 +287,11 @@ class DirectionalTerrain(EnvBase):
             {name: box(*shape) for name, shape, _ in _PHYSICS_LAYOUT}, shape=bs, device=dev
         )
         self.observation_spec = Composite(
-            {"observation": box(8), SUCCESS: flag(), FALL: flag(), keys.PHYSICS: physics},
+            {
+                "observation": box(8),
+                "task": Composite(success=flag(), fall=flag(), shape=bs, device=dev),
+                keys.PHYSICS: physics,
+            },
             shape=bs,
             device=dev,
         )
@@ -487,8 +488,7 @@ class DirectionalTerrain(EnvBase):
         out = {
             "observation": rows[:, 0:8],
             keys.PHYSICS: physics,
-            SUCCESS: flags[:, 0:1],
-            FALL: flags[:, 1:2],
+            "task": {"success": flags[:, 0:1], "fall": flags[:, 1:2]},
             "done": flags[:, 2:3],
             "terminated": flags[:, 3:4],
             "truncated": flags[:, 4:5],
