@@ -31,7 +31,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from firl_torchrl.envs.sloped import SLOPED_ROBOTS, slope_axes, sloped_xml
+from firl_torchrl.envs.sloped import SLOPED_ROBOTS, quiet_compile, slope_axes, sloped_xml
 
 __all__ = ["Wind", "GymLocomotionRules", "gym_rules", "SlopedGymBatchEnv"]
 
@@ -262,7 +262,8 @@ class SlopedGymBatchEnv(EnvBase):
         self.robot, self.slope_deg = robot, float(slope_deg)
         self.rules = GymLocomotionRules(robot, **gym_kwargs)
         self.xml_file = sloped_xml(robot, self.slope_deg)
-        self.model = mujoco.MjModel.from_xml_path(self.xml_file)
+        with quiet_compile():
+            self.model = mujoco.MjModel.from_xml_path(self.xml_file)
         self.datas = [mujoco.MjData(self.model) for _ in range(self._n)]
         self.init_qpos = self.datas[0].qpos.ravel().copy()
         self.init_qvel = self.datas[0].qvel.ravel().copy()

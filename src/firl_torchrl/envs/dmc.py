@@ -34,7 +34,7 @@ from torchrl.envs import DMControlEnv, SerialEnv
 from torchrl.envs.libs.dm_control import DMControlWrapper
 
 from firl_torchrl.envs.batched import Wind
-from firl_torchrl.envs.sloped import slope_axes, task_data, tilt_planar_spec
+from firl_torchrl.envs.sloped import quiet_compile, slope_axes, task_data, tilt_planar_spec
 
 __all__ = ["SlopedDMControlEnv", "sloped_dm_env", "build"]
 
@@ -76,8 +76,10 @@ def sloped_dm_env(
         k.removeprefix("./"): v if isinstance(v, bytes) else v.encode() for k, v in assets.items()
     }
     spec = mujoco.MjSpec.from_string(xml, include=include)
-    tilt_planar_spec(spec, slope_deg, floor=info["floor"], root_body="torso")
-    spec.compile()
+    with quiet_compile():
+        tilt_planar_spec(spec, slope_deg, floor=info["floor"], root_body="torso")
+        spec.compile()
+        xml = spec.to_xml()
     tangent, normal = slope_axes(slope_deg)
     wind_obj = Wind.from_override(wind)
 
@@ -117,7 +119,8 @@ def sloped_dm_env(
             if wind_obj is not None:
                 self._gust = wind_obj.advance(self._gust, self._control_dt, self.random)
 
-    physics = Physics.from_xml_string(spec.to_xml(), assets)
+    with quiet_compile():
+        physics = Physics.from_xml_string(xml, assets)
     sloped_task = SlopedTask(random=random, **task_kwargs)
     env_kwargs = {"time_limit": info["time_limit"]}
     if info.get("control_timestep"):

@@ -35,6 +35,7 @@ import math
 import os
 import tempfile
 import warnings
+from contextlib import contextmanager
 from functools import cache, lru_cache
 from importlib import resources
 from pathlib import Path
@@ -43,9 +44,18 @@ from typing import Any
 import mujoco
 import numpy as np
 
-# gymnasium's half_cheetah.xml uses <compiler settotalmass=...>, deprecated in mujoco 4: the
-# model is gymnasium's own, so keep it and silence that one warning.
-warnings.filterwarnings("ignore", message="compiler attribute 'settotalmass' is deprecated")
+
+@contextmanager
+def quiet_compile():
+    """Silence mujoco 4's deprecation warning for ``<compiler settotalmass=...>``.
+
+    gymnasium's and dm_control's cheetah XML use it; the models are theirs, so they are kept
+    as they are and only that one warning is filtered while compiling.
+    """
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="compiler attribute 'settotalmass'")
+        yield
+
 
 __all__ = [
     "SLOPED_ROBOTS",
@@ -58,6 +68,7 @@ __all__ = [
     "floor_normal",
     "measured_slope_deg",
     "floor_clearance",
+    "quiet_compile",
 ]
 
 
@@ -148,7 +159,8 @@ def floor_clearance(model: mujoco.MjModel, data: mujoco.MjData, floor: str = "fl
 
 
 def _clearance_of(spec: mujoco.MjSpec, floor: str) -> float:
-    model = spec.compile()
+    with quiet_compile():
+        model = spec.compile()
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     return floor_clearance(model, data, floor)
@@ -261,8 +273,9 @@ def sloped_xml(robot: str, slope_deg: float) -> str:
     """
     slope_deg = _check_slope(slope_deg)
     spec = sloped_spec(robot, slope_deg)
-    spec.compile()
-    xml = spec.to_xml()
+    with quiet_compile():
+        spec.compile()
+        xml = spec.to_xml()
     digest = hashlib.sha1(xml.encode()).hexdigest()[:12]
     path = _cache_dir() / f"{robot.lower()}_slope{slope_deg:+.3f}_{digest}.xml"
     if not path.exists():

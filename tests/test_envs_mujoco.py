@@ -1,0 +1,277 @@
+"""Physics of the sloped MuJoCo tasks: gymnasium equality, measured slope, start pose, wind,
+perception noise and the uphill/downhill asymmetry of the drift term."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+import pytest
+import torch
+
+from firl_torchrl import keys
+from firl_torchrl.envs import make_env
+from firl_torchrl.envs.batched import SlopedGymBatchEnv, Wind
+from firl_torchrl.envs.sloped import (
+    SLOPED_ROBOTS,
+    floor_clearance,
+    measured_slope_deg,
+    slope_axes,
+    sloped_spec,
+    sloped_xml,
+)
+from firl_torchrl.geometry import drift_cost
+from firl_torchrl.transforms import FinslerTransform, mujoco_handles
+
+SLOPED_TASKS = ["SlopedHopper-12", "SlopedWalker2d-5", "SlopedHalfCheetah-5"]
+DMC_TASKS = ["dmc/walker-walk-slope5", "dmc/cheetah-run-slope5"]
+FLOOR = {"dmc/cheetah-run-slope5": "ground"}
+
+
+def _zero_action(env) -> torch.Tensor:
+    return torch.zeros(env.action_spec.shape, dtype=env.action_spec.dtype)
+
+
+# ------------------------------------------------------------------ gymnasium equality
+@pytest.mark.parametrize("robot", sorted(SLOPED_ROBOTS))
+def test_batched_env_equals_gymnasium(robot):
+    """Same seed -> same reset states; same actions -> same obs, reward, termination."""
+    n, seed, slope = 3, 11, 7.0
+    env = SlopedGymBatchEnv(robot, slope, num_envs=n, seed=seed)
+    td = env.reset()
+    gyms = [
+        gym.make(SLOPED_ROBOTS[robot]["gym_id"], xml_file=sloped_xml(robot, slope))
+        for _ in range(n)
+    ]
+    obs0 = np.stack([g.reset(seed=seed + i)[0] for i, g in enumerate(gyms)])
+    np.testing.assert_array_equal(td["observation"].numpy(), obs0)
+
+    rng = np.random.default_rng(0)
+    alive = np.ones(n, dtype=bool)
+    for _ in range(60):
+        action = rng.uniform(-1, 1, (n, env.model.nu)).astype(np.float32)
+        td["action"] = torch.from_numpy(action)
+        out = env.step(td)["next"]
+        for i, g in enumerate(gyms):
+            if not alive[i]:
+                continue
+            obs, rew, term, _, _ = g.step(action[i])
+            np.testing.assert_array_equal(out["observation"][i].numpy(), obs)
+            assert out["reward"][i].item() == pytest.approx(rew, rel=1e-6, abs=1e-6)
+            assert bool(out["terminated"][i]) == term
+            alive[i] = not term
+        if not alive.any():
+            break
+        td = out
+
+
+def test_set_state_equals_gymnasium_set_state():
+    env = SlopedGymBatchEnv("Hopper", 12.0, num_envs=2)
+    g = gym.make("Hopper-v5", xml_file=sloped_xml("Hopper", 12.0)).unwrapped
+    g.reset(seed=0)
+    qpos = g.init_qpos + 0.01 * np.arange(g.model.nq)
+    qvel = 0.1 * np.arange(g.model.nv)
+    g.set_state(qpos, qvel)
+    env.set_state(1, qpos, qvel)
+    np.testing.assert_array_equal(env.observation_of(1), g._get_obs())
+
+
+def test_flat_slope_is_the_stock_model():
+    import gymnasium.envs.mujoco as gm
+
+    stock = mujoco.MjModel.from_xml_path(f"{gm.__path__[0]}/assets/hopper.xml")
+    flat = sloped_spec("Hopper", 0.0).compile()
+    np.testing.assert_allclose(flat.body_pos, stock.body_pos)
+    np.testing.assert_allclose(flat.jnt_axis, stock.jnt_axis)
+    np.testing.assert_allclose(flat.qpos0, stock.qpos0)
+    np.testing.assert_allclose(flat.geom_quat, stock.geom_quat)
+
+
+# ------------------------------------------------------------------ geometry of the scene
+@pytest.mark.parametrize("task", SLOPED_TASKS + DMC_TASKS)
+@pytest.mark.parametrize("slope", [None, 0.0, -8.0, 17.5])
+def test_slope_measured_from_physics(task, slope):
+    """Floor normal vs gravity in the compiled physics, and the NORMAL key, give the angle."""
+    overrides = {} if slope is None else {"slope_deg": slope}
+    env = make_env(task, seed=0, **overrides)
+    td = env.reset()
+    requested = float(task.split("-")[-1].removeprefix("slope")) if slope is None else slope
+    model, data = mujoco_handles(env.base_env)[0]
+    assert measured_slope_deg(model, data, FLOOR.get(task, "floor")) == pytest.approx(
+        abs(requested), abs=0.1
+    )
+    g = -torch.as_tensor(model.opt.gravity, dtype=torch.float32)
+    cos = (td[keys.NORMAL] @ (g / g.norm())).clamp(-1, 1)
+    assert math.degrees(math.acos(cos.item())) == pytest.approx(abs(requested), abs=0.1)
+    # sign convention: positive slope = the forward direction +x goes uphill
+    if requested != 0:
+        assert math.copysign(1.0, td[keys.UP][0].item()) == math.copysign(1.0, requested)
+    env.close()
+
+
+@pytest.mark.parametrize("robot", sorted(SLOPED_ROBOTS))
+@pytest.mark.parametrize("slope", [-12.0, 5.0, 12.0, 20.0])
+def test_robot_starts_on_the_slope(robot, slope):
+    """At reset the lowest point sits at the stock clearance above the tilted floor (within
+    the reset noise), never inside it, and the robot touches the floor once it settles."""
+    import gymnasium.envs.mujoco as gm
+
+    stock = mujoco.MjModel.from_xml_path(f"{gm.__path__[0]}/assets/{SLOPED_ROBOTS[robot]['xml']}")
+    stock_data = mujoco.MjData(stock)
+    mujoco.mj_forward(stock, stock_data)
+    stock_clear = floor_clearance(stock, stock_data)
+    env = SlopedGymBatchEnv(robot, slope, num_envs=4, seed=3)
+    td = env.reset()
+    noise = env.rules.reset_noise_scale * 3  # qpos noise moves the feet by a few noise units
+    floor_id = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+    for _, d in env.mujoco_handles():
+        clear = floor_clearance(env.model, d)
+        assert -1e-3 < clear <= stock_clear + noise, clear
+    td["action"] = torch.zeros(env.action_spec.shape)
+    for _ in range(20):  # 0.16 s: a 4 cm drop takes 0.09 s
+        td = env.step(td)["next"]
+        td["action"] = torch.zeros(env.action_spec.shape)
+    for _, d in env.mujoco_handles():
+        on_floor = [
+            k for k in range(d.ncon) if floor_id in (d.contact.geom1[k], d.contact.geom2[k])
+        ]
+        assert on_floor, "the robot should rest on the floor after settling"
+
+
+def test_zero_action_keeps_sloped_hopper_alive():
+    """Passive Hopper on the 12 deg slope: it stands for a while before toppling."""
+    env = make_env("SlopedHopper-12", num_envs=8, seed=0)
+    td = env.reset()
+    steps = torch.zeros(8, dtype=torch.long)
+    alive = torch.ones(8, dtype=torch.bool)
+    for _ in range(1000):
+        td["action"] = _zero_action(env)
+        td = env.step(td)["next"]
+        alive &= ~td["terminated"].squeeze(-1)
+        steps += alive.long()
+        if not alive.any():
+            break
+    flat = make_env("SlopedHopper-0", num_envs=8, seed=0)
+    td = flat.reset()
+    flat_steps = torch.zeros(8, dtype=torch.long)
+    alive = torch.ones(8, dtype=torch.bool)
+    for _ in range(1000):
+        td["action"] = _zero_action(flat)
+        td = flat.step(td)["next"]
+        alive &= ~td["terminated"].squeeze(-1)
+        flat_steps += alive.long()
+        if not alive.any():
+            break
+    print(
+        f"zero-action Hopper alive steps: 12 deg {steps.tolist()} (mean "
+        f"{steps.float().mean():.1f}); flat {flat_steps.tolist()} (mean "
+        f"{flat_steps.float().mean():.1f})"
+    )
+    # plausible: it stands for >= 0.2 s (25 steps of 8 ms) but no passive hopper lasts forever
+    assert (steps >= 25).all() and (steps < 1000).all()
+    assert (flat_steps >= 25).all()
+
+
+# ------------------------------------------------------------------ wind
+def test_wind_changes_the_trajectory():
+    def run(wind):
+        env = make_env("SlopedHopper-12", num_envs=2, seed=5, wind=wind)
+        td = env.reset()
+        dist = []
+        for _ in range(25):
+            td["action"] = _zero_action(env)
+            td = env.step(td)["next"]
+            dist.append(td["task", "distance"].clone())
+        return torch.stack(dist), td["observation"]
+
+    calm, obs_calm = run(None)
+    tail, obs_tail = run(60.0)  # 60 N pushing uphill
+    head, _ = run(-60.0)
+    gusty, obs_gust = run({"mean": 60.0, "gust": 30.0, "tau": 0.2})
+    assert not torch.equal(obs_calm, obs_tail)
+    assert (tail[-1] > calm[-1]).all() and (head[-1] < calm[-1]).all()
+    assert not torch.equal(obs_tail, obs_gust)
+
+
+@pytest.mark.parametrize("task", ["SlopedHopper-12", "dmc/walker-walk-slope5"])
+def test_wind_changes_trajectory_other_backends(task):
+    overrides = {"backend": "gymnasium"} if task.startswith("Sloped") else {}
+
+    def final(wind):
+        env = make_env(task, seed=2, wind=wind, **overrides)
+        td = env.reset()
+        for _ in range(20):
+            td["action"] = _zero_action(env)
+            td = env.step(td)["next"]
+        return td["task", "distance"].item()
+
+    assert final(80.0) > final(None) + 1e-3
+
+
+def test_wind_override_validation():
+    assert Wind.from_override(0) is None
+    with pytest.raises(ValueError, match="valid fields"):
+        Wind.from_override({"mean": 1.0, "gusts": 2.0})
+    with pytest.raises(ValueError, match="gust"):
+        Wind(gust=-1.0)
+    with pytest.raises(TypeError, match="wind"):
+        Wind.from_override("strong")
+
+
+# ------------------------------------------------------------------ perception noise
+@pytest.mark.parametrize("task", ["SlopedHopper-12", "dmc/cheetah-run-slope5"])
+def test_normal_noise_changes_cost_not_physics(task):
+    def run(noise):
+        env = make_env(task, seed=4, normal_noise_deg=noise)
+        env.append_transform(FinslerTransform())
+        torch.manual_seed(0)
+        actions = [env.action_spec.rand() for _ in range(30)]
+        td = env.reset()
+        out = []
+        for a in actions:
+            td["action"] = a
+            td = env.step(td)["next"]
+            out.append(td.select("observation", keys.QVEL, keys.NORMAL, "finsler_cost").clone())
+        return torch.stack(out)
+
+    clean, noisy = run(0.0), run(5.0)
+    torch.testing.assert_close(clean["observation"], noisy["observation"], rtol=0, atol=0)
+    torch.testing.assert_close(clean[keys.QVEL], noisy[keys.QVEL], rtol=0, atol=0)
+    assert not torch.allclose(clean[keys.NORMAL], noisy[keys.NORMAL])
+    assert not torch.allclose(clean["finsler_cost"], noisy["finsler_cost"])
+
+
+# ------------------------------------------------------------------ uphill vs downhill
+def _drift_after_push(task: str, speed: float) -> torch.Tensor:
+    """Give the root an along-slope velocity ``speed`` (m/s), step once with zero action and
+    return the drift term of the physics keys at the new state."""
+    env = make_env(task, seed=0)
+    td = env.reset()
+    for model, data in mujoco_handles(env.base_env):
+        dof = model.jnt_dofadr[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, "rootx")]
+        data.qvel[:] = 0.0
+        data.qvel[dof] = speed
+        mujoco.mj_forward(model, data)
+    td["action"] = _zero_action(env)
+    nxt = env.step(td)["next"]
+    env.close()
+    return drift_cost(nxt[keys.BODY_LINVEL], nxt[keys.UP])
+
+
+@pytest.mark.parametrize("task", SLOPED_TASKS + DMC_TASKS)
+def test_drift_positive_uphill_zero_downhill(task):
+    up = _drift_after_push(task, +1.5)
+    down = _drift_after_push(task, -1.5)
+    print(f"{task}: drift climbing {up.item():.3f}, descending {down.item():.3f}")
+    # climbing at ~1.5 m/s along the slope: the uphill component stays well above zero
+    assert up.item() > 0.5
+    assert down.item() == 0.0
+
+
+def test_slope_axes_convention():
+    t, n = slope_axes(12.0)
+    assert t[2] > 0 and n[2] > 0 and abs(t @ n) < 1e-12
+    with pytest.raises(ValueError, match="slope_deg"):
+        slope_axes(60.0)
