@@ -388,3 +388,24 @@ def test_kinematics_outside_an_env_raises():
 def test_bad_root_body_raises():
     with pytest.raises(ValueError, match="root_body='nope'"):
         TransformedEnv(GymEnv("Hopper-v5"), MujocoKinematics(root_body="nope")).rollout(2)
+
+
+def test_uphill_costs_more_than_downhill_on_a_sloped_hopper():
+    """Same state and speed along the 12 deg slope: climbing pays the drift term, descending not."""
+    from firl_torchrl.envs import make_env
+
+    costs = {}
+    for sign in (+1.0, -1.0):
+        env = make_env("SlopedHopper-12", seed=0)
+        env.append_transform(FinslerTransform())
+        td = env.reset()
+        for _, d in mujoco_handles(env.base_env):
+            d.qvel[:] = 0.0
+            d.qvel[0] = 2.0 * sign  # rootx slides along the slope (uphill for +)
+        td["action"] = torch.zeros(env.action_spec.shape)
+        nxt = env.step(td)["next"]
+        costs[sign] = nxt["finsler_cost"].item()
+        drift = (nxt[keys.BODY_LINVEL] * nxt[keys.UP]).sum(-1).item()
+        assert (drift > 1.5) if sign > 0 else (drift < -1.5)
+    # energy is symmetric, so the gap is the drift paid for climbing at ~2 m/s
+    assert costs[1.0] - costs[-1.0] == pytest.approx(2.0, abs=0.3)
