@@ -268,6 +268,8 @@ class DirectionalTerrain(EnvBase):
         self._zeros = torch.zeros(n, device=dev)
         self._mass_row = torch.full((n,), self.mass, device=dev)
         self._generator = torch.Generator(device=dev)
+        # perception noise has its own stream, so it never changes the physics' draws
+        self._noise_generator = torch.Generator(device=dev)
         self._make_specs()
         if seed is None:
             seed = int(torch.randint(0, 2**62, (), dtype=torch.int64).item())
@@ -325,6 +327,7 @@ class DirectionalTerrain(EnvBase):
         if seed is None:
             seed = int(torch.randint(0, 2**62, (), dtype=torch.int64).item())
         self._generator.manual_seed(int(seed))
+        self._noise_generator.manual_seed(int(seed) + 1)
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = tensordict.get("_reset", None) if tensordict is not None else None
@@ -499,7 +502,7 @@ class DirectionalTerrain(EnvBase):
 
     def _noisy(self, normal: torch.Tensor) -> torch.Tensor:
         """Tilt ``normal`` by an angle ``~ N(0, sigma)`` about a random tangent axis."""
-        n, dev, gen = self.num_envs, self.device, self._generator
+        n, dev, gen = self.num_envs, self.device, self._noise_generator
         axis = _unit(torch.linalg.cross(normal, torch.randn(n, 3, generator=gen, device=dev)))
         angle = math.radians(self.normal_noise_deg) * torch.randn(n, 1, generator=gen, device=dev)
         # Rodrigues' rotation about an axis orthogonal to the normal
