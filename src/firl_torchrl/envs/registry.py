@@ -422,7 +422,7 @@ _FAMILIES: tuple[_Family, ...] = (
         _COMMON,
         _build_directional,
         "torch-batched point robot crossing a slope with a slip zone (firl_torchrl.envs.directional)",
-        _directional_available,
+        lambda: _directional_available(),
     ),
     _Family(
         "spot",
@@ -431,7 +431,7 @@ _FAMILIES: tuple[_Family, ...] = (
         (*_COMMON, "max_episode_steps", "target_distance"),
         _build_spot,
         f"Spot quadruped on MjSpec terrain (extra 'quadruped': {QUADRUPED_EXTRA_HINT})",
-        _spot_available,
+        lambda: _spot_available(),
     ),
 )
 
