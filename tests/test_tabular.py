@@ -109,7 +109,12 @@ def test_fixed_point_is_the_same_from_different_starts(seed, alpha):
         100.0 * torch.rand(20, generator=g, dtype=torch.float64),
         -50.0 * torch.rand(20, generator=g, dtype=torch.float64),
     ]
-    results = [value_iteration(op, V0, tol=tol, eval_steps=m) for V0 in starts for m in (0, 5)]
+    results = [
+        value_iteration(op, V0, tol=tol, eval_steps=m, extrapolate=x)
+        for V0 in starts
+        for m in (0, 5)
+        for x in (False, True)
+    ]
     bound = 2 * gamma * tol / (1 - gamma)  # each result lies within gamma*tol/(1-gamma) of V*
     for res in results:
         assert isinstance(res, ValueIterationResult)
@@ -126,10 +131,38 @@ def test_fixed_point_is_the_same_from_different_starts(seed, alpha):
 def test_plain_value_iteration_residuals_contract():
     gamma = 0.8
     ns, pr, c = _random_mdp(3, S=15, A=3, B=4)
-    res = value_iteration(((ns, pr), c, gamma, 0.2), tol=1e-10, eval_steps=0)
+    res = value_iteration(((ns, pr), c, gamma, 0.2), tol=1e-10, eval_steps=0, extrapolate=False)
     r = res.residuals
     assert res.converged and res.sweeps == res.iterations
     assert (r[1:] <= gamma * r[:-1] + 1e-14).all()
+
+
+@settings(max_examples=25, deadline=None)
+@given(mdp=MDP, gamma=st.floats(0.1, 0.9), alpha=st.floats(0.01, 1.0))
+def test_macqueen_bounds_enclose_the_fixed_point(mdp, gamma, alpha):
+    """TV + g/(1-g) min(TV - V) <= V* <= TV + g/(1-g) max(TV - V) for any V: the
+    inequality that justifies value_iteration's extrapolation."""
+    seed, S, A, B = mdp
+    ns, pr, c = _random_mdp(seed, S, A, B)
+    op = CVaRBellmanOperator((ns, pr), c, gamma, alpha)
+    v_star = value_iteration(op, tol=1e-12, eval_steps=0, extrapolate=False).value
+    V = 3.0 * torch.randn(S, generator=torch.Generator().manual_seed(seed), dtype=torch.float64)
+    TV = op(V)
+    r = TV - V
+    k = gamma / (1 - gamma)
+    slack = 1e-10 * (1 + r.abs().max())
+    assert (TV + k * r.min() <= v_star + slack).all()
+    assert (v_star <= TV + k * r.max() + slack).all()
+
+
+def test_extrapolation_needs_fewer_backups():
+    ns, pr, c = _random_mdp(5, S=200, A=4, B=6)
+    op = CVaRBellmanOperator((ns, pr), c, 0.95, 0.3)
+    plain = value_iteration(op, eval_steps=0, extrapolate=False)
+    fast = value_iteration(op)
+    assert plain.converged and fast.converged
+    assert fast.sweeps < plain.sweeps / 2
+    torch.testing.assert_close(fast.value, plain.value, rtol=0, atol=2 * 0.95e-6 / 0.05)
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
@@ -262,6 +295,8 @@ def test_bad_calls_raise():
         value_iteration(op, eval_steps=-1)
     with pytest.raises(ValueError, match="max_iters"):
         value_iteration(op, max_iters=0)
+    with pytest.raises(ValueError, match="extrapolate"):
+        value_iteration(op, extrapolate=1)
     with pytest.raises(ValueError, match="V0"):
         value_iteration(op, V0=torch.full((4,), float("inf")))
     with pytest.raises(ValueError, match="tuple"):

@@ -306,29 +306,43 @@ def value_iteration(
     tol: float = 1e-6,
     max_iters: int = 10_000,
     eval_steps: int = 8,
+    extrapolate: bool = True,
 ) -> ValueIterationResult:
     r"""Iterate the nested-CVaR Bellman operator to its fixed point ``V* = T V*``.
 
     Modified policy iteration of order ``m = eval_steps`` (Puterman 1994, "Markov Decision
     Processes", Sec. 6.5; Bertsekas 2018, "Abstract Dynamic Programming", Sec. 2.5, optimistic
-    policy iteration for monotone contractions):
+    policy iteration for monotone contractions) with MacQueen-Porteus extrapolation (Porteus
+    1971, "Some bounds for discounted sequential decision processes"; Puterman Sec. 6.6.3):
 
     .. math::
 
-        (V_{k+1/2}, \pi_k) = (T V_k, \arg\min_a Q_{V_k}), \qquad
+        r_k = T V_k - V_k, \qquad \pi_k = \arg\min_a Q_{V_k}(\cdot, a), \qquad
+        V_{k+1/2} = T V_k + \frac{\gamma}{1-\gamma}\,
+            \frac{\max r_k + \min r_k}{2}, \qquad
         V_{k+1} = T_{\pi_k}^{m} V_{k+1/2},
 
     where ``T_pi`` is the fixed-policy CVaR operator (:meth:`CVaRBellmanOperator.policy_backup`,
-    ``1/A`` of the cost of a full backup). ``eval_steps=0`` is plain value iteration.
-    Convergence from any ``V0``: ``T`` and ``T_pi`` are monotone ``gamma``-contractions with
-    ``T = min_pi T_pi`` (for starts with ``T V0 <= V0``, the iterates decrease monotonically to ``V*``), and both
-    commute with adding a constant (``T(V + k) = TV + gamma k``, CVaR is translation
-    equivariant), so the iterates from any ``V0`` equal those from the shifted start
-    ``V0 + k`` with ``T(V0 + k) <= V0 + k`` up to a constant that decays like
-    ``gamma^sweeps``; the greedy policies coincide.
+    ``1/A`` of the cost of a full backup). ``eval_steps=0, extrapolate=False`` is plain value
+    iteration ``V_{k+1} = T V_k``.
 
-    It stops at the first full backup whose Bellman residual ``||T V_k - V_k||_inf <= tol``;
-    the returned value then satisfies ``||value - V*||_inf <= gamma tol / (1 - gamma)``.
+    Why this is sound for the CVaR operator: ``T`` and every ``T_pi`` are monotone,
+    ``gamma``-contractions, ``T = min_pi T_pi``, and they commute with adding a constant,
+    ``T(V + k 1) = TV + gamma k 1`` (CVaR is translation equivariant). Hence
+
+    * the MacQueen bounds hold for every ``V``:
+      ``TV + gamma/(1-gamma) min r <= V* <= TV + gamma/(1-gamma) max r`` (sum
+      ``gamma^j min r <= T^{j+1}V - T^j V <= gamma^j max r``); the shift moves ``V`` to the
+      centre of that box and removes the slow constant mode of the error, which otherwise
+      decays only like ``gamma^k``;
+    * constant shifts change neither the greedy policies nor the span of ``r``, so the
+      shifted iterates are the unshifted ones plus a constant, and the unshifted modified
+      policy iteration converges from any ``V0`` (from a start with ``T V0 <= V0`` its
+      iterates decrease monotonically to ``V*``; any ``V0`` is such a start up to a
+      constant shift).
+
+    It stops at the first full backup whose Bellman residual ``||T V_k - V_k||_inf <= tol``
+    and returns ``T V_k``, which satisfies ``||value - V*||_inf <= gamma tol / (1 - gamma)``.
 
     Args:
         operator: a :class:`CVaRBellmanOperator`, or the tuple ``(P, c, gamma, alpha)`` to
@@ -338,6 +352,7 @@ def value_iteration(
         max_iters: maximum number of full backups; when reached, a ``RuntimeWarning`` is
             issued and ``converged`` is ``False``.
         eval_steps: fixed-policy sweeps between two full backups (``>= 0``).
+        extrapolate: apply the MacQueen-Porteus shift after each full backup.
 
     Returns:
         :class:`ValueIterationResult`.
@@ -374,6 +389,8 @@ def value_iteration(
         raise ValueError(f"tol must be a positive finite number, got tol={tol!r}.")
     if not (isinstance(max_iters, int) and max_iters >= 1):
         raise ValueError(f"max_iters must be a positive int, got max_iters={max_iters!r}.")
+    if not isinstance(extrapolate, bool):
+        raise ValueError(f"extrapolate must be a bool, got extrapolate={extrapolate!r}.")
     if not (isinstance(eval_steps, int) and eval_steps >= 0):
         raise ValueError(
             f"eval_steps must be a non-negative int (0 = plain value iteration), got "
@@ -395,12 +412,15 @@ def value_iteration(
         q = op.q_values(V)
         TV, policy = q.min(dim=-1)
         sweeps += 1
-        residual = (TV - V).abs().max().item()
+        r = TV - V
+        residual = r.abs().max().item()
         residuals.append(residual)
         if residual <= tol:
             converged = True
             break
         V = TV
+        if extrapolate:  # centre of the MacQueen box around V*
+            V = TV + (op.gamma / (1.0 - op.gamma)) * 0.5 * (r.max() + r.min())
         if eval_steps:
             cost = op.cost[rows, policy]
             ns, pr = op.next_states[rows, policy], op.probs[rows, policy]
