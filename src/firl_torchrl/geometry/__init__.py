@@ -10,8 +10,20 @@ from firl_torchrl.geometry.cost import (
     finsler_cost,
     friction_cost,
 )
+from firl_torchrl.geometry.distance import (
+    LatticeDistance,
+    critical_grade,
+    finsler_distance,
+    lattice_edge_costs,
+    terrain_finsler_cost,
+)
 
 __all__ = [
+    "LatticeDistance",
+    "critical_grade",
+    "finsler_distance",
+    "lattice_edge_costs",
+    "terrain_finsler_cost",
     "FinslerCost",
     "SlopeBeta",
     "check_finite",
