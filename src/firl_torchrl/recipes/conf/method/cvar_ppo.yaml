@@ -1,0 +1,19 @@
+# CVaR-PPO (CPPO, Ying et al. 2022): PPO with a CVaR constraint on the episode return,
+# firl_torchrl.objectives.CVaRPPOLoss, scalar critic, task reward.
+defaults:
+  - /loss@loss: cvar_ppo   # firl_torchrl.recipes.config.CVaRPPOLossConfig
+  - /value@value: gae
+  - _self_
+
+name: cvar_ppo
+critic: scalar
+finsler: null
+loss:
+  alpha: 0.1
+  clip_epsilon: ${ppo.clip_epsilon}
+  entropy_coeff: ${ppo.entropy_coeff}
+  critic_coeff: ${ppo.critic_coeff}
+  normalize_advantage: ${ppo.normalize_advantage}
+value:
+  gamma: ${ppo.gamma}
+  lmbda: ${ppo.lmbda}

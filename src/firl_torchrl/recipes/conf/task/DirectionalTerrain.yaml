@@ -1,0 +1,10 @@
+# torch-batched point robot crossing a 12 deg slope with a slip zone
+# (firl_torchrl.envs.make_env("DirectionalTerrain", ...); task.env_kwargs are make_env overrides)
+id: DirectionalTerrain
+num_envs: 64
+env_kwargs: {}
+# reward = task_reward - cost_coef * F for the methods that shape the reward
+cost_coef: 0.02
+finsler: {w_energy: 1.0, w_drift: 1.0, w_friction: 1.0, beta: 1.0, lam: 1.0}
+fall_penalty: 10.0
+eval_num_envs: 50

@@ -1,0 +1,452 @@
+r"""Hydra config dataclasses of the recipes, plugged into TorchRL's own config system.
+
+Two layers:
+
+* **component configs**, subclasses of the base classes of
+  :mod:`torchrl.trainers.algorithms.configs` (``TransformConfig``, ``LossConfig``,
+  ``EnvConfig``) with a ``_target_``, registered in TorchRL's ConfigStore groups next to
+  TorchRL's own entries: ``transform/finsler``, ``transform/energy_meter``, ``env/firl_task``,
+  ``loss/firl``, ``loss/quantile_critic``, ``loss/cvar_ppo``, ``value/cvar_gae``. A TorchRL
+  user composes them like any TorchRL node (``loss=firl``); our method recipes pull them in
+  the same way (``- /loss@loss: firl``) beside TorchRL's ``loss/ppo`` (:class:`PPOLossConfig`)
+  and ``value/gae`` (:class:`GAEConfig`);
+* the **training schema** :class:`TrainConfig` (stored as ``firl_train_schema``), the
+  structured root of ``recipes/config.yaml``: it fixes every key and type, so a misspelt
+  override fails at composition, before anything is built.
+
+The defaults follow TorchRL's PPO MuJoCo recipe (2048 frames per batch, 10 epochs, minibatch
+64, lr 3e-4, gamma 0.99, lambda 0.95, clip 0.2, critic coefficient 0.25, Adam eps 1e-5, grad
+norm 0.5); the risk methods use ``K = 32`` quantiles and ``alpha = 0.1``.
+
+Examples:
+    >>> from firl_torchrl.recipes.config import compose
+    >>> cfg = compose(["method=firl", "task=DirectionalTerrain"])
+    >>> cfg.method.name, cfg.method.critic, cfg.method.loss.alpha, cfg.collector.frames_per_batch
+    ('firl', 'quantile', 0.1, 2048)
+"""
+
+from __future__ import annotations
+
+import difflib
+import functools
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from omegaconf import MISSING, DictConfig, OmegaConf
+from torchrl.trainers.algorithms.configs.envs import EnvConfig
+from torchrl.trainers.algorithms.configs.objectives import LossConfig
+from torchrl.trainers.algorithms.configs.transforms import TransformConfig
+
+__all__ = [
+    "CONF_DIR",
+    "CVaRGAEConfig",
+    "CVaRPPOLossConfig",
+    "CheckpointSection",
+    "CollectorSection",
+    "EnergyMeterConfig",
+    "FiRLLossConfig",
+    "FinslerTransformConfig",
+    "MethodConfig",
+    "OptimSection",
+    "PPOSection",
+    "QuantileCriticLossConfig",
+    "RecipeError",
+    "TaskConfig",
+    "TaskEnvConfig",
+    "TrainConfig",
+    "compose",
+    "group_options",
+    "register_configs",
+]
+
+#: the hydra recipes shipped in the wheel (top-level ``recipes/`` links here)
+CONF_DIR = Path(__file__).resolve().parent / "conf"
+
+
+class RecipeError(ValueError):
+    """A recipe or override that cannot be composed (raised before any training)."""
+
+
+# ------------------------------------------------------------------ component configs
+@dataclass
+class FinslerTransformConfig(TransformConfig):
+    """:class:`~firl_torchrl.transforms.FinslerTransform` (physics-key mode)."""
+
+    w_energy: float = 1.0
+    w_drift: float = 1.0
+    w_friction: float = 1.0
+    beta: float = 1.0
+    lam: float = 1.0
+    reward_coef: float = 0.0
+    _target_: str = "firl_torchrl.transforms.FinslerTransform"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+
+
+@dataclass
+class EnergyMeterConfig(TransformConfig):
+    """:class:`~firl_torchrl.transforms.EnergyMeter` (per-episode energy, cost, impact)."""
+
+    finsler: bool = True
+    dt: float | None = None
+    _target_: str = "firl_torchrl.transforms.EnergyMeter"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+
+
+def make_task_env(task_id: str, **overrides: Any):
+    """``firl_torchrl.envs.make_env`` for hydra (drops ``None`` overrides)."""
+    from firl_torchrl.envs import make_env
+
+    return make_env(task_id, **{k: v for k, v in overrides.items() if v is not None})
+
+
+@dataclass
+class TaskEnvConfig(EnvConfig):
+    """A task of :func:`firl_torchrl.envs.make_env` as a TorchRL env node (``env=firl_task``)."""
+
+    task_id: str = "DirectionalTerrain"
+    num_envs: int | None = None
+    seed: int | None = None
+    _target_: str = "firl_torchrl.recipes.config.make_task_env"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+
+
+@dataclass
+class FiRLLossConfig(LossConfig):
+    """:class:`~firl_torchrl.objectives.FiRLLoss` (clipped PPO on the CVaR advantage)."""
+
+    actor_network: Any = None
+    critic_network: Any = None
+    alpha: float = 0.1
+    tail: str = "lower"
+    kappa: float = 1.0
+    quantile_reduction: str = "sum"
+    clip_epsilon: float = 0.2
+    entropy_bonus: bool = True
+    entropy_coeff: float | None = None
+    critic_coeff: float | None = None
+    normalize_advantage: bool = False
+    _target_: str = "firl_torchrl.objectives.FiRLLoss"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+
+
+@dataclass
+class QuantileCriticLossConfig(LossConfig):
+    """:class:`~firl_torchrl.objectives.QuantileCriticLoss` (the critic alone)."""
+
+    critic_network: Any = None
+    alpha: float = 0.1
+    tail: str = "lower"
+    kappa: float = 1.0
+    quantile_reduction: str = "sum"
+    _target_: str = "firl_torchrl.objectives.QuantileCriticLoss"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+
+
+@dataclass
+class CVaRPPOLossConfig(LossConfig):
+    """:class:`~firl_torchrl.objectives.CVaRPPOLoss` (the CPPO baseline).
+
+    Only the fields common to every PPO loss are fixed here; ``extra`` is forwarded
+    as keyword arguments (the CPPO constraint parameters).
+    """
+
+    actor_network: Any = None
+    critic_network: Any = None
+    alpha: float = 0.1
+    clip_epsilon: float = 0.2
+    entropy_bonus: bool = True
+    entropy_coeff: float | None = None
+    critic_coeff: float | None = None
+    normalize_advantage: bool = False
+    extra: dict[str, Any] = field(default_factory=dict)
+    _target_: str = "firl_torchrl.recipes.config.make_cvar_ppo_loss"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+
+
+def make_cvar_ppo_loss(*, extra: dict | None = None, **kwargs: Any):
+    """Build ``firl_torchrl.objectives.CVaRPPOLoss`` (``extra`` flattened into the kwargs)."""
+    from firl_torchrl import objectives
+
+    cls = getattr(objectives, "CVaRPPOLoss", None)
+    if cls is None:
+        raise RecipeError(
+            "method=cvar_ppo needs firl_torchrl.objectives.CVaRPPOLoss, which this install "
+            "does not provide yet; choose another method."
+        )
+    return cls(**kwargs, **dict(extra or {}))
+
+
+@dataclass
+class CVaRGAEConfig(LossConfig):
+    """:class:`~firl_torchrl.objectives.CVaRGAE` (GAE on the CVaR of a quantile critic)."""
+
+    gamma: float = 0.99
+    lmbda: float = 0.95
+    value_network: Any = None
+    alpha: float = 0.1
+    tail: str = "lower"
+    target: str = "td0"
+    average_gae: bool = False
+    differentiable: bool = False
+    vectorized: bool = True
+    _target_: str = "firl_torchrl.objectives.CVaRGAE"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+
+
+# ---------------------------------------------------------------- training schema
+@dataclass
+class MethodConfig:
+    """One training method: reward shaping, critic kind, loss and value-estimator nodes.
+
+    ``finsler`` (a :class:`FinslerTransformConfig` or ``None``) shapes the training reward
+    (``reward = task_reward - reward_coef * F``); ``critic`` is ``"scalar"`` (TorchRL
+    ``ValueOperator``) or ``"quantile"`` (:func:`~firl_torchrl.modules.make_quantile_critic`
+    with ``num_quantiles`` atoms); ``loss`` / ``value`` are instantiable nodes (``_target_``)
+    built with the actor and critic passed in.
+    """
+
+    name: str = MISSING
+    critic: str = "scalar"
+    num_quantiles: int = 32
+    finsler: Any = None
+    loss: Any = MISSING
+    value: Any = MISSING
+
+
+@dataclass
+class TaskConfig:
+    """A task id of :func:`~firl_torchrl.envs.list_tasks` and how it is trained/evaluated.
+
+    ``finsler`` holds the evaluation (and shaping) weights of the Finsler cost,
+    ``cost_coef`` the ``reward_coef`` of the methods that shape the reward.
+    """
+
+    id: str = MISSING
+    num_envs: int = 64
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    cost_coef: float = 0.02
+    finsler: dict[str, Any] = field(
+        default_factory=lambda: {
+            "w_energy": 1.0,
+            "w_drift": 1.0,
+            "w_friction": 1.0,
+            "beta": 1.0,
+            "lam": 1.0,
+        }
+    )
+    fall_penalty: float = 10.0
+    eval_num_envs: int = 50
+
+
+@dataclass
+class CollectorSection:
+    """TorchRL collection: ``Collector`` (``num_workers=1``, ``backend="direct"``),
+    ``MultiSyncCollector`` (``num_workers > 1``) or ``Collector(backend="ray", ...)``."""
+
+    frames_per_batch: int = 2048
+    total_frames: int = 1_000_000
+    num_workers: int = 1
+    backend: str = "direct"
+    backend_options: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class PPOSection:
+    """The PPO update (shared by every method)."""
+
+    epochs: int = 10
+    mini_batch_size: int = 64
+    gamma: float = 0.99
+    lmbda: float = 0.95
+    clip_epsilon: float = 0.2
+    entropy_coeff: float = 0.0
+    critic_coeff: float = 0.25
+    normalize_advantage: bool = True
+
+
+@dataclass
+class OptimSection:
+    """Adam on actor + critic."""
+
+    lr: float = 3e-4
+    eps: float = 1e-5
+    weight_decay: float = 0.0
+    max_grad_norm: float = 0.5
+    anneal_lr: bool = False
+
+
+@dataclass
+class CheckpointSection:
+    """Atomic checkpoints every ``every`` iterations and at exit."""
+
+    every: int = 10
+
+
+@dataclass
+class TrainConfig:
+    """The root of ``recipes/config.yaml`` (see the module docstring)."""
+
+    method: MethodConfig = field(default_factory=MethodConfig)
+    task: TaskConfig = field(default_factory=TaskConfig)
+    collector: CollectorSection = field(default_factory=CollectorSection)
+    #: a TorchRL logger node (``logger=csv``: ``CSVLoggerConfig``, ``logger=wandb``:
+    #: ``WandbLoggerConfig``, ``logger=tensorboard``), from TorchRL's own ConfigStore group
+    logger: Any = MISSING
+    ppo: PPOSection = field(default_factory=PPOSection)
+    optim: OptimSection = field(default_factory=OptimSection)
+    checkpoint: CheckpointSection = field(default_factory=CheckpointSection)
+    seed: int = 0
+    device: str = "cpu"
+    torch_threads: int = 1
+    hidden: list[int] = field(default_factory=lambda: [64, 64])
+    run_dir: str | None = None
+    runs_root: str = "runs"
+    resume: str | None = None
+    max_iterations: int | None = None
+    eval_episodes: int = 100
+    log_every: int = 1
+    progress: bool = True
+
+
+@functools.cache
+def register_configs() -> None:
+    """Register our component configs in TorchRL's ConfigStore groups (idempotent).
+
+    TorchRL's ``PPOLossConfig`` and ``GAEConfig`` are stored under the names TorchRL's own
+    registration uses (``loss/ppo``, ``value/gae``), so the method recipes and a TorchRL
+    user's configs see the same nodes. TorchRL's full registration
+    (``torchrl.trainers.algorithms.configs._register_configs``) is not called here: its
+    ``collector/*`` and ``logger/*`` nodes would shadow the YAML groups of the same name in
+    ``recipes/``; calling it yourself alongside this function is fine outside our recipes.
+    """
+    from hydra.core.config_store import ConfigStore
+    from torchrl.trainers.algorithms.configs.objectives import GAEConfig, PPOLossConfig
+
+    cs = ConfigStore.instance()
+    cs.store(group="loss", name="ppo", node=PPOLossConfig)
+    cs.store(group="value", name="gae", node=GAEConfig)
+    cs.store(group="transform", name="finsler", node=FinslerTransformConfig)
+    cs.store(group="transform", name="energy_meter", node=EnergyMeterConfig)
+    cs.store(group="env", name="firl_task", node=TaskEnvConfig)
+    cs.store(group="loss", name="firl", node=FiRLLossConfig)
+    cs.store(group="loss", name="quantile_critic", node=QuantileCriticLossConfig)
+    cs.store(group="loss", name="cvar_ppo", node=CVaRPPOLossConfig)
+    cs.store(group="value", name="cvar_gae", node=CVaRGAEConfig)
+    cs.store(name="firl_train_schema", node=TrainConfig)
+
+
+def group_options(group: str) -> list[str]:
+    """The recipe names of a config group (``method``, ``task``, ``collector``, ``logger``)."""
+    if group == "logger":
+        return list(LOGGERS)
+    root = CONF_DIR / group
+    if not root.is_dir():
+        raise RecipeError(f"unknown config group {group!r}; groups: {sorted(_GROUPS)}")
+    return sorted(str(p.relative_to(root).with_suffix("")) for p in root.rglob("*.yaml"))
+
+
+_GROUPS = ("method", "task", "collector", "logger")
+#: the logger nodes of TorchRL's ConfigStore group ``logger``
+LOGGERS = ("csv", "wandb", "tensorboard")
+
+
+def _valid_keys(cfg: DictConfig, dotted: str) -> tuple[str, list[str]]:
+    parts = dotted.lstrip("+~").split(".")
+    node: Any = cfg
+    for i, part in enumerate(parts[:-1]):
+        if not isinstance(node, DictConfig) or part not in node:
+            return ".".join(parts[:i]) or "<root>", list(node.keys()) if isinstance(
+                node, DictConfig
+            ) else []
+        node = node[part]
+    return ".".join(parts[:-1]) or "<root>", list(node.keys()) if isinstance(
+        node, DictConfig
+    ) else []
+
+
+def _check_group_choices(overrides: Sequence[str]) -> None:
+    for ov in overrides:
+        key, sep, value = ov.partition("=")
+        if not sep or key not in _GROUPS:
+            continue
+        options = group_options(key)
+        if value not in options:
+            close = difflib.get_close_matches(value, options, n=1)
+            hint = f" Did you mean {close[0]!r}?" if close else ""
+            extra = ""
+            if key == "task":
+                extra = (
+                    " Any other id of firl_torchrl.envs (e.g. SlopedHopper-7.5) works as "
+                    "task=SlopedHopper-12 task.id=SlopedHopper-7.5."
+                )
+            raise RecipeError(f"unknown {key} {value!r}; valid {key}s: {options}.{hint}{extra}")
+
+
+def compose(overrides: Sequence[str] = (), config_name: str = "config") -> DictConfig:
+    """Compose ``recipes/config.yaml`` with hydra overrides, validating them first.
+
+    Raises:
+        RecipeError: an unknown ``method``/``task``/``collector``/``logger`` choice, or an
+            override of a key that does not exist (the message lists the valid choices or
+            keys at that level), or a task id ``make_env`` does not know.
+    """
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+    from hydra.errors import HydraException
+
+    overrides = list(overrides)
+    _check_group_choices(overrides)
+    register_configs()
+    with initialize_config_dir(str(CONF_DIR), version_base=None):
+        try:
+            cfg = hydra_compose(config_name, overrides=overrides)
+        except HydraException as err:
+            msg = str(err)
+            for ov in overrides:
+                key = ov.partition("=")[0]
+                if f"'{key}'" in msg and not key.startswith("+"):
+                    base = hydra_compose(config_name, overrides=[o for o in overrides if o != ov])
+                    level, valid = _valid_keys(base, key)
+                    raise RecipeError(
+                        f"unknown override {key!r}: no such key under {level}; valid keys "
+                        f"there: {valid}"
+                    ) from None
+            raise RecipeError(msg) from None
+    _check_task(cfg)
+    return cfg
+
+
+def _check_task(cfg: DictConfig) -> None:
+    from firl_torchrl.envs import task_info
+
+    try:
+        info = task_info(cfg.task.id)
+    except ValueError as err:
+        raise RecipeError(str(err)) from None
+    unknown = sorted(set(cfg.task.env_kwargs) - set(info["overrides"]))
+    if unknown:
+        raise RecipeError(
+            f"unknown task.env_kwargs {unknown} for task {cfg.task.id!r}; valid: "
+            f"{info['overrides']}"
+        )
+
+
+def to_yaml(cfg: DictConfig) -> str:
+    """The resolved config as YAML (what a run folder stores)."""
+    return OmegaConf.to_yaml(cfg, resolve=True)

@@ -1,0 +1,357 @@
+r"""The training graph, built from a composed recipe (:func:`~firl_torchrl.recipes.config.compose`).
+
+One function per node of the graph, in data-flow order::
+
+    make_env_factory -> make_actor / make_critic -> make_collector -> make_replay_buffer
+    -> make_loss / make_value_estimator -> make_optimizer -> make_logger -> checkpoints
+
+Every method of the recipes is built from the same nodes; only the config differs
+(``method.finsler``: the reward shaping transform, ``method.critic``: scalar or quantile,
+``method.loss`` / ``method.value``: instantiable loss and value-estimator nodes).
+
+The training env of every method carries, after the task's own transforms,
+
+1. the method's :class:`~firl_torchrl.transforms.FinslerTransform` when it shapes the reward
+   (``reward = task_reward - reward_coef * F``);
+2. a monitoring :class:`~firl_torchrl.transforms.FinslerTransform` with the task's
+   evaluation weights (``"finsler_cost"``; merged with 1. when the weights coincide) and an
+   :class:`~firl_torchrl.transforms.EnergyMeter`, so every method reports the same
+   episode cost ``sum F dt + fall_penalty * fall`` and its CVaR during training.
+
+**Checkpoints** (:func:`save_checkpoint`) are written atomically: ``torch.save`` to a
+temporary file in the run folder, ``fsync``, then ``os.replace`` onto ``checkpoint.pt``; a
+crash during the write leaves the previous checkpoint untouched.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import random
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+from tensordict.nn import TensorDictModule
+from torch import nn
+from torchrl.collectors import Collector, MultiSyncCollector
+from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.data.replay_buffers import SamplerWithoutReplacement
+from torchrl.envs import Compose, EnvBase, TransformedEnv
+from torchrl.modules import MLP, ValueOperator
+
+from firl_torchrl import keys
+from firl_torchrl.recipes.config import RecipeError
+
+__all__ = [
+    "CHECKPOINT",
+    "build_train_env",
+    "load_checkpoint",
+    "make_actor",
+    "make_collector",
+    "make_critic",
+    "make_env_factory",
+    "make_logger",
+    "make_loss",
+    "make_optimizer",
+    "make_replay_buffer",
+    "make_value_estimator",
+    "rng_state",
+    "save_checkpoint",
+    "seed_everything",
+    "set_rng_state",
+]
+
+#: file name of the latest checkpoint in a run folder
+CHECKPOINT = "checkpoint.pt"
+_WEIGHT_KEYS = ("w_energy", "w_drift", "w_friction", "beta", "lam")
+
+
+# ----------------------------------------------------------------------------- seeds
+def seed_everything(seed: int) -> None:
+    """Seed Python's ``random``, NumPy and torch."""
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+
+
+def rng_state() -> dict[str, Any]:
+    """The global RNG states (Python, NumPy, torch), for a checkpoint."""
+    return {
+        "python": random.getstate(),
+        "numpy": np.random.get_state(),
+        "torch": torch.get_rng_state(),
+    }
+
+
+def set_rng_state(state: dict[str, Any]) -> None:
+    """Restore :func:`rng_state`."""
+    random.setstate(state["python"])
+    np.random.set_state(state["numpy"])
+    torch.set_rng_state(state["torch"])
+
+
+# ------------------------------------------------------------------------------ envs
+def build_train_env(
+    task_id: str,
+    num_envs: int | None,
+    env_kwargs: dict[str, Any],
+    shaping: dict[str, Any] | None,
+    monitor: dict[str, Any],
+    seed: int | None = None,
+) -> EnvBase:
+    """The training env: ``make_env(task_id)`` + reward shaping + cost/energy monitoring.
+
+    Args:
+        task_id: a task of :func:`firl_torchrl.envs.make_env`.
+        num_envs: batch size (``None``: the task's default).
+        env_kwargs: further ``make_env`` overrides.
+        shaping: ``FinslerTransform`` keyword arguments (with ``reward_coef > 0``) or ``None``.
+        monitor: the task's evaluation Finsler weights (written to ``"finsler_cost"``).
+        seed: env seed.
+    """
+    from firl_torchrl.envs import make_env
+    from firl_torchrl.transforms import EnergyMeter, FinslerTransform
+
+    kwargs = dict(env_kwargs)
+    if num_envs is not None:
+        kwargs["num_envs"] = int(num_envs)
+    env = make_env(task_id, seed=seed, **kwargs)
+    transforms = []
+    monitor = {k: float(monitor[k]) for k in _WEIGHT_KEYS if k in monitor}
+    if shaping is not None:
+        shaping = dict(shaping)
+        same = all(float(shaping.get(k, 1.0)) == monitor.get(k, 1.0) for k in _WEIGHT_KEYS)
+        if same:
+            transforms.append(FinslerTransform(**shaping))
+        else:
+            transforms.append(FinslerTransform(**shaping, out_key="shaping_cost"))
+            transforms.append(FinslerTransform(**monitor))
+    else:
+        transforms.append(FinslerTransform(**monitor))
+    transforms.append(EnergyMeter(finsler=True))
+    return TransformedEnv(env, Compose(*transforms))
+
+
+def make_env_factory(cfg: DictConfig, seed: int | None = None) -> functools.partial:
+    """A picklable factory of the training env of ``cfg`` (one per collector worker)."""
+    shaping = None
+    if cfg.method.finsler is not None:
+        node = OmegaConf.to_container(cfg.method.finsler, resolve=True)
+        node.pop("_target_", None)
+        if float(node.get("reward_coef", 0.0)) <= 0:
+            raise RecipeError(
+                f"method {cfg.method.name!r} shapes the reward with the Finsler cost but "
+                f"reward_coef={node.get('reward_coef')}; set task.cost_coef > 0."
+            )
+        shaping = node
+    return functools.partial(
+        build_train_env,
+        cfg.task.id,
+        int(cfg.task.num_envs),
+        OmegaConf.to_container(cfg.task.env_kwargs, resolve=True),
+        shaping,
+        OmegaConf.to_container(cfg.task.finsler, resolve=True),
+        seed,
+    )
+
+
+# --------------------------------------------------------------------------- modules
+def make_actor(env: EnvBase, hidden: list[int]) -> nn.Module:
+    """TanhNormal actor on ``"observation"`` (:func:`~firl_torchrl.modules.make_tanh_normal_actor`)."""
+    from firl_torchrl.modules import make_tanh_normal_actor
+
+    obs_dim = env.observation_spec["observation"].shape[-1]
+    return make_tanh_normal_actor(env.action_spec, in_features=obs_dim, num_cells=list(hidden))
+
+
+def make_critic(env: EnvBase, cfg: DictConfig) -> TensorDictModule:
+    """Scalar ``ValueOperator`` (``"state_value"``) or quantile critic, per ``method.critic``."""
+    from firl_torchrl.modules import make_quantile_critic, orthogonal_init_
+
+    obs_dim = env.observation_spec["observation"].shape[-1]
+    kind = cfg.method.critic
+    if kind == "quantile":
+        return make_quantile_critic(
+            int(cfg.method.num_quantiles), in_features=obs_dim, num_cells=list(cfg.hidden)
+        )
+    if kind == "scalar":
+        mlp = MLP(
+            in_features=obs_dim,
+            out_features=1,
+            num_cells=list(cfg.hidden),
+            activation_class=nn.Tanh,
+        )
+        orthogonal_init_(mlp, gain=1.0, last_gain=0.01)
+        return ValueOperator(mlp, in_keys=["observation"])
+    raise RecipeError(f"method.critic must be 'scalar' or 'quantile', got {kind!r}.")
+
+
+# -------------------------------------------------------------------------- collector
+def make_collector(cfg: DictConfig, policy: nn.Module, seed: int):
+    """TorchRL collection of ``collector.frames_per_batch`` frames per iteration.
+
+    ``backend="direct"`` and ``num_workers=1``: :class:`~torchrl.collectors.Collector` (the
+    batched env steps as one TensorDict in this process); ``backend="process"`` or
+    ``num_workers > 1``: :class:`~torchrl.collectors.MultiSyncCollector`;
+    ``backend="ray"``: ``Collector(backend="ray", num_collectors=num_workers)`` (TorchRL's
+    ``RayCollector``; needs ray, the ``distributed`` extra).
+    """
+    c = cfg.collector
+    env_fn = make_env_factory(cfg, seed)
+    fpb = int(c.frames_per_batch)
+    num_envs = int(cfg.task.num_envs)
+    workers = int(c.num_workers)
+    if workers < 1:
+        raise RecipeError(f"collector.num_workers must be >= 1, got {workers}.")
+    if fpb % (num_envs * workers):
+        raise RecipeError(
+            f"collector.frames_per_batch={fpb} must be a multiple of task.num_envs * "
+            f"collector.num_workers = {num_envs * workers}."
+        )
+    common = dict(frames_per_batch=fpb, total_frames=-1, device=cfg.device)
+    backend = c.backend
+    if backend == "ray":
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            raise RecipeError(
+                "collector.backend=ray needs ray: pip install 'firl-torchrl[distributed]'."
+            ) from None
+        options = OmegaConf.to_container(c.backend_options, resolve=True)
+        return Collector(
+            env_fn,
+            policy,
+            backend="ray",
+            num_collectors=workers,
+            sync=True,
+            backend_options=options or None,
+            **common,
+        )
+    if backend == "process" or workers > 1:
+        return MultiSyncCollector([env_fn] * workers, policy, **common)
+    if backend != "direct":
+        raise RecipeError(
+            f"collector.backend must be 'direct', 'process' or 'ray', got {backend!r}."
+        )
+    return Collector(env_fn, policy, auto_register_policy_transforms=False, **common)
+
+
+def make_replay_buffer(cfg: DictConfig) -> ReplayBuffer:
+    """``LazyTensorStorage(frames_per_batch)`` + ``SamplerWithoutReplacement``, minibatches."""
+    return ReplayBuffer(
+        storage=LazyTensorStorage(int(cfg.collector.frames_per_batch), device=cfg.device),
+        sampler=SamplerWithoutReplacement(),
+        batch_size=int(cfg.ppo.mini_batch_size),
+    )
+
+
+# ------------------------------------------------------------------------------ loss
+def make_loss(cfg: DictConfig, actor: nn.Module, critic: TensorDictModule):
+    """Instantiate ``method.loss`` with the actor and critic."""
+    return instantiate(cfg.method.loss, actor_network=actor, critic_network=critic)
+
+
+def make_value_estimator(cfg: DictConfig, critic: TensorDictModule):
+    """Instantiate ``method.value`` (GAE / CVaRGAE) on the critic."""
+    return instantiate(cfg.method.value, value_network=critic)
+
+
+def make_optimizer(cfg: DictConfig, loss: nn.Module) -> torch.optim.Optimizer:
+    """Adam over the loss module's trainable parameters."""
+    params = [p for p in loss.parameters() if p.requires_grad]
+    o = cfg.optim
+    return torch.optim.Adam(
+        params, lr=float(o.lr), eps=float(o.eps), weight_decay=float(o.weight_decay)
+    )
+
+
+# ---------------------------------------------------------------------------- logger
+def _wandb_offline(requested: bool | None) -> bool:
+    """Offline when asked, when ``WANDB_MODE`` says so, or when no credentials exist."""
+    if requested is not None:
+        return bool(requested)
+    if os.environ.get("WANDB_MODE", "").lower() in ("offline", "dryrun", "disabled"):
+        return True
+    if os.environ.get("WANDB_API_KEY"):
+        return False
+    netrc = Path.home() / ".netrc"
+    return not (netrc.is_file() and "api.wandb.ai" in netrc.read_text(errors="ignore"))
+
+
+def make_logger(cfg: DictConfig, run_dir: Path):
+    """Instantiate the TorchRL logger node ``cfg.logger`` writing under ``run_dir``.
+
+    ``CSVLoggerConfig``: ``<run_dir>/logs/<exp_name>/scalars/*.csv``. ``WandbLoggerConfig``:
+    ``save_dir=<run_dir>``, offline when ``logger.offline`` is true, ``WANDB_MODE`` is
+    offline, or no credentials are found (no network needed).
+    """
+    node = cfg.logger
+    target = node.get("_target_", "")
+    if target.endswith("CSVLogger"):
+        return instantiate(node, log_dir=str(run_dir / "logs"))
+    if "wandb" in target:
+        offline = _wandb_offline(node.get("offline"))
+        if offline:
+            os.environ.setdefault("WANDB_MODE", "offline")
+        return instantiate(
+            node,
+            offline=offline,
+            save_dir=str(run_dir),
+            project=node.get("project") or "firl-torchrl",
+            log_env_packages=False,
+        )
+    if "Tensorboard" in target:
+        return instantiate(node, log_dir=str(run_dir / "tb"))
+    return instantiate(node)
+
+
+# ----------------------------------------------------------------------- checkpoints
+def save_checkpoint(path: str | os.PathLike, state: dict[str, Any]) -> Path:
+    """Write ``state`` to ``path`` atomically (temp file in the same folder, fsync, replace).
+
+    Examples:
+        >>> import tempfile, torch
+        >>> from pathlib import Path
+        >>> d = Path(tempfile.mkdtemp())
+        >>> p = save_checkpoint(d / "checkpoint.pt", {"iteration": 3})
+        >>> load_checkpoint(d)["iteration"], sorted(x.name for x in d.iterdir())
+        (3, ['checkpoint.pt'])
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            torch.save(state, fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def load_checkpoint(run_dir: str | os.PathLike) -> dict[str, Any]:
+    """Load ``<run_dir>/checkpoint.pt`` (or a checkpoint file itself).
+
+    Raises:
+        FileNotFoundError: the folder holds no checkpoint (the message says so).
+    """
+    p = Path(run_dir)
+    if p.is_dir():
+        p = p / CHECKPOINT
+    if not p.is_file():
+        where = Path(run_dir)
+        raise FileNotFoundError(
+            f"no checkpoint in {str(where)!r}: expected {str(p)!r}. A run folder gets its "
+            "checkpoint.pt after its first checkpoint interval or at exit; start a new run "
+            "instead of resuming."
+        )
+    return torch.load(p, map_location="cpu", weights_only=False)

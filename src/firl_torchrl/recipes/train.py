@@ -1,0 +1,284 @@
+r"""The training loop of every recipe, top to bottom (CleanRL-style, TorchRL components).
+
+``train(cfg)`` runs one method on one task from a composed recipe
+(:func:`~firl_torchrl.recipes.config.compose`) and returns a :class:`TrainResult`.
+
+Reproducibility and resume. The global RNGs are seeded from ``cfg.seed``; every
+``checkpoint.every`` iterations (a *segment*) the collector's envs are re-seeded with
+``seed + 1_000_003 * segment`` and reset, and a checkpoint is written right before that
+boundary. The data of a segment is therefore a function of the weights, the optimiser and
+the RNG states saved in the checkpoint, and nothing else: ``resume=<run dir>`` continues
+bit for bit the way the uninterrupted run would have. (A checkpoint written at exit in the
+middle of a segment resumes with a fresh reset there: correct, but not bit-identical to the
+run that was not stopped.) The cost of the boundary resets is one truncated episode per env
+per segment (bootstrapped by GAE like any truncation).
+
+A loss entry ``loss_*`` that turns non-finite raises :class:`NonFiniteLossError` naming the
+iteration and the key, before the optimiser step; the run folder keeps its last good
+checkpoint (nothing is written on that path).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tqdm.auto import tqdm
+
+from firl_torchrl.envs import TASK_FALL, TASK_SUCCESS
+from firl_torchrl.recipes import graph
+from firl_torchrl.recipes.config import RecipeError, to_yaml
+from firl_torchrl.risk import cvar
+from firl_torchrl.transforms.energy import EPISODE_FINSLER, EPISODE_PEAK_FORCE
+
+__all__ = ["NonFiniteLossError", "TrainResult", "train", "resolve_run_dir", "SEGMENT_SEED_STRIDE"]
+
+#: env seed of segment ``s``: ``seed + SEGMENT_SEED_STRIDE * s``
+SEGMENT_SEED_STRIDE = 1_000_003
+#: episodes kept for the running training metrics (CVaR, success)
+WINDOW = 200
+
+
+class NonFiniteLossError(FloatingPointError):
+    """A loss term became NaN/inf; ``iteration`` (1-based) and ``key`` say where."""
+
+    def __init__(self, iteration: int, key: str, value: float) -> None:
+        self.iteration, self.key, self.value = iteration, key, value
+        super().__init__(
+            f"non-finite loss at iteration {iteration}: {key} = {value}. Training stopped "
+            "before the optimiser step; the run folder keeps its last good checkpoint. "
+            "Lower optim.lr or task.cost_coef, or check the env's observations."
+        )
+
+
+@dataclass
+class TrainResult:
+    """What :func:`train` returns: the run folder, the modules and the per-iteration log."""
+
+    run_dir: Path
+    iterations: int
+    frames: int
+    actor: torch.nn.Module
+    critic: torch.nn.Module
+    loss: torch.nn.Module
+    history: list[dict[str, float]] = field(default_factory=list)
+
+
+def resolve_run_dir(cfg: DictConfig) -> Path:
+    """``cfg.run_dir`` or ``<runs_root>/<method>-<task>-seed<seed>-<timestamp>``."""
+    if cfg.run_dir:
+        return Path(cfg.run_dir)
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S-%f")
+    task = str(cfg.task.id).replace("/", "_")
+    return Path(cfg.runs_root) / f"{cfg.method.name}-{task}-seed{cfg.seed}-{stamp}"
+
+
+def _episode_stats(data, fall_penalty: float) -> dict[str, torch.Tensor]:
+    """Per finished episode of a batch: cost (``sum F dt + penalty * fall``), impact, flags."""
+    nxt = data["next"]
+    done = nxt["done"].squeeze(-1)
+    fall = nxt.get(TASK_FALL).squeeze(-1)[done].float()
+    return {
+        "cost": nxt.get(EPISODE_FINSLER).squeeze(-1)[done] + fall_penalty * fall,
+        "impact": nxt.get(EPISODE_PEAK_FORCE).squeeze(-1)[done],
+        "success": nxt.get(TASK_SUCCESS).squeeze(-1)[done].float(),
+        "fall": fall,
+    }
+
+
+def _num_iterations(cfg: DictConfig) -> int:
+    fpb = int(cfg.collector.frames_per_batch)
+    n = max(1, int(cfg.collector.total_frames) // fpb)
+    if cfg.max_iterations is not None:
+        n = min(n, int(cfg.max_iterations))
+    return n
+
+
+def train(cfg: DictConfig) -> TrainResult:
+    """Train ``cfg.method`` on ``cfg.task``; see the module docstring.
+
+    Raises:
+        FileNotFoundError: ``resume`` names a folder without a checkpoint.
+        NonFiniteLossError: a loss term became non-finite.
+        RecipeError: an inconsistent recipe (e.g. frames_per_batch vs num_envs).
+    """
+    torch.set_num_threads(int(cfg.torch_threads))
+    ckpt = None
+    if cfg.resume:
+        run_dir = Path(cfg.resume)
+        ckpt = graph.load_checkpoint(run_dir)
+    else:
+        run_dir = resolve_run_dir(cfg)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    saved = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+    saved.resume = None
+    saved.run_dir = str(run_dir)
+    (run_dir / "config.yaml").write_text(to_yaml(saved))
+
+    fpb, epochs = int(cfg.collector.frames_per_batch), int(cfg.ppo.epochs)
+    mbs = int(cfg.ppo.mini_batch_size)
+    if fpb % mbs:
+        raise RecipeError(
+            f"collector.frames_per_batch={fpb} must be a multiple of ppo.mini_batch_size={mbs}."
+        )
+    every = int(cfg.checkpoint.every)
+    if every < 1:
+        raise RecipeError(f"checkpoint.every must be >= 1, got {every}.")
+    n_iters = _num_iterations(cfg)
+    seed = int(cfg.seed)
+
+    # --- modules, loss, optimiser (seeded) ------------------------------------------
+    graph.seed_everything(seed)
+    probe = graph.make_env_factory(cfg, seed)()
+    actor = graph.make_actor(probe, list(cfg.hidden))
+    critic = graph.make_critic(probe, cfg)
+    probe.close()
+    loss_module = graph.make_loss(cfg, actor, critic)
+    advantage = graph.make_value_estimator(cfg, critic)
+    optim = graph.make_optimizer(cfg, loss_module)
+    lr0 = float(cfg.optim.lr)
+
+    # --- data: collector + replay buffer --------------------------------------------
+    collector = graph.make_collector(cfg, actor, seed)
+    rb = graph.make_replay_buffer(cfg)
+    logger = graph.make_logger(cfg, run_dir)
+
+    start, frames, history = 0, 0, []
+    window: dict[str, deque] = {
+        k: deque(maxlen=WINDOW) for k in ("cost", "impact", "success", "fall")
+    }
+    if ckpt is not None:
+        loss_module.load_state_dict(ckpt["loss"])
+        optim.load_state_dict(ckpt["optim"])
+        start, frames, history = ckpt["iteration"], ckpt["frames"], list(ckpt["history"])
+        for k, v in ckpt["window"].items():
+            window[k].extend(v)
+        collector.update_policy_weights_()
+        graph.set_rng_state(ckpt["rng"])
+    else:
+        graph.seed_everything(seed + 1)
+
+    def state(iteration: int) -> dict[str, Any]:
+        return {
+            "iteration": iteration,
+            "frames": frames,
+            "loss": loss_module.state_dict(),
+            "optim": optim.state_dict(),
+            "rng": graph.rng_state(),
+            "window": {k: list(v) for k, v in window.items()},
+            "history": history,
+            "config": to_yaml(saved),
+        }
+
+    fall_penalty = float(cfg.task.fall_penalty)
+    bar = tqdm(
+        total=n_iters * fpb,
+        initial=start * fpb,
+        unit="frames",
+        unit_scale=True,
+        disable=not cfg.progress,
+        desc=f"{cfg.method.name} {cfg.task.id}",
+        dynamic_ncols=True,
+    )
+    stream = iter(collector)
+    completed, failed = start, False
+    try:
+        for it in range(start, n_iters):
+            t0 = time.perf_counter()
+            # --- collect (a segment boundary re-seeds and resets the envs) ----------
+            if it % every == 0 or it == start:
+                collector.set_seed(seed + SEGMENT_SEED_STRIDE * (it // every))
+                collector.reset()
+            data = next(stream)
+            frames += data.numel()
+            for k, v in _episode_stats(data, fall_penalty).items():
+                window[k].extend(v.tolist())
+            t_collect = time.perf_counter() - t0
+
+            # --- update: epochs x minibatches of clipped PPO --------------------------
+            if cfg.optim.anneal_lr:
+                for group in optim.param_groups:
+                    group["lr"] = lr0 * (1.0 - it / n_iters)
+            sums: dict[str, float] = {}
+            n_updates = 0
+            for _ in range(epochs):
+                with torch.no_grad():
+                    advantage(data)
+                rb.empty()
+                rb.extend(data.reshape(-1))
+                for _ in range(fpb // mbs):
+                    batch = rb.sample()
+                    out = loss_module(batch)
+                    total = 0.0
+                    for key, value in out.items():
+                        if not key.startswith("loss_"):
+                            continue
+                        if not torch.isfinite(value).all():
+                            failed = True
+                            raise NonFiniteLossError(it + 1, key, float(value.detach().sum()))
+                        total = total + value
+                    total.backward()
+                    torch.nn.utils.clip_grad_norm_(
+                        loss_module.parameters(), float(cfg.optim.max_grad_norm)
+                    )
+                    optim.step()
+                    optim.zero_grad(set_to_none=True)
+                    n_updates += 1
+                    for key, value in out.items():
+                        if value.numel() == 1:
+                            sums[key] = sums.get(key, 0.0) + float(value.detach())
+            collector.update_policy_weights_()
+
+            # --- log -----------------------------------------------------------------
+            dt = time.perf_counter() - t0
+            row = {f"train/{k}": v / n_updates for k, v in sums.items()}
+            row.update(
+                {
+                    "iteration": it + 1,
+                    "frames": frames,
+                    "fps": fpb / dt,
+                    "fps_collect": fpb / max(t_collect, 1e-9),
+                    "train/reward": float(data["next", "reward"].mean()),
+                }
+            )
+            if window["cost"]:
+                costs = torch.tensor(list(window["cost"]))
+                row["train/episode_cost_cvar0.1"] = float(cvar(costs, 0.1, tail="upper"))
+                row["train/impact_cvar0.1"] = float(
+                    cvar(torch.tensor(list(window["impact"])), 0.1, tail="upper")
+                )
+                row["train/success_rate"] = sum(window["success"]) / len(window["success"])
+                row["train/fall_rate"] = sum(window["fall"]) / len(window["fall"])
+            history.append(row)
+            if (it + 1) % int(cfg.log_every) == 0:
+                for k, v in row.items():
+                    if k not in ("iteration", "frames") and math.isfinite(v):
+                        logger.log_scalar(k, v, step=frames)
+            bar.update(fpb)
+            bar.set_postfix(
+                fps=f"{row['fps']:.0f}",
+                cvar=f"{row.get('train/episode_cost_cvar0.1', float('nan')):.3g}",
+                succ=f"{row.get('train/success_rate', float('nan')):.2f}",
+            )
+            # --- checkpoint at the segment boundary ------------------------------------
+            if (it + 1) % every == 0:
+                graph.save_checkpoint(run_dir / graph.CHECKPOINT, state(it + 1))
+            completed = it + 1
+    except KeyboardInterrupt:
+        print(f"interrupted after {completed} iterations; resume with resume={run_dir}")
+    finally:
+        bar.close()
+        if not failed:
+            graph.save_checkpoint(run_dir / graph.CHECKPOINT, state(completed))
+        collector.shutdown()
+        exp = getattr(logger, "experiment", None)
+        if hasattr(exp, "finish"):
+            exp.finish()
+    return TrainResult(run_dir, completed, frames, actor, critic, loss_module, history)
