@@ -38,6 +38,8 @@ def orthogonal_init_(module: nn.Module, gain: float = 1.0, last_gain: float | No
     """
     linears = [m for m in module.modules() if isinstance(m, nn.Linear)]
     for i, layer in enumerate(linears):
+        if nn.parameter.is_lazy(layer.weight):
+            continue
         g = last_gain if (last_gain is not None and i == len(linears) - 1) else gain
         nn.init.orthogonal_(layer.weight, g)
         if layer.bias is not None:

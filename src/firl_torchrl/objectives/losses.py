@@ -1,0 +1,529 @@
+"""QuantileCriticLoss and FiRLLoss: distributional critic + CVaR-advantage clipped PPO."""
+
+from __future__ import annotations
+
+from contextlib import nullcontext
+from dataclasses import dataclass
+from typing import Literal
+
+import torch
+from tensordict import TensorDict, TensorDictBase, TensorDictParams
+from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule, dispatch
+from tensordict.utils import NestedKey
+from torchrl.objectives import ClipPPOLoss, LossModule
+from torchrl.objectives.common import _make_target_param
+from torchrl.objectives.utils import dispatch_value_estimator
+
+from firl_torchrl.modules.critics import STATE_VALUE_QUANTILES, VALUE_TARGET_QUANTILES
+from firl_torchrl.objectives.value import CVaRGAE, RiskValueEstimators, _check_tail, _next
+from firl_torchrl.risk.cvar import Tail, check_alpha, cvar
+from firl_torchrl.risk.quantile import _check_kappa, quantile_huber_loss, quantile_levels
+
+__all__ = ["QuantileCriticLoss", "FiRLLoss"]
+
+_REDUCTIONS = ("none", "mean", "sum")
+
+
+def _check_reduction(reduction: str | None) -> str:
+    reduction = "mean" if reduction is None else reduction
+    if reduction not in _REDUCTIONS:
+        raise ValueError(f"reduction must be one of {_REDUCTIONS}, got reduction={reduction!r}.")
+    return reduction
+
+
+def _quantile_regression(
+    pred: torch.Tensor,
+    target: torch.Tensor,
+    kappa: float,
+    quantile_reduction: str,
+    alpha: float,
+    tail: Tail,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Per-sample quantile-Huber loss ``[...]`` and two detached diagnostics (scalars).
+
+    ``cvar_value``: the mean over the batch of ``CVaR_alpha(Z(x))``; ``quantile_spread``: the
+    mean of ``max_i Z_i - min_i Z_i`` (0 means the critic collapsed to its mean).
+    """
+    taus = quantile_levels(pred.shape[-1], dtype=pred.dtype, device=pred.device)
+    loss = quantile_huber_loss(
+        pred, target.detach(), taus, kappa, quantile_reduction=quantile_reduction
+    )
+    with torch.no_grad():
+        cvar_value = cvar(pred.detach(), alpha, tail=tail, dim=-1).mean()
+        spread = (pred.detach().amax(-1) - pred.detach().amin(-1)).mean()
+    return loss, cvar_value, spread
+
+
+def _missing_target_error(key: NestedKey) -> KeyError:
+    return KeyError(
+        f"the key {key!r} (the critic's quantile targets) is missing from the input. Run "
+        "`loss.value_estimator(data)` (a CVaRGAE) on the [B, T] batch before splitting it, "
+        "or leave the advantage out so that the loss computes both."
+    )
+
+
+class QuantileCriticLoss(LossModule):
+    r"""Quantile-Huber regression of a quantile critic onto distributional targets.
+
+    .. math::
+
+        \mathcal L(\phi) = \sum_{i=1}^K \frac1{K'} \sum_{j=1}^{K'}
+            \rho^\kappa_{\tau_i}\big(y_j - Z_{\phi,i}(x)\big)
+
+    with ``y`` the ``"value_target_quantiles"`` written by :class:`CVaRGAE` (by default the
+    atom-wise TD target ``r + gamma (1 - terminated) Z_target(x')``); see
+    :func:`~firl_torchrl.risk.quantile_huber_loss` for the conventions (divides by kappa,
+    sums over predicted atoms, averages over target atoms). The targets are detached. If the
+    input lacks them, the loss runs its value estimator on the (``[*B, T]``) input first.
+
+    Args:
+        critic_network: the quantile critic (writes ``"state_value_quantiles"``).
+
+    Keyword Args:
+        alpha: CVaR level used by the default value estimator and the ``cvar_value``
+            diagnostic. Defaults to ``0.1``.
+        tail: ``"lower"`` (returns, default) or ``"upper"`` (costs).
+        kappa: Huber threshold, ``0`` for the pinball loss. Defaults to ``1.0``.
+        quantile_reduction: ``"sum"`` (default) or ``"mean"`` over predicted atoms.
+        delay_value: keep a target copy of the critic in ``target_critic_network_params``
+            for TorchRL's :class:`~torchrl.objectives.SoftUpdate` /
+            :class:`~torchrl.objectives.HardUpdate`. Defaults to ``False``.
+        reduction: ``"mean"`` (default), ``"sum"`` or ``"none"`` over the batch.
+
+    Outputs: ``loss_critic``; diagnostics ``cvar_value``, ``quantile_spread``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from firl_torchrl.modules import make_quantile_critic
+        >>> from firl_torchrl.objectives import QuantileCriticLoss
+        >>> critic = make_quantile_critic(8, in_features=3)
+        >>> loss = QuantileCriticLoss(critic, alpha=0.25)
+        >>> loss.make_value_estimator(gamma=0.9, lmbda=0.0)
+        >>> td = TensorDict(
+        ...     {
+        ...         "observation": torch.randn(4, 5, 3),
+        ...         "next": {
+        ...             "observation": torch.randn(4, 5, 3),
+        ...             "reward": torch.randn(4, 5, 1),
+        ...             "done": torch.zeros(4, 5, 1, dtype=torch.bool),
+        ...             "terminated": torch.zeros(4, 5, 1, dtype=torch.bool),
+        ...         },
+        ...     },
+        ...     [4, 5],
+        ... )
+        >>> out = loss(td)
+        >>> out["loss_critic"].shape, sorted(out.keys())
+        (torch.Size([]), ['cvar_value', 'loss_critic', 'quantile_spread'])
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Configurable keys of :class:`QuantileCriticLoss`.
+
+        Attributes:
+            value_quantiles: critic atoms ``[..., K]``. Defaults to ``"state_value_quantiles"``.
+            value_target_quantiles: targets ``[..., K']``. Defaults to ``"value_target_quantiles"``.
+            advantage, value_target, value, reward, done, terminated: forwarded to the
+                value estimator (TorchRL's names and defaults).
+        """
+
+        value_quantiles: NestedKey = STATE_VALUE_QUANTILES
+        value_target_quantiles: NestedKey = VALUE_TARGET_QUANTILES
+        advantage: NestedKey = "advantage"
+        value_target: NestedKey = "value_target"
+        value: NestedKey = "state_value"
+        reward: NestedKey = "reward"
+        done: NestedKey = "done"
+        terminated: NestedKey = "terminated"
+
+    default_keys = _AcceptedKeys
+    default_value_estimator = RiskValueEstimators.CVaRGAE
+    SUPPORTED_VALUE_ESTIMATORS = (RiskValueEstimators.CVaRGAE,)
+
+    critic_network: TensorDictModule
+    critic_network_params: TensorDictParams
+    target_critic_network_params: TensorDictParams
+
+    def __init__(
+        self,
+        critic_network: TensorDictModule,
+        *,
+        alpha: float = 0.1,
+        tail: Tail = "lower",
+        kappa: float = 1.0,
+        quantile_reduction: Literal["sum", "mean"] = "sum",
+        delay_value: bool = False,
+        reduction: str | None = None,
+    ):
+        super().__init__()
+        self._in_keys = None
+        self.alpha = check_alpha(alpha)
+        self.tail = _check_tail(tail)
+        self.kappa = _check_kappa(kappa)
+        if quantile_reduction not in ("sum", "mean"):
+            raise ValueError(
+                f"quantile_reduction must be 'sum' or 'mean', got {quantile_reduction!r}."
+            )
+        self.quantile_reduction = quantile_reduction
+        self.reduction = _check_reduction(reduction)
+        self.delay_value = delay_value
+        self.convert_to_functional(
+            critic_network, "critic_network", create_target_params=delay_value
+        )
+
+    def _set_in_keys(self):
+        keys = list(self.critic_network.in_keys)
+        keys += [_next(k) for k in self.critic_network.in_keys]
+        keys += [
+            _next(self.tensor_keys.reward),
+            _next(self.tensor_keys.done),
+            _next(self.tensor_keys.terminated),
+        ]
+        self._in_keys = list(dict.fromkeys(keys))
+
+    @property
+    def in_keys(self):
+        if self._in_keys is None:
+            self._set_in_keys()
+        return self._in_keys
+
+    @in_keys.setter
+    def in_keys(self, values):
+        self._in_keys = values
+
+    @property
+    def out_keys(self):
+        return ["loss_critic", "cvar_value", "quantile_spread"]
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        if getattr(self, "_value_estimator", None) is not None:
+            self._value_estimator.set_keys(
+                **{
+                    name: getattr(self.tensor_keys, name)
+                    for name in (
+                        "advantage",
+                        "value_target",
+                        "value",
+                        "reward",
+                        "done",
+                        "terminated",
+                        "value_quantiles",
+                        "value_target_quantiles",
+                    )
+                }
+            )
+        self._set_in_keys()
+
+    def make_value_estimator(self, value_type=None, **hyperparams):
+        """Build the value estimator: :class:`CVaRGAE` (``alpha``/``tail`` from the loss)."""
+        value_type, hp = self._prepare_value_estimator_kwargs(value_type, **hyperparams)
+        if value_type is None:
+            return self
+        dispatch_value_estimator(
+            self,
+            value_type,
+            supported=self.SUPPORTED_VALUE_ESTIMATORS,
+            tensor_keys={
+                name: getattr(self.tensor_keys, name)
+                for name in (
+                    "advantage",
+                    "value_target",
+                    "value",
+                    "reward",
+                    "done",
+                    "terminated",
+                    "value_quantiles",
+                    "value_target_quantiles",
+                )
+            },
+            **hp,
+        )
+
+    @dispatch
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        tensordict = tensordict.clone(False)
+        keys = self.tensor_keys
+        target = tensordict.get(keys.value_target_quantiles, None)
+        if target is None:
+            if tensordict.batch_dims < 1:
+                raise _missing_target_error(keys.value_target_quantiles)
+            self.value_estimator(
+                tensordict,
+                params=self.critic_network_params.detach(),
+                target_params=self.target_critic_network_params,
+            )
+            target = tensordict.get(keys.value_target_quantiles)
+        with self.critic_network_params.to_module(self.critic_network, preserve_module_state=False):
+            pred = self.critic_network(tensordict).get(keys.value_quantiles, None)
+        if pred is None:
+            raise KeyError(
+                f"the critic did not write {keys.value_quantiles!r}; its out_keys are "
+                f"{self.critic_network.out_keys}. Use set_keys(value_quantiles=...)."
+            )
+        loss, cvar_value, spread = _quantile_regression(
+            pred, target, self.kappa, self.quantile_reduction, self.alpha, self.tail
+        )
+        return TensorDict(
+            {
+                "loss_critic": self._reduce_loss(loss, tensordict),
+                "cvar_value": cvar_value,
+                "quantile_spread": spread,
+            }
+        )
+
+
+class FiRLLoss(ClipPPOLoss):
+    r"""FiRL-AC: clipped PPO on the CVaR advantage, a quantile critic, and an entropy bonus.
+
+    * actor: TorchRL's :class:`~torchrl.objectives.ClipPPOLoss` objective (this class
+      subclasses it, so clipping, ``normalize_advantage``, composite actions,
+      ``entropy_coeff`` maps, ``delay_actor`` ... behave as there) on the advantage of
+      :class:`CVaRGAE` -- GAE on ``V_alpha(x) = CVaR_alpha(Z(x))``;
+    * critic: the quantile-Huber regression of :class:`QuantileCriticLoss` onto
+      ``"value_target_quantiles"``, times ``critic_coeff``;
+    * entropy: ``-entropy_coeff * H[pi]``.
+
+    With ``alpha=1`` this is PPO with a distributional critic (its mean is the baseline).
+    The advantage is computed with detached critic parameters, so ``loss_objective`` and
+    ``loss_entropy`` never reach the critic, and ``loss_critic`` never reaches the actor
+    (unless the two share parameters).
+
+    Args:
+        actor_network: a probabilistic actor (e.g. :func:`~firl_torchrl.modules.make_tanh_normal_actor`).
+        critic_network: a quantile critic (:func:`~firl_torchrl.modules.make_quantile_critic`).
+
+    Keyword Args:
+        alpha: CVaR level of the advantage, in ``(0, 1]``. Defaults to ``0.1``.
+        tail: ``"lower"`` (default; the critic models returns) or ``"upper"``.
+        kappa: quantile-Huber threshold (``0``: pinball). Defaults to ``1.0``.
+        quantile_reduction: ``"sum"`` (default) or ``"mean"`` over predicted atoms.
+        delay_value: keep a target critic (``target_critic_network_params``) for
+            ``SoftUpdate``/``HardUpdate``; CVaRGAE then bootstraps ``Z(x')`` from it.
+        clip_epsilon, entropy_bonus, entropy_coeff, critic_coeff, normalize_advantage,
+        separate_losses, reduction, device, ...: as in ClipPPOLoss. ``clip_value`` is not
+        supported (value clipping is not defined for a set of atoms).
+
+    Outputs: ``loss_objective``, ``loss_critic``, ``loss_entropy``; diagnostics
+    ``clip_fraction``, ``kl_approx``, ``entropy``, ``ESS``, ``max_ratio``, ``mean_ratio``,
+    ``cvar_value`` (mean CVaR of the predicted atoms), ``quantile_spread``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from firl_torchrl.modules import make_quantile_critic, make_tanh_normal_actor
+        >>> from firl_torchrl.objectives import FiRLLoss
+        >>> actor = make_tanh_normal_actor(action_dim=2, in_features=3)
+        >>> critic = make_quantile_critic(16, in_features=3)
+        >>> loss = FiRLLoss(actor, critic, alpha=0.1)
+        >>> loss.make_value_estimator(gamma=0.99, lmbda=0.5)
+        >>> B, T = 4, 5
+        >>> td = TensorDict(
+        ...     {
+        ...         "observation": torch.randn(B, T, 3),
+        ...         "next": {
+        ...             "observation": torch.randn(B, T, 3),
+        ...             "reward": torch.randn(B, T, 1),
+        ...             "done": torch.zeros(B, T, 1, dtype=torch.bool),
+        ...             "terminated": torch.zeros(B, T, 1, dtype=torch.bool),
+        ...         },
+        ...     },
+        ...     [B, T],
+        ... )
+        >>> with torch.no_grad():
+        ...     td = actor(td)  # action and action_log_prob
+        >>> out = loss(td)
+        >>> total = out["loss_objective"] + out["loss_critic"] + out["loss_entropy"]
+        >>> total.backward()
+        >>> sorted(k for k in out.keys() if k.startswith("loss_"))
+        ['loss_critic', 'loss_entropy', 'loss_objective']
+    """
+
+    @dataclass
+    class _AcceptedKeys(ClipPPOLoss._AcceptedKeys):
+        """ClipPPOLoss's keys plus the quantile keys.
+
+        Attributes:
+            value: where the value estimator writes ``V_alpha(x)`` (``"state_value"``).
+            value_quantiles: critic atoms. Defaults to ``"state_value_quantiles"``.
+            value_target_quantiles: critic targets. Defaults to ``"value_target_quantiles"``.
+        """
+
+        value_quantiles: NestedKey = STATE_VALUE_QUANTILES
+        value_target_quantiles: NestedKey = VALUE_TARGET_QUANTILES
+
+    default_keys = _AcceptedKeys
+    default_value_estimator = RiskValueEstimators.CVaRGAE
+    SUPPORTED_VALUE_ESTIMATORS = (RiskValueEstimators.CVaRGAE,)
+
+    def __init__(
+        self,
+        actor_network: ProbabilisticTensorDictSequential,
+        critic_network: TensorDictModule,
+        *,
+        alpha: float = 0.1,
+        tail: Tail = "lower",
+        kappa: float = 1.0,
+        quantile_reduction: Literal["sum", "mean"] = "sum",
+        delay_value: bool = False,
+        clip_epsilon: float = 0.2,
+        entropy_bonus: bool = True,
+        entropy_coeff: float | None = None,
+        critic_coeff: float | None = None,
+        normalize_advantage: bool = False,
+        separate_losses: bool = False,
+        reduction: str | None = None,
+        device: torch.device | None = None,
+        **kwargs,
+    ):
+        if critic_network is None:
+            raise TypeError("FiRLLoss needs a quantile critic_network.")
+        if kwargs.get("clip_value"):
+            raise ValueError(
+                "clip_value is not supported by FiRLLoss: PPO value clipping is defined for a "
+                "scalar value, not for a set of quantile atoms. Leave it unset."
+            )
+        kwargs.pop("clip_value", None)
+        kwargs.setdefault("log_explained_variance", False)
+        alpha = check_alpha(alpha)
+        tail = _check_tail(tail)
+        kappa = _check_kappa(kappa)
+        if quantile_reduction not in ("sum", "mean"):
+            raise ValueError(
+                f"quantile_reduction must be 'sum' or 'mean', got {quantile_reduction!r}."
+            )
+        super().__init__(
+            actor_network,
+            critic_network,
+            clip_epsilon=clip_epsilon,
+            entropy_bonus=entropy_bonus,
+            entropy_coeff=entropy_coeff,
+            critic_coeff=critic_coeff,
+            normalize_advantage=normalize_advantage,
+            separate_losses=separate_losses,
+            reduction=_check_reduction(reduction),
+            device=device,
+            **kwargs,
+        )
+        self._alpha = alpha
+        self.tail = tail
+        self.kappa = kappa
+        self.quantile_reduction = quantile_reduction
+        self.delay_value = delay_value
+        if delay_value:
+            # what convert_to_functional(create_target_params=True) builds, for the critic
+            # ClipPPOLoss has already made functional.
+            target = TensorDictParams(
+                self.critic_network_params.apply(
+                    _make_target_param(clone=True), filter_empty=False
+                ),
+                no_convert=True,
+            )
+            self.target_critic_network_params = target
+            self._has_update_associated["critic_network"] = False
+        self._critic_diagnostics = None
+
+    @property
+    def alpha(self) -> float:
+        """CVaR level; setting it also updates a CVaRGAE value estimator already built."""
+        return self._alpha
+
+    @alpha.setter
+    def alpha(self, value: float) -> None:
+        self._alpha = check_alpha(value)
+        if isinstance(self._value_estimator, CVaRGAE):
+            self._value_estimator.alpha = self._alpha
+
+    @property
+    def out_keys(self):
+        if self._out_keys is None:
+            keys = ["loss_objective", "clip_fraction"]
+            if self.entropy_bonus:
+                keys.extend(["entropy", "loss_entropy"])
+            if self._has_critic:
+                keys.extend(["loss_critic", "cvar_value", "quantile_spread"])
+            keys.extend(["ESS", "kl_approx", "max_ratio", "mean_ratio"])
+            self._out_keys = keys
+        return self._out_keys
+
+    @out_keys.setter
+    def out_keys(self, values):
+        self._out_keys = values
+
+    _VE_KEYS = (
+        "advantage",
+        "value_target",
+        "value",
+        "reward",
+        "done",
+        "terminated",
+        "sample_log_prob",
+        "value_quantiles",
+        "value_target_quantiles",
+    )
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        if getattr(self, "_value_estimator", None) is not None:
+            fields = self._value_estimator._AcceptedKeys.__dataclass_fields__
+            self._value_estimator.set_keys(
+                **{n: getattr(self.tensor_keys, n) for n in self._VE_KEYS if n in fields}
+            )
+        self._set_in_keys()
+
+    def make_value_estimator(self, value_type=None, **hyperparams):
+        """Build the value estimator: :class:`CVaRGAE` with the loss's ``alpha``/``tail``
+        unless given. An instance or subclass of ``ValueEstimatorBase`` is accepted as in
+        TorchRL (it must write ``"value_target_quantiles"``)."""
+        value_type, hp = self._prepare_value_estimator_kwargs(value_type, **hyperparams)
+        if value_type is None:
+            return self
+        dispatch_value_estimator(
+            self,
+            value_type,
+            supported=self.SUPPORTED_VALUE_ESTIMATORS,
+            tensor_keys={n: getattr(self.tensor_keys, n) for n in self._VE_KEYS},
+            **hp,
+        )
+
+    def loss_critic(self, tensordict: TensorDictBase):
+        """Quantile-Huber critic loss ``[..., 1]`` (times ``critic_coeff``), ``None``, ``None``."""
+        if self.separate_losses:
+            tensordict = tensordict.detach()
+        keys = self.tensor_keys
+        target = tensordict.get(keys.value_target_quantiles, None)
+        if target is None:
+            raise _missing_target_error(keys.value_target_quantiles)
+        ctx = (
+            self.critic_network_params.to_module(self.critic_network, preserve_module_state=False)
+            if self.functional
+            else nullcontext()
+        )
+        with ctx:
+            pred = self.critic_network(tensordict).get(keys.value_quantiles, None)
+        if pred is None:
+            raise KeyError(
+                f"the critic did not write {keys.value_quantiles!r}; its out_keys are "
+                f"{self.critic_network.out_keys}. Use set_keys(value_quantiles=...)."
+            )
+        loss, cvar_value, spread = _quantile_regression(
+            pred, target, self.kappa, self.quantile_reduction, self.alpha, self.tail
+        )
+        self._critic_diagnostics = (cvar_value, spread)
+        return self.critic_coeff * loss.unsqueeze(-1), None, None
+
+    @dispatch
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if (
+            tensordict.get(self.tensor_keys.advantage, None) is not None
+            and tensordict.get(self.tensor_keys.value_target_quantiles, None) is None
+            and self._has_critic
+        ):
+            raise _missing_target_error(self.tensor_keys.value_target_quantiles)
+        self._critic_diagnostics = None
+        td_out = super().forward(tensordict)
+        if self._critic_diagnostics is not None:
+            cvar_value, spread = self._critic_diagnostics
+            td_out.set("cvar_value", cvar_value)
+            td_out.set("quantile_spread", spread)
+            self._critic_diagnostics = None
+        return td_out
