@@ -44,7 +44,6 @@ from torchrl.data.replay_buffers import SamplerWithoutReplacement
 from torchrl.envs import Compose, EnvBase, TransformedEnv
 from torchrl.modules import MLP, ValueOperator
 
-from firl_torchrl import keys
 from firl_torchrl.recipes.config import RecipeError
 
 __all__ = [

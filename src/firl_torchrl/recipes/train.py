@@ -170,6 +170,8 @@ def train(cfg: DictConfig) -> TrainResult:
             "iteration": iteration,
             "frames": frames,
             "loss": loss_module.state_dict(),
+            "actor": actor.state_dict(),
+            "critic": critic.state_dict(),
             "optim": optim.state_dict(),
             "rng": graph.rng_state(),
             "window": {k: list(v) for k, v in window.items()},
