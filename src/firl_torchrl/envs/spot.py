@@ -281,8 +281,8 @@ class SpotTerrainEnv(EnvBase):
         with quiet_compile():
             self.model = spec.compile()
         self.slope_deg = math.degrees(self.layout["start_pitch"])
-        self.frame_skip = int(p.get("frame_skip", 10))
-        self.dt = self.model.opt.timestep * self.frame_skip
+        self.n_substeps = int(p.get("frame_skip", 10))
+        self.dt = self.model.opt.timestep * self.n_substeps
         self.action_scale = float(p.get("action_scale", 0.5))
         self.alive_bonus = float(p.get("alive_bonus", 0.5))
         self.ctrl_cost = float(p.get("ctrl_cost", 1e-3))
@@ -428,7 +428,7 @@ class SpotTerrainEnv(EnvBase):
             d.ctrl[:] = self.home_ctrl + self.action_scale * action[i]
             if self.wind is not None:
                 d.xfrc_applied[self._base, :3] = (0.0, self.wind.force(self._gust[i]), 0.0)
-            mujoco.mj_step(m, d, nstep=self.frame_skip)
+            mujoco.mj_step(m, d, nstep=self.n_substeps)
             if self.wind is not None:
                 self._gust[i] = self.wind.advance(self._gust[i], self.dt, self._rngs[i])
             progress = float((d.xpos[self._base] - self._start[i]) @ self.forward_dir)
