@@ -75,6 +75,87 @@ def per_call_ms(fn, n: int = 20) -> float:
     return 1e3 * sorted(times)[n // 2]
 
 
+def run_suite(ns, pr, c, args):
+    """Every timed run at the current torch thread count; returns (rows, parts, gap)."""
+    S, A, B = c.shape[0], c.shape[1], ns.shape[-1]
+    op = CVaRBellmanOperator((ns, pr), c, args.gamma, args.alpha)
+    op_mean = CVaRBellmanOperator((ns, pr), c, args.gamma, 1.0)
+    rows = []  # (label, best s, median s, backups, sweeps, residual)
+
+    def vi_row(label, operator, repeats, **kw):
+        best, med, res = best_of(lambda: value_iteration(operator, tol=args.tol, **kw), repeats)
+        rows.append((label, best, med, res.iterations, res.sweeps, res.residuals[-1].item()))
+        print(
+            f"  {label:58s} best {best:7.3f} s  median {med:7.3f} s  backups "
+            f"{res.iterations:4d}  sweeps {res.sweeps:4d}  residual {res.residuals[-1].item():.2e}",
+            flush=True,
+        )
+        return res
+
+    a = args.alpha
+    default = vi_row(
+        f"value_iteration alpha={a} (default: eval_steps=8, extrapolate)", op, args.repeats
+    )
+    vi_row(f"value_iteration alpha={a} eval_steps=16, extrapolate", op, args.repeats, eval_steps=16)
+    vi_row(f"value_iteration alpha={a} eval_steps=0, extrapolate", op, args.repeats, eval_steps=0)
+    vi_row(
+        f"value_iteration alpha={a} eval_steps=8, no extrapolation",
+        op,
+        args.repeats,
+        extrapolate=False,
+    )
+    plain = vi_row(
+        f"value_iteration alpha={a} plain VI (eval_steps=0, no extrapolation)",
+        op,
+        1,
+        eval_steps=0,
+        extrapolate=False,
+    )
+    vi_row("value_iteration alpha=1 (default)", op_mean, args.repeats)
+    best, med, (_, it_ev, res_ev) = best_of(
+        lambda: expected_value_iteration(ns, pr, c, args.gamma, args.tol), args.repeats
+    )
+    rows.append(
+        (
+            "BASELINE expected-value VI, hand loop (plain VI, no sort)",
+            best,
+            med,
+            it_ev,
+            it_ev,
+            res_ev,
+        )
+    )
+    print(
+        f"  {rows[-1][0]:58s} best {best:7.3f} s  median {med:7.3f} s  backups {it_ev:4d}"
+        f"  sweeps {it_ev:4d}  residual {res_ev:.2e}"
+    )
+    gap = (default.value - plain.value).abs().max().item()
+    print(f"  max |V(default) - V(plain VI)| = {gap:.2e}")
+
+    V = default.value
+    nxt = V.index_select(0, ns.view(-1)).view(S, A, B)
+    rows_idx = torch.arange(S)
+    prp = pr[rows_idx, default.policy]
+    nxp = nxt[rows_idx, default.policy]
+    parts = {
+        "full backup T (S*A*B atoms)": per_call_ms(lambda: op.backup(V)),
+        "  gather V(s')": per_call_ms(lambda: op.next_values(V)),
+        "  cvar(...) on [S, A, B]": per_call_ms(lambda: cvar(nxt, a, "upper", weights=pr)),
+        "    torch.sort along B": per_call_ms(lambda: torch.sort(nxt, dim=-1, descending=True)),
+        "    torch.cumsum along B": per_call_ms(lambda: torch.cumsum(pr, dim=-1)),
+        "fixed-policy sweep T_pi (S*B atoms)": per_call_ms(
+            lambda: op.policy_backup(V, default.policy)
+        ),
+        "  cvar(...) on [S, B]": per_call_ms(lambda: cvar(nxp, a, "upper", weights=prp)),
+        "expected-value backup (no sort)": per_call_ms(
+            lambda: (c + args.gamma * (nxt * pr).sum(-1)).min(-1)
+        ),
+    }
+    for k, v in parts.items():
+        print(f"  {k:40s} {v:8.2f} ms (median of 20)")
+    return rows, parts, gap
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--states", type=int, default=10_000)
@@ -84,89 +165,20 @@ def main() -> None:
     parser.add_argument("--alpha", type=float, default=0.1)
     parser.add_argument("--tol", type=float, default=1e-6)
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--threads", type=int, default=None, help="torch.set_num_threads")
-    parser.add_argument("--eval-steps", type=int, nargs="+", default=[8, 16])
+    parser.add_argument(
+        "--threads", type=int, nargs="+", default=[1, 2], help="torch.set_num_threads values"
+    )
     parser.add_argument("--no-write", action="store_true", help="do not write docs/")
     args = parser.parse_args()
-    if args.threads:
-        torch.set_num_threads(args.threads)
     S, A, B = args.states, args.actions, args.successors
     ns, pr, c = random_sparse_mdp(S, A, B)
-    op = CVaRBellmanOperator((ns, pr), c, args.gamma, args.alpha)
-    op_mean = CVaRBellmanOperator((ns, pr), c, args.gamma, 1.0)
-    load0 = os.getloadavg()
-
-    rows = []  # (label, best s, median s, full backups, sweeps, residual)
-
-    def vi_row(label, operator, eval_steps, repeats):
-        best, med, res = best_of(
-            lambda: value_iteration(operator, tol=args.tol, eval_steps=eval_steps), repeats
-        )
-        rows.append((label, best, med, res.iterations, res.sweeps, res.residuals[-1].item(), res))
-        print(
-            f"{label:48s} best {best:7.3f} s  median {med:7.3f} s  backups {res.iterations:4d}"
-            f"  sweeps {res.sweeps:4d}  residual {res.residuals[-1].item():.2e}",
-            flush=True,
-        )
-        return res
-
-    results = {}
-    for m in args.eval_steps:
-        results[m] = vi_row(
-            f"value_iteration alpha={args.alpha} eval_steps={m}", op, m, args.repeats
-        )
-    vi_row(
-        f"value_iteration alpha=1 eval_steps={args.eval_steps[0]}",
-        op_mean,
-        args.eval_steps[0],
-        args.repeats,
-    )
-    plain = vi_row(f"value_iteration alpha={args.alpha} eval_steps=0 (plain VI)", op, 0, 1)
-
-    best, med, (V_ev, it_ev, res_ev) = best_of(
-        lambda: expected_value_iteration(ns, pr, c, args.gamma, args.tol), args.repeats
-    )
-    rows.append(
-        ("expected-value VI, hand loop (no sort; baseline)", best, med, it_ev, it_ev, res_ev, None)
-    )
-    print(
-        f"{rows[-1][0]:48s} best {best:7.3f} s  median {med:7.3f} s  backups {it_ev:4d}"
-        f"  sweeps {it_ev:4d}  residual {res_ev:.2e}"
-    )
-    baseline = best
-    first = results[args.eval_steps[0]]
-    gap = (first.value - plain.value).abs().max().item()
-    print(
-        f"max |V(eval_steps={args.eval_steps[0]}) - V(plain VI)| = {gap:.2e} "
-        f"(bound 2*gamma*tol/(1-gamma) = {2 * args.gamma * args.tol / (1 - args.gamma):.2e})"
-    )
-
-    # where the time of one sweep goes
-    V = first.value
-    rows_idx = torch.arange(S)
-    nsp, prp = ns[rows_idx, first.policy], pr[rows_idx, first.policy]
-    nxt = V.index_select(0, ns.view(-1)).view(S, A, B)
-    parts = {
-        "full backup T (S*A*B atoms)": per_call_ms(lambda: op.backup(V)),
-        "  gather V(s')": per_call_ms(lambda: op.next_values(V)),
-        "  cvar(...) on [S, A, B]": per_call_ms(lambda: cvar(nxt, args.alpha, "upper", weights=pr)),
-        "    torch.sort along B": per_call_ms(lambda: torch.sort(nxt, dim=-1, descending=True)),
-        "    torch.cumsum along B": per_call_ms(lambda: torch.cumsum(pr, dim=-1)),
-        "fixed-policy sweep T_pi (S*B atoms)": per_call_ms(
-            lambda: op.policy_backup(V, first.policy)
-        ),
-        "  cvar(...) on [S, B]": per_call_ms(
-            lambda: cvar(nxt[:, 0], args.alpha, "upper", weights=prp)
-        ),
-        "expected-value backup (no sort)": per_call_ms(
-            lambda: (c + args.gamma * (nxt * pr).sum(-1)).min(-1)
-        ),
-    }
-    del nsp
-    for k, v in parts.items():
-        print(f"{k:40s} {v:8.2f} ms (median of 20)")
-    load1 = os.getloadavg()
-
+    sections = []
+    for threads in args.threads:
+        torch.set_num_threads(threads)
+        load0 = os.getloadavg()
+        print(f"torch threads = {threads}, load average {load0[0]:.2f}", flush=True)
+        rows, parts, gap = run_suite(ns, pr, c, args)
+        sections.append((threads, load0, os.getloadavg(), rows, parts, gap))
     if args.no_write:
         return
     lines = [
@@ -176,40 +188,45 @@ def main() -> None:
         f"S={S}, A={A}, B={B} successors per pair (sparse), gamma={args.gamma}, "
         f"alpha={args.alpha}, Bellman residual <= {args.tol:g} in under 2 s.",
         "",
-        f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-        f"torch {torch.__version__}, {torch.get_num_threads()} torch threads, float64. Load "
-        f"average (1/5/15 min) at start {load0[0]:.2f}/{load0[1]:.2f}/{load0[2]:.2f}, at end "
-        f"{load1[0]:.2f}/{load1[1]:.2f}/{load1[2]:.2f} (the cores are shared with other jobs; "
-        "timings under load are slower and noisier).",
+        f"MDP: successors uniform over the states, probabilities U(0,1) normalised per pair, "
+        f"costs U(0,1), seed 0; float64. Machine: {platform.machine()}, {os.cpu_count()} cores "
+        f"shared with other jobs, torch {torch.__version__}. Times are wall-clock seconds, best "
+        f"and median of {args.repeats} runs after a warm-up (plain VI: one run). A *backup* is "
+        "one full Bellman backup `T` (all actions); a *sweep* is any operator application "
+        "(backups plus fixed-policy sweeps `T_pi`). The ratio is best time over the best time "
+        "of the baseline (a hand-written plain expected-value VI: gather, weighted sum, min).",
         "",
-        f"Times are wall-clock seconds, best and median of {args.repeats} runs after a warm-up "
-        "(plain VI: one run). A *backup* is one full Bellman backup `T` (all actions), a "
-        "*sweep* any operator application (backups plus fixed-policy sweeps `T_pi`).",
-        "",
-        "| run | best (s) | median (s) | backups | sweeps | final residual | vs baseline |",
-        "|---|---:|---:|---:|---:|---:|---:|",
     ]
-    for label, b, m, it, sw, r, _ in rows:
-        lines.append(
-            f"| {label} | {b:.3f} | {m:.3f} | {it} | {sw} | {r:.2e} | {b / baseline:.1f}x |"
-        )
+    for threads, load0, load1, rows, parts, gap in sections:
+        baseline = rows[-1][1]
+        lines += [
+            f"## torch.set_num_threads({threads})",
+            "",
+            f"Load average (1/5/15 min) at start {load0[0]:.2f}/{load0[1]:.2f}/{load0[2]:.2f}, "
+            f"at end {load1[0]:.2f}/{load1[1]:.2f}/{load1[2]:.2f} on {os.cpu_count()} cores.",
+            "",
+            "| run | best (s) | median (s) | backups | sweeps | final residual | vs baseline |",
+            "|---|---:|---:|---:|---:|---:|---:|",
+        ]
+        for label, b, m, it, sw, r in rows:
+            lines.append(
+                f"| {label} | {b:.3f} | {m:.3f} | {it} | {sw} | {r:.2e} | {b / baseline:.2f}x |"
+            )
+        lines += [
+            "",
+            f"Largest gap between the default and the plain-VI values: {gap:.2e} (each lies "
+            f"within gamma*tol/(1-gamma) = {args.gamma * args.tol / (1 - args.gamma):.1e} of V*).",
+            "",
+            "| where one sweep's time goes (median of 20 calls) | ms |",
+            "|---|---:|",
+        ]
+        lines += [f"| {k.strip()} | {v:.2f} |" for k, v in parts.items()]
+        lines.append("")
     lines += [
-        "",
-        f"Largest gap between the `eval_steps={args.eval_steps[0]}` and plain-VI values: {gap:.2e} "
-        f"(each is within gamma*tol/(1-gamma) = {args.gamma * args.tol / (1 - args.gamma):.1e} "
-        "of V*).",
-        "",
-        "Where one sweep's time goes (median of 20 calls, ms):",
-        "",
-        "| part | ms |",
-        "|---|---:|",
-    ]
-    lines += [f"| {k.strip()} | {v:.2f} |" for k, v in parts.items()]
-    lines += [
-        "",
-        "Reading: with gamma=0.95 any scheme needs about 240 operator applications to reach "
-        "1e-6 (the contraction rate); plain VI pays a full `[S, A, B]` CVaR (sort + cumsum) for "
-        "each. Modified policy iteration (the default, `eval_steps=8`) replaces most of them by "
+        "Reading: with gamma=0.95, plain VI needs about 240 backups to reach 1e-6 (the error's "
+        "constant mode decays like gamma^k), each a full `[S, A, B]` CVaR (sort + cumsum). The "
+        "MacQueen-Porteus shift removes that constant mode (CVaR is translation equivariant, so "
+        "the bounds hold) and modified policy iteration replaces most full backups by "
         "fixed-policy sweeps that read only the chosen action's `[S, B]` successors.",
         "",
     ]
