@@ -10,6 +10,11 @@ hits them alike:
 Prints the median frames/s of each and the ratios to plain, and writes the table to
 ``docs/bench_transform_overhead.md``. Goal (issue 2): setup 3 keeps >= 75% of plain frames/s.
 
+A second table measures ``FinslerTransform`` where the cost is computed for many sims at
+once (one TensorDict step for N sims): ``DirectionalTerrain`` with N = 4096 and the batched
+``SlopedHopper-12`` (N = 16 MjData per step), each with and without the transform
+(goal: <= 5% overhead).
+
 Run: ``python benchmarks/transform_overhead.py [--frames 2000] [--rounds 5]``
 """
 
@@ -45,6 +50,31 @@ def frames_per_second(env, frames: int) -> float:
     return frames / (time.perf_counter() - t0)
 
 
+def batched_rows(rounds: int) -> list[str]:
+    from firl_torchrl.envs import make_env
+
+    cases = {
+        "DirectionalTerrain, N=4096": (
+            lambda: make_env("DirectionalTerrain", num_envs=4096, seed=0),
+            100,
+        ),
+        "SlopedHopper-12, N=16": (lambda: make_env("SlopedHopper-12", num_envs=16, seed=0), 200),
+    }
+    rows = []
+    for name, (factory, steps) in cases.items():
+        plain, with_cost = factory(), factory()
+        with_cost.append_transform(FinslerTransform())
+        n = plain.batch_size.numel()
+        fps: dict[str, list[float]] = {"plain": [], "cost": []}
+        for _ in range(rounds):
+            fps["plain"].append(n * frames_per_second(plain, steps))
+            fps["cost"].append(n * frames_per_second(with_cost, steps))
+        a, b = statistics.median(fps["plain"]), statistics.median(fps["cost"])
+        print(f"{name}: without {a:.0f} env-steps/s, with FinslerTransform {b:.0f} ({b / a:.3f})")
+        rows.append(f"| {name} | {a:.0f} | {b:.0f} | {b / a:.3f} | {100 * (1 - b / a):.1f}% |")
+    return rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=2000)
@@ -60,7 +90,10 @@ def main() -> None:
     for r in range(args.rounds):
         for s in setups:
             results[s].append(frames_per_second(envs[s], args.frames))
-        print(f"round {r + 1}/{args.rounds}: " + ", ".join(f"{s} {results[s][-1]:.0f}" for s in setups))
+        print(
+            f"round {r + 1}/{args.rounds}: "
+            + ", ".join(f"{s} {results[s][-1]:.0f}" for s in setups)
+        )
     med = {s: statistics.median(v) for s, v in results.items()}
     lines = [
         "| setup | frames/s (median) | ratio to plain |",
@@ -75,8 +108,22 @@ def main() -> None:
         f" on {platform.processor() or platform.machine()}, torch threads = 1; setups interleaved"
         " in one process, median over rounds.\n\n"
     )
+    batched = "\n".join(
+        [
+            "| batched env | env-steps/s without | with FinslerTransform | ratio | overhead |",
+            "|---|---:|---:|---:|---:|",
+            *batched_rows(args.rounds),
+        ]
+    )
+    print(batched)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(header + table + "\n")
+    args.out.write_text(
+        header
+        + table
+        + "\n\nFinslerTransform on batched envs (the cost computed for N sims per step):\n\n"
+        + batched
+        + "\n"
+    )
     print(f"wrote {args.out}")
 
 

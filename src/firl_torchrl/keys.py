@@ -39,3 +39,30 @@ EXTRA_KEYS = (POWER, CONTACT_FORCE, ROOT_POS)
 PHYSICS_KEYS = COST_KEYS + EXTRA_KEYS
 
 FINSLER_COST = "finsler_cost"
+
+#: the untouched task reward kept by ``FinslerTransform(reward_coef>0)``
+TASK_REWARD = "task_reward"
+
+# -- task progress (every registered task writes these; see firl_torchrl.envs) -------------
+#: along-slope distance travelled since the reset (m), ``[..., 1]`` float32
+TASK_DISTANCE = ("task", "distance")
+#: the step ended in a fall (the task's unhealthy termination), ``[..., 1]`` bool
+TASK_FALL = ("task", "fall")
+#: the target has been reached (at this step), ``[..., 1]`` bool
+TASK_SUCCESS = ("task", "success")
+#: root position at the reset (carried through the episode), ``[..., 3]`` float32
+TASK_START = ("task", "start_pos")
+
+# -- per-episode accumulators (EnergyMeter) ---------------------------------------------------
+EPISODE = "episode"
+EPISODE_ENERGY = (EPISODE, "energy")
+EPISODE_DISTANCE = (EPISODE, "distance")
+EPISODE_PEAK_FORCE = (EPISODE, "peak_contact_force")
+EPISODE_FINSLER = (EPISODE, "finsler_cost")
+EPISODE_LENGTH = (EPISODE, "length")
+
+# -- distributional critic ------------------------------------------------------------------
+#: the critic's predicted atoms ``[..., K]`` (return distribution of the state)
+STATE_VALUE_QUANTILES = "state_value_quantiles"
+#: the distributional TD targets written by CVaRGAE ``[..., K]``
+VALUE_TARGET_QUANTILES = "value_target_quantiles"

@@ -16,17 +16,14 @@ from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.modules import MLP
 
+from firl_torchrl.keys import STATE_VALUE_QUANTILES, VALUE_TARGET_QUANTILES
+
 __all__ = [
     "STATE_VALUE_QUANTILES",
     "VALUE_TARGET_QUANTILES",
     "make_quantile_critic",
     "orthogonal_init_",
 ]
-
-#: key of the critic's predicted atoms ``[..., K]`` (return distribution of the state)
-STATE_VALUE_QUANTILES = "state_value_quantiles"
-#: key of the distributional TD targets written by CVaRGAE ``[..., K]``
-VALUE_TARGET_QUANTILES = "value_target_quantiles"
 
 
 def orthogonal_init_(module: nn.Module, gain: float = 1.0, last_gain: float | None = None) -> None:

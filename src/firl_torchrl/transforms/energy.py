@@ -45,6 +45,14 @@ from torchrl.data import Composite, Unbounded
 from torchrl.envs import EnvBase, Transform
 
 from firl_torchrl import keys
+from firl_torchrl.keys import (  # re-exported here
+    EPISODE,
+    EPISODE_DISTANCE,
+    EPISODE_ENERGY,
+    EPISODE_FINSLER,
+    EPISODE_LENGTH,
+    EPISODE_PEAK_FORCE,
+)
 
 __all__ = [
     "EnergyMeter",
@@ -57,12 +65,6 @@ __all__ = [
     "env_dt",
 ]
 
-EPISODE = "episode"
-EPISODE_ENERGY = (EPISODE, "energy")
-EPISODE_DISTANCE = (EPISODE, "distance")
-EPISODE_PEAK_FORCE = (EPISODE, "peak_contact_force")
-EPISODE_FINSLER = (EPISODE, "finsler_cost")
-EPISODE_LENGTH = (EPISODE, "length")
 _START_POS = (EPISODE, "start_pos")
 _FORWARD = (EPISODE, "forward")
 

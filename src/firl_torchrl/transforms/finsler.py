@@ -15,7 +15,7 @@ from firl_torchrl.geometry.cost import BetaSpec, FinslerCost
 
 __all__ = ["FinslerTransform"]
 
-TASK_REWARD = "task_reward"
+TASK_REWARD = keys.TASK_REWARD
 
 
 class FinslerTransform(Transform):
