@@ -23,8 +23,7 @@ Properties of ``F`` (checked in tests/test_distance.py):
   non-negative, zero only at ``d = 0`` when ``w_e > 0``;
 * asymmetric: ``F(d) - F(-d) = w_d beta dz`` when ``kappa = 0``, so with a constant
   ``beta`` every path costs its reverse plus ``w_d beta`` times its net climb, and on any
-  terrain ``d_F(x, y) - d_F(y, x) = w_d beta (h(y) - h(x))``: uphill costs more (with
-  ``kappa > 0`` the gap only grows for climbs);
+  terrain ``d_F(x, y) - d_F(y, x) = w_d beta (h(y) - h(x))``: uphill costs more;
 * for ``kappa = 0`` it is convex (a norm plus the positive part of a linear form): a genuine
   (Randers-type) Finsler norm, like :func:`~firl_torchrl.geometry.finsler_cost`;
 * for ``kappa > 0`` it is **not** convex in steep uphill directions. On a plane of slope
