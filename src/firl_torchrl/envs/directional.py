@@ -329,6 +329,9 @@ class DirectionalTerrain(EnvBase):
         self._generator.manual_seed(int(seed))
         self._noise_generator.manual_seed(int(seed) + 1)
 
+    # the simulation is not differentiable: a policy called in grad mode (env.rollout with an
+    # actor) must not make the state views autograd-tracked
+    @torch.no_grad()
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = tensordict.get("_reset", None) if tensordict is not None else None
         n, dev, gen, st = self.num_envs, self.device, self._generator, self._state
@@ -355,6 +358,7 @@ class DirectionalTerrain(EnvBase):
         flags = torch.zeros(5, n, dtype=torch.bool, device=dev)
         return self._outputs(dh, inv_s, None, z, contact, flags)
 
+    @torch.no_grad()
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         n, dev, gen, st = self.num_envs, self.device, self._generator, self._state
         m, dt = self.mass, self.dt
