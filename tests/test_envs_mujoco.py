@@ -362,3 +362,46 @@ def test_spot_fall_and_success_flags():
     nxt = env.step(td)["next"]
     assert nxt["task", "success"].item() and nxt["terminated"].item()
     assert not nxt["task", "fall"].item()
+
+
+@pytest.mark.parametrize("domain, task", [("walker", "walk"), ("cheetah", "run")])
+def test_dmc_flat_reward_and_obs_equal_the_suite(domain, task):
+    """At 0 deg the sloped dm_control task computes the suite's reward and observations: on
+    the states of a stock rollout, copied into our physics, they agree (the slope-frame
+    height and speed reduce to the stock ``z`` and ``x`` quantities)."""
+    from dm_control import suite
+
+    from firl_torchrl.envs.dmc import sloped_dm_env
+
+    stock = suite.load(domain, task, task_kwargs={"random": 7})
+    ours = sloped_dm_env(domain, task, 0.0, random=7)
+    rng = np.random.default_rng(0)
+    spec = stock.action_spec()
+    stock.reset()
+    ours.reset()
+    for _ in range(40):
+        ts = stock.step(rng.uniform(spec.minimum, spec.maximum))
+        with ours.physics.reset_context():
+            ours.physics.data.qpos[:] = stock.physics.data.qpos
+            ours.physics.data.qvel[:] = stock.physics.data.qvel
+        assert ours.task.get_reward(ours.physics) == pytest.approx(ts.reward, abs=1e-6)
+        obs = ours.task.get_observation(ours.physics)
+        for key, value in ts.observation.items():
+            np.testing.assert_allclose(obs[key], value, atol=1e-6)
+
+
+def test_dmc_sloped_height_and_speed_are_slope_frame():
+    """On the 5 deg walker, torso_height is the distance to the floor plane along its normal
+    and horizontal_velocity the centre-of-mass velocity along the uphill tangent."""
+    from firl_torchrl.envs.dmc import sloped_dm_env
+
+    env = sloped_dm_env("walker", "walk", 5.0, random=0)
+    env.reset()
+    physics = env.physics
+    t, _ = slope_axes(5.0)
+    floor = physics.named.data.geom_xpos["floor"]
+    normal = physics.named.data.geom_xmat["floor"].reshape(3, 3)[:, 2]
+    torso = physics.named.data.xpos["torso"]
+    assert physics.torso_height() == pytest.approx(float((torso - floor) @ normal), abs=1e-9)
+    vel = physics.named.data.sensordata["torso_subtreelinvel"]
+    assert physics.horizontal_velocity() == pytest.approx(float(vel @ t), abs=1e-12)
