@@ -10,7 +10,8 @@ clearance), so positive angles make the forward direction go uphill.
 The suite's reward keeps its meaning on the slope because the three physics quantities it
 reads are measured in the slope frame (gravity is unchanged):
 
-* walker ``torso_height()``: height of the torso above the tilted floor, ``xpos . n`` (the
+* walker ``torso_height()``: height of the torso above the tilted floor plane along its
+  normal, ``(xpos - floor_pos) . n`` (the
   stock value is ``xpos_z``, the height above the flat floor);
 * walker ``horizontal_velocity()`` and cheetah ``speed()``: centre-of-mass velocity along
   the slope, ``subtreelinvel . t`` (stock: the ``x`` component);
@@ -87,7 +88,10 @@ def sloped_dm_env(
 
         class Physics(walker.Physics):
             def torso_height(self):
-                return np.dot(self.named.data.xpos["torso"], normal)
+                # distance to the compiled floor plane along its normal (stock: xpos_z)
+                floor = self.named.data.geom_xpos[info["floor"]]
+                n = self.named.data.geom_xmat[info["floor"]].reshape(3, 3)[:, 2]
+                return np.dot(self.named.data.xpos["torso"] - floor, n)
 
             def horizontal_velocity(self):
                 return np.dot(self.named.data.sensordata["torso_subtreelinvel"], tangent)
