@@ -66,6 +66,12 @@ def _unit(x: np.ndarray, eps: float = 1e-9) -> np.ndarray:
     return x / n if n > eps else np.zeros_like(x)
 
 
+def _rows_unit(x: np.ndarray, eps: float = 1e-9) -> np.ndarray:
+    """Each row of ``x [N, 3]`` divided by its norm; rows with norm ``<= eps`` become zeros."""
+    norm = np.sqrt((x * x).sum(-1, keepdims=True))
+    return np.where(norm > eps, x / np.where(norm > eps, norm, 1.0), 0.0)
+
+
 def _layout(nv: int, extras: bool) -> dict[str, tuple[int, ...]]:
     """The per-sim shape of each entry of the ``"physics"`` sub-TensorDict."""
     shapes = {"qvel": (nv,), "mass_matrix": (nv, nv)}
@@ -194,10 +200,18 @@ class MujocoKinematics(Transform):
                 gravity = np.array(m.opt.gravity, dtype=np.float64)
                 against = _unit(-gravity) if np.linalg.norm(gravity) > 0 else np.array([0, 0, 1.0])
                 ids[id(m)] = (root, floor, against, m.nu > 0)
+            floors = {v[1] >= 0 for v in ids.values()}
+            againsts = {tuple(np.round(v[2], 9)) for v in ids.values()}
+            if len(floors) != 1 or len(againsts) != 1:
+                raise RuntimeError(
+                    "all simulators of one env must share gravity and the presence of the floor "
+                    f"geom {self.floor_geom!r}."
+                )
             self.__dict__["_handles"] = handles
             self.__dict__["_ids"] = ids
+            self.__dict__["_has_floor"] = floors.pop()
+            self.__dict__["_against"] = next(iter(ids.values()))[2]
             self._shapes = _layout(handles[0][0].nv, self.extras)
-            self.__dict__["_scratch"] = np.empty((handles[0][0].nv,) * 2)
         return handles
 
     def reset_parent(self) -> None:
@@ -206,46 +220,37 @@ class MujocoKinematics(Transform):
 
     # -- the per-sim computation --------------------------------------------------------
     def _noisy(self, normal: np.ndarray) -> np.ndarray:
-        """Tilt ``normal`` by an angle ~ N(0, sigma) about a random tangent axis."""
-        axis = np.cross(normal, self._rng.normal(size=3))
-        axis = _unit(axis)
-        angle = math.radians(self.normal_noise_deg) * self._rng.normal()
-        # Rodrigues' rotation of ``normal`` about ``axis`` (axis is orthogonal to normal).
-        return normal * math.cos(angle) + np.cross(axis, normal) * math.sin(angle)
+        """Tilt each row of ``normal [N, 3]`` by an angle ~ N(0, sigma) about a random
+        tangent axis (Rodrigues' rotation; the axis is orthogonal to the normal)."""
+        n = normal.shape[0]
+        axis = _rows_unit(np.cross(normal, self._rng.normal(size=(n, 3))))
+        angle = math.radians(self.normal_noise_deg) * self._rng.normal(size=(n, 1))
+        return normal * np.cos(angle) + np.cross(axis, normal) * np.sin(angle)
 
-    def _fill(self, m: mujoco.MjModel, d: mujoco.MjData, out: dict, i: int) -> None:
-        """Write sim ``i``'s entries into the float32 arrays ``out[name][i]``."""
-        root, floor, against, actuated = self.__dict__["_ids"][id(m)]
+    def _gather(self, m: mujoco.MjModel, d: mujoco.MjData, raw: dict, i: int) -> None:
+        """Copy sim ``i``'s raw MuJoCo quantities, refreshed at the current state."""
+        root, floor, _, actuated = self.__dict__["_ids"][id(m)]
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
         mujoco.mj_makeM(m, d)
         mujoco.mj_comVel(m, d)
-        out["qvel"][i] = d.qvel
-        scratch = self.__dict__["_scratch"]
-        mujoco.mj_fullM(m, d, scratch)
-        out["mass_matrix"][i] = scratch
-        vel6 = np.empty(6)
-        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, root, vel6, 0)
-        out["body_linvel"][i] = vel6[3:]
-        normal = d.geom_xmat[floor].reshape(3, 3)[:, 2] if floor >= 0 else against
-        if self.normal_noise_deg > 0:
-            normal = self._noisy(normal)
-        out["normal"][i] = normal
-        out["up"][i] = _unit(against - float(against @ normal) * normal, eps=1e-6)
-        heading = d.xmat[root].reshape(3, 3)[:, 0]
-        out["heading"][i] = _unit(heading - float(heading @ normal) * normal)
+        raw["qvel"][i] = d.qvel
+        mujoco.mj_fullM(m, d, raw["mass_matrix"][i])
+        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, root, raw["vel6"][i], 0)
+        if floor >= 0:
+            raw["floor_xmat"][i] = d.geom_xmat[floor]
+        raw["root_xmat"][i] = d.xmat[root]
         if self.extras:
-            out["power"][i] = (
-                float(np.abs(d.actuator_force * d.actuator_velocity).sum()) if actuated else 0.0
-            )
+            if actuated:
+                raw["power"][i] = float(np.abs(d.actuator_force * d.actuator_velocity).sum())
             peak = 0.0
             if d.ncon:
                 f6 = np.empty(6)
                 for c in range(d.ncon):
                     mujoco.mj_contactForce(m, d, c, f6)
                     peak = max(peak, abs(f6[0]))
-            out["contact_force"][i] = peak
-            out["root_pos"][i] = d.xpos[root]
+            raw["contact_force"][i] = peak
+            raw["root_pos"][i] = d.xpos[root]
 
     def _write(self, tensordict: TensorDictBase) -> TensorDictBase:
         handles = self._resolve()
@@ -253,11 +258,48 @@ class MujocoKinematics(Transform):
         n = len(handles)
         if n != math.prod(batch):
             raise RuntimeError(f"the env has batch size {tuple(batch)} but exposes {n} simulators.")
-        out = {k: np.empty((n, *shape), dtype=np.float32) for k, shape in self._shapes.items()}
+        nv = self._shapes["qvel"][0]
+        raw = {
+            "qvel": np.empty((n, nv)),
+            "mass_matrix": np.empty((n, nv, nv)),
+            "vel6": np.empty((n, 6)),
+            "floor_xmat": np.empty((n, 9)),
+            "root_xmat": np.empty((n, 9)),
+        }
+        if self.extras:
+            raw.update(power=np.zeros((n, 1)), contact_force=np.empty((n, 1)))
+            raw["root_pos"] = np.empty((n, 3))
         for i, (m, d) in enumerate(handles):
-            self._fill(m, d, out, i)
-        # fresh arrays every call, so the tensors never alias an earlier step's data
-        source = {k: torch.from_numpy(a.reshape(*batch, *self._shapes[k])) for k, a in out.items()}
+            self._gather(m, d, raw, i)
+        # the geometry, vectorised over the sims (row-major xmat: column k is [k, k+3, k+6])
+        against = self.__dict__["_against"]
+        if self.__dict__["_has_floor"]:
+            normal = raw["floor_xmat"][:, 2::3]
+        else:
+            normal = np.broadcast_to(against, (n, 3))
+        if self.normal_noise_deg > 0:
+            normal = self._noisy(np.ascontiguousarray(normal))
+        up = against - (normal @ against)[:, None] * normal
+        up = _rows_unit(up, eps=1e-6)
+        heading = raw["root_xmat"][:, 0::3]
+        heading = _rows_unit(heading - (heading * normal).sum(-1, keepdims=True) * normal)
+        out = {
+            "qvel": raw["qvel"],
+            "mass_matrix": raw["mass_matrix"],
+            "body_linvel": raw["vel6"][:, 3:],
+            "up": up,
+            "normal": normal,
+            "heading": heading,
+        }
+        if self.extras:
+            out.update(
+                power=raw["power"], contact_force=raw["contact_force"], root_pos=raw["root_pos"]
+            )
+        # fresh float32 arrays every call, so the tensors never alias an earlier step's data
+        source = {
+            k: torch.from_numpy(a.astype(np.float32).reshape(*batch, *self._shapes[k]))
+            for k, a in out.items()
+        }
         physics = tensordict.get(keys.PHYSICS, None)
         if physics is None:
             tensordict._set_str(
