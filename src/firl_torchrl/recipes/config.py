@@ -170,6 +170,11 @@ class CVaRPPOLossConfig(LossConfig):
     entropy_coeff: float | None = None
     critic_coeff: float | None = None
     normalize_advantage: bool = False
+    threshold: float = 0.0
+    lr_lagrange: float = 0.01
+    lagrange_init: float = 0.0
+    lagrange_max: float | None = None
+    eta_update: str = "quantile"
     extra: dict[str, Any] = field(default_factory=dict)
     _target_: str = "firl_torchrl.recipes.config.make_cvar_ppo_loss"
 
@@ -252,6 +257,8 @@ class TaskConfig:
     )
     fall_penalty: float = 10.0
     eval_num_envs: int = 50
+    #: CPPO's lower bound on CVaR_alpha of the episode (task) return
+    cvar_return_threshold: float = 0.0
 
 
 @dataclass

@@ -41,7 +41,7 @@ from torch import nn
 from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.data.replay_buffers import SamplerWithoutReplacement
-from torchrl.envs import Compose, EnvBase, TransformedEnv
+from torchrl.envs import Compose, EnvBase, RewardSum, TransformedEnv
 from torchrl.modules import MLP, ValueOperator
 
 from firl_torchrl.recipes.config import RecipeError
@@ -133,6 +133,8 @@ def build_train_env(
     else:
         transforms.append(FinslerTransform(**monitor))
     transforms.append(EnergyMeter(finsler=True))
+    # the episode return ("episode_reward") that the CPPO trajectory constraint reads
+    transforms.append(RewardSum())
     return TransformedEnv(env, Compose(*transforms))
 
 

@@ -144,6 +144,7 @@ def train(cfg: DictConfig) -> TrainResult:
     advantage = graph.make_value_estimator(cfg, critic)
     optim = graph.make_optimizer(cfg, loss_module)
     lr0 = float(cfg.optim.lr)
+    constrain = getattr(loss_module, "update_constraint", None)
 
     # --- data: collector + replay buffer --------------------------------------------
     collector = graph.make_collector(cfg, actor, seed)
@@ -210,9 +211,18 @@ def train(cfg: DictConfig) -> TrainResult:
                     group["lr"] = lr0 * (1.0 - it / n_iters)
             sums: dict[str, float] = {}
             n_updates = 0
-            for _ in range(epochs):
+            for epoch in range(epochs):
                 with torch.no_grad():
                     advantage(data)
+                    if constrain is not None:  # CPPO: penalise the advantage once per batch
+                        if epoch == 0:
+                            for k, v in constrain(data).items():
+                                sums[f"cppo_{k}"] = float(v) * (fpb // mbs) * epochs
+                        else:  # the recomputed advantage gets the same penalty again
+                            tk = loss_module.tensor_keys
+                            data.set(
+                                tk.advantage, data.get(tk.advantage) - data.get(tk.cvar_penalty)
+                            )
                 rb.empty()
                 rb.extend(data.reshape(-1))
                 for _ in range(fpb // mbs):

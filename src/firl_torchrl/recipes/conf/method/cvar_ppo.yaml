@@ -10,6 +10,7 @@ critic: scalar
 finsler: null
 loss:
   alpha: 0.1
+  threshold: ${task.cvar_return_threshold}
   clip_epsilon: ${ppo.clip_epsilon}
   entropy_coeff: ${ppo.entropy_coeff}
   critic_coeff: ${ppo.critic_coeff}

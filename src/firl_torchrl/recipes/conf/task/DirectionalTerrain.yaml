@@ -8,3 +8,5 @@ cost_coef: 0.02
 finsler: {w_energy: 1.0, w_drift: 1.0, w_friction: 1.0, beta: 1.0, lam: 1.0}
 fall_penalty: 10.0
 eval_num_envs: 50
+# CPPO (method=cvar_ppo): required CVaR_0.1 of the episode return (a success returns about 9)
+cvar_return_threshold: 4.0

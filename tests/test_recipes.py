@@ -1,0 +1,149 @@
+"""Recipes: composition, validation, every method from the same graph, integration runs."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from firl_torchrl.envs import list_tasks
+from firl_torchrl.recipes import RecipeError, compose, train
+from firl_torchrl.recipes.compare import load_actor, summary_rows
+from firl_torchrl.recipes.config import CONF_DIR, group_options
+
+METHODS = ["ppo", "ppo_finsler", "riemannian_ppo", "dist_ppo", "cvar_ppo", "firl"]
+TINY = (
+    "task.num_envs=8",
+    "collector.frames_per_batch=64",
+    "ppo.mini_batch_size=32",
+    "ppo.epochs=1",
+    "hidden=[16,16]",
+    "progress=false",
+)
+
+
+def test_recipe_groups_cover_every_method_and_task():
+    assert sorted(group_options("method")) == sorted(METHODS)
+    assert set(list_tasks()) <= set(group_options("task"))
+    assert (CONF_DIR / "config.yaml").is_file()
+
+
+def test_defaults_follow_the_torchrl_ppo_mujoco_recipe():
+    cfg = compose(["method=firl"])
+    assert cfg.collector.frames_per_batch == 2048
+    assert (cfg.ppo.epochs, cfg.ppo.mini_batch_size) == (10, 64)
+    assert (cfg.optim.lr, cfg.ppo.gamma, cfg.ppo.lmbda, cfg.ppo.clip_epsilon) == (
+        3e-4,
+        0.99,
+        0.95,
+        0.2,
+    )
+    assert (cfg.method.num_quantiles, cfg.method.loss.alpha, cfg.method.value.alpha) == (
+        32,
+        0.1,
+        0.1,
+    )
+    assert cfg.torch_threads == 1
+    # the method nodes are TorchRL's own config classes (loss/ppo, value/gae) or ours
+    ppo = compose(["method=ppo"])
+    assert ppo.method.loss._target_.startswith("torchrl.trainers.algorithms.configs")
+    assert ppo.method.value._target_.startswith("torchrl.trainers.algorithms.configs")
+    assert ppo.method.finsler is None
+    riem = compose(["method=riemannian_ppo"])
+    assert (riem.method.finsler.w_drift, riem.method.finsler.w_friction) == (0.0, 0.0)
+    assert riem.method.finsler.reward_coef == riem.task.cost_coef > 0
+
+
+@pytest.mark.parametrize(
+    "overrides, match",
+    [
+        (["method=fril"], r"unknown method 'fril'; valid methods: \[.*'firl'.*Did you mean 'firl'"),
+        (
+            ["task=SlopedHoper-12"],
+            r"unknown task 'SlopedHoper-12'; valid tasks: \[.*'SlopedHopper-12'",
+        ),
+        (["ppo.epochz=3"], r"unknown override 'ppo.epochz'.*valid keys there: \[.*'epochs'"),
+        (
+            ["method=firl", "method.loss.alphaa=0.2"],
+            r"unknown override 'method.loss.alphaa'.*'alpha'",
+        ),
+        (["task.id=Nope"], r"unknown task_id 'Nope'"),
+        (["+task.env_kwargs.slop_deg=3"], r"unknown task.env_kwargs \['slop_deg'\].*slope_deg"),
+    ],
+)
+def test_bad_input_fails_before_training_naming_valid_choices(overrides, match, tmp_path):
+    with pytest.raises(RecipeError, match=match):
+        train(compose([*overrides, f"run_dir={tmp_path / 'run'}"]))
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_every_method_trains_from_the_same_graph(method, tmp_path):
+    res = train(compose([f"method={method}", f"run_dir={tmp_path}", "max_iterations=2", *TINY]))
+    assert res.iterations == 2 and res.frames == 128
+    losses = {k: v for k, v in res.history[-1].items() if k.startswith("train/loss_")}
+    assert {"train/loss_objective", "train/loss_critic"} <= set(losses)
+    assert all(math.isfinite(v) for v in losses.values())
+    quantile = method in ("dist_ppo", "firl")
+    out = res.critic.out_keys[0]
+    assert out == ("state_value_quantiles" if quantile else "state_value")
+    if method == "cvar_ppo":
+        assert "train/cppo_lagrange" in res.history[-1]
+
+
+def test_shaping_methods_train_on_the_finsler_shaped_reward(tmp_path):
+    from firl_torchrl.recipes import graph
+
+    for method, shaped in (("ppo", False), ("firl", True), ("riemannian_ppo", True)):
+        cfg = compose([f"method={method}", *TINY])
+        env = graph.make_env_factory(cfg, 0)()
+        td = env.rollout(5)
+        nxt = td["next"]
+        if shaped:
+            cost_key = "finsler_cost" if method == "firl" else "shaping_cost"
+            expected = nxt["task_reward"] - cfg.task.cost_coef * nxt[cost_key]
+            torch.testing.assert_close(nxt["reward"], expected)
+            assert (nxt[cost_key] > 0).any()
+        else:
+            assert "task_reward" not in nxt.keys()
+        assert ("episode", "finsler_cost") in nxt.keys(True)
+
+
+@pytest.mark.parametrize("task", ["DirectionalTerrain", "SlopedHopper-12"])
+@pytest.mark.parametrize("method", ["ppo", "firl"])
+def test_integration_losses_finite_and_checkpoint_loads(task, method, tmp_path):
+    n_envs = 8 if task == "DirectionalTerrain" else 2
+    res = train(
+        compose(
+            [
+                f"method={method}",
+                f"task={task}",
+                f"run_dir={tmp_path}",
+                "max_iterations=3",
+                *TINY,
+                f"task.num_envs={n_envs}",
+            ]
+        )
+    )
+    for row in res.history:
+        for k, v in row.items():
+            if k.startswith("train/loss_"):
+                assert math.isfinite(v), (k, v)
+    actor, cfg = load_actor(tmp_path)
+    assert cfg.task.id == task
+    for p, q in zip(actor.parameters(), res.actor.parameters()):
+        assert torch.equal(p, q)
+
+
+def test_summary_rows_mean_and_std_over_seeds():
+    rows = summary_rows(
+        [
+            {"method": "ppo", "cvar_cost": 2.0, "success_rate": 1.0},
+            {"method": "ppo", "cvar_cost": 4.0, "success_rate": 0.0},
+            {"method": "firl", "cvar_cost": 1.0, "success_rate": 1.0},
+        ],
+        ["ppo", "firl"],
+    )
+    assert rows[0]["cvar_cost"] == 3.0 and rows[0]["cvar_cost_std"] == pytest.approx(math.sqrt(2))
+    assert rows[1]["cvar_cost_std"] == 0.0 and rows[1]["seeds"] == 1
