@@ -8,7 +8,7 @@ runs) is the same as::
 
 :data:`PRESET` sizes each run so that the twelve runs fit in about five minutes on two CPU
 cores: 4096 frames per batch from 128 parallel envs in one process, 4 epochs of 512-frame
-minibatches (fewer, larger updates than the MuJoCo recipe), 24 iterations (98,304 frames).
+minibatches (fewer, larger updates than the MuJoCo recipe), 40 iterations (163,840 frames).
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ PRESET = (
     "task.num_envs=128",
     "ppo.epochs=4",
     "ppo.mini_batch_size=512",
-    "collector.total_frames=98304",
-    "checkpoint.every=8",
+    "collector.total_frames=163840",
+    "checkpoint.every=10",
 )
 METHODS = "[ppo,ppo_finsler,dist_ppo,firl]"
 
