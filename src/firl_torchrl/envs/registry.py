@@ -70,14 +70,11 @@ __all__ = [
     "QUADRUPED_EXTRA_HINT",
 ]
 
-#: along-slope distance travelled since the reset (m), ``[..., 1]`` float32
-TASK_DISTANCE = ("task", "distance")
-#: the step ended in a fall (the task's unhealthy termination), ``[..., 1]`` bool
-TASK_FALL = ("task", "fall")
-#: the target distance has been reached (at this step), ``[..., 1]`` bool
-TASK_SUCCESS = ("task", "success")
-#: root position at the reset (carried through the episode), ``[..., 3]`` float32
-TASK_START = ("task", "start_pos")
+# the progress keys live in firl_torchrl.keys (one home for key names); re-exported here
+TASK_DISTANCE = keys.TASK_DISTANCE  # along-slope distance since the reset (m), [..., 1] float32
+TASK_FALL = keys.TASK_FALL  # the step ended in a fall, [..., 1] bool
+TASK_SUCCESS = keys.TASK_SUCCESS  # the target distance is reached at this step, [..., 1] bool
+TASK_START = keys.TASK_START  # root position at the reset, [..., 3] float32
 
 QUADRUPED_EXTRA_HINT = "pip install firl-torchrl[quadruped]"
 
