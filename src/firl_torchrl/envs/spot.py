@@ -373,11 +373,12 @@ class SpotTerrainEnv(EnvBase):
 
     def _fallen(self, d: mujoco.MjData) -> bool:
         m = self.model
-        for k in range(d.ncon):
-            g1, g2 = d.contact.geom1[k], d.contact.geom2[k]
-            if (self._fall_geom[g1] and not self._robot_geom[g2]) or (
-                self._fall_geom[g2] and not self._robot_geom[g1]
-            ):
+        if d.ncon:
+            g1, g2 = d.contact.geom1, d.contact.geom2
+            hit = (self._fall_geom[g1] & ~self._robot_geom[g2]) | (
+                self._fall_geom[g2] & ~self._robot_geom[g1]
+            )
+            if hit.any():
                 return True
         base = d.xpos[self._base]
         if base[2] < self.layout["pit_z"]:
