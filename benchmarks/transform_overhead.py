@@ -5,10 +5,11 @@ hits them alike:
 
 1. plain ``GymEnv("Hopper-v5")``;
 2. with TorchRL's own ``DoubleToFloat`` (the per-step cost of one stock transform);
-3. with ``MujocoKinematics`` + ``FinslerTransform`` (our two transforms).
+3. with ``MujocoKinematics`` alone (the physics keys);
+4. with ``MujocoKinematics`` + ``FinslerTransform`` (our two transforms).
 
 Prints the median frames/s of each and the ratios to plain, and writes the table to
-``docs/bench_transform_overhead.md``. Goal (issue 2): setup 3 keeps >= 75% of plain frames/s.
+``docs/bench_transform_overhead.md``. Goal (issue 2): setup 4 keeps >= 75% of plain frames/s.
 
 A second table measures ``FinslerTransform`` where the cost is computed for many sims at
 once (one TensorDict step for N sims): ``DirectionalTerrain`` with N = 4096 and the batched
@@ -38,6 +39,8 @@ def make(setup: str):
         return env
     if setup == "DoubleToFloat":
         return TransformedEnv(env, DoubleToFloat())
+    if setup == "MujocoKinematics":
+        return TransformedEnv(env, MujocoKinematics())
     if setup == "MujocoKinematics+FinslerTransform":
         return TransformedEnv(env, Compose(MujocoKinematics(), FinslerTransform()))
     raise ValueError(setup)
@@ -82,7 +85,7 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("docs/bench_transform_overhead.md"))
     args = parser.parse_args()
     torch.set_num_threads(1)
-    setups = ["plain", "DoubleToFloat", "MujocoKinematics+FinslerTransform"]
+    setups = ["plain", "DoubleToFloat", "MujocoKinematics", "MujocoKinematics+FinslerTransform"]
     envs = {s: make(s) for s in setups}
     for env in envs.values():
         env.set_seed(0)
