@@ -409,3 +409,12 @@ def test_uphill_costs_more_than_downhill_on_a_sloped_hopper():
         assert (drift > 1.5) if sign > 0 else (drift < -1.5)
     # energy is symmetric, so the gap is the drift paid for climbing at ~2 m/s
     assert costs[1.0] - costs[-1.0] == pytest.approx(2.0, abs=0.3)
+
+
+def test_no_inverse():
+    """Neither transform has an inverse: inv() leaves the data untouched."""
+    td = physics_td((4,), seed=7)
+    out = FinslerTransform().inv(td.clone())
+    assert set(out.keys(True, True)) == set(td.keys(True, True))
+    assert (out == td).all()
+    assert MujocoKinematics().in_keys_inv == []
