@@ -193,7 +193,7 @@ def make_critic(env: EnvBase, cfg: DictConfig) -> TensorDictModule:
 
 
 # -------------------------------------------------------------------------- collector
-def make_collector(cfg: DictConfig, policy: nn.Module, seed: int):
+def make_collector(cfg: DictConfig, policy: nn.Module, seed: int, total_frames: int = -1):
     """TorchRL collection of ``collector.frames_per_batch`` frames per iteration.
 
     ``backend="direct"`` and ``num_workers=1``: :class:`~torchrl.collectors.Collector` (the
@@ -215,6 +215,8 @@ def make_collector(cfg: DictConfig, policy: nn.Module, seed: int):
             f"collector.num_workers = {num_envs * workers}."
         )
     common = dict(frames_per_batch=fpb, total_frames=-1, device=cfg.device)
+    if c.backend == "ray":  # RayCollector stops at once with total_frames=-1
+        common["total_frames"] = int(total_frames) if total_frames > 0 else int(c.total_frames)
     backend = c.backend
     if backend == "ray":
         try:

@@ -147,7 +147,7 @@ def train(cfg: DictConfig) -> TrainResult:
     constrain = getattr(loss_module, "update_constraint", None)
 
     # --- data: collector + replay buffer --------------------------------------------
-    collector = graph.make_collector(cfg, actor, seed)
+    collector = graph.make_collector(cfg, actor, seed, total_frames=n_iters * fpb)
     rb = graph.make_replay_buffer(cfg)
     logger = graph.make_logger(cfg, run_dir)
 
@@ -196,7 +196,8 @@ def train(cfg: DictConfig) -> TrainResult:
         for it in range(start, n_iters):
             t0 = time.perf_counter()
             # --- collect (a segment boundary re-seeds and resets the envs) ----------
-            if it % every == 0 or it == start:
+            if (it % every == 0 or it == start) and hasattr(collector, "reset"):
+                # (RayCollector has no reset: Ray runs resume from fresh remote envs)
                 collector.set_seed(seed + SEGMENT_SEED_STRIDE * (it // every))
                 collector.reset()
             data = next(stream)
