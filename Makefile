@@ -21,8 +21,9 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP)
 
+# the main job: `firl compare` on DirectionalTerrain, ppo / ppo_finsler / dist_ppo / firl x 3 seeds
 demo: $(STAMP)
-	$(BIN)/python -m firl_torchrl.demo
+	$(BIN)/python -m firl_torchrl.recipes.demo
 
 test: $(STAMP)
 	$(BIN)/python -m pytest $(PYTEST_ARGS)

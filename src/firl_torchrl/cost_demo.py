@@ -1,6 +1,6 @@
 """The smallest real example: a sloped Hopper rollout that prints its Finsler cost.
 
-``make demo`` runs this (``python -m firl_torchrl.demo``) until the training recipes land.
+Run: ``python -m firl_torchrl.cost_demo`` (``make demo`` runs the main job, ``firl compare``).
 It builds ``SlopedHopper-12`` (a 12 deg tilted floor, MuJoCo physics read by
 ``MujocoKinematics`` inside the env), appends ``FinslerTransform``, rolls out a seeded random
 policy and prints, per step, the three terms of ``F(x, v)`` and their sum; then the same for a
