@@ -5,11 +5,13 @@ hits them alike:
 
 1. plain ``GymEnv("Hopper-v5")``;
 2. with TorchRL's own ``DoubleToFloat`` (the per-step cost of one stock transform);
-3. with ``MujocoKinematics`` alone (the physics keys);
-4. with ``MujocoKinematics`` + ``FinslerTransform`` (our two transforms).
+3. a transform writing the same ten leaves as constants, with no computation (the floor set
+   by TorchRL's per-step cost of carrying these keys);
+4. with ``MujocoKinematics`` alone (the physics keys);
+5. with ``MujocoKinematics`` + ``FinslerTransform`` (our two transforms).
 
 Prints the median frames/s of each and the ratios to plain, and writes the table to
-``docs/bench_transform_overhead.md``. Goal (issue 2): setup 4 keeps >= 75% of plain frames/s.
+``docs/bench_transform_overhead.md``. Goal (issue 2): setup 5 keeps >= 75% of plain frames/s.
 
 A second table measures ``FinslerTransform`` where the cost is computed for many sims at
 once (one TensorDict step for N sims): ``DirectionalTerrain`` with N = 4096 and the batched
@@ -28,9 +30,47 @@ import time
 from pathlib import Path
 
 import torch
-from torchrl.envs import Compose, DoubleToFloat, GymEnv, TransformedEnv
+from tensordict import TensorDict
+from torchrl.data import Unbounded
+from torchrl.envs import Compose, DoubleToFloat, GymEnv, Transform, TransformedEnv
 
-from firl_torchrl import FinslerTransform, MujocoKinematics
+from firl_torchrl import FinslerTransform, MujocoKinematics, keys
+
+
+class SameKeysNoWork(Transform):
+    """Writes the keys of MujocoKinematics + FinslerTransform as constants: no computation.
+
+    The framework floor: what carrying these leaves through a TorchRL rollout costs by itself.
+    """
+
+    SHAPES = {
+        "qvel": (6,),
+        "mass_matrix": (6, 6),
+        **{k: (3,) for k in ("body_linvel", "up", "normal", "heading", "root_pos")},
+        "power": (1,),
+        "contact_force": (1,),
+    }
+
+    def __init__(self) -> None:
+        super().__init__(in_keys=[], out_keys=[])
+
+    def _write(self, td):
+        physics = {k: torch.zeros(s) for k, s in self.SHAPES.items()}
+        td.set(keys.PHYSICS, TensorDict(physics, batch_size=td.batch_size))
+        td.set(keys.FINSLER_COST, torch.zeros(1))
+        return td
+
+    def _call(self, next_tensordict):
+        return self._write(next_tensordict)
+
+    def _reset(self, tensordict, tensordict_reset):
+        return self._write(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec):
+        for k, s in self.SHAPES.items():
+            observation_spec[keys.PHYSICS, k] = Unbounded(shape=s)
+        observation_spec[keys.FINSLER_COST] = Unbounded(shape=(1,))
+        return observation_spec
 
 
 def make(setup: str):
@@ -39,6 +79,8 @@ def make(setup: str):
         return env
     if setup == "DoubleToFloat":
         return TransformedEnv(env, DoubleToFloat())
+    if setup == "same keys, no computation":
+        return TransformedEnv(env, SameKeysNoWork())
     if setup == "MujocoKinematics":
         return TransformedEnv(env, MujocoKinematics())
     if setup == "MujocoKinematics+FinslerTransform":
@@ -85,7 +127,13 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("docs/bench_transform_overhead.md"))
     args = parser.parse_args()
     torch.set_num_threads(1)
-    setups = ["plain", "DoubleToFloat", "MujocoKinematics", "MujocoKinematics+FinslerTransform"]
+    setups = [
+        "plain",
+        "DoubleToFloat",
+        "same keys, no computation",
+        "MujocoKinematics",
+        "MujocoKinematics+FinslerTransform",
+    ]
     envs = {s: make(s) for s in setups}
     for env in envs.values():
         env.set_seed(0)
