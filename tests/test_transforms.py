@@ -418,3 +418,30 @@ def test_no_inverse():
     assert set(out.keys(True, True)) == set(td.keys(True, True))
     assert (out == td).all()
     assert MujocoKinematics().in_keys_inv == []
+
+
+def test_partial_reset_refreshes_only_reset_sims_with_identical_data():
+    """Batched sims: a partial reset recomputes only the reset sims; the data is unchanged."""
+    from firl_torchrl.envs import make_env
+
+    fast, full = (make_env("SlopedHopper-12", num_envs=4, seed=0) for _ in range(2))
+    kin_full = full.transform[0]
+    kin_full._reset = lambda td, td_reset: kin_full._write(td_reset)  # always every sim
+    rows_seen = []
+    kin_fast = fast.transform[0]
+    write = kin_fast._write
+
+    def spy(td, rows=None, previous=None):
+        rows_seen.append(rows)
+        return write(td, rows, previous)
+
+    kin_fast._write = spy
+    torch.manual_seed(0)
+    a = fast.rollout(120, break_when_any_done=False)
+    torch.manual_seed(0)
+    b = full.rollout(120, break_when_any_done=False)
+    assert any(r is not None and len(r) < 4 for r in rows_seen), "no partial reset happened"
+    assert a["next", "done"].any()
+    for key in keys.PHYSICS_KEYS:
+        torch.testing.assert_close(a[key], b[key], rtol=0, atol=0)
+        torch.testing.assert_close(a["next", key], b["next", key], rtol=0, atol=0)

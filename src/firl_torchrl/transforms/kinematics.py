@@ -159,6 +159,7 @@ class MujocoKinematics(Transform):
         )
         self.__dict__["_handles"] = None
         self.__dict__["_ids"] = None
+        self.__dict__["_last"] = None
 
     # -- resolution -------------------------------------------------------------------
     def _base_env(self) -> EnvBase:
@@ -252,12 +253,23 @@ class MujocoKinematics(Transform):
             raw["contact_force"][i] = peak
             raw["root_pos"][i] = d.xpos[root]
 
-    def _write(self, tensordict: TensorDictBase) -> TensorDictBase:
+    def _write(
+        self,
+        tensordict: TensorDictBase,
+        rows: list[int] | None = None,
+        previous: TensorDictBase | None = None,
+    ) -> TensorDictBase:
+        """Write the physics keys of every sim, or only of ``rows`` (the others copied from
+        ``previous``, the entries this transform wrote last)."""
         handles = self._resolve()
         batch = tensordict.batch_size
+        if len(handles) != math.prod(batch):
+            raise RuntimeError(
+                f"the env has batch size {tuple(batch)} but exposes {len(handles)} simulators."
+            )
+        if rows is not None:
+            handles = [handles[i] for i in rows]
         n = len(handles)
-        if n != math.prod(batch):
-            raise RuntimeError(f"the env has batch size {tuple(batch)} but exposes {n} simulators.")
         nv = self._shapes["qvel"][0]
         raw = {
             "qvel": np.empty((n, nv)),
@@ -296,10 +308,19 @@ class MujocoKinematics(Transform):
                 power=raw["power"], contact_force=raw["contact_force"], root_pos=raw["root_pos"]
             )
         # fresh float32 arrays every call, so the tensors never alias an earlier step's data
-        source = {
-            k: torch.from_numpy(a.astype(np.float32).reshape(*batch, *self._shapes[k]))
-            for k, a in out.items()
-        }
+        if rows is None:
+            source = {
+                k: torch.from_numpy(a.astype(np.float32).reshape(*batch, *self._shapes[k]))
+                for k, a in out.items()
+            }
+        else:
+            index = torch.as_tensor(rows)
+            source = {}
+            for k, a in out.items():
+                full = previous[k].reshape(-1, *self._shapes[k]).clone()
+                full[index] = torch.from_numpy(a.astype(np.float32))
+                source[k] = full.reshape(*batch, *self._shapes[k])
+        self.__dict__["_last"] = source
         physics = tensordict.get(keys.PHYSICS, None)
         if physics is None:
             tensordict._set_str(
@@ -319,6 +340,15 @@ class MujocoKinematics(Transform):
     def _reset(
         self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
     ) -> TensorDictBase:
+        # A partial reset (batched sims, "_reset" mask) refreshes only the sims being reset:
+        # TorchRL keeps the other envs' step data and discards their rows of the reset output,
+        # which are filled with the values written last so that later transforms see valid data.
+        mask = tensordict.get("_reset", None) if tensordict is not None else None
+        previous = self.__dict__.get("_last")
+        if mask is not None and previous is not None and tensordict_reset.batch_dims:
+            flat = mask.reshape(tensordict_reset.batch_size.numel(), -1).any(-1)
+            if not flat.all():
+                return self._write(tensordict_reset, flat.nonzero().squeeze(-1).tolist(), previous)
         return self._write(tensordict_reset)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
