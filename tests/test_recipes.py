@@ -147,3 +147,28 @@ def test_summary_rows_mean_and_std_over_seeds():
     )
     assert rows[0]["cvar_cost"] == 3.0 and rows[0]["cvar_cost_std"] == pytest.approx(math.sqrt(2))
     assert rows[1]["cvar_cost_std"] == 0.0 and rows[1]["seeds"] == 1
+
+
+def test_compare_in_parallel_jobs_keeps_method_and_seed_order(tmp_path):
+    # jobs=2 runs the quantile-critic method first; the results still come back per method
+    from firl_torchrl.recipes.compare import compare
+
+    res = compare(
+        task="DirectionalTerrain",
+        methods=["ppo", "firl"],
+        seeds=[0, 1],
+        episodes=4,
+        out_dir=tmp_path,
+        overrides=[*TINY, "max_iterations=1", "method.num_quantiles=8", "task.eval_num_envs=4"],
+        jobs=2,
+        figures=False,
+    )
+    assert [(r["method"], r["seed"]) for r in res.per_seed] == [
+        ("ppo", 0),
+        ("ppo", 1),
+        ("firl", 0),
+        ("firl", 1),
+    ]
+    assert [r["method"] for r in res.rows] == ["ppo", "firl"]
+    assert all(0.0 <= r["success_rate"] <= 1.0 for r in res.per_seed)
+    assert (tmp_path / "runs" / "firl-seed1" / "checkpoint.pt").is_file()

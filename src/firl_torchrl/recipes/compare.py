@@ -240,7 +240,7 @@ def compare(
 
     Every recipe is composed (and so validated) before the first run starts. ``jobs > 1``
     runs that many (method, seed) jobs in parallel processes (spawn), each with
-    ``torch_threads`` threads.
+    ``torch_threads`` threads, the quantile-critic methods first (longest first).
     """
     from firl_torchrl.evaluation import comparison_table
     from firl_torchrl.recipes import compose
@@ -250,12 +250,19 @@ def compare(
         baseline = methods[0]
     out = Path(out_dir or f"results/compare-{task.replace('/', '_')}")
     out.mkdir(parents=True, exist_ok=True)
+    critic = {}
     for m in methods:  # fail on a bad method/task/override before any training
-        compose([f"method={m}", f"task={task}", *overrides])
+        critic[m] = compose([f"method={m}", f"task={task}", *overrides]).method.critic
     jobs_args = [(task, m, s, list(overrides), str(out), episodes) for m in methods for s in seeds]
     if jobs > 1:
+        # longest jobs first (the quantile critics cost more per update), so that the pool
+        # does not end on one slow job with the other workers idle; results keep job order
+        order = sorted(range(len(jobs_args)), key=lambda i: critic[jobs_args[i][1]] != "quantile")
         with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
-            results = list(pool.map(run_one, *zip(*jobs_args)))
+            done = list(pool.map(run_one, *zip(*(jobs_args[i] for i in order))))
+        results = [None] * len(jobs_args)
+        for i, r in zip(order, done):
+            results[i] = r
     else:
         results = [run_one(*a) for a in jobs_args]
 
