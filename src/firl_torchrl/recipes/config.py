@@ -239,7 +239,10 @@ class TaskConfig:
     """A task id of :func:`~firl_torchrl.envs.list_tasks` and how it is trained/evaluated.
 
     ``finsler`` holds the evaluation (and shaping) weights of the Finsler cost,
-    ``cost_coef`` the ``reward_coef`` of the methods that shape the reward.
+    ``cost_coef`` the ``reward_coef`` of the methods that shape the reward. ``fall_cost``
+    (default off) adds the evaluation's fall term to that shaping
+    (:class:`~firl_torchrl.recipes.graph.FallCost`): ``reward = task_reward - cost_coef / dt
+    * (F dt + fall_penalty * fall)`` per step.
     """
 
     id: str = MISSING
@@ -256,6 +259,8 @@ class TaskConfig:
         }
     )
     fall_penalty: float = 10.0
+    #: the shaping methods also pay ``cost_coef / dt * fall_penalty`` per fall (FallCost)
+    fall_cost: bool = False
     eval_num_envs: int = 50
     #: CPPO's lower bound on CVaR_alpha of the episode (task) return
     cvar_return_threshold: float = 0.0

@@ -12,7 +12,10 @@ Every method of the recipes is built from the same nodes; only the config differ
 The training env of every method carries, after the task's own transforms,
 
 1. the method's :class:`~firl_torchrl.transforms.FinslerTransform` when it shapes the reward
-   (``reward = task_reward - reward_coef * F``);
+   (``reward = task_reward - reward_coef * F``), followed, with ``task.fall_cost: true``, by
+   :class:`FallCost` (``reward -= reward_coef / dt * fall_penalty * fall``), so the shaping
+   penalty of an episode is ``reward_coef / dt`` times the evaluation's episode cost
+   ``sum F dt + fall_penalty * fall``;
 2. a monitoring :class:`~firl_torchrl.transforms.FinslerTransform` with the task's
    evaluation weights (``"finsler_cost"``; merged with 1. when the weights coincide) and an
    :class:`~firl_torchrl.transforms.EnergyMeter`, so every method reports the same
@@ -41,13 +44,15 @@ from torch import nn
 from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.data.replay_buffers import SamplerWithoutReplacement
-from torchrl.envs import Compose, EnvBase, RewardSum, TransformedEnv
+from torchrl.envs import Compose, EnvBase, RewardSum, Transform, TransformedEnv
 from torchrl.modules import MLP, ValueOperator
 
+from firl_torchrl import keys
 from firl_torchrl.recipes.config import RecipeError
 
 __all__ = [
     "CHECKPOINT",
+    "FallCost",
     "build_train_env",
     "load_checkpoint",
     "make_actor",
@@ -95,6 +100,66 @@ def set_rng_state(state: dict[str, Any]) -> None:
 
 
 # ------------------------------------------------------------------------------ envs
+class FallCost(Transform):
+    r"""Subtracts ``coef * fall`` from the reward at every step (``fall``: the task's flag).
+
+    .. math:: r_t \leftarrow r_t - \text{coef} \cdot \mathbb{1}[\text{fall}_t]
+
+    The recipes append it after the shaping :class:`~firl_torchrl.transforms.FinslerTransform`
+    with ``coef = reward_coef / dt * fall_penalty``: the per-step training cost is then
+    ``c_t = F_t dt + fall_penalty * fall_t`` (the evaluation's episode cost,
+    :func:`firl_torchrl.evaluation.metrics.episode_cost`, summed over the episode) and
+    ``reward = task_reward - (reward_coef / dt) * c_t``. ``"task_reward"`` (written by the
+    FinslerTransform) keeps the untouched task reward.
+
+    Args:
+        coef: non-negative penalty per fall (reward units).
+        fall_key: the task's per-step fall flag (``[..., 1]`` bool).
+        reward_key: the reward entry shaped.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> t = FallCost(4.0)
+        >>> td = TensorDict({"reward": torch.ones(2, 1),
+        ...                  "task": {"fall": torch.tensor([[True], [False]])}}, [2])
+        >>> t._call(td)["reward"].squeeze(-1)
+        tensor([-3.,  1.])
+    """
+
+    def __init__(
+        self,
+        coef: float,
+        *,
+        fall_key: Any = keys.TASK_FALL,
+        reward_key: Any = "reward",
+    ) -> None:
+        if not (isinstance(coef, (int, float)) and coef >= 0):
+            raise ValueError(
+                f"coef must be a non-negative number (reward -= coef * fall), got coef={coef!r}."
+            )
+        super().__init__(in_keys=[fall_key], out_keys=[reward_key])
+        self.coef = float(coef)
+        self.fall_key, self.reward_key = fall_key, reward_key
+
+    def _call(self, next_tensordict):
+        reward = next_tensordict.get(self.reward_key, None)
+        fall = next_tensordict.get(self.fall_key, None)
+        if reward is None or fall is None:
+            raise KeyError(
+                f"FallCost needs {self.reward_key!r} and {self.fall_key!r} in the step data; "
+                "set task.fall_cost=false for a task without a fall flag."
+            )
+        next_tensordict.set(self.reward_key, reward - self.coef * fall.to(reward.dtype))
+        return next_tensordict
+
+    def _reset(self, tensordict, tensordict_reset):
+        return tensordict_reset
+
+    def extra_repr(self) -> str:
+        return f"coef={self.coef}"
+
+
 def build_train_env(
     task_id: str,
     num_envs: int | None,
@@ -102,6 +167,7 @@ def build_train_env(
     shaping: dict[str, Any] | None,
     monitor: dict[str, Any],
     seed: int | None = None,
+    fall_penalty: float | None = None,
 ) -> EnvBase:
     """The training env: ``make_env(task_id)`` + reward shaping + cost/energy monitoring.
 
@@ -112,9 +178,12 @@ def build_train_env(
         shaping: ``FinslerTransform`` keyword arguments (with ``reward_coef > 0``) or ``None``.
         monitor: the task's evaluation Finsler weights (written to ``"finsler_cost"``).
         seed: env seed.
+        fall_penalty: with ``shaping``, also subtract ``reward_coef / dt * fall_penalty`` at a
+            fall (:class:`FallCost`; ``None``: no fall term).
     """
     from firl_torchrl.envs import make_env
     from firl_torchrl.transforms import EnergyMeter, FinslerTransform
+    from firl_torchrl.transforms.energy import env_dt
 
     kwargs = dict(env_kwargs)
     if num_envs is not None:
@@ -130,6 +199,9 @@ def build_train_env(
         else:
             transforms.append(FinslerTransform(**shaping, out_key="shaping_cost"))
             transforms.append(FinslerTransform(**monitor))
+        if fall_penalty is not None:
+            coef = float(shaping["reward_coef"]) / env_dt(env) * float(fall_penalty)
+            transforms.append(FallCost(coef))
     else:
         transforms.append(FinslerTransform(**monitor))
     transforms.append(EnergyMeter(finsler=True))
@@ -158,6 +230,7 @@ def make_env_factory(cfg: DictConfig, seed: int | None = None) -> functools.part
         shaping,
         OmegaConf.to_container(cfg.task.finsler, resolve=True),
         seed,
+        float(cfg.task.fall_penalty) if shaping is not None and cfg.task.get("fall_cost") else None,
     )
 
 
