@@ -15,7 +15,7 @@ Prints the median frames/s of each and the ratios to plain, and writes the table
 
 A second table measures ``FinslerTransform`` where the cost is computed for many sims at
 once (one TensorDict step for N sims): ``DirectionalTerrain`` with N = 4096 and the batched
-``SlopedHopper-12`` (N = 16 MjData per step), each with and without the transform
+``SlopedHopper-12`` (N = 16 and 64 MjData per step), each with and without the transform
 (goal: <= 5% overhead).
 
 Run: ``python benchmarks/transform_overhead.py [--frames 2000] [--rounds 5]``
@@ -103,7 +103,8 @@ def batched_rows(rounds: int) -> list[str]:
             lambda: make_env("DirectionalTerrain", num_envs=4096, seed=0),
             100,
         ),
-        "SlopedHopper-12, N=16": (lambda: make_env("SlopedHopper-12", num_envs=16, seed=0), 200),
+        "SlopedHopper-12, N=16": (lambda: make_env("SlopedHopper-12", num_envs=16, seed=0), 600),
+        "SlopedHopper-12, N=64": (lambda: make_env("SlopedHopper-12", num_envs=64, seed=0), 200),
     }
     rows = []
     for name, (factory, steps) in cases.items():
