@@ -23,22 +23,7 @@ from firl_torchrl.transforms.energy import (
     EPISODE_PEAK_FORCE,
     env_dt,
 )
-
-G = 9.81
-# flat, frictionless, calm: constant force F gives v_k = k F dt / m (semi-implicit Euler)
-F, M, DT = 2.0, 1.0, 0.05
-FLAT = dict(
-    wind=0.0,
-    gust_std=0.0,
-    start_noise=0.0,
-    slip_prob=0.0,
-    slope_deg=0.0,
-    steep_deg=0.0,
-    drag=0.0,
-    mass=M,
-    max_force=F,
-    dt=DT,
-)
+from scripted_terrain import DT, FLAT, F, G, M
 
 
 def push(num_envs: int = 2, horizon: int = 200, **kw) -> DirectionalTerrain:

@@ -24,21 +24,8 @@ from firl_torchrl.evaluation import (
     to_markdown,
 )
 from firl_torchrl.risk import cvar
+from scripted_terrain import DT, FLAT, F, G, M
 
-G = 9.81
-F, M, DT = 2.0, 1.0, 0.05
-FLAT = dict(
-    wind=0.0,
-    gust_std=0.0,
-    start_noise=0.0,
-    slip_prob=0.0,
-    slope_deg=0.0,
-    steep_deg=0.0,
-    drag=0.0,
-    mass=M,
-    max_force=F,
-    dt=DT,
-)
 ENERGY_ONLY = dict(w_energy=1.0, w_drift=0.0, w_friction=0.0)
 
 
