@@ -172,3 +172,27 @@ def test_compare_in_parallel_jobs_keeps_method_and_seed_order(tmp_path):
     assert [r["method"] for r in res.rows] == ["ppo", "firl"]
     assert all(0.0 <= r["success_rate"] <= 1.0 for r in res.per_seed)
     assert (tmp_path / "runs" / "firl-seed1" / "checkpoint.pt").is_file()
+
+
+def test_sweep_slope_trains_at_each_angle_and_writes_the_figure(tmp_path):
+    from firl_torchrl.recipes.sweep import sweep_slope
+
+    res = sweep_slope(
+        task="DirectionalTerrain",
+        methods=["ppo"],
+        slopes=[0.0, 12.0],
+        seeds=[0],
+        episodes=4,
+        out_dir=tmp_path,
+        overrides=[*TINY, "max_iterations=1", "task.eval_num_envs=4"],
+    )
+    assert [(r["method"], r["slope_deg"]) for r in res.rows] == [("ppo", 0.0), ("ppo", 12.0)]
+    assert all(0.0 <= r["success_rate"] <= 1.0 for r in res.rows)
+    for name in ("sweep_slope.md", "sweep_slope.csv", "robustness.png"):
+        assert (tmp_path / name).stat().st_size > 0
+    # each run was trained on its own angle: the run folder's resolved config says so
+    from omegaconf import OmegaConf
+
+    for angle in (0.0, 12.0):
+        cfg = OmegaConf.load(tmp_path / f"slope{angle:g}" / "runs" / "ppo-seed0" / "config.yaml")
+        assert cfg.task.env_kwargs.slope_deg == angle
