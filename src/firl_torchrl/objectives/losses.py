@@ -196,23 +196,24 @@ class QuantileCriticLoss(LossModule):
     def out_keys(self):
         return ["loss_critic", "cvar_value", "quantile_spread"]
 
+    #: the loss keys forwarded to the value estimator (its set_keys names)
+    _VE_KEYS = (
+        "advantage",
+        "value_target",
+        "value",
+        "reward",
+        "done",
+        "terminated",
+        "value_quantiles",
+        "value_target_quantiles",
+    )
+
+    def _estimator_keys(self) -> dict:
+        return {name: getattr(self.tensor_keys, name) for name in self._VE_KEYS}
+
     def _forward_value_estimator_keys(self, **kwargs) -> None:
         if getattr(self, "_value_estimator", None) is not None:
-            self._value_estimator.set_keys(
-                **{
-                    name: getattr(self.tensor_keys, name)
-                    for name in (
-                        "advantage",
-                        "value_target",
-                        "value",
-                        "reward",
-                        "done",
-                        "terminated",
-                        "value_quantiles",
-                        "value_target_quantiles",
-                    )
-                }
-            )
+            self._value_estimator.set_keys(**self._estimator_keys())
         self._set_in_keys()
 
     def make_value_estimator(self, value_type=None, **hyperparams):
@@ -224,19 +225,7 @@ class QuantileCriticLoss(LossModule):
             self,
             value_type,
             supported=self.SUPPORTED_VALUE_ESTIMATORS,
-            tensor_keys={
-                name: getattr(self.tensor_keys, name)
-                for name in (
-                    "advantage",
-                    "value_target",
-                    "value",
-                    "reward",
-                    "done",
-                    "terminated",
-                    "value_quantiles",
-                    "value_target_quantiles",
-                )
-            },
+            tensor_keys=self._estimator_keys(),
             **hp,
         )
 
