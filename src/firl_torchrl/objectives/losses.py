@@ -24,6 +24,19 @@ __all__ = ["QuantileCriticLoss", "FiRLLoss"]
 _REDUCTIONS = ("none", "mean", "sum")
 
 
+def _critic_atoms(
+    critic: TensorDictModule, tensordict: TensorDictBase, key: NestedKey
+) -> torch.Tensor:
+    """Run the quantile critic and return its atoms, naming the key when it wrote none."""
+    pred = critic(tensordict).get(key, None)
+    if pred is None:
+        raise KeyError(
+            f"the critic did not write {key!r}; its out_keys are {critic.out_keys}. "
+            "Use set_keys(value_quantiles=...)."
+        )
+    return pred
+
+
 def _check_reduction(reduction: str | None) -> str:
     reduction = "mean" if reduction is None else reduction
     if reduction not in _REDUCTIONS:
@@ -244,12 +257,7 @@ class QuantileCriticLoss(LossModule):
             )
             target = tensordict.get(keys.value_target_quantiles)
         with self.critic_network_params.to_module(self.critic_network, preserve_module_state=False):
-            pred = self.critic_network(tensordict).get(keys.value_quantiles, None)
-        if pred is None:
-            raise KeyError(
-                f"the critic did not write {keys.value_quantiles!r}; its out_keys are "
-                f"{self.critic_network.out_keys}. Use set_keys(value_quantiles=...)."
-            )
+            pred = _critic_atoms(self.critic_network, tensordict, keys.value_quantiles)
         loss, cvar_value, spread = _quantile_regression(
             pred, target, self.kappa, self.quantile_reduction, self.alpha, self.tail
         )
@@ -488,12 +496,7 @@ class FiRLLoss(ClipPPOLoss):
             else nullcontext()
         )
         with ctx:
-            pred = self.critic_network(tensordict).get(keys.value_quantiles, None)
-        if pred is None:
-            raise KeyError(
-                f"the critic did not write {keys.value_quantiles!r}; its out_keys are "
-                f"{self.critic_network.out_keys}. Use set_keys(value_quantiles=...)."
-            )
+            pred = _critic_atoms(self.critic_network, tensordict, keys.value_quantiles)
         loss, cvar_value, spread = _quantile_regression(
             pred, target, self.kappa, self.quantile_reduction, self.alpha, self.tail
         )
