@@ -112,6 +112,36 @@ def test_values_reset_with_the_episode_and_offline_recompute_matches():
         torch.testing.assert_close(stored["next", key], td["next", key])
 
 
+@pytest.mark.parametrize("quantities", [("peak_contact_force",), ("energy", "length"), ()])
+def test_a_subset_of_quantities_writes_only_those_with_the_same_values(quantities):
+    full = TransformedEnv(push(horizon=4), Compose(FinslerTransform(), EnergyMeter()))
+    part = TransformedEnv(
+        push(horizon=4), Compose(FinslerTransform(), EnergyMeter(quantities=quantities))
+    )
+    check_env_specs(part)
+    ref = full.rollout(10, forward_policy(), break_when_any_done=False)
+    td = part.rollout(10, forward_policy(), break_when_any_done=False)
+    names = {*quantities, "finsler_cost"}
+    if "distance" not in quantities:
+        assert set(td["next", "episode"].keys()) == names  # no start_pos / forward either
+    for name in names:
+        torch.testing.assert_close(td["next", "episode", name], ref["next", "episode", name])
+    # the offline recomputation writes the same subset
+    stored = td.clone()
+    del stored["next", "episode"]
+    part.transform[-1](stored)
+    assert set(stored["next", "episode"].keys()) == names
+    for name in names:
+        torch.testing.assert_close(stored["next", "episode", name], ref["next", "episode", name])
+
+
+def test_unknown_quantity_is_an_error_naming_the_choices():
+    with pytest.raises(ValueError, match="quantities must be a sequence of names from"):
+        EnergyMeter(quantities=("speed",))
+    with pytest.raises(ValueError, match="quantities"):
+        EnergyMeter(quantities="energy")
+
+
 def test_partial_reset_keeps_the_others():
     env = TransformedEnv(push(num_envs=3), EnergyMeter())
     td = env.reset()

@@ -90,6 +90,57 @@ def test_gradient_is_quantile_subgradient():
     torch.testing.assert_close(pred.grad, -(taus - frac_below))
 
 
+def _reference_quantile_huber(pred, target, taus, kappa, reduction="sum"):
+    """The textbook formula, written pair by pair with autograd (the fused kernel's oracle)."""
+    u = target.unsqueeze(-2) - pred.unsqueeze(-1)
+    weight = torch.abs(taus.unsqueeze(-1) - (u.detach() < 0).to(u.dtype))
+    if kappa == 0:
+        huber = u.abs()
+    else:
+        huber = torch.where(u.abs() <= kappa, 0.5 * u**2, kappa * (u.abs() - 0.5 * kappa))
+        huber = huber / kappa
+    per_atom = (weight * huber).mean(-1)
+    return per_atom.sum(-1) if reduction == "sum" else per_atom.mean(-1)
+
+
+@pytest.mark.parametrize("kappa", [0.0, 0.5, 1.0, 3.0])
+@pytest.mark.parametrize("reduction", ["sum", "mean"])
+@pytest.mark.parametrize(
+    "pred_shape, target_shape", [((5, 4), (5, 6)), ((2, 1, 4), (1, 3, 7)), ((4,), (3, 2))]
+)
+def test_fused_kernel_matches_the_pairwise_formula_and_its_gradients(
+    kappa, reduction, pred_shape, target_shape
+):
+    """Value, d/dpred and d/dtarget (with broadcasting) equal the autograd of the formula."""
+    g = torch.Generator().manual_seed(0)
+    taus = quantile_levels(pred_shape[-1], dtype=torch.float64)
+    pred = (2 * torch.randn(pred_shape, generator=g, dtype=torch.float64)).requires_grad_()
+    target = (2 * torch.randn(target_shape, generator=g, dtype=torch.float64)).requires_grad_()
+    out = quantile_huber_loss(pred, target, taus, kappa, quantile_reduction=reduction)
+    ref = _reference_quantile_huber(pred, target, taus, kappa, reduction)
+    torch.testing.assert_close(out, ref)
+    seed = torch.randn(out.shape, generator=g, dtype=torch.float64)
+    grads = torch.autograd.grad((out * seed).sum(), (pred, target))
+    ref_grads = torch.autograd.grad((ref * seed).sum(), (pred, target))
+    for got, want in zip(grads, ref_grads):
+        torch.testing.assert_close(got, want)
+    if kappa > 0:  # smooth: finite differences agree too
+        assert torch.autograd.gradcheck(
+            lambda p, t: quantile_huber_loss(p, t, taus, kappa, quantile_reduction=reduction),
+            (pred, target),
+        )
+
+
+def test_fused_kernel_leaves_its_inputs_untouched_and_works_without_grad():
+    taus = quantile_levels(4)
+    pred, target = torch.randn(3, 4), torch.randn(3, 5)
+    before = (pred.clone(), target.clone())
+    with torch.no_grad():
+        out = quantile_huber_loss(pred, target, taus)
+    torch.testing.assert_close(out, _reference_quantile_huber(pred, target, taus, 1.0))
+    torch.testing.assert_close((pred, target), before)
+
+
 def test_bad_inputs_raise():
     taus = quantile_levels(3)
     with pytest.raises(ValueError, match="kappa"):

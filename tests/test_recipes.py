@@ -110,6 +110,17 @@ def test_shaping_methods_train_on_the_finsler_shaped_reward(tmp_path):
         assert ("episode", "finsler_cost") in nxt.keys(True)
 
 
+def test_training_env_meters_what_the_loop_and_the_loss_read():
+    """Cost and impact for the training window; the episode return only for CPPO."""
+    from firl_torchrl.recipes import graph
+
+    for method in ("firl", "cvar_ppo"):
+        env = graph.make_env_factory(compose([f"method={method}", *TINY]), 0)()
+        nxt = env.rollout(5)["next"]
+        assert set(nxt["episode"].keys()) == {"finsler_cost", "peak_contact_force"}
+        assert ("episode_reward" in nxt.keys()) == (method == "cvar_ppo")
+
+
 @pytest.mark.parametrize("task", ["DirectionalTerrain", "SlopedHopper-12"])
 @pytest.mark.parametrize("method", ["ppo", "firl"])
 def test_integration_losses_finite_and_checkpoint_loads(task, method, tmp_path):

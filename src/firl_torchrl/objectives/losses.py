@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from contextlib import nullcontext
 from dataclasses import dataclass
 from typing import Literal
@@ -17,7 +18,7 @@ from torchrl.objectives.utils import dispatch_value_estimator
 from firl_torchrl.modules.critics import STATE_VALUE_QUANTILES, VALUE_TARGET_QUANTILES
 from firl_torchrl.objectives.value import CVaRGAE, RiskValueEstimators, _check_tail, _next
 from firl_torchrl.risk.cvar import Tail, check_alpha, cvar
-from firl_torchrl.risk.quantile import _check_kappa, quantile_huber_loss, quantile_levels
+from firl_torchrl.risk.quantile import _check_kappa, _QuantileHuber, quantile_levels
 
 __all__ = ["QuantileCriticLoss", "FiRLLoss"]
 
@@ -44,6 +45,12 @@ def _check_reduction(reduction: str | None) -> str:
     return reduction
 
 
+@functools.lru_cache(maxsize=16)
+def _levels(num_quantiles: int, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    """:func:`quantile_levels`, cached per (K, dtype, device); read-only by convention."""
+    return quantile_levels(num_quantiles, dtype=dtype, device=device)
+
+
 def _quantile_regression(
     pred: torch.Tensor,
     target: torch.Tensor,
@@ -57,10 +64,10 @@ def _quantile_regression(
     ``cvar_value``: the mean over the batch of ``CVaR_alpha(Z(x))``; ``quantile_spread``: the
     mean of ``max_i Z_i - min_i Z_i`` (0 means the critic collapsed to its mean).
     """
-    taus = quantile_levels(pred.shape[-1], dtype=pred.dtype, device=pred.device)
-    loss = quantile_huber_loss(
-        pred, target.detach(), taus, kappa, quantile_reduction=quantile_reduction
-    )
+    # kappa and the reduction were validated by the loss's constructor: call the kernel of
+    # quantile_huber_loss directly, with cached levels (one minibatch = one call)
+    taus = _levels(pred.shape[-1], pred.dtype, pred.device)
+    loss = _QuantileHuber.apply(pred, target.detach(), taus, kappa, quantile_reduction == "mean")
     with torch.no_grad():
         cvar_value = cvar(pred.detach(), alpha, tail=tail, dim=-1).mean()
         spread = (pred.detach().amax(-1) - pred.detach().amin(-1)).mean()

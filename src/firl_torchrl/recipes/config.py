@@ -223,13 +223,16 @@ class MethodConfig:
     (``reward = task_reward - reward_coef * F``); ``critic`` is ``"scalar"`` (TorchRL
     ``ValueOperator``) or ``"quantile"`` (:func:`~firl_torchrl.modules.make_quantile_critic`
     with ``num_quantiles`` atoms); ``loss`` / ``value`` are instantiable nodes (``_target_``)
-    built with the actor and critic passed in.
+    built with the actor and critic passed in. ``episode_return``: the training env also
+    writes TorchRL's ``RewardSum`` ``"episode_reward"`` (the CPPO trajectory constraint reads
+    it; the other methods do not pay for it).
     """
 
     name: str = MISSING
     critic: str = "scalar"
     num_quantiles: int = 32
     finsler: Any = None
+    episode_return: bool = False
     loss: Any = MISSING
     value: Any = MISSING
 

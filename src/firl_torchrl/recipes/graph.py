@@ -168,6 +168,7 @@ def build_train_env(
     monitor: dict[str, Any],
     seed: int | None = None,
     fall_penalty: float | None = None,
+    episode_return: bool = False,
 ) -> EnvBase:
     """The training env: ``make_env(task_id)`` + reward shaping + cost/energy monitoring.
 
@@ -180,6 +181,8 @@ def build_train_env(
         seed: env seed.
         fall_penalty: with ``shaping``, also subtract ``reward_coef / dt * fall_penalty`` at a
             fall (:class:`FallCost`; ``None``: no fall term).
+        episode_return: also write TorchRL's ``RewardSum`` ``"episode_reward"`` (what the
+            CPPO trajectory constraint reads).
     """
     from firl_torchrl.envs import make_env
     from firl_torchrl.transforms import EnergyMeter, FinslerTransform
@@ -204,9 +207,11 @@ def build_train_env(
             transforms.append(FallCost(coef))
     else:
         transforms.append(FinslerTransform(**monitor))
-    transforms.append(EnergyMeter(finsler=True))
-    # the episode return ("episode_reward") that the CPPO trajectory constraint reads
-    transforms.append(RewardSum())
+    # the training window logs the episode cost and impact only (train._episode_stats);
+    # evaluation meters everything
+    transforms.append(EnergyMeter(finsler=True, quantities=("peak_contact_force",)))
+    if episode_return:  # the episode return ("episode_reward") the CPPO constraint reads
+        transforms.append(RewardSum())
     return TransformedEnv(env, Compose(*transforms))
 
 
@@ -231,6 +236,7 @@ def make_env_factory(cfg: DictConfig, seed: int | None = None) -> functools.part
         OmegaConf.to_container(cfg.task.finsler, resolve=True),
         seed,
         float(cfg.task.fall_penalty) if shaping is not None and cfg.task.get("fall_cost") else None,
+        bool(cfg.method.get("episode_return", False)),
     )
 
 

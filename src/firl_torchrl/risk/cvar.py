@@ -108,14 +108,19 @@ def cvar(
                 f"weights must sum to 1 along dim={dim}; got sums in "
                 f"[{total.min().item():.6g}, {total.max().item():.6g}]. Normalise them first."
             )
-    sorted_vals, order = torch.sort(values, dim=dim, descending=(tail == "upper"))
     if weights is None:
+        # equal masses 1/K: only the n = ceil(alpha K) worst atoms carry weight, so a top-n
+        # selection replaces the full sort and the weights are known in advance
         k = values.shape[dim]
+        n = min(k, math.ceil(a * k))
+        take = [min(1.0 / k, max(a - i / k, 0.0)) for i in range(n)]
+        worst = torch.topk(values, n, dim=dim, largest=(tail == "upper"), sorted=True).values
         shape = [1] * values.ndim
-        shape[dim] = k
-        w = torch.full(shape, 1.0 / k, dtype=values.dtype, device=values.device)
-    else:
-        w = torch.gather(weights, dim, order)
+        shape[dim] = n
+        w = torch.tensor(take, dtype=values.dtype, device=values.device).reshape(shape)
+        return (w * worst).sum(dim) / a
+    sorted_vals, order = torch.sort(values, dim=dim, descending=(tail == "upper"))
+    w = torch.gather(weights, dim, order)
     mass_before = torch.cumsum(w, dim=dim) - w
     take = torch.minimum(w, (a - mass_before).clamp_min(0.0))
     return (take * sorted_vals).sum(dim) / a

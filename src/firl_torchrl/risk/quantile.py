@@ -17,6 +17,7 @@ import math
 from typing import Literal
 
 import torch
+from torch.autograd.function import once_differentiable
 
 __all__ = [
     "quantile_levels",
@@ -167,17 +168,71 @@ def quantile_huber_loss(
             f"the batch dimensions of pred {tuple(pred.shape)} and target "
             f"{tuple(target.shape)} do not broadcast (atoms are on the last dim)."
         ) from None
-    # u[..., i, j] = y_j - theta_i
-    u = target.unsqueeze(-2) - pred.unsqueeze(-1)
-    weight = torch.abs(taus.unsqueeze(-1) - (u.detach() < 0).to(u.dtype))
-    abs_u = u.abs()
-    if k == 0.0:
-        huber_over_k = abs_u
-    else:
-        huber_over_k = torch.where(abs_u <= k, 0.5 * u.pow(2) / k, abs_u - 0.5 * k)
-    per_pair = weight * huber_over_k
-    per_atom = per_pair.mean(-1)
-    return per_atom.sum(-1) if quantile_reduction == "sum" else per_atom.mean(-1)
+    return _QuantileHuber.apply(pred, target, taus, k, quantile_reduction == "mean")
+
+
+def _sum_to(grad: torch.Tensor, shape: torch.Size) -> torch.Tensor:
+    """Sum a broadcast gradient back to ``shape`` (the inverse of broadcasting)."""
+    if grad.shape == shape:
+        return grad
+    lead = grad.ndim - len(shape)
+    dims = [*range(lead)]
+    dims += [lead + i for i, n in enumerate(shape) if n == 1 and grad.shape[lead + i] != 1]
+    return grad.sum(dims, keepdim=True).reshape(shape) if dims else grad.reshape(shape)
+
+
+class _QuantileHuber(torch.autograd.Function):
+    r"""Fused quantile-Huber kernel with its analytic gradient (no pairwise autograd graph).
+
+    With ``u_ij = y_j - theta_i``, ``w_ij = |tau_i - 1{u_ij < 0}|``, ``c_ij = clip(u_ij,
+    -kappa, kappa)`` and ``s`` = 1 (sum over atoms) or 1/K (mean):
+
+    * ``L_kappa(u)/kappa = c (u - c/2) / kappa`` (``|u|`` at ``kappa = 0``);
+    * ``d rho / d u = w c / kappa`` (``w sign(u)`` at ``kappa = 0``), with
+      ``w c = tau |c| + min(c, 0)``, so
+      ``dL/d theta_i = -(s/M) sum_j w_ij c_ij / kappa`` and
+      ``dL/d y_j = (s/M) sum_i w_ij c_ij / kappa``.
+
+    Only ``[..., K]`` and ``[..., M]`` gradients are stored, never the ``[..., K, M]`` pairs,
+    so the backward pass is two elementwise products instead of a pairwise graph.
+    """
+
+    @staticmethod
+    def forward(ctx, pred, target, taus, kappa: float, mean_over_atoms: bool):
+        num_atoms, num_samples = pred.shape[-1], target.shape[-1]
+        scale = 1.0 / num_samples / (num_atoms if mean_over_atoms else 1)
+        if kappa > 0.0:
+            scale /= kappa
+        # seven elementwise passes over the [..., K, M] pairs, none kept for the backward
+        # (no boolean mask and no torch.where: both are slow on CPU)
+        u = target.unsqueeze(-2) - pred.unsqueeze(-1)
+        # c = kappa * dL_kappa/du: clip(u, -kappa, kappa), or sign(u) for the pinball loss
+        c = torch.sign(u) if kappa == 0.0 else u.clamp(-kappa, kappa)
+        if kappa > 0.0:
+            u.sub_(c, alpha=0.5)  # L_kappa(u) = c (u - c/2); |u| = sign(u) u when kappa = 0
+        # w c = tau c (c >= 0) or (1 - tau) c (c < 0) = tau |c| + min(c, 0)
+        wc = torch.addcmul(c.clamp(max=0.0), c.abs_(), taus.unsqueeze(-1))
+        loss = torch.linalg.vecdot(wc.flatten(-2), u.flatten(-2)).mul_(scale)
+        needs = ctx.needs_input_grad
+        if needs[0] or needs[1]:
+            ctx.save_for_backward(
+                wc.sum(-1).mul_(-scale) if needs[0] else None,
+                wc.sum(-2).mul_(scale) if needs[1] else None,
+            )
+            ctx.shapes = (pred.shape, target.shape)
+        return loss
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad_loss):
+        grad_pred, grad_target = ctx.saved_tensors
+        pred_shape, target_shape = ctx.shapes
+        g = grad_loss.unsqueeze(-1)
+        if grad_pred is not None:
+            grad_pred = _sum_to(grad_pred * g, pred_shape)
+        if grad_target is not None:
+            grad_target = _sum_to(grad_target * g, target_shape)
+        return grad_pred, grad_target, None, None, None
 
 
 def distributional_td_target(

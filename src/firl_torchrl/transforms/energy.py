@@ -67,6 +67,11 @@ __all__ = [
 
 _START_POS = (EPISODE, "start_pos")
 _FORWARD = (EPISODE, "forward")
+#: what the meter can accumulate besides the Finsler cost, and their keys
+QUANTITIES = ("energy", "distance", "peak_contact_force", "length")
+_QUANTITY_KEYS = dict(
+    zip(QUANTITIES, (EPISODE_ENERGY, EPISODE_DISTANCE, EPISODE_PEAK_FORCE, EPISODE_LENGTH))
+)
 
 
 def env_dt(env: EnvBase) -> float:
@@ -124,6 +129,11 @@ class EnergyMeter(Transform):
         forward: ``"slope"`` or a world-frame 3-vector (see ``("episode", "distance")``).
         finsler: accumulate ``finsler_cost``: ``True``, ``False``, or ``None`` (auto: when the
             env's observation spec, or the data for a parentless meter, holds it).
+        quantities: which of ``"energy"``, ``"distance"``, ``"peak_contact_force"`` and
+            ``"length"`` to accumulate (default: all). Each costs a few TensorDict leaves per
+            step, so a training loop that logs only some of them should ask for those only;
+            the in-keys shrink with them (``POWER`` for energy, ``CONTACT_FORCE`` for the peak,
+            ``ROOT_POS`` / ``NORMAL`` for the distance).
         power_key, contact_key, root_pos_key, normal_key, finsler_key: the in-keys.
 
     Examples:
@@ -145,6 +155,7 @@ class EnergyMeter(Transform):
         forward: str | Sequence[float] = "slope",
         finsler: bool | None = None,
         *,
+        quantities: Sequence[str] = QUANTITIES,
         power_key: NestedKey = keys.POWER,
         contact_key: NestedKey = keys.CONTACT_FORCE,
         root_pos_key: NestedKey = keys.ROOT_POS,
@@ -170,12 +181,20 @@ class EnergyMeter(Transform):
             forward_vec = forward_vec / forward_vec.norm()
         if finsler not in (True, False, None):
             raise ValueError(f"finsler must be True, False or None (auto), got {finsler!r}.")
+        if isinstance(quantities, str) or not set(quantities) <= set(QUANTITIES):
+            raise ValueError(
+                f"quantities must be a sequence of names from {QUANTITIES}, got "
+                f"quantities={quantities!r}."
+            )
+        self.quantities = tuple(q for q in QUANTITIES if q in quantities)
         self.power_key, self.contact_key = power_key, contact_key
         self.root_pos_key, self.normal_key = root_pos_key, normal_key
         self.finsler_key = finsler_key
-        in_keys = [power_key, contact_key, root_pos_key]
-        if forward_vec is None:
-            in_keys.append(normal_key)
+        wanted = set(self.quantities)
+        in_keys = [power_key] if "energy" in wanted else []
+        in_keys += [contact_key] if "peak_contact_force" in wanted else []
+        if "distance" in wanted:
+            in_keys += [root_pos_key] if forward_vec is not None else [root_pos_key, normal_key]
         super().__init__(
             in_keys=in_keys,
             out_keys=self._out_keys_for(bool(finsler)),
@@ -188,9 +207,8 @@ class EnergyMeter(Transform):
         self.finsler = finsler
 
     # -- configuration -------------------------------------------------------------------
-    @staticmethod
-    def _out_keys_for(with_finsler: bool) -> list:
-        out = [EPISODE_ENERGY, EPISODE_DISTANCE, EPISODE_PEAK_FORCE, EPISODE_LENGTH]
+    def _out_keys_for(self, with_finsler: bool) -> list:
+        out = [_QUANTITY_KEYS[q] for q in self.quantities]
         return [*out, EPISODE_FINSLER] if with_finsler else out
 
     @property
@@ -237,19 +255,17 @@ class EnergyMeter(Transform):
     def _reset(
         self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
     ) -> TensorDictBase:
-        pos = self._require(tensordict_reset, self.root_pos_key).to(torch.float32)
         batch = tensordict_reset.batch_size
         reset = None if tensordict is None else tensordict.get("_reset", None)
-        fwd = self._forward_dir(tensordict_reset).to(torch.float32)
-        zeros = torch.zeros((*batch, 1), dtype=torch.float32, device=pos.device)
-        values = {
-            EPISODE_ENERGY: zeros,
-            EPISODE_DISTANCE: zeros,
-            EPISODE_PEAK_FORCE: zeros,
-            EPISODE_LENGTH: torch.zeros((*batch, 1), dtype=torch.int64, device=pos.device),
-            _START_POS: pos,
-            _FORWARD: fwd,
-        }
+        device = tensordict_reset.device
+        zeros = torch.zeros((*batch, 1), dtype=torch.float32, device=device)
+        values = {_QUANTITY_KEYS[q]: zeros for q in self.quantities}
+        if "length" in self.quantities:
+            values[EPISODE_LENGTH] = torch.zeros((*batch, 1), dtype=torch.int64, device=device)
+        if "distance" in self.quantities:
+            pos = self._require(tensordict_reset, self.root_pos_key).to(torch.float32)
+            values[_START_POS] = pos
+            values[_FORWARD] = self._forward_dir(tensordict_reset).to(torch.float32)
         if self._with_finsler(tensordict_reset):
             values[EPISODE_FINSLER] = zeros
         if reset is not None and not reset.all():
@@ -271,18 +287,23 @@ class EnergyMeter(Transform):
                 "EnergyMeter found no ('episode', ...) running values in the step's input: "
                 "reset the env (env.reset()) before stepping it."
             )
-        power = self._require(next_tensordict, self.power_key).to(torch.float32)
-        contact = self._require(next_tensordict, self.contact_key).to(torch.float32)
-        pos = self._require(next_tensordict, self.root_pos_key).to(torch.float32)
-        start, fwd = prev.get("start_pos"), prev.get("forward")
-        next_tensordict.set(EPISODE_ENERGY, prev.get("energy") + power * dt)
-        next_tensordict.set(EPISODE_DISTANCE, ((pos - start) * fwd).sum(-1, keepdim=True))
-        next_tensordict.set(
-            EPISODE_PEAK_FORCE, torch.maximum(prev.get("peak_contact_force"), contact)
-        )
-        next_tensordict.set(EPISODE_LENGTH, prev.get("length") + 1)
-        next_tensordict.set(_START_POS, start)
-        next_tensordict.set(_FORWARD, fwd)
+        wanted = self.quantities
+        if "energy" in wanted:
+            power = self._require(next_tensordict, self.power_key).to(torch.float32)
+            next_tensordict.set(EPISODE_ENERGY, prev.get("energy") + power * dt)
+        if "distance" in wanted:
+            pos = self._require(next_tensordict, self.root_pos_key).to(torch.float32)
+            start, fwd = prev.get("start_pos"), prev.get("forward")
+            next_tensordict.set(EPISODE_DISTANCE, ((pos - start) * fwd).sum(-1, keepdim=True))
+            next_tensordict.set(_START_POS, start)
+            next_tensordict.set(_FORWARD, fwd)
+        if "peak_contact_force" in wanted:
+            contact = self._require(next_tensordict, self.contact_key).to(torch.float32)
+            next_tensordict.set(
+                EPISODE_PEAK_FORCE, torch.maximum(prev.get("peak_contact_force"), contact)
+            )
+        if "length" in wanted:
+            next_tensordict.set(EPISODE_LENGTH, prev.get("length") + 1)
         if self._with_finsler(next_tensordict):
             cost = self._require(next_tensordict, self.finsler_key).to(torch.float32)
             previous = prev.get("finsler_cost", None)
@@ -307,44 +328,50 @@ class EnergyMeter(Transform):
                 "last) with a 'next' entry, such as env.rollout(...) or a collector batch."
             )
         dt = self.dt
+        wanted = self.quantities
         done = self._require(nxt, "done")
-        power = self._require(nxt, self.power_key).to(torch.float32)
-        contact = self._require(nxt, self.contact_key).to(torch.float32)
-        pos_next = self._require(nxt, self.root_pos_key).to(torch.float32)
-        pos_root = self._require(tensordict, self.root_pos_key).to(torch.float32)
-        fwd_root = self._forward_dir(tensordict).to(torch.float32)
-        with_finsler = self._with_finsler(nxt)
-        cost = self._require(nxt, self.finsler_key).to(torch.float32) if with_finsler else None
-        t_len = tensordict.shape[-1]
-        batch = tensordict.shape[:-1]
-        zeros = torch.zeros((*batch, 1), dtype=torch.float32, device=power.device)
-        energy, peak, fin = zeros, zeros, zeros
-        length = torch.zeros((*batch, 1), dtype=torch.int64, device=power.device)
-        start, fwd = pos_root[..., 0, :], fwd_root[..., 0, :]
-        outs = {k: [] for k in ("energy", "distance", "peak", "length", "finsler")}
+        batch, t_len = tensordict.shape[:-1], tensordict.shape[-1]
+        zeros = torch.zeros((*batch, 1), dtype=torch.float32, device=done.device)
+        length = torch.zeros((*batch, 1), dtype=torch.int64, device=done.device)
+        # per-step increments (added) and per-step values (maxed) of the chosen quantities
+        sums, maxes = {}, {}
+        if "energy" in wanted:
+            sums[EPISODE_ENERGY] = self._require(nxt, self.power_key).to(torch.float32) * dt
+        if self._with_finsler(nxt):
+            sums[EPISODE_FINSLER] = self._require(nxt, self.finsler_key).to(torch.float32) * dt
+        if "peak_contact_force" in wanted:
+            maxes[EPISODE_PEAK_FORCE] = self._require(nxt, self.contact_key).to(torch.float32)
+        if "distance" in wanted:
+            pos_next = self._require(nxt, self.root_pos_key).to(torch.float32)
+            pos_root = self._require(tensordict, self.root_pos_key).to(torch.float32)
+            fwd_root = self._forward_dir(tensordict).to(torch.float32)
+            start, fwd = pos_root[..., 0, :], fwd_root[..., 0, :]
+        running = {key: zeros for key in (*sums, *maxes)}
+        outs = {key: [] for key in (*running, EPISODE_DISTANCE, EPISODE_LENGTH)}
         for t in range(t_len):
-            if t > 0:
+            if t > 0:  # an episode starts after every done
                 new = done[..., t - 1, :]
-                energy, peak, fin = (torch.where(new, 0.0, v) for v in (energy, peak, fin))
+                running = {key: torch.where(new, 0.0, v) for key, v in running.items()}
                 length = torch.where(new, 0, length)
-                start = torch.where(new, pos_root[..., t, :], start)
-                fwd = torch.where(new, fwd_root[..., t, :], fwd)
-            energy = energy + power[..., t, :] * dt
-            peak = torch.maximum(peak, contact[..., t, :])
+                if "distance" in wanted:
+                    start = torch.where(new, pos_root[..., t, :], start)
+                    fwd = torch.where(new, fwd_root[..., t, :], fwd)
+            for key, inc in sums.items():
+                running[key] = running[key] + inc[..., t, :]
+            for key, value in maxes.items():
+                running[key] = torch.maximum(running[key], value[..., t, :])
             length = length + 1
-            outs["energy"].append(energy)
-            outs["distance"].append(((pos_next[..., t, :] - start) * fwd).sum(-1, keepdim=True))
-            outs["peak"].append(peak)
-            outs["length"].append(length)
-            if with_finsler:
-                fin = fin + cost[..., t, :] * dt
-                outs["finsler"].append(fin)
-        nxt.set(EPISODE_ENERGY, torch.stack(outs["energy"], -2))
-        nxt.set(EPISODE_DISTANCE, torch.stack(outs["distance"], -2))
-        nxt.set(EPISODE_PEAK_FORCE, torch.stack(outs["peak"], -2))
-        nxt.set(EPISODE_LENGTH, torch.stack(outs["length"], -2))
-        if with_finsler:
-            nxt.set(EPISODE_FINSLER, torch.stack(outs["finsler"], -2))
+            for key, value in running.items():
+                outs[key].append(value)
+            if "length" in wanted:
+                outs[EPISODE_LENGTH].append(length)
+            if "distance" in wanted:
+                outs[EPISODE_DISTANCE].append(
+                    ((pos_next[..., t, :] - start) * fwd).sum(-1, keepdim=True)
+                )
+        for key, values in outs.items():
+            if values:
+                nxt.set(key, torch.stack(values, -2))
         return tensordict
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -356,13 +383,10 @@ class EnergyMeter(Transform):
             return Unbounded(shape=(*shape, n), dtype=dtype, device=device)
 
         entries = {
-            "energy": box(1),
-            "distance": box(1),
-            "peak_contact_force": box(1),
-            "length": box(1, torch.int64),
-            "start_pos": box(3),
-            "forward": box(3),
+            q: box(1, torch.int64 if q == "length" else torch.float32) for q in self.quantities
         }
+        if "distance" in self.quantities:
+            entries.update(start_pos=box(3), forward=box(3))
         if with_finsler:
             entries["finsler_cost"] = box(1)
         return Composite(entries, shape=shape, device=device)
@@ -401,4 +425,7 @@ class EnergyMeter(Transform):
 
     def __repr__(self) -> str:
         fwd = "slope" if self.forward_mode == "slope" else self.forward_vector.tolist()
-        return f"{type(self).__name__}(dt={self._dt}, forward={fwd!r}, finsler={self.finsler})"
+        extra = "" if self.quantities == QUANTITIES else f", quantities={self.quantities}"
+        return (
+            f"{type(self).__name__}(dt={self._dt}, forward={fwd!r}, finsler={self.finsler}{extra})"
+        )

@@ -8,6 +8,8 @@ defaults:
 name: cvar_ppo
 critic: scalar
 finsler: null
+# the CPPO constraint reads the episode return (TorchRL's RewardSum in the training env)
+episode_return: true
 loss:
   alpha: 0.1
   threshold: ${task.cvar_return_threshold}
