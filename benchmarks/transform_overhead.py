@@ -6,9 +6,11 @@ hits them alike:
 1. plain ``GymEnv("Hopper-v5")``;
 2. with TorchRL's own ``DoubleToFloat`` (the per-step cost of one stock transform);
 3. a transform writing the same ten leaves as constants, with no computation (the floor set
-   by TorchRL's per-step cost of carrying these keys);
+   by TorchRL's per-step cost of carrying these keys), and the same with the seven leaves the
+   issue requires (the six physics keys of the cost + ``finsler_cost``; no evaluation extras);
 4. with ``MujocoKinematics`` alone (the physics keys);
-5. with ``MujocoKinematics`` + ``FinslerTransform`` (our two transforms).
+5. with ``MujocoKinematics`` + ``FinslerTransform`` (our two transforms), with and without
+   the evaluation extras (``extras=False``: power, contact force and root position off).
 
 Prints the median frames/s of each and the ratios to plain, and writes the table to
 ``docs/bench_transform_overhead.md``. Goal (issue 2): setup 5 keeps >= 75% of plain frames/s.
@@ -41,6 +43,8 @@ class SameKeysNoWork(Transform):
     """Writes the keys of MujocoKinematics + FinslerTransform as constants: no computation.
 
     The framework floor: what carrying these leaves through a TorchRL rollout costs by itself.
+    The constants are built once and inserted the cheapest way tensordict offers
+    (``_new_unsafe`` / ``_set_str(validated=True)``), so the floor is TorchRL's, not ours.
     """
 
     SHAPES = {
@@ -51,13 +55,17 @@ class SameKeysNoWork(Transform):
         "contact_force": (1,),
     }
 
-    def __init__(self) -> None:
+    def __init__(self, extras: bool = True) -> None:
         super().__init__(in_keys=[], out_keys=[])
+        drop = () if extras else ("power", "contact_force", "root_pos")
+        self.shapes = {k: s for k, s in self.SHAPES.items() if k not in drop}
+        self._physics = {k: torch.zeros(s) for k, s in self.shapes.items()}
+        self._cost = torch.zeros(1)
 
     def _write(self, td):
-        physics = {k: torch.zeros(s) for k, s in self.SHAPES.items()}
-        td.set(keys.PHYSICS, TensorDict(physics, batch_size=td.batch_size))
-        td.set(keys.FINSLER_COST, torch.zeros(1))
+        physics = TensorDict._new_unsafe(dict(self._physics), batch_size=td.batch_size)
+        td._set_str(keys.PHYSICS, physics, validated=True, inplace=False)
+        td._set_str(keys.FINSLER_COST, self._cost, validated=True, inplace=False)
         return td
 
     def _call(self, next_tensordict):
@@ -67,7 +75,7 @@ class SameKeysNoWork(Transform):
         return self._write(tensordict_reset)
 
     def transform_observation_spec(self, observation_spec):
-        for k, s in self.SHAPES.items():
+        for k, s in self.shapes.items():
             observation_spec[keys.PHYSICS, k] = Unbounded(shape=s)
         observation_spec[keys.FINSLER_COST] = Unbounded(shape=(1,))
         return observation_spec
@@ -81,10 +89,14 @@ def make(setup: str):
         return TransformedEnv(env, DoubleToFloat())
     if setup == "same keys, no computation":
         return TransformedEnv(env, SameKeysNoWork())
+    if setup == "same 7 keys (no extras), no computation":
+        return TransformedEnv(env, SameKeysNoWork(extras=False))
     if setup == "MujocoKinematics":
         return TransformedEnv(env, MujocoKinematics())
     if setup == "MujocoKinematics+FinslerTransform":
         return TransformedEnv(env, Compose(MujocoKinematics(), FinslerTransform()))
+    if setup == "MujocoKinematics(extras=False)+FinslerTransform":
+        return TransformedEnv(env, Compose(MujocoKinematics(extras=False), FinslerTransform()))
     raise ValueError(setup)
 
 
@@ -132,8 +144,10 @@ def main() -> None:
         "plain",
         "DoubleToFloat",
         "same keys, no computation",
+        "same 7 keys (no extras), no computation",
         "MujocoKinematics",
         "MujocoKinematics+FinslerTransform",
+        "MujocoKinematics(extras=False)+FinslerTransform",
     ]
     envs = {s: make(s) for s in setups}
     for env in envs.values():
