@@ -229,14 +229,15 @@ def train(cfg: DictConfig) -> TrainResult:
                 for _ in range(fpb // mbs):
                     batch = rb.sample()
                     out = loss_module(batch)
-                    total = 0.0
-                    for key, value in out.items():
-                        if not key.startswith("loss_"):
-                            continue
-                        if not torch.isfinite(value).all():
-                            failed = True
-                            raise NonFiniteLossError(it + 1, key, float(value.detach().sum()))
-                        total = total + value
+                    terms = {k: v for k, v in out.items() if k.startswith("loss_")}
+                    total = sum(terms.values())
+                    if not torch.isfinite(total).all():  # one check; then name the term
+                        failed = True
+                        key, value = next(
+                            ((k, v) for k, v in terms.items() if not torch.isfinite(v).all()),
+                            ("loss (sum of the loss_* terms)", total),
+                        )
+                        raise NonFiniteLossError(it + 1, key, float(value.detach().sum()))
                     total.backward()
                     torch.nn.utils.clip_grad_norm_(
                         loss_module.parameters(), float(cfg.optim.max_grad_norm)
@@ -244,9 +245,10 @@ def train(cfg: DictConfig) -> TrainResult:
                     optim.step()
                     optim.zero_grad(set_to_none=True)
                     n_updates += 1
-                    for key, value in out.items():
-                        if value.numel() == 1:
-                            sums[key] = sums.get(key, 0.0) + float(value.detach())
+                    scalars = [k for k, v in out.items() if v.numel() == 1]
+                    values = torch.stack([out[k].detach().float().reshape(()) for k in scalars])
+                    for key, value in zip(scalars, values.tolist()):
+                        sums[key] = sums.get(key, 0.0) + value
             collector.update_policy_weights_()
 
             # --- log -----------------------------------------------------------------
