@@ -123,6 +123,22 @@ def test_misspelt_override_names_valid_ones():
     assert "gym_kwargs" in task_info("SlopedHopper-12")["overrides"]
 
 
+def test_directional_terrain_layout_overrides_reach_the_env():
+    """Every keyword-only argument of DirectionalTerrain is an override (recipes can set them)."""
+    import inspect
+
+    from firl_torchrl.envs.directional import DirectionalTerrain
+    from firl_torchrl.envs.registry import DIRECTIONAL_OVERRIDES
+
+    params = inspect.signature(DirectionalTerrain.__init__).parameters.values()
+    kw_only = [p.name for p in params if p.kind is inspect.Parameter.KEYWORD_ONLY]
+    assert list(DIRECTIONAL_OVERRIDES) == kw_only
+    env = make_env("DirectionalTerrain", num_envs=2, slip_center=(6.5, 0.0), slip_prob=0.02)
+    assert (env.slip_center, env.slip_prob) == ((6.5, 0.0), 0.02)
+    with pytest.raises(ValueError, match="slip_prob"):
+        make_env("DirectionalTerrain", slip_prob=2.0)
+
+
 def test_spot_without_extra_names_it(monkeypatch):
     monkeypatch.setattr(registry, "_spot_available", lambda: False)
     with pytest.raises(ImportError, match=r"pip install firl-torchrl\[quadruped\]"):

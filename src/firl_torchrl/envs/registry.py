@@ -28,7 +28,9 @@ naming the valid ones for that task): ``slope_deg``, ``wind``, ``normal_noise_de
 ``num_envs``, ``seed``, ``device``, ``max_episode_steps``, ``target_distance``, and per
 family ``backend`` (sloped gym: ``"batched"`` (default, one TensorDict step for ``num_envs``
 sims) or ``"gymnasium"`` (torchrl ``GymEnv`` around gymnasium's ``Hopper-v5`` etc. with
-``xml_file=``)) and ``gym_kwargs`` (extra gymnasium arguments).
+``xml_file=``)) and ``gym_kwargs`` (extra gymnasium arguments); ``DirectionalTerrain`` also takes its layout,
+physics and reward arguments (``slip_center``, ``slip_prob``, ``goal``, ``horizon``, ...:
+:data:`DIRECTIONAL_OVERRIDES`).
 """
 
 from __future__ import annotations
@@ -176,6 +178,32 @@ class TaskProgress(Transform):
 
 # ---------------------------------------------------------------------------- families
 _COMMON = ("slope_deg", "wind", "normal_noise_deg", "num_envs", "seed", "device")
+#: DirectionalTerrain's keyword-only layout / physics / reward arguments, also overrides
+#: (``task.env_kwargs`` in the recipes; tests keep this list equal to the signature's)
+DIRECTIONAL_OVERRIDES = (
+    "steep_deg",
+    "steep_y",
+    "steep_width",
+    "slip_center",
+    "slip_radius",
+    "slip_prob",
+    "start",
+    "goal",
+    "start_noise",
+    "goal_radius",
+    "gust_std",
+    "gust_tau",
+    "mass",
+    "max_force",
+    "drag",
+    "turn_rate",
+    "impact_time",
+    "dt",
+    "horizon",
+    "progress_weight",
+    "ctrl_cost_weight",
+    "goal_bonus",
+)
 
 
 @dataclass(frozen=True)
@@ -416,7 +444,7 @@ _FAMILIES: tuple[_Family, ...] = (
         "directional",
         re.compile(r"^DirectionalTerrain$"),
         ("DirectionalTerrain",),
-        _COMMON,
+        (*_COMMON, *DIRECTIONAL_OVERRIDES),
         _build_directional,
         "torch-batched point robot crossing a slope with a slip zone (firl_torchrl.envs.directional)",
         lambda: _directional_available(),
