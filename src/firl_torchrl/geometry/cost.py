@@ -133,7 +133,9 @@ def energy_cost(qvel: torch.Tensor, mass_matrix: torch.Tensor | None = None) -> 
     """
     if mass_matrix is None:
         return _norm(qvel)
-    quad = (qvel.unsqueeze(-2) @ mass_matrix @ qvel.unsqueeze(-1))[..., 0, 0]
+    # q^T M q as two vecdots (M q, then q . (M q)): cheaper than batched matmuls on small
+    # batches, the same numbers
+    quad = _dot(qvel, _dot(mass_matrix, qvel.unsqueeze(-2)))
     return _safe_sqrt(quad)
 
 

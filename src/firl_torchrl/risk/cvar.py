@@ -7,6 +7,7 @@ non-negative and its worst tail is the **upper** tail; a *return* has its worst 
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Literal
 
@@ -39,6 +40,16 @@ def check_alpha(alpha: float | torch.Tensor, name: str = "alpha") -> float:
             f"{name}=1 is the mean), got {name}={alpha!r}."
         )
     return value
+
+
+@functools.lru_cache(maxsize=64)
+def _equal_mass_tail(k: int, alpha: float, dtype: torch.dtype, device: torch.device):
+    """The masses ``min(1/K, [alpha - i/K]_+)`` of the ``n = ceil(alpha K)`` worst of ``K``
+    equal atoms, worst first (cached; read-only by convention)."""
+    n = min(k, math.ceil(alpha * k))
+    return torch.tensor(
+        [min(1.0 / k, max(alpha - i / k, 0.0)) for i in range(n)], dtype=dtype, device=device
+    )
 
 
 def cvar(
@@ -111,14 +122,11 @@ def cvar(
     if weights is None:
         # equal masses 1/K: only the n = ceil(alpha K) worst atoms carry weight, so a top-n
         # selection replaces the full sort and the weights are known in advance
-        k = values.shape[dim]
-        n = min(k, math.ceil(a * k))
-        take = [min(1.0 / k, max(a - i / k, 0.0)) for i in range(n)]
-        worst = torch.topk(values, n, dim=dim, largest=(tail == "upper"), sorted=True).values
+        take = _equal_mass_tail(values.shape[dim], a, values.dtype, values.device)
+        worst = torch.topk(values, len(take), dim=dim, largest=(tail == "upper")).values
         shape = [1] * values.ndim
-        shape[dim] = n
-        w = torch.tensor(take, dtype=values.dtype, device=values.device).reshape(shape)
-        return (w * worst).sum(dim) / a
+        shape[dim] = len(take)
+        return (take.reshape(shape) * worst).sum(dim) / a
     sorted_vals, order = torch.sort(values, dim=dim, descending=(tail == "upper"))
     w = torch.gather(weights, dim, order)
     mass_before = torch.cumsum(w, dim=dim) - w

@@ -189,7 +189,7 @@ class _QuantileHuber(torch.autograd.Function):
 
     * ``L_kappa(u)/kappa = c (u - c/2) / kappa`` (``|u|`` at ``kappa = 0``);
     * ``d rho / d u = w c / kappa`` (``w sign(u)`` at ``kappa = 0``), with
-      ``w c = tau |c| + min(c, 0)``, so
+      ``w c = (c + (2 tau - 1) |c|) / 2``, so
       ``dL/d theta_i = -(s/M) sum_j w_ij c_ij / kappa`` and
       ``dL/d y_j = (s/M) sum_i w_ij c_ij / kappa``.
 
@@ -203,15 +203,17 @@ class _QuantileHuber(torch.autograd.Function):
         scale = 1.0 / num_samples / (num_atoms if mean_over_atoms else 1)
         if kappa > 0.0:
             scale /= kappa
-        # seven elementwise passes over the [..., K, M] pairs, none kept for the backward
+        # six elementwise passes over the [..., K, M] pairs, none kept for the backward
         # (no boolean mask and no torch.where: both are slow on CPU)
         u = target.unsqueeze(-2) - pred.unsqueeze(-1)
         # c = kappa * dL_kappa/du: clip(u, -kappa, kappa), or sign(u) for the pinball loss
         c = torch.sign(u) if kappa == 0.0 else u.clamp(-kappa, kappa)
         if kappa > 0.0:
             u.sub_(c, alpha=0.5)  # L_kappa(u) = c (u - c/2); |u| = sign(u) u when kappa = 0
-        # w c = tau c (c >= 0) or (1 - tau) c (c < 0) = tau |c| + min(c, 0)
-        wc = torch.addcmul(c.clamp(max=0.0), c.abs_(), taus.unsqueeze(-1))
+        # w c = tau c (c >= 0) or (1 - tau) c (c < 0) = (c + (2 tau - 1) |c|) / 2; the 1/2
+        # is folded into the scale
+        wc = torch.addcmul(c, c.abs(), 2.0 * taus.unsqueeze(-1) - 1.0)
+        scale *= 0.5
         loss = torch.linalg.vecdot(wc.flatten(-2), u.flatten(-2)).mul_(scale)
         needs = ctx.needs_input_grad
         if needs[0] or needs[1]:
