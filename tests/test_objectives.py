@@ -620,6 +620,10 @@ def test_firl_rejects_value_clipping_and_bad_alpha():
         FiRLLoss(_actor(), _qcritic(), alpha=0.0)
     with pytest.raises(ValueError, match="kappa"):
         QuantileCriticLoss(_qcritic(), kappa=-1.0)
+    # set later, alpha is validated as well (the losses skip per-call checks)
+    for loss in (FiRLLoss(_actor(), _qcritic()), QuantileCriticLoss(_qcritic())):
+        with pytest.raises(ValueError, match="alpha"):
+            loss.alpha = 1.5
 
 
 # --------------------------------------------------------------------------- the chain

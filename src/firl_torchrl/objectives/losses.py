@@ -17,7 +17,7 @@ from torchrl.objectives.utils import dispatch_value_estimator
 
 from firl_torchrl.modules.critics import STATE_VALUE_QUANTILES, VALUE_TARGET_QUANTILES
 from firl_torchrl.objectives.value import CVaRGAE, RiskValueEstimators, _check_tail, _next
-from firl_torchrl.risk.cvar import Tail, check_alpha, cvar
+from firl_torchrl.risk.cvar import Tail, _equal_mass_cvar, check_alpha
 from firl_torchrl.risk.quantile import _check_kappa, _QuantileHuber, quantile_levels
 
 __all__ = ["QuantileCriticLoss", "FiRLLoss"]
@@ -68,9 +68,10 @@ def _quantile_regression(
     # quantile_huber_loss directly, with cached levels (one minibatch = one call)
     taus = _levels(pred.shape[-1], pred.dtype, pred.device)
     loss = _QuantileHuber.apply(pred, target.detach(), taus, kappa, quantile_reduction == "mean")
-    with torch.no_grad():
-        cvar_value = cvar(pred.detach(), alpha, tail=tail, dim=-1).mean()
-        spread = (pred.detach().amax(-1) - pred.detach().amin(-1)).mean()
+    with torch.no_grad():  # alpha and tail were validated by the loss's constructor
+        atoms = pred.detach()
+        cvar_value = _equal_mass_cvar(atoms, alpha, tail, -1).mean()
+        spread = (atoms.amax(-1) - atoms.amin(-1)).mean()
     return loss, cvar_value, spread
 
 
@@ -227,6 +228,15 @@ class QuantileCriticLoss(LossModule):
         "value_quantiles",
         "value_target_quantiles",
     )
+
+    @property
+    def alpha(self) -> float:
+        """CVaR level of the ``cvar_value`` diagnostic (validated when set)."""
+        return self._alpha
+
+    @alpha.setter
+    def alpha(self, value: float) -> None:
+        self._alpha = check_alpha(value)
 
     def _estimator_keys(self) -> dict:
         return {name: getattr(self.tensor_keys, name) for name in self._VE_KEYS}

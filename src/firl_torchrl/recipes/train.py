@@ -144,6 +144,8 @@ def train(cfg: DictConfig) -> TrainResult:
     advantage = graph.make_value_estimator(cfg, critic)
     optim = graph.make_optimizer(cfg, loss_module)
     lr0 = float(cfg.optim.lr)
+    # read once: an OmegaConf attribute lookup costs tens of microseconds per update
+    max_grad_norm = float(cfg.optim.max_grad_norm)
     constrain = getattr(loss_module, "update_constraint", None)
 
     # --- data: collector + replay buffer --------------------------------------------
@@ -239,14 +241,12 @@ def train(cfg: DictConfig) -> TrainResult:
                         )
                         raise NonFiniteLossError(it + 1, key, float(value.detach().sum()))
                     total.backward()
-                    torch.nn.utils.clip_grad_norm_(
-                        loss_module.parameters(), float(cfg.optim.max_grad_norm)
-                    )
+                    torch.nn.utils.clip_grad_norm_(loss_module.parameters(), max_grad_norm)
                     optim.step()
                     optim.zero_grad(set_to_none=True)
                     n_updates += 1
                     scalars = [k for k, v in out.items() if v.numel() == 1]
-                    values = torch.stack([out[k].detach().float().reshape(()) for k in scalars])
+                    values = torch.cat([out[k].detach().reshape(1) for k in scalars])
                     for key, value in zip(scalars, values.tolist()):
                         sums[key] = sums.get(key, 0.0) + value
             collector.update_policy_weights_()

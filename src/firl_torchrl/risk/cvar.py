@@ -52,6 +52,15 @@ def _equal_mass_tail(k: int, alpha: float, dtype: torch.dtype, device: torch.dev
     )
 
 
+def _equal_mass_cvar(values: torch.Tensor, alpha: float, tail: Tail, dim: int) -> torch.Tensor:
+    """:func:`cvar` with equal masses, without input validation (the callers validated)."""
+    take = _equal_mass_tail(values.shape[dim], alpha, values.dtype, values.device)
+    worst = torch.topk(values, len(take), dim=dim, largest=(tail == "upper")).values
+    shape = [1] * values.ndim
+    shape[dim] = len(take)
+    return (take.reshape(shape) * worst).sum(dim) / alpha
+
+
 def cvar(
     values: torch.Tensor,
     alpha: float | torch.Tensor,
@@ -122,11 +131,7 @@ def cvar(
     if weights is None:
         # equal masses 1/K: only the n = ceil(alpha K) worst atoms carry weight, so a top-n
         # selection replaces the full sort and the weights are known in advance
-        take = _equal_mass_tail(values.shape[dim], a, values.dtype, values.device)
-        worst = torch.topk(values, len(take), dim=dim, largest=(tail == "upper")).values
-        shape = [1] * values.ndim
-        shape[dim] = len(take)
-        return (take.reshape(shape) * worst).sum(dim) / a
+        return _equal_mass_cvar(values, a, tail, dim)
     sorted_vals, order = torch.sort(values, dim=dim, descending=(tail == "upper"))
     w = torch.gather(weights, dim, order)
     mass_before = torch.cumsum(w, dim=dim) - w
