@@ -8,7 +8,12 @@ MuJoCo recipe: 2048 frames per batch, 10 epochs, minibatch 64, one torch thread)
 * ``firl``: ``firl_torchrl.recipes.train`` with ``method=firl`` (FinslerTransform shaping,
   monitoring transforms, 32-quantile critic, CVaRGAE, FiRLLoss).
 
-Writes docs/bench_train_throughput.md. ``python benchmarks/train_throughput.py [iterations]``.
+Each round runs both pipelines for ``iterations`` measured iterations (after one warm-up
+iteration each), alternating which goes first, so that machine load hits them alike; the
+table reports the median over rounds and the per-round ratios.
+
+Writes docs/bench_train_throughput.md.
+``python benchmarks/train_throughput.py [iterations] [rounds]``.
 """
 
 from __future__ import annotations
@@ -43,6 +48,7 @@ def plain_ppo(iterations: int, num_envs: int = 8, fpb: int = 2048) -> float:
         actor,
         critic,
         clip_epsilon=0.2,
+        entropy_coeff=0.0,  # the recipes' value (TorchRL's PPO MuJoCo recipe)
         critic_coeff=0.25,
         loss_critic_type="l2",
         normalize_advantage=True,
@@ -99,19 +105,33 @@ def firl_recipe(iterations: int, num_envs: int = 8) -> float:
     )
 
 
-def main(iterations: int = 3) -> None:
+def main(iterations: int = 3, rounds: int = 3) -> None:
+    import os
+    import statistics
+
     torch.set_num_threads(1)
-    plain = plain_ppo(iterations)
-    firl = firl_recipe(iterations)
+    load_before = os.getloadavg()[0]
+    runs: dict[str, list[float]] = {"plain": [], "firl": []}
+    for r in range(rounds):
+        order = ("plain", "firl") if r % 2 == 0 else ("firl", "plain")
+        for name in order:
+            fps = plain_ppo(iterations) if name == "plain" else firl_recipe(iterations)
+            runs[name].append(fps)
+        print(f"round {r + 1}/{rounds}: plain {runs['plain'][-1]:.0f}, firl {runs['firl'][-1]:.0f}")
+    plain, firl = statistics.median(runs["plain"]), statistics.median(runs["firl"])
     ratio = firl / plain
+    per_round = ", ".join(f"{f / p:.2f}" for p, f in zip(runs["plain"], runs["firl"]))
+    load = f"load average {load_before:.2f} before, {os.getloadavg()[0]:.2f} after"
     text = (
         "# Training throughput: FiRL vs plain TorchRL PPO (SlopedHopper-12)\n\n"
-        "`python benchmarks/train_throughput.py` — collection + updates, 2048 frames per batch from 8\n"
-        "batched envs, 10 epochs of minibatch 64, one torch thread, CPU, both in one process.\n\n"
-        "| pipeline | frames/s |\n| --- | --- |\n"
+        f"`python benchmarks/train_throughput.py {iterations} {rounds}` — collection + updates, "
+        "2048 frames per batch from 8\nbatched envs, 10 epochs of minibatch 64, one torch thread, "
+        f"CPU, both in one process, {rounds} rounds of\n{iterations} iterations each (order "
+        f"alternating), median over rounds; {load}.\n\n"
+        "| pipeline | frames/s (median) |\n| --- | --- |\n"
         f"| plain TorchRL PPO (ClipPPOLoss + GAE) | {plain:.0f} |\n"
         f"| firl recipe (FinslerTransform + quantile critic + CVaRGAE + FiRLLoss) | {firl:.0f} |\n"
-        f"| ratio firl / plain | {ratio:.2f} |\n\n"
+        f"| ratio firl / plain | {ratio:.2f} (per round: {per_round}) |\n\n"
         "Goal: ratio >= 0.9. Reference on this machine (issue): TorchRL PPO MuJoCo recipe ~600 frames/s\n"
         "on Hopper-v5, CleanRL ~1,170, Stable-Baselines3 ~1,500.\n"
     )
@@ -121,4 +141,4 @@ def main(iterations: int = 3) -> None:
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]) if len(sys.argv) > 1 else 3)
+    main(*(int(a) for a in sys.argv[1:3]))
