@@ -83,7 +83,23 @@ def _missing_target_error(key: NestedKey) -> KeyError:
     )
 
 
-class QuantileCriticLoss(LossModule):
+class _CVaRLevel:
+    """The ``alpha`` attribute of the risk losses: validated whenever it is set (the losses
+    skip per-call checks), and passed on to a :class:`CVaRGAE` value estimator already built."""
+
+    @property
+    def alpha(self) -> float:
+        """CVaR level in ``(0, 1]``."""
+        return self._alpha
+
+    @alpha.setter
+    def alpha(self, value: float) -> None:
+        self._alpha = check_alpha(value)
+        if isinstance(getattr(self, "_value_estimator", None), CVaRGAE):
+            self._value_estimator.alpha = self._alpha
+
+
+class QuantileCriticLoss(_CVaRLevel, LossModule):
     r"""Quantile-Huber regression of a quantile critic onto distributional targets.
 
     .. math::
@@ -229,15 +245,6 @@ class QuantileCriticLoss(LossModule):
         "value_target_quantiles",
     )
 
-    @property
-    def alpha(self) -> float:
-        """CVaR level of the ``cvar_value`` diagnostic (validated when set)."""
-        return self._alpha
-
-    @alpha.setter
-    def alpha(self, value: float) -> None:
-        self._alpha = check_alpha(value)
-
     def _estimator_keys(self) -> dict:
         return {name: getattr(self.tensor_keys, name) for name in self._VE_KEYS}
 
@@ -287,7 +294,7 @@ class QuantileCriticLoss(LossModule):
         )
 
 
-class FiRLLoss(ClipPPOLoss):
+class FiRLLoss(_CVaRLevel, ClipPPOLoss):
     r"""FiRL-AC: clipped PPO on the CVaR advantage, a quantile critic, and an entropy bonus.
 
     * actor: TorchRL's :class:`~torchrl.objectives.ClipPPOLoss` objective (this class
@@ -436,17 +443,6 @@ class FiRLLoss(ClipPPOLoss):
             self.target_critic_network_params = target
             self._has_update_associated["critic_network"] = False
         self._critic_diagnostics = None
-
-    @property
-    def alpha(self) -> float:
-        """CVaR level; setting it also updates a CVaRGAE value estimator already built."""
-        return self._alpha
-
-    @alpha.setter
-    def alpha(self, value: float) -> None:
-        self._alpha = check_alpha(value)
-        if isinstance(self._value_estimator, CVaRGAE):
-            self._value_estimator.alpha = self._alpha
 
     @property
     def out_keys(self):
