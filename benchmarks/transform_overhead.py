@@ -4,7 +4,8 @@ Three setups, measured in one process and interleaved round by round so that mac
 hits them alike:
 
 1. plain ``GymEnv("Hopper-v5")``;
-2. with TorchRL's own ``DoubleToFloat`` (the per-step cost of one stock transform);
+2. with TorchRL's own ``DoubleToFloat`` (the per-step cost of one stock transform), and with a
+   transform that does nothing (the cost of ``TransformedEnv`` itself);
 3. a transform writing the same ten leaves as constants, with no computation (the floor set
    by TorchRL's per-step cost of carrying these keys), and the same with the seven leaves the
    issue requires (the six physics keys of the cost + ``finsler_cost``; no evaluation extras);
@@ -37,6 +38,19 @@ from torchrl.data import Unbounded
 from torchrl.envs import Compose, DoubleToFloat, GymEnv, Transform, TransformedEnv
 
 from firl_torchrl import FinslerTransform, MujocoKinematics, keys
+
+
+class NoOp(Transform):
+    """Reads and writes nothing: what wrapping the env in a ``TransformedEnv`` costs."""
+
+    def __init__(self) -> None:
+        super().__init__(in_keys=[], out_keys=[])
+
+    def _call(self, next_tensordict):
+        return next_tensordict
+
+    def _reset(self, tensordict, tensordict_reset):
+        return tensordict_reset
 
 
 class SameKeysNoWork(Transform):
@@ -87,6 +101,8 @@ def make(setup: str):
         return env
     if setup == "DoubleToFloat":
         return TransformedEnv(env, DoubleToFloat())
+    if setup == "no-op transform":
+        return TransformedEnv(env, NoOp())
     if setup == "same keys, no computation":
         return TransformedEnv(env, SameKeysNoWork())
     if setup == "same 7 keys (no extras), no computation":
@@ -143,6 +159,7 @@ def main() -> None:
     setups = [
         "plain",
         "DoubleToFloat",
+        "no-op transform",
         "same keys, no computation",
         "same 7 keys (no extras), no computation",
         "MujocoKinematics",
