@@ -131,6 +131,14 @@ def test_fused_kernel_matches_the_pairwise_formula_and_its_gradients(
         )
 
 
+def test_fused_kernel_gradients_keep_each_input_dtype():
+    taus = quantile_levels(4)
+    pred = torch.randn(3, 4, requires_grad=True)
+    target = torch.randn(3, 5, dtype=torch.float64, requires_grad=True)
+    quantile_huber_loss(pred, target, taus).sum().backward()
+    assert (pred.grad.dtype, target.grad.dtype) == (torch.float32, torch.float64)
+
+
 def test_fused_kernel_leaves_its_inputs_untouched_and_works_without_grad():
     taus = quantile_levels(4)
     pred, target = torch.randn(3, 4), torch.randn(3, 5)

@@ -114,6 +114,10 @@ def quantile_huber_loss(
     * ``target`` is **not** detached here (a pure function); TD losses should pass
       ``target.detach()``.
 
+    It runs as one fused autograd function with the analytic (sub)gradient: the ``[..., K, M]``
+    pairs exist only during the forward pass and nothing pairwise is kept for the backward.
+    Not twice differentiable.
+
     Args:
         pred: predicted quantiles ``[..., K]``.
         target: target samples ``[..., M]``; batch dimensions broadcast with ``pred``'s.
@@ -222,18 +226,19 @@ class _QuantileHuber(torch.autograd.Function):
                 wc.sum(-2).mul_(scale) if needs[1] else None,
             )
             ctx.shapes = (pred.shape, target.shape)
+            ctx.dtypes = (pred.dtype, target.dtype)
         return loss
 
     @staticmethod
     @once_differentiable
     def backward(ctx, grad_loss):
         grad_pred, grad_target = ctx.saved_tensors
-        pred_shape, target_shape = ctx.shapes
+        (pred_shape, target_shape), (pred_dtype, target_dtype) = ctx.shapes, ctx.dtypes
         g = grad_loss.unsqueeze(-1)
-        if grad_pred is not None:
-            grad_pred = _sum_to(grad_pred * g, pred_shape)
+        if grad_pred is not None:  # (pred and target may differ in dtype: promoted above)
+            grad_pred = _sum_to(grad_pred * g, pred_shape).to(pred_dtype)
         if grad_target is not None:
-            grad_target = _sum_to(grad_target * g, target_shape)
+            grad_target = _sum_to(grad_target * g, target_shape).to(target_dtype)
         return grad_pred, grad_target, None, None, None
 
 

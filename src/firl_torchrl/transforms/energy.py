@@ -20,7 +20,8 @@ step:
   present (put :class:`~firl_torchrl.transforms.FinslerTransform` before the meter);
 * ``("episode", "length")`` ``= T`` (int64).
 
-All are ``[..., 1]`` and zero at reset. The meter is stateless: the running values travel in
+All are ``[..., 1]`` and zero at reset; ``quantities=`` picks a subset (a training loop
+that logs only the cost and the impact meters only those). The meter is stateless: the running values travel in
 the TensorDict (declared in the observation *and* state specs, like TorchRL's
 :class:`~torchrl.envs.transforms.RewardSum`), so per-env partial resets (``"_reset"``
 masks), :class:`~torchrl.envs.SerialEnv` / :class:`~torchrl.envs.ParallelEnv` (inside or
