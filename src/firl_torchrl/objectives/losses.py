@@ -98,6 +98,15 @@ class _CVaRLevel:
         if isinstance(getattr(self, "_value_estimator", None), CVaRGAE):
             self._value_estimator.alpha = self._alpha
 
+    @staticmethod
+    def _check_risk_args(alpha, tail, kappa, quantile_reduction) -> tuple:
+        """The validated ``(alpha, tail, kappa, quantile_reduction)`` of a constructor."""
+        if quantile_reduction not in ("sum", "mean"):
+            raise ValueError(
+                f"quantile_reduction must be 'sum' or 'mean', got {quantile_reduction!r}."
+            )
+        return check_alpha(alpha), _check_tail(tail), _check_kappa(kappa), quantile_reduction
+
 
 class QuantileCriticLoss(_CVaRLevel, LossModule):
     r"""Quantile-Huber regression of a quantile critic onto distributional targets.
@@ -195,14 +204,8 @@ class QuantileCriticLoss(_CVaRLevel, LossModule):
     ):
         super().__init__()
         self._in_keys = None
-        self.alpha = check_alpha(alpha)
-        self.tail = _check_tail(tail)
-        self.kappa = _check_kappa(kappa)
-        if quantile_reduction not in ("sum", "mean"):
-            raise ValueError(
-                f"quantile_reduction must be 'sum' or 'mean', got {quantile_reduction!r}."
-            )
-        self.quantile_reduction = quantile_reduction
+        risk = self._check_risk_args(alpha, tail, kappa, quantile_reduction)
+        self.alpha, self.tail, self.kappa, self.quantile_reduction = risk
         self.reduction = _check_reduction(reduction)
         self.delay_value = delay_value
         self.convert_to_functional(
@@ -406,13 +409,7 @@ class FiRLLoss(_CVaRLevel, ClipPPOLoss):
             )
         kwargs.pop("clip_value", None)
         kwargs.setdefault("log_explained_variance", False)
-        alpha = check_alpha(alpha)
-        tail = _check_tail(tail)
-        kappa = _check_kappa(kappa)
-        if quantile_reduction not in ("sum", "mean"):
-            raise ValueError(
-                f"quantile_reduction must be 'sum' or 'mean', got {quantile_reduction!r}."
-            )
+        risk = self._check_risk_args(alpha, tail, kappa, quantile_reduction)
         super().__init__(
             actor_network,
             critic_network,
@@ -426,10 +423,7 @@ class FiRLLoss(_CVaRLevel, ClipPPOLoss):
             device=device,
             **kwargs,
         )
-        self._alpha = alpha
-        self.tail = tail
-        self.kappa = kappa
-        self.quantile_reduction = quantile_reduction
+        self._alpha, self.tail, self.kappa, self.quantile_reduction = risk
         self.delay_value = delay_value
         if delay_value:
             # what convert_to_functional(create_target_params=True) builds, for the critic
