@@ -213,7 +213,53 @@ def _seed_rng(seed: int | None) -> np.random.Generator:
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed)))
 
 
-class SlopedGymBatchEnv(EnvBase):
+class MujocoBatchEnv(EnvBase):
+    """Plumbing shared by our envs that step ``N`` ``MjData`` of one ``MjModel`` per TensorDict
+    step (:class:`SlopedGymBatchEnv`, :class:`~firl_torchrl.envs.spot.SpotTerrainEnv`).
+
+    Subclasses set ``model``, ``datas`` (one per sim, batch order) and ``_n``, and call
+    :meth:`_make_batch_specs`. ``_rngs[i]`` is sim ``i``'s generator (seeded ``seed + i``).
+    """
+
+    def mujoco_handles(self) -> list[tuple[mujoco.MjModel, mujoco.MjData]]:
+        """``(MjModel, MjData)`` per simulation, in batch order (read by MujocoKinematics)."""
+        return [(self.model, d) for d in self.datas]
+
+    def _make_batch_specs(self, obs_dim: int, low: Any, high: Any) -> None:
+        """float64 ``observation [..., obs_dim]``, float32 actions in ``[low, high]``, the
+        float32 reward and the ``done`` / ``terminated`` / ``truncated`` flags."""
+        b = self.batch_size
+        shape = (*b, self.model.nu)
+        self.action_spec = Bounded(
+            low=torch.as_tensor(low, dtype=torch.float32).expand(shape).clone(),
+            high=torch.as_tensor(high, dtype=torch.float32).expand(shape).clone(),
+            shape=shape,
+            dtype=torch.float32,
+            device=self.device,
+        )
+        self.observation_spec = Composite(
+            observation=Unbounded((*b, obs_dim), dtype=torch.float64, device=self.device),
+            shape=b,
+            device=self.device,
+        )
+        self.reward_spec = Unbounded((*b, 1), dtype=torch.float32, device=self.device)
+        done = Categorical(2, shape=(*b, 1), dtype=torch.bool, device=self.device)
+        self.done_spec = Composite(
+            done=done, terminated=done.clone(), truncated=done.clone(), shape=b, device=self.device
+        )
+
+    def _out(self, arr: np.ndarray, dtype: torch.dtype) -> torch.Tensor:
+        """``[N, ...]`` numpy rows as a tensor on the env's device (``N`` squeezed if unbatched)."""
+        t = torch.from_numpy(np.ascontiguousarray(arr)).to(dtype)
+        if not self.batch_size:
+            t = t.squeeze(0)
+        return t.to(self.device) if self.device != torch.device("cpu") else t
+
+    def _set_seed(self, seed: int | None) -> None:
+        self._rngs = [_seed_rng(None if seed is None else seed + i) for i in range(self._n)]
+
+
+class SlopedGymBatchEnv(MujocoBatchEnv):
     """``num_envs`` sloped gymnasium walkers stepped in one TensorDict step.
 
     Same model, observation, reward and termination as ``gym.make("Hopper-v5",
@@ -281,45 +327,12 @@ class SlopedGymBatchEnv(EnvBase):
         if seed is not None:
             self.set_seed(seed)
 
-    # ------------------------------------------------------------------ protocol
-    def mujoco_handles(self) -> list[tuple[mujoco.MjModel, mujoco.MjData]]:
-        """``(MjModel, MjData)`` per simulation, in batch order (read by MujocoKinematics)."""
-        return [(self.model, d) for d in self.datas]
-
     # ------------------------------------------------------------------ specs
     def _make_specs(self) -> None:
-        b = self.batch_size
-        obs_dim = self.model.nq - 1 + self.model.nv
         low, high = self.model.actuator_ctrlrange.T.astype(np.float32)
-        shape = (*b, self.model.nu)
-        self.action_spec = Bounded(
-            low=torch.as_tensor(low).expand(shape).clone(),
-            high=torch.as_tensor(high).expand(shape).clone(),
-            shape=shape,
-            dtype=torch.float32,
-            device=self.device,
-        )
-        self.observation_spec = Composite(
-            observation=Unbounded((*b, obs_dim), dtype=torch.float64, device=self.device),
-            shape=b,
-            device=self.device,
-        )
-        self.reward_spec = Unbounded((*b, 1), dtype=torch.float32, device=self.device)
-        done = Categorical(2, shape=(*b, 1), dtype=torch.bool, device=self.device)
-        self.done_spec = Composite(
-            done=done, terminated=done.clone(), truncated=done.clone(), shape=b, device=self.device
-        )
+        self._make_batch_specs(self.model.nq - 1 + self.model.nv, low, high)
 
     # ------------------------------------------------------------------ helpers
-    def _out(self, arr: np.ndarray, dtype: torch.dtype) -> torch.Tensor:
-        t = torch.from_numpy(np.ascontiguousarray(arr)).to(dtype)
-        if not self.batch_size:
-            t = t.squeeze(0)
-        return t.to(self.device) if self.device != torch.device("cpu") else t
-
-    def _set_seed(self, seed: int | None) -> None:
-        self._rngs = [_seed_rng(None if seed is None else seed + i) for i in range(self._n)]
-
     def set_state(self, index: int, qpos: Sequence[float], qvel: Sequence[float]) -> None:
         """Set sim ``index`` to ``(qpos, qvel)`` like gymnasium's ``MujocoEnv.set_state``."""
         d = self.datas[index]

@@ -42,10 +42,8 @@ import mujoco
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import EnvBase
 
-from firl_torchrl.envs.batched import Wind, _seed_rng
+from firl_torchrl.envs.batched import MujocoBatchEnv, Wind, _seed_rng
 from firl_torchrl.envs.sloped import quiet_compile, task_data
 
 __all__ = ["spot_model_dir", "spot_scene_spec", "SpotTerrainEnv", "build"]
@@ -235,7 +233,7 @@ def spot_scene_spec(terrain: str, slope_deg: float | None = None) -> tuple[mujoc
     return spec, layout
 
 
-class SpotTerrainEnv(EnvBase):
+class SpotTerrainEnv(MujocoBatchEnv):
     """Spot on a terrain, ``num_envs`` simulations per TensorDict step.
 
     See the module docstring for the scene, control, observation, reward and termination.
@@ -339,34 +337,9 @@ class SpotTerrainEnv(EnvBase):
         qpos[0:3] -= (gap - 0.005) * normal
         return qpos
 
-    def mujoco_handles(self) -> list[tuple[mujoco.MjModel, mujoco.MjData]]:
-        """``(MjModel, MjData)`` per simulation, in batch order (read by MujocoKinematics)."""
-        return [(self.model, d) for d in self.datas]
-
     def _make_specs(self) -> None:
-        b, m = self.batch_size, self.model
-        shape = (*b, m.nu)
-        self.action_spec = Bounded(-1.0, 1.0, shape=shape, dtype=torch.float32, device=self.device)
-        obs_dim = m.nq - 2 + m.nv
-        self.observation_spec = Composite(
-            observation=Unbounded((*b, obs_dim), dtype=torch.float64, device=self.device),
-            shape=b,
-            device=self.device,
-        )
-        self.reward_spec = Unbounded((*b, 1), dtype=torch.float32, device=self.device)
-        done = Categorical(2, shape=(*b, 1), dtype=torch.bool, device=self.device)
-        self.done_spec = Composite(
-            done=done, terminated=done.clone(), truncated=done.clone(), shape=b, device=self.device
-        )
-
-    def _set_seed(self, seed: int | None) -> None:
-        self._rngs = [_seed_rng(None if seed is None else seed + i) for i in range(self._n)]
-
-    def _out(self, arr: np.ndarray, dtype: torch.dtype) -> torch.Tensor:
-        t = torch.from_numpy(np.ascontiguousarray(arr)).to(dtype)
-        if not self.batch_size:
-            t = t.squeeze(0)
-        return t.to(self.device)
+        m = self.model
+        self._make_batch_specs(m.nq - 2 + m.nv, -1.0, 1.0)
 
     def _obs(self) -> np.ndarray:
         return np.stack([np.concatenate((d.qpos[2:], d.qvel)) for d in self.datas])
