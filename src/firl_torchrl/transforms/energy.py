@@ -20,14 +20,14 @@ step:
   present (put :class:`~firl_torchrl.transforms.FinslerTransform` before the meter);
 * ``("episode", "length")`` ``= T`` (int64).
 
-All are ``[..., 1]`` and zero at reset; ``quantities=`` picks a subset (a training loop
-that logs only the cost and the impact meters only those). The meter is stateless: the running values travel in
-the TensorDict (declared in the observation *and* state specs, like TorchRL's
-:class:`~torchrl.envs.transforms.RewardSum`), so per-env partial resets (``"_reset"``
-masks), :class:`~torchrl.envs.SerialEnv` / :class:`~torchrl.envs.ParallelEnv` (inside or
-around them) and collectors all work; ``("episode", "start_pos")`` and
-``("episode", "forward")`` (``[..., 3]``) carry ``p_0`` and ``f``. ``forward()`` on stored data
-recomputes every quantity offline along the last (time) dimension.
+All are ``[..., 1]`` and zero at reset; ``quantities=`` picks a subset (a training loop that
+logs only the cost and the impact meters only those). The meter is stateless: the running
+values travel in the TensorDict (declared in the observation *and* state specs, like
+TorchRL's :class:`~torchrl.envs.transforms.RewardSum`), so per-env partial resets
+(``"_reset"`` masks), :class:`~torchrl.envs.SerialEnv` / :class:`~torchrl.envs.ParallelEnv`
+(inside or around them) and collectors all work; ``("episode", "start_pos")`` and
+``("episode", "forward")`` (``[..., 3]``) carry ``p_0`` and ``f``. ``forward()`` on stored
+data recomputes every quantity offline along the last (time) dimension.
 
 ``dt`` is a constructor argument, or (``dt=None``) read from the env the meter is appended
 to: ``base_env.dt`` (DirectionalTerrain, our batched MuJoCo envs), a gymnasium env's
