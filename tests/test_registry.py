@@ -64,7 +64,7 @@ def test_every_task_builds_checks_and_rolls_out(task):
         td = env.rollout(200, break_when_any_done=False)
         assert td.shape[-1] == 200
         nxt = td["next"]
-        if task != "DirectionalTerrain":
+        if not task.startswith("DirectionalTerrain"):
             assert nxt["observation"].dtype == torch.float32
             for key in keys.COST_KEYS + keys.EXTRA_KEYS:
                 assert key in nxt.keys(True), key

@@ -20,6 +20,9 @@ Task ids (``list_tasks()`` gives the registered ones):
   ``cheetah`` (``run``) on a tilted floor (registered: ``dmc/walker-walk-slope5``,
   ``dmc/cheetah-run-slope5``);
 * ``DirectionalTerrain``: the torch-batched point-robot slope (``firl_torchrl.envs.directional``);
+  ``DirectionalTerrain-contour``: the same env with the layout kept fixed as the mean-vs-CVaR
+  test (goal on the start's contour line, slip disc on the straight line; today this is also
+  ``DirectionalTerrain``'s default layout; exact optima: ``benchmarks/directional_exact.py``);
 * ``SpotRamp``, ``SpotStairs``, ``SpotBeam``: Boston Dynamics Spot on MjSpec terrains (extra
   ``quadruped``: ``pip install firl-torchrl[quadruped]``).
 
@@ -392,11 +395,23 @@ def _build_dmc(match: re.Match, **kwargs: Any) -> EnvBase:
     return dmc.build(match, finish=_finish, **kwargs)
 
 
+#: layout arguments of each DirectionalTerrain task id (overrides still win)
+DIRECTIONAL_LAYOUTS: dict[str, dict[str, Any]] = {
+    "DirectionalTerrain": {},
+    # goal (8, 0) on the start's contour line, slip disc (4, 0) r=1 on the straight line
+    "DirectionalTerrain-contour": {
+        "slip_center": (4.0, 0.0),
+        "slip_radius": 1.0,
+        "goal": (8.0, 0.0),
+    },
+}
+
+
 def _build_directional(match: re.Match, **kwargs: Any) -> EnvBase:
     module = importlib.import_module("firl_torchrl.envs.directional")
     if "num_envs" in kwargs and kwargs["num_envs"] is None:
         kwargs.pop("num_envs")
-    return module.DirectionalTerrain(**kwargs)
+    return module.DirectionalTerrain(**{**DIRECTIONAL_LAYOUTS[match.group(0)], **kwargs})
 
 
 def _directional_available() -> bool:
@@ -442,8 +457,8 @@ _FAMILIES: tuple[_Family, ...] = (
     ),
     _Family(
         "directional",
-        re.compile(r"^DirectionalTerrain$"),
-        ("DirectionalTerrain",),
+        re.compile(r"^DirectionalTerrain(?:-contour)?$"),
+        tuple(DIRECTIONAL_LAYOUTS),
         (*_COMMON, *DIRECTIONAL_OVERRIDES),
         _build_directional,
         "torch-batched point robot crossing a slope with a slip zone (firl_torchrl.envs.directional)",
@@ -598,7 +613,7 @@ def render_scenes(folder: str, tasks: list[str] | None = None) -> list[str]:
 
     os.makedirs(folder, exist_ok=True)
     paths = []
-    for task in tasks or [t for t in list_tasks() if t != "DirectionalTerrain"]:
+    for task in tasks or [t for t in list_tasks() if not t.startswith("DirectionalTerrain")]:
         path = os.path.join(folder, task.replace("/", "_") + ".png")
         matplotlib.image.imsave(path, render_scene(task))
         paths.append(path)
