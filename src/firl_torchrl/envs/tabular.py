@@ -117,7 +117,7 @@ class TabularMDP:
     Examples:
         >>> from firl_torchrl.envs.tabular import three_state_example
         >>> mdp = three_state_example()
-        >>> res = mdp.solve(gamma=0.99, alpha=0.1)
+        >>> res = mdp.solve(gamma=0.99, alpha=0.1, tol=1e-10)
         >>> [round(v, 4) for v in (-res.q_values[0]).tolist()]  # risky, safe
         [4.99, 7.99]
     """

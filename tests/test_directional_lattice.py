@@ -1,0 +1,97 @@
+"""The lattice model of DirectionalTerrain(-contour): construction and the exact mean-vs-CVaR
+claim on the Finsler-shaped reward."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from firl_torchrl.envs.directional import DirectionalTerrain
+from firl_torchrl.envs.directional_lattice import directional_lattice
+from firl_torchrl.envs.tabular import TabularEnv
+
+
+@pytest.fixture(scope="module")
+def shaped():
+    return directional_lattice(reward="shaped")
+
+
+def _crosses(mdp, path) -> bool:
+    xy = mdp.info["xy"][path]
+    xy = xy[~torch.isnan(xy[:, 0])]
+    cx, cy = mdp.info["slip_center"]
+    return bool((torch.hypot(xy[:, 0] - cx, xy[:, 1] - cy) < mdp.info["slip_radius"] - 1e-9).any())
+
+
+def test_shaped_mean_optimum_crosses_and_nested_cvar_detours(shaped):
+    g = shaped.info["gamma"]
+    mean, nested = shaped.solve(g, 1.0, tol=1e-9), shaped.solve(g, 0.1, tol=1e-9)
+    pm, pn = shaped.most_likely_path(mean), shaped.most_likely_path(nested)
+    assert _crosses(shaped, pm) and not _crosses(shaped, pn)
+    em = shaped.evaluate(mean, g, episodes=4000, alpha=0.1)
+    en = shaped.evaluate(nested, g, episodes=4000, alpha=0.1)
+    assert em["fall"] > 0.15 and en["fall"] == 0.0 and en["success"] == pytest.approx(1.0)
+    # each is optimal for its own objective
+    assert em["mean_return"] > en["mean_return"]
+    assert en["nested_value"] > em["nested_value"]
+    assert en["cvar_return"] > em["cvar_return"]  # and the detour has the better static CVaR
+    s = shaped.info["start_cell"]
+    assert -nested.value[s].item() == pytest.approx(en["nested_value"], abs=1e-6)
+    assert -mean.value[s].item() == pytest.approx(em["mean_return"], abs=1e-4)
+
+
+def test_task_reward_mean_optimum_detours():
+    mdp = directional_lattice(reward="task", cell=0.5)
+    res = mdp.solve(mdp.info["gamma"], 1.0, tol=1e-9)
+    assert not _crosses(mdp, mdp.most_likely_path(res))
+
+
+def test_move_quantities_match_the_env_and_the_shaping():
+    cell, speed = 0.25, 2.0
+    mdp = directional_lattice(cell=cell, speed=speed, reward="task")
+    env = DirectionalTerrain(seed=0)
+    k = cell / (speed * env.dt)
+    assert mdp.info["steps_per_move"] == pytest.approx(k)
+    assert mdp.info["gamma"] == pytest.approx(0.99**k)
+    assert mdp.info["horizon"] == math.floor(env.horizon / k)
+    H, W = mdp.info["shape"]
+    a_right = mdp.info["offsets"].index((0, 1))
+    s = mdp.info["start_cell"]
+    # along the contour: energy term only, sqrt(m) * cell; no climbing
+    assert mdp.info["finsler"][s, a_right].item() == pytest.approx(cell)
+    # straight through the disc centre row: p = 1 - 0.99^(k) for a move fully inside
+    xy = mdp.info["xy"]
+    inside = int(((xy[:, 0] - 4.0).abs() < 1e-9).logical_and(xy[:, 1].abs() < 1e-9).nonzero())
+    assert mdp.info["slip"][inside, a_right].item() == pytest.approx(1 - 0.99**k)
+    # shaped = task - cost_coef / dt * int F dt
+    sh = directional_lattice(cell=cell, speed=speed, reward="shaped")
+    diff = mdp.reward[:-1] - sh.reward[:-1]
+    torch.testing.assert_close(diff, 0.02 / env.dt * mdp.info["finsler"][:-1])
+    # uphill moves pay drift; uphill moves in the steep band are infeasible
+    up = mdp.info["offsets"].index((1, 0))
+    assert mdp.info["finsler"][s, up].item() > cell * math.sqrt(1 + math.tan(math.radians(12)) ** 2)
+    steep = int(((xy[:, 1] - 1.25).abs() < 1e-9).logical_and(xy[:, 0].abs() < 1e-9).nonzero())
+    assert not mdp.info["feasible"][steep, up]
+
+
+def test_lattice_runs_in_tabular_env():
+    mdp = directional_lattice(cell=0.5, connectivity=16)
+    assert mdp.num_actions == 16
+    env = TabularEnv(mdp, num_envs=8, seed=0)
+    td = env.rollout(5, break_when_any_done=False)
+    assert td["next", "observation"].shape == (8, 5, 4)
+
+
+def test_bad_input():
+    with pytest.raises(ValueError, match="reward"):
+        directional_lattice(reward="finsler")
+    with pytest.raises(ValueError, match="connectivity"):
+        directional_lattice(connectivity=4)
+    with pytest.raises(ValueError, match="speed"):
+        directional_lattice(speed=0.0)
+    with pytest.raises(ValueError, match="finsler"):
+        directional_lattice(finsler={"w_energy": 1.0, "gain": 2.0})
+    with pytest.raises(ValueError, match="slip_prob"):
+        directional_lattice(slip_prob=2.0)
