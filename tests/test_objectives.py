@@ -22,6 +22,7 @@ from firl_torchrl.modules import (
     STATE_VALUE_QUANTILES,
     VALUE_TARGET_QUANTILES,
     make_categorical_actor,
+    make_nested_cvar_critic,
     make_quantile_critic,
 )
 from firl_torchrl.objectives import (
@@ -88,13 +89,24 @@ def _vcritic(seed=2):
     return ValueOperator(MLP(in_features=OBS, out_features=1, num_cells=[16]), ["observation"])
 
 
+def _ncritic(seed=1):
+    torch.manual_seed(seed)
+    return make_nested_cvar_critic(K, in_features=OBS, num_cells=(16,), last_layer_gain=1.0)
+
+
 def _make(name, seed=0, **kw):
     if name == "quantile_critic":
-        loss = QuantileCriticLoss(_qcritic(seed + 1), alpha=0.25, **kw)
+        loss = QuantileCriticLoss(_qcritic(seed + 1), alpha=0.25, critic_target="return", **kw)
         loss.make_value_estimator(gamma=0.9, lmbda=0.5)
     elif name == "firl":
-        loss = FiRLLoss(_actor(seed), _qcritic(seed + 1), alpha=0.25, **kw)
+        loss = FiRLLoss(_actor(seed), _qcritic(seed + 1), alpha=0.25, critic_target="return", **kw)
         loss.make_value_estimator(gamma=0.9, lmbda=0.5)
+    elif name == "quantile_critic_nested":
+        loss = QuantileCriticLoss(_ncritic(seed + 1), alpha=0.25, **kw)
+        loss.make_value_estimator(gamma=0.9)
+    elif name == "firl_nested":
+        loss = FiRLLoss(_actor(seed), _ncritic(seed + 1), alpha=0.25, **kw)
+        loss.make_value_estimator(gamma=0.9)
     else:
         loss = CVaRPPOLoss(
             _actor(seed), _vcritic(seed + 2), threshold=-1.0, alpha=0.25, lagrange_init=0.5, **kw
@@ -103,7 +115,7 @@ def _make(name, seed=0, **kw):
     return loss
 
 
-LOSSES = ["quantile_critic", "firl", "cppo"]
+LOSSES = ["quantile_critic", "firl", "cppo", "quantile_critic_nested", "firl_nested"]
 
 
 def _data_for(loss, seed=0):
@@ -289,13 +301,13 @@ def test_outputs_named_and_diagnostics_not_loss(name):
         "quantile_critic": {"loss_critic"},
         "firl": {"loss_objective", "loss_critic", "loss_entropy"},
         "cppo": {"loss_objective", "loss_critic", "loss_entropy"},
-    }[name]
+    }[name.removesuffix("_nested")]
     assert set(_loss_keys(out)) == expected
     diag = {
         "quantile_critic": {"cvar_value", "quantile_spread"},
         "firl": {"clip_fraction", "kl_approx", "entropy", "cvar_value", "quantile_spread"},
         "cppo": {"clip_fraction", "kl_approx", "entropy", "cvar_lagrange", "cvar_eta"},
-    }[name]
+    }[name.removesuffix("_nested")]
     assert diag <= set(out.keys())
     for k in out.keys():
         assert torch.isfinite(out[k]).all(), k
@@ -449,11 +461,13 @@ def test_make_value_estimator_paths(name):
     assert loss.value_estimator is custom
     with pytest.raises(NotImplementedError, match="not implemented"):
         loss.make_value_estimator(ValueEstimators.TD0)
+    with pytest.raises(NotImplementedError, match="not implemented"):
+        loss.make_value_estimator(RiskValueEstimators.NestedCVaR)  # a return critic
     # a default estimator is built on first use
     fresh = (
-        QuantileCriticLoss(_qcritic())
+        QuantileCriticLoss(_qcritic(), critic_target="return")
         if name == "quantile_critic"
-        else FiRLLoss(_actor(), _qcritic())
+        else FiRLLoss(_actor(), _qcritic(), critic_target="return")
     )
     fresh(_data_for(fresh) if name == "firl" else _batch())
     assert isinstance(fresh.value_estimator, CVaRGAE)
@@ -669,7 +683,7 @@ def _train_chain(alpha, seed=0, iters=50, epochs=4, batch=128, lmbda=0.5):
     gen = torch.Generator().manual_seed(seed)
     actor = make_categorical_actor(2, in_features=3, num_cells=())
     critic = make_quantile_critic(20, in_features=3, num_cells=(32,))
-    loss = FiRLLoss(actor, critic, alpha=alpha, entropy_coeff=0.0)
+    loss = FiRLLoss(actor, critic, alpha=alpha, entropy_coeff=0.0, critic_target="return")
     loss.make_value_estimator(gamma=0.99, lmbda=lmbda)
     opt = torch.optim.Adam(loss.parameters(), lr=0.03)
     for _ in range(iters):

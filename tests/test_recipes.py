@@ -44,6 +44,12 @@ def test_defaults_follow_the_torchrl_ppo_mujoco_recipe():
         0.1,
         0.1,
     )
+    # firl and dist_ppo: the nested-CVaR critic and actor (issue 9), with an entropy floor
+    for name in ("firl", "dist_ppo"):
+        m = compose([f"method={name}"]).method
+        assert (m.critic, m.loss.critic_target) == ("nested", "nested")
+        assert m.value._target_ == "firl_torchrl.objectives.NestedCVaR"
+        assert m.loss.entropy_coeff > 0 and m.loss.kappa == 0.0
     assert cfg.torch_threads == 1
     # the method nodes are TorchRL's own config classes (loss/ppo, value/gae) or ours
     ppo = compose(["method=ppo"])

@@ -62,6 +62,8 @@ EPISODE_FINSLER = (EPISODE, "finsler_cost")
 EPISODE_LENGTH = (EPISODE, "length")
 
 # -- distributional critic ------------------------------------------------------------------
+#: a scalar value ``[..., 1]`` (TorchRL's name; the nested-CVaR critic's ``V_alpha(x)``)
+STATE_VALUE = "state_value"
 #: the critic's predicted atoms ``[..., K]`` (return distribution of the state)
 STATE_VALUE_QUANTILES = "state_value_quantiles"
 #: the distributional TD targets written by CVaRGAE ``[..., K]``

@@ -7,16 +7,20 @@ log-probability.
 
 from firl_torchrl.modules.actors import make_categorical_actor, make_tanh_normal_actor
 from firl_torchrl.modules.critics import (
+    STATE_VALUE,
     STATE_VALUE_QUANTILES,
     VALUE_TARGET_QUANTILES,
+    make_nested_cvar_critic,
     make_quantile_critic,
     orthogonal_init_,
 )
 
 __all__ = [
+    "STATE_VALUE",
     "STATE_VALUE_QUANTILES",
     "VALUE_TARGET_QUANTILES",
     "make_categorical_actor",
+    "make_nested_cvar_critic",
     "make_quantile_critic",
     "make_tanh_normal_actor",
     "orthogonal_init_",

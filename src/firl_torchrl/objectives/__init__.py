@@ -1,18 +1,23 @@
 """firl_torchrl.objectives: the CVaR value estimator and the risk-sensitive losses.
 
-See shared/DESIGN.md. :class:`CVaRGAE` is registered in TorchRL's value-estimator registry
-under :attr:`RiskValueEstimators.CVaRGAE` (alias ``"cvargae"``).
+See shared/DESIGN.md. :class:`NestedCVaR` (the nested-CVaR actor-critic's estimator, the
+default of the risk losses) and :class:`CVaRGAE` (GAE on a return-distribution critic) are
+registered in TorchRL's value-estimator registry under :attr:`RiskValueEstimators.NestedCVaR`
+/ :attr:`RiskValueEstimators.CVaRGAE` (aliases ``"nestedcvar"`` / ``"cvargae"``).
 """
 
 from firl_torchrl.objectives.cppo import CVaRPPOLoss, trajectory_returns
 from firl_torchrl.objectives.losses import FiRLLoss, QuantileCriticLoss
+from firl_torchrl.objectives.nested import NestedCVaR, nested_cvar_advantage
 from firl_torchrl.objectives.value import CVaRGAE, RiskValueEstimators
 
 __all__ = [
     "CVaRGAE",
     "CVaRPPOLoss",
     "FiRLLoss",
+    "NestedCVaR",
     "QuantileCriticLoss",
     "RiskValueEstimators",
+    "nested_cvar_advantage",
     "trajectory_returns",
 ]

@@ -16,26 +16,25 @@ from torchrl.objectives.common import _make_target_param
 from torchrl.objectives.utils import dispatch_value_estimator
 
 from firl_torchrl.modules.critics import STATE_VALUE_QUANTILES, VALUE_TARGET_QUANTILES
+from firl_torchrl.objectives.nested import NestedCVaR
 from firl_torchrl.objectives.value import CVaRGAE, RiskValueEstimators, _check_tail, _next
 from firl_torchrl.risk.cvar import Tail, _equal_mass_cvar, check_alpha
-from firl_torchrl.risk.quantile import _check_kappa, _QuantileHuber, quantile_levels
+from firl_torchrl.risk.quantile import (
+    _check_kappa,
+    _QuantileHuber,
+    check_tail_levels,
+    quantile_levels,
+    tail_quantile_levels,
+)
+
+#: what the critic learns: ``"nested"`` (one-step targets on the scalar V_alpha, the nested
+#: CVaR; NestedCVaR) or ``"return"`` (the return distribution, atom by atom; CVaRGAE)
+CriticTarget = Literal["nested", "return"]
+_CRITIC_TARGETS = ("nested", "return")
 
 __all__ = ["QuantileCriticLoss", "FiRLLoss"]
 
 _REDUCTIONS = ("none", "mean", "sum")
-
-
-def _critic_atoms(
-    critic: TensorDictModule, tensordict: TensorDictBase, key: NestedKey
-) -> torch.Tensor:
-    """Run the quantile critic and return its atoms, naming the key when it wrote none."""
-    pred = critic(tensordict).get(key, None)
-    if pred is None:
-        raise KeyError(
-            f"the critic did not write {key!r}; its out_keys are {critic.out_keys}. "
-            "Use set_keys(value_quantiles=...)."
-        )
-    return pred
 
 
 def _check_reduction(reduction: str | None) -> str:
@@ -49,6 +48,46 @@ def _check_reduction(reduction: str | None) -> str:
 def _levels(num_quantiles: int, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
     """:func:`quantile_levels`, cached per (K, dtype, device); read-only by convention."""
     return quantile_levels(num_quantiles, dtype=dtype, device=device)
+
+
+@functools.lru_cache(maxsize=32)
+def _tail_levels(
+    num_quantiles: int, alpha: float, tail: str, dtype: torch.dtype, device: torch.device
+) -> torch.Tensor:
+    """:func:`tail_quantile_levels` for the lower tail, ``1 - levels`` for the upper (cached)."""
+    taus = tail_quantile_levels(num_quantiles, alpha, dtype=torch.float64, device=device)
+    if tail == "upper" and alpha < 1.0:
+        taus = 1.0 - taus
+    return taus.to(dtype)
+
+
+def _nested_regression(
+    atoms: torch.Tensor,
+    value: torch.Tensor,
+    y: torch.Tensor,
+    g: torch.Tensor,
+    taus: torch.Tensor,
+    kappa: float,
+    quantile_reduction: str,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    r"""The nested critic's loss per sample ``[...]`` and two detached diagnostics.
+
+    .. math::
+
+        \mathcal L = \sum_i \rho^\kappa_{\tau_i}(y - q_i(x)) + \tfrac12 (V_\alpha(x) - g)^2
+
+    the quantile-Huber loss of the tail atoms against the one-step target ``y`` (one sample)
+    at the tail levels ``taus``, and least squares of the CVaR head onto the
+    Rockafellar-Uryasev target ``g`` (least squares, not Huber: only the mean of ``g`` is
+    CVaR). ``cvar_value``: the batch mean of ``V_alpha(x)``; ``quantile_spread``: the mean
+    of ``max_i q_i - min_i q_i``.
+    """
+    loss = _QuantileHuber.apply(atoms, y.detach(), taus, kappa, quantile_reduction == "mean")
+    loss = loss + 0.5 * (value - g.detach()).squeeze(-1).pow(2)
+    with torch.no_grad():
+        spread = (atoms.amax(-1) - atoms.amin(-1)).mean()
+        cvar_value = value.detach().mean()
+    return loss, cvar_value, spread
 
 
 def _quantile_regression(
@@ -94,8 +133,12 @@ class _CVaRLevel:
 
     @alpha.setter
     def alpha(self, value: float) -> None:
-        self._alpha = check_alpha(value)
-        if isinstance(getattr(self, "_value_estimator", None), CVaRGAE):
+        value = check_alpha(value)
+        levels = getattr(self, "_quantile_levels", None)
+        if levels is not None:
+            check_tail_levels(levels, value)
+        self._alpha = value
+        if isinstance(getattr(self, "_value_estimator", None), (CVaRGAE, NestedCVaR)):
             self._value_estimator.alpha = self._alpha
 
     @staticmethod
@@ -107,9 +150,89 @@ class _CVaRLevel:
             )
         return check_alpha(alpha), _check_tail(tail), _check_kappa(kappa), quantile_reduction
 
+    def _set_critic_target(self, critic_target: str, quantile_levels, alpha: float) -> None:
+        """Validate and store ``critic_target`` and the optional explicit tail levels."""
+        if critic_target not in _CRITIC_TARGETS:
+            raise ValueError(
+                f"critic_target must be 'nested' (one-step targets on V_alpha: the nested "
+                f"CVaR, estimator NestedCVaR) or 'return' (the return distribution atom by "
+                f"atom, estimator CVaRGAE), got critic_target={critic_target!r}."
+            )
+        self.critic_target = critic_target
+        if quantile_levels is not None:
+            if critic_target != "nested":
+                raise ValueError(
+                    "quantile_levels applies to critic_target='nested' only (a return critic "
+                    "uses the midpoint levels quantile_levels(K)); leave it unset."
+                )
+            quantile_levels = torch.as_tensor(quantile_levels, dtype=torch.float64)
+            check_tail_levels(quantile_levels, alpha)
+        self._quantile_levels = quantile_levels
+
+    @property
+    def default_value_estimator(self):
+        """:class:`NestedCVaR` for ``critic_target="nested"``, :class:`CVaRGAE` otherwise."""
+        if getattr(self, "critic_target", "return") == "nested":
+            return RiskValueEstimators.NestedCVaR
+        return RiskValueEstimators.CVaRGAE
+
+    @property
+    def SUPPORTED_VALUE_ESTIMATORS(self) -> tuple:  # noqa: N802 (TorchRL's name)
+        return (self.default_value_estimator,)
+
+    def _nested_levels(self, atoms: torch.Tensor) -> torch.Tensor:
+        if self._quantile_levels is None:
+            return _tail_levels(atoms.shape[-1], self._alpha, self.tail, atoms.dtype, atoms.device)
+        if self._quantile_levels.numel() != atoms.shape[-1]:
+            raise ValueError(
+                f"quantile_levels has {self._quantile_levels.numel()} levels but the critic "
+                f"writes {atoms.shape[-1]} atoms; pass tail_quantile_levels(K, alpha) with "
+                f"K={atoms.shape[-1]}."
+            )
+        taus = self._quantile_levels.to(atoms)
+        return 1.0 - taus if (self.tail == "upper" and self._alpha < 1.0) else taus
+
+    def _critic_loss(self, critic, tensordict: TensorDictBase):
+        """``(loss [...], cvar_value, quantile_spread)`` of the critic on ``tensordict``."""
+        keys = self.tensor_keys
+        target = tensordict.get(keys.value_target_quantiles, None)
+        if target is None:
+            raise _missing_target_error(keys.value_target_quantiles)
+        out = critic(tensordict)
+        pred = out.get(keys.value_quantiles, None)
+        if pred is None:
+            raise KeyError(
+                f"the critic did not write {keys.value_quantiles!r}; its out_keys are "
+                f"{critic.out_keys}. Use set_keys(value_quantiles=...)."
+            )
+        if self.critic_target == "return":
+            return _quantile_regression(
+                pred, target, self.kappa, self.quantile_reduction, self._alpha, self.tail
+            )
+        value = out.get(keys.value, None)
+        g = tensordict.get(keys.value_target, None)
+        if value is None or g is None or target.shape[-1] != 1:
+            raise KeyError(
+                f"critic_target='nested' needs the critic's V_alpha under {keys.value!r} "
+                f"(make_nested_cvar_critic writes it; got out_keys {critic.out_keys}) and the "
+                f"NestedCVaR targets {keys.value_target!r} [..., 1] and "
+                f"{keys.value_target_quantiles!r} [..., 1] (got "
+                f"{None if target is None else tuple(target.shape)}). Use critic_target="
+                "'return' for a critic of the return distribution (CVaRGAE)."
+            )
+        return _nested_regression(
+            pred, value, target, g, self._nested_levels(pred), self.kappa, self.quantile_reduction
+        )
+
 
 class QuantileCriticLoss(_CVaRLevel, LossModule):
     r"""Quantile-Huber regression of a quantile critic onto distributional targets.
+
+    ``critic_target="nested"`` (default): the nested-CVaR critic of
+    :class:`~firl_torchrl.objectives.NestedCVaR` (tail atoms at
+    :func:`~firl_torchrl.risk.tail_quantile_levels` against the one-step target ``y``, plus
+    least squares of the ``V_alpha`` head onto the Rockafellar-Uryasev target; see
+    ``_nested_regression``). ``critic_target="return"``: the return distribution,
 
     .. math::
 
@@ -123,11 +246,16 @@ class QuantileCriticLoss(_CVaRLevel, LossModule):
     input lacks them, the loss runs its value estimator on the (``[*B, T]``) input first.
 
     Args:
-        critic_network: the quantile critic (writes ``"state_value_quantiles"``).
+        critic_network: the quantile critic: :func:`~firl_torchrl.modules.make_nested_cvar_critic`
+            (nested) or :func:`~firl_torchrl.modules.make_quantile_critic` (return).
 
     Keyword Args:
-        alpha: CVaR level used by the default value estimator and the ``cvar_value``
-            diagnostic. Defaults to ``0.1``.
+        alpha: CVaR level used by the value estimator, the tail levels and the
+            ``cvar_value`` diagnostic. Defaults to ``0.1``.
+        critic_target: ``"nested"`` (default; estimator :class:`NestedCVaR`) or ``"return"``
+            (estimator :class:`CVaRGAE`, the return distribution as in rsl_rl's DPPO).
+        quantile_levels: explicit tail levels ``[K]`` for the nested critic (default
+            ``tail_quantile_levels(K, alpha)``); they must fit ``alpha``.
         tail: ``"lower"`` (returns, default) or ``"upper"`` (costs).
         kappa: Huber threshold, ``0`` for the pinball loss. Defaults to ``1.0``.
         quantile_reduction: ``"sum"`` (default) or ``"mean"`` over predicted atoms.
@@ -144,7 +272,7 @@ class QuantileCriticLoss(_CVaRLevel, LossModule):
         >>> from firl_torchrl.modules import make_quantile_critic
         >>> from firl_torchrl.objectives import QuantileCriticLoss
         >>> critic = make_quantile_critic(8, in_features=3)
-        >>> loss = QuantileCriticLoss(critic, alpha=0.25)
+        >>> loss = QuantileCriticLoss(critic, alpha=0.25, critic_target="return")
         >>> loss.make_value_estimator(gamma=0.9, lmbda=0.0)
         >>> td = TensorDict(
         ...     {
@@ -184,8 +312,6 @@ class QuantileCriticLoss(_CVaRLevel, LossModule):
         terminated: NestedKey = "terminated"
 
     default_keys = _AcceptedKeys
-    default_value_estimator = RiskValueEstimators.CVaRGAE
-    SUPPORTED_VALUE_ESTIMATORS = (RiskValueEstimators.CVaRGAE,)
 
     critic_network: TensorDictModule
     critic_network_params: TensorDictParams
@@ -199,12 +325,15 @@ class QuantileCriticLoss(_CVaRLevel, LossModule):
         tail: Tail = "lower",
         kappa: float = 1.0,
         quantile_reduction: Literal["sum", "mean"] = "sum",
+        critic_target: CriticTarget = "nested",
+        quantile_levels: torch.Tensor | None = None,
         delay_value: bool = False,
         reduction: str | None = None,
     ):
         super().__init__()
         self._in_keys = None
         risk = self._check_risk_args(alpha, tail, kappa, quantile_reduction)
+        self._set_critic_target(critic_target, quantile_levels, risk[0])
         self.alpha, self.tail, self.kappa, self.quantile_reduction = risk
         self.reduction = _check_reduction(reduction)
         self.delay_value = delay_value
@@ -257,7 +386,8 @@ class QuantileCriticLoss(_CVaRLevel, LossModule):
         self._set_in_keys()
 
     def make_value_estimator(self, value_type=None, **hyperparams):
-        """Build the value estimator: :class:`CVaRGAE` (``alpha``/``tail`` from the loss)."""
+        """Build the value estimator: :class:`NestedCVaR` or :class:`CVaRGAE` (per
+        ``critic_target``; ``alpha``/``tail`` from the loss)."""
         value_type, hp = self._prepare_value_estimator_kwargs(value_type, **hyperparams)
         if value_type is None:
             return self
@@ -284,10 +414,7 @@ class QuantileCriticLoss(_CVaRLevel, LossModule):
             )
             target = tensordict.get(keys.value_target_quantiles)
         with self.critic_network_params.to_module(self.critic_network, preserve_module_state=False):
-            pred = _critic_atoms(self.critic_network, tensordict, keys.value_quantiles)
-        loss, cvar_value, spread = _quantile_regression(
-            pred, target, self.kappa, self.quantile_reduction, self.alpha, self.tail
-        )
+            loss, cvar_value, spread = self._critic_loss(self.critic_network, tensordict)
         return TensorDict(
             {
                 "loss_critic": self._reduce_loss(loss, tensordict),
@@ -302,23 +429,32 @@ class FiRLLoss(_CVaRLevel, ClipPPOLoss):
 
     * actor: TorchRL's :class:`~torchrl.objectives.ClipPPOLoss` objective (this class
       subclasses it, so clipping, ``normalize_advantage``, composite actions,
-      ``entropy_coeff`` maps, ``delay_actor`` ... behave as there) on the advantage of
-      :class:`CVaRGAE` -- GAE on ``V_alpha(x) = CVaR_alpha(Z(x))``;
-    * critic: the quantile-Huber regression of :class:`QuantileCriticLoss` onto
-      ``"value_target_quantiles"``, times ``critic_coeff``;
-    * entropy: ``-entropy_coeff * H[pi]``.
+      ``entropy_coeff`` maps, ``delay_actor`` ... behave as there) on the advantage of the
+      value estimator: with ``critic_target="nested"`` (default) the one-step
+      Rockafellar-Uryasev advantage of :class:`~firl_torchrl.objectives.NestedCVaR`, which
+      scores this step's randomness by CVaR (the nested, time-consistent CVaR
+      actor-critic of DESIGN.md); with ``critic_target="return"`` GAE on
+      ``V_alpha(x) = CVaR_alpha(Z(x))`` of a return-distribution critic
+      (:class:`CVaRGAE`: rsl_rl's DPPO; it scores the step's own randomness by its mean);
+    * critic: the regression of :class:`QuantileCriticLoss` (same ``critic_target``),
+      times ``critic_coeff``;
+    * entropy: ``-entropy_coeff * H[pi]``. Keep it positive with the nested advantage:
+      the CVaR counts the policy's own exploration noise as risk.
 
-    With ``alpha=1`` this is PPO with a distributional critic (its mean is the baseline).
+    With ``alpha=1`` this is PPO on the mean (TD(0) advantages for ``"nested"``).
     The advantage is computed with detached critic parameters, so ``loss_objective`` and
     ``loss_entropy`` never reach the critic, and ``loss_critic`` never reaches the actor
     (unless the two share parameters).
 
     Args:
         actor_network: a probabilistic actor (e.g. :func:`~firl_torchrl.modules.make_tanh_normal_actor`).
-        critic_network: a quantile critic (:func:`~firl_torchrl.modules.make_quantile_critic`).
+        critic_network: :func:`~firl_torchrl.modules.make_nested_cvar_critic` (nested) or
+            :func:`~firl_torchrl.modules.make_quantile_critic` (return).
 
     Keyword Args:
         alpha: CVaR level of the advantage, in ``(0, 1]``. Defaults to ``0.1``.
+        critic_target: ``"nested"`` (default) or ``"return"``, see above.
+        quantile_levels: explicit tail levels of the nested critic (must fit ``alpha``).
         tail: ``"lower"`` (default; the critic models returns) or ``"upper"``.
         kappa: quantile-Huber threshold (``0``: pinball). Defaults to ``1.0``.
         quantile_reduction: ``"sum"`` (default) or ``"mean"`` over predicted atoms.
@@ -335,12 +471,12 @@ class FiRLLoss(_CVaRLevel, ClipPPOLoss):
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
-        >>> from firl_torchrl.modules import make_quantile_critic, make_tanh_normal_actor
+        >>> from firl_torchrl.modules import make_nested_cvar_critic, make_tanh_normal_actor
         >>> from firl_torchrl.objectives import FiRLLoss
         >>> actor = make_tanh_normal_actor(action_dim=2, in_features=3)
-        >>> critic = make_quantile_critic(16, in_features=3)
-        >>> loss = FiRLLoss(actor, critic, alpha=0.1)
-        >>> loss.make_value_estimator(gamma=0.99, lmbda=0.5)
+        >>> critic = make_nested_cvar_critic(16, in_features=3)
+        >>> loss = FiRLLoss(actor, critic, alpha=0.1, entropy_coeff=0.01)
+        >>> loss.make_value_estimator(gamma=0.99)  # NestedCVaR
         >>> B, T = 4, 5
         >>> td = TensorDict(
         ...     {
@@ -377,8 +513,6 @@ class FiRLLoss(_CVaRLevel, ClipPPOLoss):
         value_target_quantiles: NestedKey = VALUE_TARGET_QUANTILES
 
     default_keys = _AcceptedKeys
-    default_value_estimator = RiskValueEstimators.CVaRGAE
-    SUPPORTED_VALUE_ESTIMATORS = (RiskValueEstimators.CVaRGAE,)
 
     def __init__(
         self,
@@ -389,6 +523,8 @@ class FiRLLoss(_CVaRLevel, ClipPPOLoss):
         tail: Tail = "lower",
         kappa: float = 1.0,
         quantile_reduction: Literal["sum", "mean"] = "sum",
+        critic_target: CriticTarget = "nested",
+        quantile_levels: torch.Tensor | None = None,
         delay_value: bool = False,
         clip_epsilon: float = 0.2,
         entropy_bonus: bool = True,
@@ -410,6 +546,7 @@ class FiRLLoss(_CVaRLevel, ClipPPOLoss):
         kwargs.pop("clip_value", None)
         kwargs.setdefault("log_explained_variance", False)
         risk = self._check_risk_args(alpha, tail, kappa, quantile_reduction)
+        self._set_critic_target(critic_target, quantile_levels, risk[0])
         super().__init__(
             actor_network,
             critic_network,
@@ -475,9 +612,10 @@ class FiRLLoss(_CVaRLevel, ClipPPOLoss):
         self._set_in_keys()
 
     def make_value_estimator(self, value_type=None, **hyperparams):
-        """Build the value estimator: :class:`CVaRGAE` with the loss's ``alpha``/``tail``
-        unless given. An instance or subclass of ``ValueEstimatorBase`` is accepted as in
-        TorchRL (it must write ``"value_target_quantiles"``)."""
+        """Build the value estimator: :class:`NestedCVaR` or :class:`CVaRGAE` (per
+        ``critic_target``) with the loss's ``alpha``/``tail`` unless given. An instance or
+        subclass of ``ValueEstimatorBase`` is accepted as in TorchRL (it must write the
+        targets the critic loss reads)."""
         value_type, hp = self._prepare_value_estimator_kwargs(value_type, **hyperparams)
         if value_type is None:
             return self
@@ -493,20 +631,13 @@ class FiRLLoss(_CVaRLevel, ClipPPOLoss):
         """Quantile-Huber critic loss ``[..., 1]`` (times ``critic_coeff``), ``None``, ``None``."""
         if self.separate_losses:
             tensordict = tensordict.detach()
-        keys = self.tensor_keys
-        target = tensordict.get(keys.value_target_quantiles, None)
-        if target is None:
-            raise _missing_target_error(keys.value_target_quantiles)
         ctx = (
             self.critic_network_params.to_module(self.critic_network, preserve_module_state=False)
             if self.functional
             else nullcontext()
         )
         with ctx:
-            pred = _critic_atoms(self.critic_network, tensordict, keys.value_quantiles)
-        loss, cvar_value, spread = _quantile_regression(
-            pred, target, self.kappa, self.quantile_reduction, self.alpha, self.tail
-        )
+            loss, cvar_value, spread = self._critic_loss(self.critic_network, tensordict)
         self._critic_diagnostics = (cvar_value, spread)
         return self.critic_coeff * loss.unsqueeze(-1), None, None
 

@@ -42,6 +42,7 @@ class RiskValueEstimators(Enum):
     """
 
     CVaRGAE = "GAE on CVaR values of a quantile critic, with distributional targets"
+    NestedCVaR = "one-step nested CVaR: scalar bootstrap, tail atoms, Rockafellar-Uryasev advantage"
 
 
 def _next(key: NestedKey) -> tuple[str, ...]:
@@ -249,7 +250,7 @@ class CVaRGAE(ValueEstimatorBase):
         for key, value in list(kwargs.items()):
             if key not in self._AcceptedKeys.__dataclass_fields__:
                 raise KeyError(
-                    f"{key} is not an accepted tensordict key for CVaRGAE; accepted: "
+                    f"{key} is not an accepted tensordict key for {type(self).__name__}; accepted: "
                     f"{sorted(self._AcceptedKeys.__dataclass_fields__)}."
                 )
             if value is None or not isinstance(value, (str, tuple)):

@@ -42,6 +42,7 @@ from torchrl.trainers.algorithms.configs.transforms import TransformConfig
 __all__ = [
     "CONF_DIR",
     "CVaRGAEConfig",
+    "NestedCVaRConfig",
     "CVaRPPOLossConfig",
     "CheckpointSection",
     "CollectorSection",
@@ -128,6 +129,8 @@ class FiRLLossConfig(LossConfig):
     tail: str = "lower"
     kappa: float = 1.0
     quantile_reduction: str = "sum"
+    critic_target: str = "nested"
+    delay_value: bool = False
     clip_epsilon: float = 0.2
     entropy_bonus: bool = True
     entropy_coeff: float | None = None
@@ -148,6 +151,7 @@ class QuantileCriticLossConfig(LossConfig):
     tail: str = "lower"
     kappa: float = 1.0
     quantile_reduction: str = "sum"
+    critic_target: str = "nested"
     _target_: str = "firl_torchrl.objectives.QuantileCriticLoss"
 
     def __post_init__(self) -> None:
@@ -214,6 +218,18 @@ class CVaRGAEConfig(LossConfig):
         super().__post_init__()
 
 
+@dataclass
+class NestedCVaRConfig(LossConfig):
+    """:class:`~firl_torchrl.objectives.NestedCVaR` (the nested-CVaR actor-critic's estimator)."""
+
+    gamma: float = 0.99
+    value_network: Any = None
+    alpha: float = 0.1
+    tail: str = "lower"
+    average_gae: bool = False
+    _target_: str = "firl_torchrl.objectives.NestedCVaR"
+
+
 # ---------------------------------------------------------------- training schema
 @dataclass
 class MethodConfig:
@@ -221,7 +237,9 @@ class MethodConfig:
 
     ``finsler`` (a :class:`FinslerTransformConfig` or ``None``) shapes the training reward
     (``reward = task_reward - reward_coef * F``); ``critic`` is ``"scalar"`` (TorchRL
-    ``ValueOperator``) or ``"quantile"`` (:func:`~firl_torchrl.modules.make_quantile_critic`
+    ``ValueOperator``), ``"nested"`` (:func:`~firl_torchrl.modules.make_nested_cvar_critic`:
+    ``num_quantiles`` tail atoms and ``V_alpha``) or ``"quantile"``
+    (:func:`~firl_torchrl.modules.make_quantile_critic`, a return-distribution critic
     with ``num_quantiles`` atoms); ``loss`` / ``value`` are instantiable nodes (``_target_``)
     built with the actor and critic passed in. ``episode_return``: the training env also
     writes TorchRL's ``RewardSum`` ``"episode_reward"`` (the CPPO trajectory constraint reads
@@ -363,6 +381,7 @@ def register_configs() -> None:
     cs.store(group="loss", name="quantile_critic", node=QuantileCriticLossConfig)
     cs.store(group="loss", name="cvar_ppo", node=CVaRPPOLossConfig)
     cs.store(group="value", name="cvar_gae", node=CVaRGAEConfig)
+    cs.store(group="value", name="nested_cvar", node=NestedCVaRConfig)
     cs.store(name="firl_train_schema", node=TrainConfig)
 
 

@@ -250,11 +250,20 @@ def make_actor(env: EnvBase, hidden: list[int]) -> nn.Module:
 
 
 def make_critic(env: EnvBase, cfg: DictConfig) -> TensorDictModule:
-    """Scalar ``ValueOperator`` (``"state_value"``) or quantile critic, per ``method.critic``."""
-    from firl_torchrl.modules import make_quantile_critic, orthogonal_init_
+    """Scalar ``ValueOperator`` (``"state_value"``), nested-CVaR or return-quantile critic,
+    per ``method.critic`` (``"scalar"``, ``"nested"``, ``"quantile"``)."""
+    from firl_torchrl.modules import (
+        make_nested_cvar_critic,
+        make_quantile_critic,
+        orthogonal_init_,
+    )
 
     obs_dim = env.observation_spec["observation"].shape[-1]
     kind = cfg.method.critic
+    if kind == "nested":
+        return make_nested_cvar_critic(
+            int(cfg.method.num_quantiles), in_features=obs_dim, num_cells=list(cfg.hidden)
+        )
     if kind == "quantile":
         return make_quantile_critic(
             int(cfg.method.num_quantiles), in_features=obs_dim, num_cells=list(cfg.hidden)
@@ -268,7 +277,9 @@ def make_critic(env: EnvBase, cfg: DictConfig) -> TensorDictModule:
         )
         orthogonal_init_(mlp, gain=1.0, last_gain=0.01)
         return ValueOperator(mlp, in_keys=["observation"])
-    raise RecipeError(f"method.critic must be 'scalar' or 'quantile', got {kind!r}.")
+    raise RecipeError(
+        f"method.critic must be 'scalar', 'nested' or 'quantile', got method.critic={kind!r}."
+    )
 
 
 # -------------------------------------------------------------------------- collector

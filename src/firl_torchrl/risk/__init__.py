@@ -1,10 +1,11 @@
 """Risk measures and distributional-RL mathematics in pure torch (no TorchRL env code)."""
 
-from firl_torchrl.risk.cvar import Tail, check_alpha, cvar
+from firl_torchrl.risk.cvar import Tail, check_alpha, cvar, rockafellar_uryasev
 from firl_torchrl.risk.quantile import (
     distributional_td_target,
     quantile_huber_loss,
     quantile_levels,
+    tail_quantile_levels,
 )
 from firl_torchrl.risk.tabular import CVaRBellmanOperator, ValueIterationResult, value_iteration
 
@@ -18,4 +19,6 @@ __all__ = [
     "distributional_td_target",
     "quantile_huber_loss",
     "quantile_levels",
+    "rockafellar_uryasev",
+    "tail_quantile_levels",
 ]

@@ -15,7 +15,7 @@ import torch
 
 Tail = Literal["upper", "lower"]
 
-__all__ = ["Tail", "cvar", "check_alpha"]
+__all__ = ["Tail", "cvar", "check_alpha", "rockafellar_uryasev"]
 
 
 def check_alpha(alpha: float | torch.Tensor, name: str = "alpha") -> float:
@@ -137,3 +137,53 @@ def cvar(
     mass_before = torch.cumsum(w, dim=dim) - w
     take = torch.minimum(w, (a - mass_before).clamp_min(0.0))
     return (take * sorted_vals).sum(dim) / a
+
+
+def rockafellar_uryasev(
+    samples: torch.Tensor,
+    var: torch.Tensor,
+    alpha: float,
+    tail: Tail = "lower",
+) -> torch.Tensor:
+    r"""The Rockafellar-Uryasev CVaR integrand: an unbiased one-sample CVaR at the true VaR.
+
+    .. math::
+
+        \text{lower (returns):}\quad g(y, q) = q + \frac{\min(y - q, 0)}{\alpha},
+        \qquad
+        \text{upper (costs):}\quad g(y, q) = q + \frac{\max(y - q, 0)}{\alpha}.
+
+    Rockafellar & Uryasev (2000, 2002): ``CVaR_alpha(Y) = max_q E[g(Y, q)]`` (lower tail;
+    ``min_q`` for the upper tail), attained at ``q = VaR_alpha(Y)``; so ``E[g(Y, VaR)] =
+    CVaR_alpha(Y)`` exactly, and an error ``e`` in ``q`` changes ``E[g]`` only to second
+    order where ``Y`` has a density. As a regression target (a scalar critic trained by
+    least squares on ``g``) it learns ``CVaR_alpha`` without resolving the tail with atoms:
+    a 1% event counts with weight ``1/alpha`` in every sample that hits it. As a policy
+    gradient weight, ``E[grad log p(Y) (g(Y, VaR) - CVaR)] = grad CVaR_alpha`` (Tamar, Glassner
+    & Mannor 2015, "Optimizing the CVaR via sampling"). ``alpha = 1`` gives ``min(y, q)``,
+    which is ``y`` at ``q = VaR_1 = max Y`` (the mean needs no VaR: use ``y``).
+
+    Args:
+        samples: ``y``, any shape.
+        var: ``q`` (an estimate of ``VaR_alpha``), broadcastable to ``samples``.
+        alpha: level in ``(0, 1]``.
+        tail: ``"lower"`` (default; returns) or ``"upper"`` (costs);
+            ``g_upper(y, q) == -g_lower(-y, -q)``.
+
+    Returns:
+        ``g``, the broadcast shape of ``samples`` and ``var``.
+
+    Examples:
+        >>> import torch
+        >>> from firl_torchrl.risk import rockafellar_uryasev
+        >>> y = torch.tensor([0.0, 10.0])  # a fall (0) and a success (10)
+        >>> rockafellar_uryasev(y, torch.tensor(10.0), alpha=0.1)
+        tensor([-90.,  10.])
+        >>> # with P(fall) = 0.01 the mean of g is 0.01 * -90 + 0.99 * 10 = 9 = CVaR_0.1
+    """
+    a = check_alpha(alpha)
+    if tail == "lower":
+        return var + (samples - var).clamp_max(0.0) / a
+    if tail == "upper":
+        return var + (samples - var).clamp_min(0.0) / a
+    raise ValueError(f"tail must be 'upper' (costs) or 'lower' (returns), got tail={tail!r}.")

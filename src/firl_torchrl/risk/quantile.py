@@ -19,8 +19,11 @@ from typing import Literal
 import torch
 from torch.autograd.function import once_differentiable
 
+from firl_torchrl.risk.cvar import check_alpha
+
 __all__ = [
     "quantile_levels",
+    "tail_quantile_levels",
     "quantile_huber_loss",
     "distributional_td_target",
 ]
@@ -61,6 +64,83 @@ def quantile_levels(
     i = torch.arange(1, num_quantiles + 1, dtype=torch.float64, device=device)
     taus = (2 * i - 1) / (2 * num_quantiles)
     return taus.to(dtype or torch.get_default_dtype())
+
+
+def tail_quantile_levels(
+    num_quantiles: int,
+    alpha: float,
+    *,
+    dtype: torch.dtype | None = None,
+    device: torch.device | str | None = None,
+) -> torch.Tensor:
+    r"""Quantile levels spread evenly over the lower ``alpha``-tail, the last one at ``alpha``.
+
+    .. math::
+
+        \tau_i = \alpha\, \frac{i}{K}, \qquad i = 1..K \qquad (\alpha < 1),
+
+    so that ``K`` atoms resolve the part of a distribution that ``CVaR_alpha`` reads
+    (resolution ``alpha / K``: 0.625% at ``alpha = 0.1``, ``K = 16``, where the midpoint
+    levels :func:`quantile_levels` put their lowest atom at 3.1%) and the last atom is the
+    value at risk ``VaR_alpha`` that the Rockafellar-Uryasev formula
+    (:func:`~firl_torchrl.risk.rockafellar_uryasev`) needs. Used by the nested-CVaR critic
+    (:func:`~firl_torchrl.modules.make_nested_cvar_critic`,
+    :class:`~firl_torchrl.objectives.NestedCVaR`). At ``alpha = 1`` (the mean: no tail and
+    no VaR is needed) they are the midpoint levels :func:`quantile_levels` of the whole
+    distribution.
+
+    Args:
+        num_quantiles: ``K >= 1``.
+        alpha: the CVaR level in ``(0, 1]``.
+
+    Keyword Args:
+        dtype, device: of the result.
+
+    Returns:
+        tensor ``[K]``, strictly increasing in ``(0, alpha]``.
+
+    Examples:
+        >>> from firl_torchrl.risk import tail_quantile_levels
+        >>> tail_quantile_levels(4, 0.1)
+        tensor([0.0250, 0.0500, 0.0750, 0.1000])
+    """
+    mid = quantile_levels(num_quantiles, dtype=torch.float64, device=device)  # validates K
+    a = check_alpha(alpha)
+    if a == 1.0:
+        return mid.to(dtype or torch.get_default_dtype())
+    i = torch.arange(1, num_quantiles + 1, dtype=torch.float64, device=device)
+    return (a * i / num_quantiles).to(dtype or torch.get_default_dtype())
+
+
+def check_tail_levels(taus: torch.Tensor, alpha: float, name: str = "quantile_levels") -> None:
+    """Check that ``taus`` are the levels :func:`tail_quantile_levels` gives for ``alpha``.
+
+    The nested-CVaR critic reads its last atom as ``VaR_alpha``; levels made for another
+    ``alpha`` (or the midpoint levels of a return critic) would silently read the wrong
+    quantile.
+
+    Raises:
+        ValueError: naming ``name``, the levels and the fix.
+    """
+    taus = torch.as_tensor(taus, dtype=torch.float64)
+    fix = f"use tail_quantile_levels(K, alpha={alpha}) or leave {name} unset"
+    if taus.ndim != 1 or taus.numel() < 1:
+        raise ValueError(f"{name} must be a 1-d tensor [K], got shape {tuple(taus.shape)}; {fix}.")
+    if alpha == 1.0:
+        ok = torch.allclose(taus, quantile_levels(taus.numel(), dtype=torch.float64), atol=1e-6)
+    else:
+        ok = bool(
+            torch.isfinite(taus).all()
+            and (taus > 0).all()
+            and (taus[1:] > taus[:-1]).all()
+            and abs(float(taus[-1]) - alpha) <= 1e-6
+        )
+    if not ok:
+        shown = [round(float(t), 6) for t in taus[:8]]
+        raise ValueError(
+            f"{name}={shown}{' ...' if taus.numel() > 8 else ''} do not fit alpha={alpha}: "
+            f"they must increase inside (0, alpha] and end at the VaR level alpha; {fix}."
+        )
 
 
 def _check_kappa(kappa: float) -> float:

@@ -1,20 +1,23 @@
-# Distributional PPO: K-quantile critic, CVaR_alpha advantage (CVaRGAE), task reward only.
+# Distributional PPO, nested CVaR: the nested-CVaR critic and actor of firl (NestedCVaR),
+# task reward only (no Finsler shaping). The return-distribution variant of rsl_rl's DPPO is
+# one override away: method.critic=quantile method/value=cvar_gae method.loss.critic_target=return
 defaults:
-  - /loss@loss: firl       # firl_torchrl.recipes.config.FiRLLossConfig
-  - /value@value: cvar_gae # firl_torchrl.recipes.config.CVaRGAEConfig
+  - /loss@loss: firl          # firl_torchrl.recipes.config.FiRLLossConfig
+  - /value@value: nested_cvar # firl_torchrl.recipes.config.NestedCVaRConfig
   - _self_
 
 name: dist_ppo
-critic: quantile
-num_quantiles: 32
+critic: nested
+num_quantiles: 16
 finsler: null
 loss:
   alpha: 0.1
+  kappa: 0.0
+  critic_target: nested
   clip_epsilon: ${ppo.clip_epsilon}
-  entropy_coeff: ${ppo.entropy_coeff}
+  entropy_coeff: 0.01
   critic_coeff: ${ppo.critic_coeff}
   normalize_advantage: ${ppo.normalize_advantage}
 value:
   gamma: ${ppo.gamma}
-  lmbda: ${ppo.lmbda}
   alpha: ${method.loss.alpha}

@@ -1,14 +1,17 @@
-# FiRL: reward = task_reward - cost_coef * F(x, v) (FinslerTransform), K-quantile critic,
-# CVaR_alpha advantage (CVaRGAE) and FiRLLoss (clipped PPO + quantile-Huber critic).
+# FiRL: reward = task_reward - cost_coef * F(x, v) (FinslerTransform), the nested-CVaR critic
+# (K tail atoms + V_alpha) and actor (NestedCVaR: one-step Rockafellar-Uryasev advantage),
+# FiRLLoss (clipped PPO + pinball/least-squares critic). No GAE lambda: it would mix the mean
+# of later steps back in (firl_torchrl.objectives.nested). The entropy bonus is the floor the
+# CVaR advantage needs (it counts the policy's own noise as risk).
 defaults:
-  - /loss@loss: firl       # firl_torchrl.recipes.config.FiRLLossConfig
-  - /value@value: cvar_gae # firl_torchrl.recipes.config.CVaRGAEConfig
+  - /loss@loss: firl          # firl_torchrl.recipes.config.FiRLLossConfig
+  - /value@value: nested_cvar # firl_torchrl.recipes.config.NestedCVaRConfig
   - /transform@finsler: finsler
   - _self_
 
 name: firl
-critic: quantile
-num_quantiles: 32
+critic: nested
+num_quantiles: 16
 finsler:
   w_energy: ${task.finsler.w_energy}
   w_drift: ${task.finsler.w_drift}
@@ -18,11 +21,12 @@ finsler:
   reward_coef: ${task.cost_coef}
 loss:
   alpha: 0.1
+  kappa: 0.0
+  critic_target: nested
   clip_epsilon: ${ppo.clip_epsilon}
-  entropy_coeff: ${ppo.entropy_coeff}
+  entropy_coeff: 0.01
   critic_coeff: ${ppo.critic_coeff}
   normalize_advantage: ${ppo.normalize_advantage}
 value:
   gamma: ${ppo.gamma}
-  lmbda: ${ppo.lmbda}
   alpha: ${method.loss.alpha}
