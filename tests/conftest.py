@@ -11,3 +11,15 @@ import torch  # noqa: E402
 
 # Tiny tensors everywhere: extra intra-op threads only add contention on a 2-core machine.
 torch.set_num_threads(1)
+
+#: the smallest training run of the recipes (hydra overrides): 8 envs x 8 steps per
+#: iteration, 2 minibatch updates of 32 frames, one epoch, a [16, 16] network, no bar.
+#: The test modules import it (``from conftest import TINY``).
+TINY = (
+    "task.num_envs=8",
+    "collector.frames_per_batch=64",
+    "ppo.mini_batch_size=32",
+    "ppo.epochs=1",
+    "hidden=[16,16]",
+    "progress=false",
+)

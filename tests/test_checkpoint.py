@@ -5,17 +5,8 @@ from __future__ import annotations
 import pytest
 import torch
 
+from conftest import TINY
 from firl_torchrl.recipes import NonFiniteLossError, compose, graph, train
-
-#: a tiny run: 8 envs x 8 steps per iteration, 2 minibatch updates
-TINY = (
-    "task.num_envs=8",
-    "collector.frames_per_batch=64",
-    "ppo.mini_batch_size=32",
-    "ppo.epochs=1",
-    "hidden=[16,16]",
-    "progress=false",
-)
 
 
 def _cfg(tmp_path, name, *extra):
@@ -111,3 +102,40 @@ def test_resume_from_a_folder_without_checkpoint_says_so(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(FileNotFoundError, match="no checkpoint in"):
         train(_cfg(tmp_path, "x", f"resume={tmp_path / 'empty'}"))
+
+
+def test_resume_cuts_the_csv_logs_back_to_the_checkpoint(tmp_path, monkeypatch):
+    """A run killed after its last checkpoint logged iterations the resumed run logs again."""
+    save = graph.save_checkpoint
+
+    def killed_at_exit(path, state):  # SIGKILL after iteration 3: no exit checkpoint
+        if state["iteration"] % 2:
+            return path
+        return save(path, state)
+
+    monkeypatch.setattr(graph, "save_checkpoint", killed_at_exit)
+    first = train(_cfg(tmp_path, "run", "method=ppo", "checkpoint.every=2", "max_iterations=3"))
+    monkeypatch.setattr(graph, "save_checkpoint", save)
+    assert first.iterations == 3 and graph.load_checkpoint(tmp_path / "run")["iteration"] == 2
+    files = sorted((tmp_path / "run" / "logs").glob("*/scalars/*.csv"))
+    assert files
+    steps = [int(line.split(",")[0]) for line in files[0].read_text().splitlines()]
+    assert steps == [64, 128, 192]  # iteration 3 is in the log, not in the checkpoint
+
+    from firl_torchrl.cli import load_resume_config
+
+    train(load_resume_config(str(tmp_path / "run"), ["max_iterations=5"]))
+    for f in files:
+        steps = [int(line.split(",")[0]) for line in f.read_text().splitlines()]
+        assert steps == [64 * i for i in range(1, 6)], (f.name, steps)
+
+
+def test_a_garbage_checkpoint_says_it_is_not_a_firl_checkpoint(tmp_path):
+    for content in (b"", b"\x80\x04 not a torch file"):
+        (tmp_path / "checkpoint.pt").write_bytes(content)
+        with pytest.raises(ValueError, match="is not a firl checkpoint") as err:
+            graph.load_checkpoint(tmp_path)
+        assert str(tmp_path / "checkpoint.pt") in str(err.value)
+    torch.save({"weights": torch.ones(2)}, tmp_path / "checkpoint.pt")  # torch, not firl
+    with pytest.raises(ValueError, match="is not a firl checkpoint"):
+        graph.load_checkpoint(tmp_path)

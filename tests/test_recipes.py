@@ -7,20 +7,13 @@ import math
 import pytest
 import torch
 
+from conftest import TINY
 from firl_torchrl.envs import list_tasks
 from firl_torchrl.recipes import RecipeError, compose, train
 from firl_torchrl.recipes.compare import load_actor, summary_rows
 from firl_torchrl.recipes.config import CONF_DIR, group_options
 
 METHODS = ["ppo", "ppo_finsler", "riemannian_ppo", "dist_ppo", "cvar_ppo", "firl"]
-TINY = (
-    "task.num_envs=8",
-    "collector.frames_per_batch=64",
-    "ppo.mini_batch_size=32",
-    "ppo.epochs=1",
-    "hidden=[16,16]",
-    "progress=false",
-)
 
 
 def test_recipe_groups_cover_every_method_and_task():
@@ -40,7 +33,7 @@ def test_defaults_follow_the_torchrl_ppo_mujoco_recipe():
         0.2,
     )
     assert (cfg.method.num_quantiles, cfg.method.loss.alpha, cfg.method.value.alpha) == (
-        32,
+        16,
         0.1,
         0.1,
     )
@@ -213,3 +206,23 @@ def test_sweep_slope_trains_at_each_angle_and_writes_the_figure(tmp_path):
     for angle in (0.0, 12.0):
         cfg = OmegaConf.load(tmp_path / f"slope{angle:g}" / "runs" / "ppo-seed0" / "config.yaml")
         assert cfg.task.env_kwargs.slope_deg == angle
+
+
+def test_compare_shows_runs_done_elapsed_and_a_line_per_finished_run(tmp_path, capsys):
+    from firl_torchrl.recipes.compare import compare
+
+    compare(
+        task="DirectionalTerrain",
+        methods=["ppo"],
+        seeds=[0, 1],
+        episodes=4,
+        out_dir=tmp_path,
+        overrides=[*TINY, "max_iterations=1", "task.eval_num_envs=4"],
+        figures=False,
+    )
+    captured = capsys.readouterr()
+    text = captured.out + captured.err
+    assert "2/2 runs" in text and "elapsed" in text
+    for i, seed in ((1, 0), (2, 1)):
+        line = next(ln for ln in text.splitlines() if f"ppo seed {seed}:" in ln)
+        assert line.startswith(f"[{i}/2 runs, ") and "success" in line and "CVaR_0.1 cost" in line

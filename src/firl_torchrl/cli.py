@@ -54,9 +54,19 @@ def load_resume_config(run_dir: str, overrides: Sequence[str]):
     from firl_torchrl.recipes.graph import load_checkpoint
 
     path = Path(run_dir) / "config.yaml"
+    try:
+        load_checkpoint(run_dir)  # a missing or unreadable checkpoint fails here, first
+    except FileNotFoundError as err:
+        raise FileNotFoundError(
+            f"resume={run_dir}: {err} Start a new run instead of resuming."
+        ) from None
+    except RecipeError as err:
+        raise RecipeError(f"resume={run_dir}: {err}") from None
     if not path.is_file():
-        load_checkpoint(run_dir)  # raises "no checkpoint in ..." for a folder without one
-        raise RecipeError(f"{run_dir!r} holds a checkpoint but no config.yaml.")
+        raise RecipeError(
+            f"resume={run_dir}: the folder holds a checkpoint but no config.yaml; resume "
+            "needs the run folder that firl train wrote."
+        )
     cfg = OmegaConf.load(path)
     OmegaConf.set_struct(cfg, True)
     for ov in overrides:

@@ -15,13 +15,15 @@ from __future__ import annotations
 import csv
 import math
 import multiprocessing as mp
+import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import torch
+from tqdm.auto import tqdm
 
 __all__ = [
     "CompareResult",
@@ -107,7 +109,20 @@ def evaluate_checkpoint(
     seeds: Sequence[int] = (0,),
     deterministic: bool | str = True,
 ):
-    """``firl evaluate``: the :func:`~firl_torchrl.evaluation.evaluate` result of a saved run."""
+    """``firl evaluate``: the :func:`~firl_torchrl.evaluation.evaluate` result of a saved run.
+
+    Raises:
+        FileNotFoundError: ``checkpoint`` does not exist or its folder holds no checkpoint.
+        RecipeError: ``checkpoint`` is not a firl checkpoint.
+        (Both name ``checkpoint=<the value>`` first.)
+    """
+    from firl_torchrl.recipes import graph
+    from firl_torchrl.recipes.config import RecipeError
+
+    try:
+        graph.load_checkpoint(checkpoint)
+    except (FileNotFoundError, RecipeError) as err:
+        raise type(err)(f"checkpoint={checkpoint}: {err}") from None
     actor, cfg = load_actor(checkpoint)
     return _evaluate(actor, cfg, episodes, seeds, deterministic)
 
@@ -173,6 +188,17 @@ def run_one(
     }
 
 
+def _run_line(result: dict, done: int, total: int, elapsed: float) -> str:
+    """One line per finished run of :func:`compare`."""
+    sub = result["eval"]["deterministic"]
+    return (
+        f"[{done}/{total} runs, {elapsed:.0f} s] {result['method']} seed {result['seed']}: "
+        f"success {float(sub['success_rate'].mean()):.3f}  "
+        f"fall {float(sub['fall_rate'].mean()):.3f}  "
+        f"CVaR_0.1 cost {float(sub['cvar_cost'].mean()):.3f}"
+    )
+
+
 def _mean_std(values: list[float]) -> tuple[float, float]:
     vals = [v for v in values if not math.isnan(v)]
     if not vals:
@@ -201,10 +227,11 @@ def summary_rows(per_seed: list[dict[str, Any]], methods: Sequence[str]) -> list
     return rows
 
 
-def to_markdown(rows: list[dict[str, Any]], task: str) -> str:
-    """The comparison table, ``mean ± std`` cells."""
+def to_markdown(rows: list[dict[str, Any]], task: str, seeds: Sequence[int] | None = None) -> str:
+    """The comparison table, ``mean ± std`` cells (``seeds``: named in the caption)."""
     head = "| method | " + " | ".join(label for label, _ in COLUMNS) + " |"
-    lines = [f"**{task}** (mean ± std over seeds)", "", head, "|" + " --- |" * (len(COLUMNS) + 1)]
+    over = f"seeds {', '.join(map(str, seeds))}" if seeds else "seeds"
+    lines = [f"**{task}** (mean ± std over {over})", "", head, "|" + " --- |" * (len(COLUMNS) + 1)]
     for r in rows:
         cells = []
         for _, key in COLUMNS:
@@ -235,43 +262,85 @@ def compare(
     jobs: int = 1,
     baseline: str = "ppo",
     figures: bool = True,
+    progress: bool = True,
 ) -> CompareResult:
     """Train and evaluate ``methods x seeds`` on ``task`` (see the module docstring).
 
     Every recipe is composed (and so validated) before the first run starts. ``jobs > 1``
     runs that many (method, seed) jobs in parallel processes (spawn), each with
     ``torch_threads`` threads, the quantile-critic methods first (longest first).
+    ``progress``: a tqdm bar of runs done / total with the elapsed time, and one line per
+    finished run (its evaluation's success, fall rate and CVaR_0.1 cost).
+
+    Raises:
+        RecipeError: empty ``methods`` or ``seeds``, or a recipe that :func:`train` would
+            reject (checked for every method before the output folder is made).
     """
     from firl_torchrl.evaluation import comparison_table
     from firl_torchrl.recipes import compose
+    from firl_torchrl.recipes.config import RecipeError, group_options
+    from firl_torchrl.recipes.train import build_modules, check_config
 
     methods, seeds = list(methods), [int(s) for s in seeds]
+    if not methods:
+        raise RecipeError(
+            f"methods={methods} is empty; name at least one, e.g. methods=[ppo,firl] "
+            f"(valid methods: {', '.join(group_options('method'))})."
+        )
+    if not seeds:
+        raise RecipeError(f"seeds={seeds} is empty; name at least one, e.g. seeds=[0,1,2].")
     if baseline not in methods:
         baseline = methods[0]
+    critic = {}
+    for m in methods:  # fail on a bad method/task/override/value before any training
+        cfg = compose([f"method={m}", f"task={task}", *overrides])
+        check_config(cfg)
+        build_modules(cfg, seeds[0])
+        critic[m] = cfg.method.critic
     out = Path(out_dir or f"results/compare-{task.replace('/', '_')}")
     out.mkdir(parents=True, exist_ok=True)
-    critic = {}
-    for m in methods:  # fail on a bad method/task/override before any training
-        critic[m] = compose([f"method={m}", f"task={task}", *overrides]).method.critic
     jobs_args = [(task, m, s, list(overrides), str(out), episodes) for m in methods for s in seeds]
-    if jobs > 1:
-        # longest jobs first (the quantile critics cost more per update), so that the pool
-        # does not end on one slow job with the other workers idle; results keep job order
-        order = sorted(range(len(jobs_args)), key=lambda i: critic[jobs_args[i][1]] != "quantile")
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
-            done = list(pool.map(run_one, *zip(*(jobs_args[i] for i in order))))
-        results = [None] * len(jobs_args)
-        for i, r in zip(order, done):
-            results[i] = r
-    else:
-        results = [run_one(*a) for a in jobs_args]
+    results: list[dict | None] = [None] * len(jobs_args)
+    bar = tqdm(
+        total=len(jobs_args),
+        unit="run",
+        desc=f"compare {task}",
+        disable=not progress,
+        dynamic_ncols=True,
+        bar_format="{desc}: {n_fmt}/{total_fmt} runs [{elapsed} elapsed, {remaining} left]",
+    )
+    t0 = time.perf_counter()
+
+    def finished(i: int, result: dict) -> None:
+        results[i] = result
+        bar.update(1)
+        if progress:
+            bar.write(_run_line(result, bar.n, len(jobs_args), time.perf_counter() - t0))
+
+    try:
+        if jobs > 1:
+            # longest jobs first (the quantile critics cost more per update), so that the pool
+            # does not end on one slow job with the other workers idle; results keep job order
+            order = sorted(
+                range(len(jobs_args)), key=lambda i: critic[jobs_args[i][1]] != "quantile"
+            )
+            ctx = mp.get_context("spawn")
+            with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+                futures = {pool.submit(run_one, *jobs_args[i]): i for i in order}
+                for fut in as_completed(futures):
+                    finished(futures[fut], fut.result())
+        else:
+            for i, a in enumerate(jobs_args):
+                finished(i, run_one(*a))
+    finally:
+        bar.close()
 
     evals = {m: [r["eval"] for r in results if r["method"] == m] for m in methods}
     per_seed = comparison_table(evals, baseline=baseline, per_seed=True)
     for row in per_seed:
         row["seed"] = int(row["seed"]) - EVAL_SEED_OFFSET
     rows = summary_rows(per_seed, methods)
-    md = to_markdown(rows, task)
+    md = to_markdown(rows, task, seeds)
     files = [out / "comparison.md", out / "comparison.csv", out / "runs.csv"]
     files[0].write_text(md + "\n", encoding="utf-8")
     _write_csv(files[1], rows)

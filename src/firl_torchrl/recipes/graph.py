@@ -68,10 +68,13 @@ __all__ = [
     "save_checkpoint",
     "seed_everything",
     "set_rng_state",
+    "truncate_csv_logs",
 ]
 
 #: file name of the latest checkpoint in a run folder
 CHECKPOINT = "checkpoint.pt"
+#: what every checkpoint of :func:`~firl_torchrl.recipes.train.train` holds
+_CHECKPOINT_KEYS = ("iteration",)
 _WEIGHT_KEYS = ("w_energy", "w_drift", "w_friction", "beta", "lam")
 
 
@@ -365,27 +368,66 @@ def make_optimizer(cfg: DictConfig, loss: nn.Module) -> torch.optim.Optimizer:
 
 # ---------------------------------------------------------------------------- logger
 def _wandb_offline(requested: bool | None) -> bool:
-    """Offline when asked, when ``WANDB_MODE`` says so, or when no credentials exist."""
-    if requested is not None:
-        return bool(requested)
-    if os.environ.get("WANDB_MODE", "").lower() in ("offline", "dryrun", "disabled"):
+    """Offline when asked, when ``WANDB_MODE`` says so, or when no credentials exist.
+
+    Only ``offline: true`` is an explicit request: TorchRL's ``WandbLoggerConfig`` defaults
+    to ``offline: False``, so ``False`` (like ``None``) means "not asked" and falls through
+    to ``WANDB_MODE`` (``online`` forces online) and the credentials (``WANDB_API_KEY`` or
+    an ``api.wandb.ai`` entry in ``~/.netrc``).
+    """
+    if requested:
         return True
-    if os.environ.get("WANDB_API_KEY"):
+    mode = os.environ.get("WANDB_MODE", "").lower()
+    if mode in ("offline", "dryrun", "disabled"):
+        return True
+    if mode == "online" or os.environ.get("WANDB_API_KEY"):
         return False
     netrc = Path.home() / ".netrc"
     return not (netrc.is_file() and "api.wandb.ai" in netrc.read_text(errors="ignore"))
 
 
-def make_logger(cfg: DictConfig, run_dir: Path):
+def truncate_csv_logs(log_dir: str | os.PathLike, step: int) -> list[Path]:
+    """Drop the rows after ``step`` from every ``<log_dir>/*/scalars/*.csv`` (``step,value``).
+
+    Returns the files that were rewritten (each atomically, like the checkpoints).
+
+    Examples:
+        >>> import tempfile
+        >>> d = Path(tempfile.mkdtemp()); (d / "run" / "scalars").mkdir(parents=True)
+        >>> f = d / "run" / "scalars" / "loss.csv"; _ = f.write_text("64,1.0\\n128,2.0\\n192,3.0\\n")
+        >>> [p.name for p in truncate_csv_logs(d, 128)], f.read_text()
+        (['loss.csv'], '64,1.0\\n128,2.0\\n')
+    """
+    changed = []
+    for path in sorted(Path(log_dir).glob("*/scalars/*.csv")):
+        lines = path.read_text(encoding="utf-8").splitlines(keepends=True)
+        keep = [ln for ln in lines if ln.strip() and float(ln.split(",", 1)[0]) <= step]
+        if len(keep) == len(lines):
+            continue
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.writelines(keep)
+        os.replace(tmp, path)
+        changed.append(path)
+    return changed
+
+
+def make_logger(cfg: DictConfig, run_dir: Path, resume_step: int | None = None):
     """Instantiate the TorchRL logger node ``cfg.logger`` writing under ``run_dir``.
 
     ``CSVLoggerConfig``: ``<run_dir>/logs/<exp_name>/scalars/*.csv``. ``WandbLoggerConfig``:
     ``save_dir=<run_dir>``, offline when ``logger.offline`` is true, ``WANDB_MODE`` is
     offline, or no credentials are found (no network needed).
+
+    ``resume_step``: the run resumes from a checkpoint taken at this step (frames), so the
+    CSV rows written after it (by the stopped run; TorchRL's ``CSVLogger`` appends) are cut
+    first: every step then appears once in the logs of the resumed run.
     """
     node = cfg.logger
     target = node.get("_target_", "")
     if target.endswith("CSVLogger"):
+        if resume_step is not None:
+            truncate_csv_logs(run_dir / "logs", resume_step)
         return instantiate(node, log_dir=str(run_dir / "logs"))
     if "wandb" in target:
         offline = _wandb_offline(node.get("offline"))
@@ -435,16 +477,37 @@ def load_checkpoint(run_dir: str | os.PathLike) -> dict[str, Any]:
     """Load ``<run_dir>/checkpoint.pt`` (or a checkpoint file itself).
 
     Raises:
-        FileNotFoundError: the folder holds no checkpoint (the message says so).
+        FileNotFoundError: no such file, or a folder without a checkpoint (the message says
+            which file was expected).
+        RecipeError: the file is not a firl checkpoint (not a torch file, truncated, empty,
+            or a torch file without the keys :func:`~firl_torchrl.recipes.train.train` writes).
     """
     p = Path(run_dir)
     if p.is_dir():
         p = p / CHECKPOINT
     if not p.is_file():
-        where = Path(run_dir)
+        if p.parent == Path(run_dir):  # a folder without checkpoint.pt
+            raise FileNotFoundError(
+                f"no checkpoint in {str(run_dir)!r}: expected {str(p)!r}. A run folder gets its "
+                "checkpoint.pt after its first checkpoint interval or at exit."
+            )
         raise FileNotFoundError(
-            f"no checkpoint in {str(where)!r}: expected {str(p)!r}. A run folder gets its "
-            "checkpoint.pt after its first checkpoint interval or at exit; start a new run "
-            "instead of resuming."
+            f"{str(p)!r} does not exist: give a firl run folder or its {CHECKPOINT}."
         )
-    return torch.load(p, map_location="cpu", weights_only=False)
+    try:
+        ckpt = torch.load(p, map_location="cpu", weights_only=False)
+    except Exception as err:  # UnpicklingError, EOFError, RuntimeError (zip), ...
+        reason = str(err).splitlines()[0] if str(err) else "empty or truncated"
+        raise RecipeError(
+            f"{str(p)!r} is not a firl checkpoint ({type(err).__name__}: {reason}); give the "
+            f"{CHECKPOINT} that firl train writes in a run folder."
+        ) from None
+    missing = (
+        [k for k in _CHECKPOINT_KEYS if k not in ckpt] if isinstance(ckpt, dict) else ["a dict"]
+    )
+    if missing:
+        raise RecipeError(
+            f"{str(p)!r} is not a firl checkpoint (it lacks {missing}); give the "
+            f"{CHECKPOINT} that firl train writes in a run folder."
+        )
+    return ckpt

@@ -38,7 +38,15 @@ from firl_torchrl.recipes.config import RecipeError, to_yaml
 from firl_torchrl.risk import cvar
 from firl_torchrl.transforms.energy import EPISODE_FINSLER, EPISODE_PEAK_FORCE
 
-__all__ = ["NonFiniteLossError", "TrainResult", "train", "resolve_run_dir", "SEGMENT_SEED_STRIDE"]
+__all__ = [
+    "NonFiniteLossError",
+    "SEGMENT_SEED_STRIDE",
+    "TrainResult",
+    "build_modules",
+    "check_config",
+    "resolve_run_dir",
+    "train",
+]
 
 #: env seed of segment ``s``: ``seed + SEGMENT_SEED_STRIDE * s``
 SEGMENT_SEED_STRIDE = 1_000_003
@@ -101,57 +109,150 @@ def _num_iterations(cfg: DictConfig) -> int:
     return n
 
 
-def train(cfg: DictConfig) -> TrainResult:
-    """Train ``cfg.method`` on ``cfg.task``; see the module docstring.
+#: config keys that count something and must be >= 1
+POSITIVE_KEYS = (
+    "collector.total_frames",
+    "collector.frames_per_batch",
+    "ppo.epochs",
+    "ppo.mini_batch_size",
+    "checkpoint.every",
+    "log_every",
+)
+
+
+def check_config(cfg: DictConfig) -> None:
+    """Reject a recipe that cannot train, before anything is built or written.
+
+    Counts (:data:`POSITIVE_KEYS`, ``max_iterations``) must be positive integers,
+    ``frames_per_batch`` a multiple of ``mini_batch_size``, and every CVaR level
+    ``method.loss.alpha`` / ``method.value.alpha`` in ``(0, 1]``
+    (:func:`firl_torchrl.risk.check_alpha`).
 
     Raises:
-        FileNotFoundError: ``resume`` names a folder without a checkpoint.
-        NonFiniteLossError: a loss term became non-finite.
-        RecipeError: an inconsistent recipe (e.g. frames_per_batch vs num_envs).
+        RecipeError: one line naming the key, the value and the fix.
     """
-    torch.set_num_threads(int(cfg.torch_threads))
-    ckpt = None
-    if cfg.resume:
-        run_dir = Path(cfg.resume)
-        ckpt = graph.load_checkpoint(run_dir)
-    else:
-        run_dir = resolve_run_dir(cfg)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    saved = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
-    saved.resume = None
-    saved.run_dir = str(run_dir)
-    (run_dir / "config.yaml").write_text(to_yaml(saved))
+    from firl_torchrl.risk import check_alpha
 
-    fpb, epochs = int(cfg.collector.frames_per_batch), int(cfg.ppo.epochs)
-    mbs = int(cfg.ppo.mini_batch_size)
+    for key in POSITIVE_KEYS + (("max_iterations",) if cfg.max_iterations is not None else ()):
+        value = OmegaConf.select(cfg, key)
+        try:  # a resumed run's overrides arrive as strings ("3")
+            count = float(value)
+        except (TypeError, ValueError):
+            count = math.nan
+        if not (count.is_integer() and count >= 1):
+            raise RecipeError(
+                f"{key}={value!r} must be a positive integer (>= 1); set {key}=1 or more."
+            )
+    fpb, mbs = int(cfg.collector.frames_per_batch), int(cfg.ppo.mini_batch_size)
     if fpb % mbs:
         raise RecipeError(
             f"collector.frames_per_batch={fpb} must be a multiple of ppo.mini_batch_size={mbs}."
         )
+    for node in ("loss", "value"):
+        sub = cfg.method.get(node)
+        if isinstance(sub, DictConfig) and "alpha" in sub:
+            try:
+                check_alpha(sub.alpha, name=f"method.{node}.alpha")
+            except ValueError as err:
+                raise RecipeError(str(err)) from None
+
+
+def _cause(err: BaseException) -> str:
+    """The innermost cause of a (hydra) instantiation error, as one line."""
+    from hydra.errors import InstantiationException
+
+    while isinstance(err, InstantiationException) and err.__cause__ is not None:
+        err = err.__cause__
+    return " ".join(str(err).split()) or type(err).__name__
+
+
+def build_modules(cfg: DictConfig, seed: int):
+    """The seeded actor, critic, loss module and value estimator of ``cfg``.
+
+    Raises:
+        RecipeError: a node rejects its config (e.g. ``method.num_quantiles=0`` or a bad
+            ``method.loss`` argument); the message is the node's own, prefixed with the
+            config key, without hydra's instantiation traceback.
+    """
+    from hydra.errors import InstantiationException
+
+    graph.seed_everything(seed)
+    probe = graph.make_env_factory(cfg, seed)()
+    where = f"hidden={list(cfg.hidden)}"
+    try:
+        actor = graph.make_actor(probe, list(cfg.hidden))
+        where = f"method.critic={cfg.method.critic}"
+        if cfg.method.critic in ("quantile", "nested"):
+            where += f", method.num_quantiles={cfg.method.num_quantiles}"
+        critic = graph.make_critic(probe, cfg)
+        where = "method.loss"
+        loss_module = graph.make_loss(cfg, actor, critic)
+        where = "method.value"
+        advantage = graph.make_value_estimator(cfg, critic)
+    except RecipeError:
+        raise
+    except (InstantiationException, ValueError, TypeError) as err:
+        raise RecipeError(f"{where}: {_cause(err)}") from err
+    finally:
+        probe.close()
+    return actor, critic, loss_module, advantage
+
+
+def train(cfg: DictConfig) -> TrainResult:
+    """Train ``cfg.method`` on ``cfg.task``; see the module docstring.
+
+    The recipe is checked (:func:`check_config`) and the modules are built before the run
+    folder is made, so a bad recipe leaves nothing behind.
+
+    Raises:
+        FileNotFoundError: ``resume`` names a folder without a checkpoint.
+        NonFiniteLossError: a loss term became non-finite.
+        RecipeError: an inconsistent recipe (e.g. frames_per_batch vs num_envs), a bad
+            value (``collector.total_frames=0``, ``method.loss.alpha=1.5``), or a ``resume``
+            folder whose checkpoint.pt is not a firl checkpoint.
+    """
+    torch.set_num_threads(int(cfg.torch_threads))
+    check_config(cfg)
+    ckpt = None
+    if cfg.resume:
+        run_dir = Path(cfg.resume)
+        try:
+            ckpt = graph.load_checkpoint(run_dir)
+        except FileNotFoundError as err:
+            raise FileNotFoundError(
+                f"resume={cfg.resume}: {err} Start a new run instead of resuming."
+            ) from None
+        except RecipeError as err:
+            raise RecipeError(f"resume={cfg.resume}: {err}") from None
+    else:
+        run_dir = resolve_run_dir(cfg)
+
+    fpb, epochs = int(cfg.collector.frames_per_batch), int(cfg.ppo.epochs)
+    mbs = int(cfg.ppo.mini_batch_size)
     every = int(cfg.checkpoint.every)
-    if every < 1:
-        raise RecipeError(f"checkpoint.every must be >= 1, got {every}.")
     n_iters = _num_iterations(cfg)
     seed = int(cfg.seed)
 
     # --- modules, loss, optimiser (seeded) ------------------------------------------
-    graph.seed_everything(seed)
-    probe = graph.make_env_factory(cfg, seed)()
-    actor = graph.make_actor(probe, list(cfg.hidden))
-    critic = graph.make_critic(probe, cfg)
-    probe.close()
-    loss_module = graph.make_loss(cfg, actor, critic)
-    advantage = graph.make_value_estimator(cfg, critic)
+    actor, critic, loss_module, advantage = build_modules(cfg, seed)
     optim = graph.make_optimizer(cfg, loss_module)
     lr0 = float(cfg.optim.lr)
     # read once: an OmegaConf attribute lookup costs tens of microseconds per update
     max_grad_norm = float(cfg.optim.max_grad_norm)
     constrain = getattr(loss_module, "update_constraint", None)
 
+    run_dir.mkdir(parents=True, exist_ok=True)
+    saved = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+    saved.resume = None
+    saved.run_dir = str(run_dir)
+    (run_dir / "config.yaml").write_text(to_yaml(saved))
+
     # --- data: collector + replay buffer --------------------------------------------
     collector = graph.make_collector(cfg, actor, seed, total_frames=n_iters * fpb)
     rb = graph.make_replay_buffer(cfg)
-    logger = graph.make_logger(cfg, run_dir)
+    logger = graph.make_logger(
+        cfg, run_dir, resume_step=None if ckpt is None else int(ckpt["frames"])
+    )
 
     start, frames, history = 0, 0, []
     window: dict[str, deque] = {
