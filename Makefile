@@ -10,7 +10,7 @@ PYTEST_ARGS ?= -n 2
 # CI installs all three, so the Spot and local-Ray-cluster tests run there.
 EXTRAS ?= dev,quadruped,distributed
 
-.PHONY: demo test lint format venv
+.PHONY: demo docs-results test lint format venv
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -22,8 +22,14 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 # the main job: `firl compare` on DirectionalTerrain, ppo / ppo_finsler / dist_ppo / firl x 3 seeds
+# (it writes only under results/demo; it never modifies a tracked file)
 demo: $(STAMP)
 	$(BIN)/python -m firl_torchrl.recipes.demo
+
+# maintainers, after `make demo`: copy results/demo's table into README.md (and any docs/*.md)
+# between the <!-- demo-table:start/end --> markers, and its figures to docs/img/demo_*.png
+docs-results: $(STAMP)
+	$(BIN)/python -m firl_torchrl.recipes.demo publish
 
 test: $(STAMP)
 	$(BIN)/python -m pytest $(PYTEST_ARGS)

@@ -13,11 +13,17 @@ recipe), 30 iterations (122,880 frames per run), learning rate 1e-3 (the recipe'
 sized for 1M frames; at this budget it leaves PPO short of the goal on some seeds), and
 K = 16 quantiles for the risk methods (the quantile-Huber loss costs O(K^2) per sample;
 K = 32 made the quantile methods twice as slow as PPO). Every method gets the same preset.
-Run from the repository, the figures are also copied to ``docs/img/demo_*.png``.
+
+The demo writes only under ``out`` (``results/demo``): it never touches a tracked file.
+``python -m firl_torchrl.recipes.demo publish [out=results/demo]`` (``make docs-results``,
+for maintainers, after a demo) copies the demo's table into README.md and the docs pages
+between the markers ``<!-- demo-table:start -->`` and ``<!-- demo-table:end -->`` and its
+figures to ``docs/img/demo_*.png`` (:func:`publish`).
 """
 
 from __future__ import annotations
 
+import re
 import shutil
 import sys
 import time
@@ -36,34 +42,83 @@ PRESET = (
     "method.num_quantiles=16",
     "checkpoint.every=10",
 )
-METHODS = "[ppo,ppo_finsler,dist_ppo,firl]"
-#: figures copied to ``docs/img/demo_<name>`` when run from the repository
+#: the methods the demo compares (in table order)
+METHODS = ("ppo", "ppo_finsler", "dist_ppo", "firl")
+#: the training seeds of every method
+SEEDS = (0, 1, 2)
+#: the demo's output folder (the only place it writes)
+OUT = "results/demo"
+#: figures :func:`publish` copies to ``docs/img/demo_<name>``
 FIGURES = ("pareto.png", "learning_curves.png", "trajectories.png")
+#: the markers around the demo table in README.md / docs/*.md
+TABLE_START, TABLE_END = "<!-- demo-table:start -->", "<!-- demo-table:end -->"
+_TABLE = re.compile(re.escape(TABLE_START) + r"\n.*?" + re.escape(TABLE_END), re.DOTALL)
+
+
+def publish(out: str | Path = OUT, root: str | Path = ".") -> list[Path]:
+    """Copy a finished demo's table and figures into the repository's README.md and docs/.
+
+    The table (``<out>/comparison.md``) replaces what lies between :data:`TABLE_START` and
+    :data:`TABLE_END` in ``README.md`` and every ``docs/*.md`` that has the markers; the
+    figures :data:`FIGURES` go to ``docs/img/demo_<name>``.
+
+    Returns:
+        The files written.
+
+    Raises:
+        FileNotFoundError: ``out`` lacks the table or a figure (run ``make demo`` first), or
+            no page under ``root`` carries the markers.
+    """
+    out, root = Path(out), Path(root)
+    table = out / "comparison.md"
+    missing = [p for p in [table, *(out / f for f in FIGURES)] if not p.is_file()]
+    if missing:
+        raise FileNotFoundError(
+            f"publish: {', '.join(map(str, missing))} missing; run `make demo` first."
+        )
+    block = f"{TABLE_START}\n{table.read_text(encoding='utf-8').strip()}\n{TABLE_END}"
+    written = []
+    for page in [root / "README.md", *sorted((root / "docs").glob("*.md"))]:
+        if not page.is_file():
+            continue
+        text = page.read_text(encoding="utf-8")
+        new, n = _TABLE.subn(lambda _: block, text)
+        if n and new != text:
+            page.write_text(new, encoding="utf-8")
+            written.append(page)
+        elif n:
+            written.append(page)
+    if not written:
+        raise FileNotFoundError(f"publish: no page under {root} has the {TABLE_START} markers.")
+    img = root / "docs" / "img"
+    img.mkdir(parents=True, exist_ok=True)
+    for name in FIGURES:
+        written.append(Path(shutil.copyfile(out / name, img / f"demo_{name}")))
+    return written
 
 
 def main(argv: list[str] | None = None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
+    if args[:1] == ["publish"]:
+        outs = [a.split("=", 1)[1] for a in args[1:] if a.startswith("out=")]
+        for path in publish(outs[-1] if outs else OUT):
+            print(f"updated {path}")
+        return 0
     if not any(a.startswith("out=") for a in args):
-        args.append("out=results/demo")
-    out = Path(next(a for a in args if a.startswith("out=")).split("=", 1)[1])
+        args.append(f"out={OUT}")
     t0 = time.perf_counter()
     rc = cli_main(
         [
             "compare",
             "task=DirectionalTerrain",
-            f"methods={METHODS}",
-            "seeds=[0,1,2]",
+            f"methods=[{','.join(METHODS)}]",
+            f"seeds=[{','.join(map(str, SEEDS))}]",
             "episodes=100",
             "jobs=2",
             *PRESET,
             *args,
         ]
     )
-    img = Path("docs/img")
-    if rc == 0 and img.is_dir() and (Path("src") / "firl_torchrl").is_dir():
-        for name in FIGURES:
-            if (out / name).is_file():
-                shutil.copyfile(out / name, img / f"demo_{name}")
     print(f"demo wall time: {time.perf_counter() - t0:.0f} s")
     return rc
 

@@ -1,0 +1,84 @@
+"""The demo writes only under results/; README's table is the demo's, between markers."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from firl_torchrl.recipes import demo
+from firl_torchrl.recipes.compare import COLUMNS
+
+ROOT = Path(__file__).resolve().parents[1]
+CELL = re.compile(r"^-?\d+\.\d+ ± \d+\.\d+$")
+
+
+def _table(text: str) -> list[list[str]]:
+    """The Markdown table rows between the demo-table markers (exactly one block)."""
+    assert text.count(demo.TABLE_START) == 1 and text.count(demo.TABLE_END) == 1
+    block = text.split(demo.TABLE_START, 1)[1].split(demo.TABLE_END, 1)[0]
+    rows = [ln for ln in block.splitlines() if ln.startswith("|")]
+    return [[c.strip() for c in ln.strip().strip("|").split("|")] for ln in rows]
+
+
+def test_readme_table_parses_and_has_every_demo_method():
+    rows = _table((ROOT / "README.md").read_text(encoding="utf-8"))
+    head, rule, body = rows[0], rows[1], rows[2:]
+    assert head == ["method", *(label for label, _ in COLUMNS)]
+    assert all(set(c) <= set("-: ") for c in rule) and len(rule) == len(head)
+    assert [r[0] for r in body] == list(demo.METHODS)
+    for r in body:
+        assert len(r) == len(head) and all(CELL.match(c) for c in r[1:]), r
+
+
+def _fake_demo_output(out: Path, methods=demo.METHODS) -> None:
+    out.mkdir(parents=True)
+    lines = ["**DirectionalTerrain** (mean ± std over seeds 0, 1, 2)", ""]
+    lines.append("| method | " + " | ".join(label for label, _ in COLUMNS) + " |")
+    lines.append("|" + " --- |" * (len(COLUMNS) + 1))
+    lines += [f"| {m} | " + " | ".join(["0.500 ± 0.100"] * len(COLUMNS)) + " |" for m in methods]
+    (out / "comparison.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    for name in demo.FIGURES:
+        (out / name).write_bytes(b"png " + name.encode())
+
+
+def test_demo_writes_only_under_its_output_folder(tmp_path, monkeypatch):
+    """Run from a checkout, the demo used to copy its figures over docs/img/demo_*.png."""
+    (tmp_path / "src" / "firl_torchrl").mkdir(parents=True)
+    (tmp_path / "docs" / "img").mkdir(parents=True)
+    monkeypatch.chdir(tmp_path)
+
+    def fake_compare(args):
+        out = Path(next(a for a in args if a.startswith("out=")).split("=", 1)[1])
+        _fake_demo_output(out)
+        return 0
+
+    monkeypatch.setattr(demo, "cli_main", fake_compare)
+    assert demo.main([]) == 0
+    written = sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*") if p.is_file())
+    assert written and all(p.startswith("results/demo/") for p in written), written
+
+
+def test_publish_copies_the_table_between_the_markers_and_the_figures(tmp_path):
+    page = "intro\n\n" + demo.TABLE_START + "\nold table\n" + demo.TABLE_END + "\n\nrest\n"
+    (tmp_path / "README.md").write_text(page, encoding="utf-8")
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "docs" / "other.md").write_text("no markers here\n", encoding="utf-8")
+    _fake_demo_output(tmp_path / "results" / "demo")
+    written = demo.publish(tmp_path / "results" / "demo", root=tmp_path)
+    text = (tmp_path / "README.md").read_text(encoding="utf-8")
+    assert text.startswith("intro\n\n") and text.endswith("\n\nrest\n") and "old table" not in text
+    assert [r[0] for r in _table(text)[2:]] == list(demo.METHODS)
+    assert (tmp_path / "docs" / "other.md").read_text() == "no markers here\n"
+    for name in demo.FIGURES:
+        assert (tmp_path / "docs" / "img" / f"demo_{name}").read_bytes() == b"png " + name.encode()
+    assert tmp_path / "README.md" in written
+    # publishing twice changes nothing
+    demo.publish(tmp_path / "results" / "demo", root=tmp_path)
+    assert (tmp_path / "README.md").read_text(encoding="utf-8") == text
+
+
+def test_publish_without_a_demo_run_says_run_make_demo(tmp_path):
+    with pytest.raises(FileNotFoundError, match="run `make demo` first"):
+        demo.publish(tmp_path / "results" / "demo", root=tmp_path)
