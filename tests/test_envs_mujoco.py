@@ -141,51 +141,51 @@ def test_robot_starts_on_the_slope(robot, slope):
         assert on_floor, "the robot should rest on the floor after settling"
 
 
-def test_zero_action_keeps_sloped_hopper_alive():
-    """Passive Hopper on the 12 deg slope: it stands for a while before toppling."""
-    env = make_env("SlopedHopper-12", num_envs=8, seed=0)
-    td = env.reset()
-    steps = torch.zeros(8, dtype=torch.long)
-    alive = torch.ones(8, dtype=torch.bool)
-    for _ in range(1000):
-        td["action"] = _zero_action(env)
-        td = env.step(td)["next"]
-        alive &= ~td["terminated"].squeeze(-1)
-        steps += alive.long()
-        if not alive.any():
-            break
-    flat = make_env("SlopedHopper-0", num_envs=8, seed=0)
-    td = flat.reset()
-    flat_steps = torch.zeros(8, dtype=torch.long)
-    alive = torch.ones(8, dtype=torch.bool)
-    for _ in range(1000):
-        td["action"] = _zero_action(flat)
-        td = flat.step(td)["next"]
-        alive &= ~td["terminated"].squeeze(-1)
-        flat_steps += alive.long()
-        if not alive.any():
-            break
-    print(
-        f"zero-action Hopper alive steps: 12 deg {steps.tolist()} (mean "
-        f"{steps.float().mean():.1f}); flat {flat_steps.tolist()} (mean "
-        f"{flat_steps.float().mean():.1f})"
-    )
-    # plausible: it stands for >= 0.2 s (25 steps of 8 ms) but no passive hopper lasts forever
-    assert (steps >= 25).all() and (steps < 1000).all()
-    assert (flat_steps >= 25).all()
+def _passive_steps(task: str, num_envs: int = 8, seed: int = 0) -> torch.Tensor:
+    """Steps each env of ``task`` survives under zero action (1000 if it never falls)."""
+    env = make_env(task, num_envs=num_envs, seed=seed)
+    try:
+        td = env.reset()
+        steps = torch.zeros(num_envs, dtype=torch.long)
+        alive = torch.ones(num_envs, dtype=torch.bool)
+        for _ in range(1000):
+            td["action"] = _zero_action(env)
+            td = env.step(td)["next"]
+            alive &= ~td["terminated"].squeeze(-1)
+            steps += alive.long()
+            if not alive.any():
+                break
+        return steps
+    finally:
+        env.close()
+
+
+def test_zero_action_hopper_stands_then_topples_sooner_on_the_slope():
+    """Passive Hopper: it stands a while, falls in the end, and the 12 deg tilt fells it sooner.
+
+    Env ``i`` of both tasks gets seed ``i`` (the same reset noise), so the comparison is
+    paired. Measured (seed 0): 48-52 steps on 12 deg, 128-190 flat (dt = 8 ms).
+    """
+    sloped, flat = _passive_steps("SlopedHopper-12"), _passive_steps("SlopedHopper-0")
+    assert (sloped >= 40).all() and (flat >= 40).all()  # stands >= 0.32 s before the fall
+    assert (sloped < 1000).all() and (flat < 1000).all()  # a passive hopper falls
+    assert (2 * sloped <= flat).all(), (sloped.tolist(), flat.tolist())  # the tilt fells it
 
 
 # ------------------------------------------------------------------ wind
 def test_wind_changes_the_trajectory():
     def run(wind):
         env = make_env("SlopedHopper-12", num_envs=2, seed=5, wind=wind)
-        td = env.reset()
-        dist = []
-        for _ in range(25):
-            td["action"] = _zero_action(env)
-            td = env.step(td)["next"]
-            dist.append(td["task", "distance"].clone())
-        return torch.stack(dist), td["observation"]
+        try:
+            td = env.reset()
+            dist = []
+            for _ in range(25):
+                td["action"] = _zero_action(env)
+                td = env.step(td)["next"]
+                dist.append(td["task", "distance"].clone())
+            return torch.stack(dist), td["observation"]
+        finally:
+            env.close()
 
     calm, obs_calm = run(None)
     tail, obs_tail = run(60.0)  # 60 N pushing uphill
@@ -202,11 +202,14 @@ def test_wind_changes_trajectory_other_backends(task):
 
     def final(wind):
         env = make_env(task, seed=2, wind=wind, **overrides)
-        td = env.reset()
-        for _ in range(20):
-            td["action"] = _zero_action(env)
-            td = env.step(td)["next"]
-        return td["task", "distance"].item()
+        try:
+            td = env.reset()
+            for _ in range(20):
+                td["action"] = _zero_action(env)
+                td = env.step(td)["next"]
+            return td["task", "distance"].item()
+        finally:
+            env.close()
 
     assert final(80.0) > final(None) + 1e-3
 

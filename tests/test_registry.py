@@ -158,14 +158,22 @@ def test_gymnasium_backend_and_gym_kwargs():
 def test_task_progress_distance_and_success():
     # a tiny target: a 60 N uphill push reaches it; fall is never set together with success
     env = make_env("SlopedHopper-5", num_envs=2, seed=0, wind=60.0, target_distance=0.05)
-    td = env.rollout(40, break_when_any_done=False)
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(3)  # random actions: one env ends short of 0.05 m, one beyond it
+        td = env.rollout(40, break_when_any_done=False)
+    env.close()
     dist = td["next"][TASK_DISTANCE]
     assert (dist[:, 0].abs() < 0.05).all()
     assert td["next"][TASK_SUCCESS].any()
     assert not (td["next"][TASK_SUCCESS] & td["next"][TASK_FALL]).any()
-    # fall == terminated & ~success
-    term = td["next", "terminated"]
-    torch.testing.assert_close(td["next"][TASK_FALL], term & ~td["next"][TASK_SUCCESS])
+    # the fall flag against the distance travelled (not against the success flag it is
+    # computed from): a termination short of the target is a fall, one beyond it is not,
+    # and no step before a termination is a fall
+    fall = td["next"][TASK_FALL].squeeze(-1)
+    term = td["next", "terminated"].squeeze(-1)
+    short = dist.squeeze(-1) < 0.05
+    assert (term & short).any() and (term & ~short).any()  # both kinds happen here
+    assert torch.equal(fall, term & short)
     with pytest.raises(ValueError, match="target_distance"):
         TaskProgress((1.0, 0.0, 0.0), target_distance=0.0)
 
