@@ -227,8 +227,14 @@ def summary_rows(per_seed: list[dict[str, Any]], methods: Sequence[str]) -> list
     return rows
 
 
-def to_markdown(rows: list[dict[str, Any]], task: str, seeds: Sequence[int] | None = None) -> str:
-    """The comparison table, ``mean ± std`` cells (``seeds``: named in the caption)."""
+def to_markdown(
+    rows: list[dict[str, Any]],
+    task: str,
+    seeds: Sequence[int] | None = None,
+    baseline: str | None = None,
+) -> str:
+    """The comparison table, ``mean ± std`` cells (``seeds``: named in the caption;
+    ``baseline``: the method that "energy (norm.)" divides by, named under the table)."""
     head = "| method | " + " | ".join(label for label, _ in COLUMNS) + " |"
     over = f"seeds {', '.join(map(str, seeds))}" if seeds else "seeds"
     lines = [f"**{task}** (mean ± std over {over})", "", head, "|" + " --- |" * (len(COLUMNS) + 1)]
@@ -238,6 +244,11 @@ def to_markdown(rows: list[dict[str, Any]], task: str, seeds: Sequence[int] | No
             m, sd = r.get(key, math.nan), r.get(f"{key}_std", math.nan)
             cells.append(f"{m:.3f} ± {sd:.3f}")
         lines.append(f"| {r['method']} | " + " | ".join(cells) + " |")
+    if baseline:
+        lines += [
+            "",
+            f"energy (norm.): the energy divided by {baseline}'s on the same task and seed.",
+        ]
     return "\n".join(lines)
 
 
@@ -340,7 +351,7 @@ def compare(
     for row in per_seed:
         row["seed"] = int(row["seed"]) - EVAL_SEED_OFFSET
     rows = summary_rows(per_seed, methods)
-    md = to_markdown(rows, task, seeds)
+    md = to_markdown(rows, task, seeds, baseline)
     files = [out / "comparison.md", out / "comparison.csv", out / "runs.csv"]
     files[0].write_text(md + "\n", encoding="utf-8")
     _write_csv(files[1], rows)
@@ -349,8 +360,8 @@ def compare(
     if figures:
         from firl_torchrl import plots
 
-        paths = {m: next(r["paths"] for r in results if r["method"] == m) for m in methods}
-        files.append(plots.pareto(per_seed, out / "pareto.png", title=task))
+        paths = {m: {r["seed"]: r["paths"] for r in results if r["method"] == m} for m in methods}
+        files.append(plots.pareto(per_seed, out / "pareto.png", title=task, baseline=baseline))
         files.append(plots.learning_curves(histories, out / "learning_curves.png", title=task))
         files.append(plots.trajectories(paths, out / "trajectories.png", task=task))
     return CompareResult(rows, per_seed, md, files, histories)
