@@ -1,12 +1,18 @@
-"""Score trained policies under one method's training objective: mean and CVaR of the return.
+"""Score trained policies under one method's training objective: mean and static CVaR of the return.
 
 Which policy does a method's objective prefer? Each run folder's actor is rolled out
 deterministically on the training env of ``--method`` (its reward shaping included) for
 ``--episodes`` episodes (one per env, the first episode of each), and the discounted return
 ``sum_t gamma^t r_t`` of the shaped reward and of the task reward is reduced to its mean
-and its CVaR_alpha (the worst alpha-fraction, ``firl_torchrl.risk.cvar``). A CVaR method
-should converge to the policy with the larger CVaR of its own return; a risk-neutral one
-to the larger mean.
+and its **static** CVaR_alpha (the worst alpha-fraction of the episodes' discounted returns,
+``firl_torchrl.risk.cvar``). A risk-neutral method should converge to the larger mean.
+
+Static is not nested. ``firl`` and ``dist_ppo`` optimise the *nested* CVaR (the CVaR of each
+step's randomness, compounded; ``firl_torchrl.objectives.nested``), which is not a function
+of the episode returns and cannot be read off rollouts. It is computed exactly on a lattice
+model: ``TabularMDP.evaluate(policy, ...)["nested_value"]`` (``benchmarks/directional_exact.py``
+prints both, static and nested, for the exact optima of DirectionalTerrain-contour). This
+script does not score nested CVaR; its columns say "static".
 
 ``python benchmarks/score_policies.py RUN_DIR [RUN_DIR ...] [--method firl]
 [--task DirectionalTerrain] [--episodes 500] [--alpha 0.1] [--seed 123]``
@@ -57,7 +63,10 @@ def main() -> None:
     torch.manual_seed(args.seed)
     cfg = compose([f"method={args.method}", f"task={args.task}", f"task.num_envs={args.episodes}"])
     a = args.alpha
-    print(f"| run | falls | {args.method} return: mean | CVaR_{a} | task return: mean | CVaR_{a} |")
+    print(
+        f"| run | falls | {args.method} return: mean | static CVaR_{a} | task return: mean "
+        f"| static CVaR_{a} |"
+    )
     print("|---|---:|---:|---:|---:|---:|")
     for run in args.runs:
         s = score(run, cfg, args.episodes, a, args.seed)

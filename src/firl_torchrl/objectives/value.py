@@ -1,6 +1,8 @@
-"""CVaRGAE: generalized advantage estimation on CVaR values of a quantile critic.
+"""CVaRGAE: generalized advantage estimation on CVaR values of a return-distribution critic.
 
-The critic ``Z_phi(x)`` predicts ``K`` quantiles of the (discounted) **return** distribution.
+Not the nested CVaR: that is :class:`~firl_torchrl.objectives.NestedCVaR` (the default of the
+risk losses). CVaRGAE is the explicit ``critic_target="return"`` option, what rsl_rl's DPPO
+does. The critic ``Z_phi(x)`` predicts ``K`` quantiles of the (discounted) **return** distribution.
 Its risk value is ``V_alpha(x) = CVaR_alpha(Z_phi(x))`` with ``tail="lower"`` by default:
 TorchRL trains on rewards, so the worst outcomes are the *small* returns (the upper tail of a
 cost is the lower tail of a return; :func:`firl_torchrl.risk.cvar` owns that convention).
@@ -81,13 +83,17 @@ class CVaRGAE(ValueEstimatorBase):
     bootstraps on ``Z(x_{t+1})`` of the stored final observation, a terminal one does not).
     ``value_target = A + V_alpha`` is the CVaR lambda-return.
 
-    **What lambda does to the risk.** Only the bootstrapped values carry risk; the realised
-    rewards inside a lambda-return are risk-neutral samples. In expectation, one step of
-    the advantage scores an action by ``(1 - lambda) * CVaR_alpha + lambda * mean`` of the
-    next state's return distribution (see ``tests/test_objectives.py``): ``lmbda=0`` is the
-    nested (time-consistent) CVaR actor-critic of DESIGN.md, ``lmbda -> 1`` is risk-neutral
-    Monte-Carlo. Use a smaller ``lmbda`` (e.g. 0 to 0.5) when risk aversion matters more
-    than variance.
+    **What it optimises: neither nested nor static CVaR.** Only the bootstrapped values
+    carry risk; the realised rewards inside a lambda-return are risk-neutral samples. In
+    expectation, one step of the advantage scores an action by ``(1 - lambda) * CVaR_alpha +
+    lambda * mean`` of the next state's return distribution (see
+    ``tests/test_objectives.py``), and even at ``lmbda=0`` the sampled ``x_{t+1}`` makes the
+    advantage the *mean* over this step's own randomness (the CVaR enters only from the next
+    state on): not the nested CVaR of DESIGN.md. On issue 9's three-state example (risky:
+    5% slip, else +10; safe: +8) this estimator picks risky at ``alpha=0.1`` (measured:
+    every seed, ``lmbda`` 0 and 0.95) where the nested optimum is safe. The atom-wise target
+    also drops a tail lighter than the lowest level ``1/(2K)`` at every backup.
+    ``lmbda -> 1`` is risk-neutral Monte-Carlo.
 
     **Critic targets** (written to ``"value_target_quantiles"``, ``[..., K]``):
 

@@ -22,7 +22,7 @@ Examples:
     >>> from firl_torchrl.recipes.config import compose
     >>> cfg = compose(["method=firl", "task=DirectionalTerrain"])
     >>> cfg.method.name, cfg.method.critic, cfg.method.loss.alpha, cfg.collector.frames_per_batch
-    ('firl', 'quantile', 0.1, 2048)
+    ('firl', 'nested', 0.1, 2048)
 """
 
 from __future__ import annotations
