@@ -147,7 +147,7 @@ def trajectories(
     seeds = list(dict.fromkeys(s for d in by_seed.values() for s in d if s is not None))
     styles = {s: ("-", "--", ":", "-.")[i % 4] for i, s in enumerate(seeds)}
     fig, ax = plt.subplots(figsize=(7, 3.8))
-    plan = task == "DirectionalTerrain"
+    plan = str(task).startswith("DirectionalTerrain")
     xs, ys = [], []
     if plan:
         from matplotlib.patches import Circle
