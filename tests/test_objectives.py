@@ -703,8 +703,37 @@ def _train_chain(alpha, seed=0, iters=50, epochs=4, batch=128, lmbda=0.5):
 
 
 def test_chain_design_means_and_cvar_disagree():
-    risky = torch.tensor([R_CAT] + [0.0] * 9)  # exact 10-atom distribution, P(cat) = 0.1
-    safe = torch.tensor([R_SAFE] * 10)
+    """The chain the FiRL test trains on: the exact solver's mean and nested-CVaR_0.1 optima
+    disagree at s0, and ``_chain_rollout`` samples the catastrophe at the designed rate."""
+    from firl_torchrl.risk import value_iteration
+
+    # states: 0 = s0, 1 = s_safe, 2 = s_risk, 3 = s_cat (pays -R_CAT), 4 = end; costs = -reward
+    P = torch.zeros(5, 2, 5)
+    P[0, 0, 1] = P[0, 1, 2] = 1.0
+    P[1, :, 4] = 1.0
+    P[2, :, 4], P[2, :, 3] = 1.0 - P_CAT, P_CAT
+    P[3, :, 4] = P[4, :, 4] = 1.0
+    c = torch.zeros(5, 2)
+    c[1] = -R_SAFE
+    c[3] = -R_CAT / 0.99  # so that the catastrophe reaches s_risk's value as R_CAT
+    q = {a: -value_iteration((P, c, 0.99, a), tol=1e-12).q_values[0] for a in (1.0, 0.1)}
+    assert q[1.0][1] > q[1.0][0]  # risk neutral: risky
+    assert q[0.1][0] > q[0.1][1]  # nested CVaR_0.1: safe
+
+    def scripted(action):
+        def actor(td):
+            n = td.batch_size[0]
+            td["action"] = torch.full((n,), action, dtype=torch.long)
+            td["action_log_prob"] = torch.zeros(n)
+            return td
+
+        return actor
+
+    gen = torch.Generator().manual_seed(0)
+    risky = _chain_rollout(scripted(1), 20_000, gen)["next", "reward"][:, 1, 0]
+    safe = _chain_rollout(scripted(0), 1_000, gen)["next", "reward"][:, 1, 0]
+    assert torch.all(safe == R_SAFE)
+    assert (risky == R_CAT).float().mean().item() == pytest.approx(P_CAT, abs=0.01)
     assert risky.mean() > safe.mean()
     assert cvar(risky, 0.1, tail="lower") < cvar(safe, 0.1, tail="lower")
 
