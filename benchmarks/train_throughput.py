@@ -6,7 +6,8 @@ MuJoCo recipe: 2048 frames per batch, 10 epochs, minibatch 64, one torch thread)
 * ``plain``: a TorchRL PPO script (``Collector`` + ``GAE`` + ``ClipPPOLoss``, scalar critic,
   ``make_env("SlopedHopper-12")`` without any FiRL transform);
 * ``firl``: ``firl_torchrl.recipes.train`` with ``method=firl`` (FinslerTransform shaping,
-  monitoring transforms, 32-quantile critic, CVaRGAE, FiRLLoss).
+  monitoring transforms, the nested-CVaR critic (16 tail atoms + V_alpha), NestedCVaR,
+  FiRLLoss).
 
 Each round runs both pipelines for ``iterations`` measured iterations (after one warm-up
 iteration each), alternating which goes first, so that machine load hits them alike; the
@@ -130,7 +131,7 @@ def main(iterations: int = 3, rounds: int = 3) -> None:
         f"alternating), median over rounds; {load}.\n\n"
         "| pipeline | frames/s (median) |\n| --- | --- |\n"
         f"| plain TorchRL PPO (ClipPPOLoss + GAE) | {plain:.0f} |\n"
-        f"| firl recipe (FinslerTransform + quantile critic + CVaRGAE + FiRLLoss) | {firl:.0f} |\n"
+        f"| firl recipe (FinslerTransform + nested-CVaR critic + NestedCVaR + FiRLLoss) | {firl:.0f} |\n"
         f"| ratio firl / plain | {ratio:.2f} (per round: {per_round}) |\n\n"
         "Goal: ratio >= 0.9. Reference on this machine (issue): TorchRL PPO MuJoCo recipe ~600 frames/s\n"
         "on Hopper-v5, CleanRL ~1,170, Stable-Baselines3 ~1,500.\n"
