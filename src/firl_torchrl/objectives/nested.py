@@ -49,17 +49,13 @@ loss) the policy collapses early to a deterministic one.
 from __future__ import annotations
 
 from contextlib import nullcontext
-from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, dispatch
-from tensordict.utils import NestedKey
 from torchrl.objectives.utils import register_value_estimator
-from torchrl.objectives.value import ValueEstimatorBase
 
-from firl_torchrl.keys import STATE_VALUE_QUANTILES, VALUE_TARGET_QUANTILES
-from firl_torchrl.objectives.value import CVaRGAE, RiskValueEstimators, _check_tail, _next
+from firl_torchrl.objectives.value import RiskValueEstimators, _check_tail, _next, _RiskEstimator
 from firl_torchrl.risk.cvar import Tail, check_alpha
 
 __all__ = ["NestedCVaR", "nested_cvar_advantage"]
@@ -114,7 +110,7 @@ def nested_cvar_advantage(
 
 
 @register_value_estimator(RiskValueEstimators.NestedCVaR, default_kwargs={"gamma": 0.99})
-class NestedCVaR(ValueEstimatorBase):
+class NestedCVaR(_RiskEstimator):
     r"""Value estimator of the nested-CVaR actor-critic (see the module docstring).
 
     Reads the nested critic's ``V_alpha(x)`` (``value``, ``"state_value"`` ``[..., 1]``) and
@@ -167,23 +163,6 @@ class NestedCVaR(ValueEstimatorBase):
         (torch.Size([4, 5, 1]), torch.Size([4, 5, 1]), torch.Size([4, 5, 1]))
     """
 
-    @dataclass
-    class _AcceptedKeys(ValueEstimatorBase._AcceptedKeys):
-        """TorchRL's estimator keys (``value`` = ``V_alpha``, read) plus the quantile keys.
-
-        Attributes:
-            value_quantiles: the critic's tail atoms ``[..., K]`` (read). Defaults to
-                ``"state_value_quantiles"``.
-            value_target_quantiles: the one-step target written ``[..., 1]``. Defaults to
-                ``"value_target_quantiles"``.
-        """
-
-        value_quantiles: NestedKey = STATE_VALUE_QUANTILES
-        value_target_quantiles: NestedKey = VALUE_TARGET_QUANTILES
-
-    default_keys = _AcceptedKeys
-    set_keys = CVaRGAE.set_keys
-
     def __init__(
         self,
         *,
@@ -211,37 +190,8 @@ class NestedCVaR(ValueEstimatorBase):
         self.register_buffer("gamma", t.clone())
         self.average_gae = average_gae
 
-    @classmethod
-    def for_loss(cls, loss_module, **hyperparams):
-        """Build against ``loss_module``: its ``critic_network``, ``alpha`` and ``tail``."""
-        for name in ("alpha", "tail"):
-            if name not in hyperparams and hasattr(loss_module, name):
-                hyperparams[name] = getattr(loss_module, name)
-        return super().for_loss(loss_module, **hyperparams)
-
-    @property
-    def in_keys(self):
-        try:
-            net_in = list(self.value_network.in_keys)
-        except AttributeError:
-            net_in = [self.tensor_keys.value, self.tensor_keys.value_quantiles]
-        return (
-            net_in
-            + [
-                ("next", self.tensor_keys.reward),
-                ("next", self.tensor_keys.done),
-                ("next", self.tensor_keys.terminated),
-            ]
-            + [_next(k) for k in net_in]
-        )
-
-    @property
-    def out_keys(self):
-        return [
-            self.tensor_keys.advantage,
-            self.tensor_keys.value_target,
-            self.tensor_keys.value_target_quantiles,
-        ]
+    def _network_free_keys(self) -> list:
+        return [self.tensor_keys.value, self.tensor_keys.value_quantiles]
 
     def _critic(self, td: TensorDictBase, params) -> TensorDictBase:
         net = self.value_network

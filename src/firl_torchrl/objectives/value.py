@@ -61,11 +61,104 @@ def _check_tail(tail: str) -> str:
     return tail
 
 
+class _RiskEstimator(ValueEstimatorBase):
+    """What the two risk estimators share: their keys (TorchRL's plus the quantile keys),
+    ``for_loss`` (the loss's ``alpha``/``tail``), ``in_keys``/``out_keys`` and ``set_keys``."""
+
+    @dataclass
+    class _AcceptedKeys(ValueEstimatorBase._AcceptedKeys):
+        """TorchRL's estimator keys plus the two quantile keys.
+
+        Attributes:
+            value_quantiles: the critic's atoms ``[..., K]`` (read). Defaults to
+                ``"state_value_quantiles"``.
+            value_target_quantiles: the critic's quantile targets (written). Defaults to
+                ``"value_target_quantiles"``.
+        """
+
+        value_quantiles: NestedKey = STATE_VALUE_QUANTILES
+        value_target_quantiles: NestedKey = VALUE_TARGET_QUANTILES
+
+    default_keys = _AcceptedKeys
+
+    def _network_free_keys(self) -> list:
+        """The critic outputs read from the input when there is no ``value_network``."""
+        return [self.tensor_keys.value_quantiles]
+
+    @classmethod
+    def for_loss(cls, loss_module, **hyperparams):
+        """Build against ``loss_module``: its ``critic_network`` and, if it has them, its
+        ``alpha`` and ``tail`` (explicit ``hyperparams`` win)."""
+        for name in ("alpha", "tail"):
+            if name not in hyperparams and hasattr(loss_module, name):
+                hyperparams[name] = getattr(loss_module, name)
+        return super().for_loss(loss_module, **hyperparams)
+
+    @property
+    def in_keys(self):
+        try:
+            net_in = list(self.value_network.in_keys)
+        except AttributeError:
+            net_in = self._network_free_keys()
+        return (
+            net_in
+            + [
+                ("next", self.tensor_keys.reward),
+                ("next", self.tensor_keys.done),
+                ("next", self.tensor_keys.terminated),
+            ]
+            + [_next(k) for k in net_in]
+        )
+
+    @property
+    def out_keys(self):
+        return [
+            self.tensor_keys.advantage,
+            self.tensor_keys.value_target,
+            self.tensor_keys.value_target_quantiles,
+        ]
+
+    def set_keys(self, **kwargs) -> None:
+        """Set tensordict key names (TorchRL's rules; ``value`` is an output here).
+
+        Raises:
+            KeyError: for a name that is not an accepted key (TorchRL's estimator
+                convention), or a ``value_quantiles`` key the critic does not write.
+            ValueError: for a key value that is not a NestedKey.
+        """
+        for key, value in list(kwargs.items()):
+            if key not in self._AcceptedKeys.__dataclass_fields__:
+                raise KeyError(
+                    f"{key} is not an accepted tensordict key for {type(self).__name__}; accepted: "
+                    f"{sorted(self._AcceptedKeys.__dataclass_fields__)}."
+                )
+            if value is None or not isinstance(value, (str, tuple)):
+                raise ValueError(
+                    f"key {key} must be a NestedKey (str or tuple of str), got {value!r}."
+                )
+            value = unravel_key(value)
+            if (
+                key == "value_quantiles"
+                and hasattr(self.value_network, "out_keys")
+                and value not in [unravel_key(k) for k in self.value_network.out_keys]
+            ):
+                raise KeyError(
+                    f"value_quantiles key {value!r} is not written by the critic "
+                    f"(out_keys={self.value_network.out_keys})."
+                )
+            kwargs[key] = value
+        conf = (
+            asdict(self.default_keys()) if self._tensor_keys is None else asdict(self._tensor_keys)
+        )
+        conf.update(kwargs)
+        self._tensor_keys = self._AcceptedKeys(**conf)
+
+
 @register_value_estimator(
     RiskValueEstimators.CVaRGAE,
     default_kwargs={"gamma": 0.99, "lmbda": 0.95, "differentiable": True},
 )
-class CVaRGAE(ValueEstimatorBase):
+class CVaRGAE(_RiskEstimator):
     r"""GAE computed from the CVaR of a quantile critic, plus the critic's quantile targets.
 
     With ``V_alpha(x) = CVaR_alpha(Z(x))`` (``tail="lower"``: the mean of the worst
@@ -158,22 +251,6 @@ class CVaRGAE(ValueEstimatorBase):
         (torch.Size([4, 5, 1]), torch.Size([4, 5, 8]), torch.Size([4, 5, 1]))
     """
 
-    @dataclass
-    class _AcceptedKeys(ValueEstimatorBase._AcceptedKeys):
-        """Keys of :class:`CVaRGAE` (TorchRL's, plus the two quantile keys).
-
-        Attributes:
-            value_quantiles: the critic's atoms ``[..., K]``. Defaults to
-                ``"state_value_quantiles"``.
-            value_target_quantiles: the distributional targets written ``[..., K]``.
-                Defaults to ``"value_target_quantiles"``.
-        """
-
-        value_quantiles: NestedKey = STATE_VALUE_QUANTILES
-        value_target_quantiles: NestedKey = VALUE_TARGET_QUANTILES
-
-    default_keys = _AcceptedKeys
-
     def __init__(
         self,
         *,
@@ -211,74 +288,6 @@ class CVaRGAE(ValueEstimatorBase):
         self.average_gae = average_gae
         self.vectorized = vectorized
         self.time_dim = time_dim
-
-    @classmethod
-    def for_loss(cls, loss_module, **hyperparams):
-        """Build against ``loss_module``: its ``critic_network`` and, if it has them, its
-        ``alpha`` and ``tail`` (explicit ``hyperparams`` win)."""
-        for name in ("alpha", "tail"):
-            if name not in hyperparams and hasattr(loss_module, name):
-                hyperparams[name] = getattr(loss_module, name)
-        return super().for_loss(loss_module, **hyperparams)
-
-    @property
-    def in_keys(self):
-        try:
-            net_in = list(self.value_network.in_keys)
-        except AttributeError:
-            net_in = [self.tensor_keys.value_quantiles]
-        return (
-            net_in
-            + [
-                ("next", self.tensor_keys.reward),
-                ("next", self.tensor_keys.done),
-                ("next", self.tensor_keys.terminated),
-            ]
-            + [_next(k) for k in net_in]
-        )
-
-    @property
-    def out_keys(self):
-        return [
-            self.tensor_keys.advantage,
-            self.tensor_keys.value_target,
-            self.tensor_keys.value_target_quantiles,
-        ]
-
-    def set_keys(self, **kwargs) -> None:
-        """Set tensordict key names (TorchRL's rules; ``value`` is an output here).
-
-        Raises:
-            KeyError: for a name that is not an accepted key (TorchRL's estimator
-                convention), or a ``value_quantiles`` key the critic does not write.
-            ValueError: for a key value that is not a NestedKey.
-        """
-        for key, value in list(kwargs.items()):
-            if key not in self._AcceptedKeys.__dataclass_fields__:
-                raise KeyError(
-                    f"{key} is not an accepted tensordict key for {type(self).__name__}; accepted: "
-                    f"{sorted(self._AcceptedKeys.__dataclass_fields__)}."
-                )
-            if value is None or not isinstance(value, (str, tuple)):
-                raise ValueError(
-                    f"key {key} must be a NestedKey (str or tuple of str), got {value!r}."
-                )
-            value = unravel_key(value)
-            if (
-                key == "value_quantiles"
-                and hasattr(self.value_network, "out_keys")
-                and value not in [unravel_key(k) for k in self.value_network.out_keys]
-            ):
-                raise KeyError(
-                    f"value_quantiles key {value!r} is not written by the critic "
-                    f"(out_keys={self.value_network.out_keys})."
-                )
-            kwargs[key] = value
-        conf = (
-            asdict(self.default_keys()) if self._tensor_keys is None else asdict(self._tensor_keys)
-        )
-        conf.update(kwargs)
-        self._tensor_keys = self._AcceptedKeys(**conf)
 
     def _risk_value(self, quantiles: torch.Tensor) -> torch.Tensor:
         return cvar(quantiles, self.alpha, tail=self.tail, dim=-1).unsqueeze(-1)
