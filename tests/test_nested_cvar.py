@@ -279,3 +279,57 @@ def test_t2_corridor_value_within_10_percent_and_side_path_chosen():
         rep = greedy_report(run, mdp)
         assert rep["value"][1].item() == pytest.approx(exact, rel=0.10), seed
         assert rep["probs"][0, 1] > 0.9, (seed, rep["probs"][0])
+
+
+# ------------------------------------------------------------------------------ action-conditioned
+
+
+def test_action_conditioned_critic_reads_the_action_and_clips_the_var_at_its_mean():
+    torch.manual_seed(0)
+    critic = make_nested_cvar_critic(4, in_features=3, num_actions=2, last_layer_gain=1.0)
+    td = _transitions(B=3, T=2)
+    td["action"] = torch.randint(0, 2, (3, 2))
+    out = critic(td.clone())
+    assert out["state_value_quantiles"].shape == (3, 2, 4)
+    assert out["state_action_mean"].shape == out["state_value"].shape == (3, 2, 1)
+    nxt = critic(td["next"].clone())  # no action at the next state: V only
+    assert "state_value" in nxt.keys() and "state_value_quantiles" not in nxt.keys()
+    one_hot = td.clone()
+    one_hot["action"] = torch.nn.functional.one_hot(td["action"], 2).float()
+    assert torch.allclose(critic(one_hot)["state_value_quantiles"], out["state_value_quantiles"])
+    est = NestedCVaR(gamma=0.9, value_network=critic, alpha=0.25)(td.clone())
+    var = torch.minimum(out["state_value_quantiles"][..., -1:], out["state_action_mean"])
+    y = est["value_target_quantiles"]
+    assert torch.allclose(est["value_target"], var + (y - var).clamp_max(0) / 0.25)
+    # the critic loss adds least squares of the mean onto y
+    loss = QuantileCriticLoss(critic, alpha=0.25, kappa=0.0, reduction="none")
+    plain = QuantileCriticLoss(
+        make_nested_cvar_critic(4, in_features=3), alpha=0.25, kappa=0.0, reduction="none"
+    )
+    flat = est.reshape(-1)
+    with torch.no_grad():
+        lq = loss(flat.clone())["loss_critic"]
+        pred = critic(flat.clone())
+    taus = tail_quantile_levels(4, 0.25)
+    u = flat["value_target_quantiles"] - pred["state_value_quantiles"]
+    expected = ((taus - (u < 0).float()).abs() * u.abs()).sum(-1)
+    expected += 0.5 * (pred["state_value"] - flat["value_target"]).squeeze(-1) ** 2
+    expected += 0.5 * (pred["state_action_mean"] - flat["value_target_quantiles"]).squeeze(-1) ** 2
+    assert torch.allclose(lq, expected, atol=1e-5)
+    assert plain.critic_target == "nested"
+    with pytest.raises(ValueError, match="not both"):
+        make_nested_cvar_critic(4, num_actions=2, action_dim=2)
+    with pytest.raises(ValueError, match="action_dim must be a positive int"):
+        make_nested_cvar_critic(4, action_dim=0)
+
+
+def test_t1_with_the_action_conditioned_critic():
+    """T1 with :class:`NestedCVaRQCritic` (the VaR atom of ``y | x, a``). Measured: P(safe)
+    0.998-1.000 at alpha 0.1, P(risky) 1.000 at alpha 1, seeds 0-2."""
+    mdp = three_state_example()
+    for seed in range(3):
+        kw = dict(seed=seed, iterations=40, action_conditioned=True)
+        averse = greedy_report(train_tabular(mdp, alpha=0.1, **kw), mdp)
+        neutral = greedy_report(train_tabular(mdp, alpha=1.0, **kw), mdp)
+        assert averse["probs"][0, 1] > 0.9, (seed, averse["probs"][0])
+        assert neutral["probs"][0, 0] > 0.9, (seed, neutral["probs"][0])

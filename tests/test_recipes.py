@@ -121,13 +121,15 @@ def test_training_env_meters_what_the_loop_and_the_loss_read():
 
 
 @pytest.mark.parametrize("task", ["DirectionalTerrain", "SlopedHopper-12"])
-@pytest.mark.parametrize("method", ["ppo", "firl"])
+@pytest.mark.parametrize("method", ["ppo", "firl", "firl+nested_q"])
 def test_integration_losses_finite_and_checkpoint_loads(task, method, tmp_path):
     n_envs = 8 if task == "DirectionalTerrain" else 2
+    method, _, critic = method.partition("+")
     res = train(
         compose(
             [
                 f"method={method}",
+                *([f"method.critic={critic}"] if critic else []),
                 f"task={task}",
                 f"run_dir={tmp_path}",
                 "max_iterations=3",

@@ -64,6 +64,8 @@ EPISODE_LENGTH = (EPISODE, "length")
 # -- distributional critic ------------------------------------------------------------------
 #: a scalar value ``[..., 1]`` (TorchRL's name; the nested-CVaR critic's ``V_alpha(x)``)
 STATE_VALUE = "state_value"
+#: the action-conditioned nested critic's mean of the one-step target given (x, a), ``[..., 1]``
+STATE_ACTION_MEAN = "state_action_mean"
 #: the critic's predicted atoms ``[..., K]`` (return distribution of the state)
 STATE_VALUE_QUANTILES = "state_value_quantiles"
 #: the distributional TD targets written by CVaRGAE ``[..., K]``

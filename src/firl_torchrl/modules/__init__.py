@@ -7,15 +7,19 @@ log-probability.
 
 from firl_torchrl.modules.actors import make_categorical_actor, make_tanh_normal_actor
 from firl_torchrl.modules.critics import (
+    STATE_ACTION_MEAN,
     STATE_VALUE,
     STATE_VALUE_QUANTILES,
     VALUE_TARGET_QUANTILES,
+    NestedCVaRQCritic,
     make_nested_cvar_critic,
     make_quantile_critic,
     orthogonal_init_,
 )
 
 __all__ = [
+    "NestedCVaRQCritic",
+    "STATE_ACTION_MEAN",
     "STATE_VALUE",
     "STATE_VALUE_QUANTILES",
     "VALUE_TARGET_QUANTILES",

@@ -11,17 +11,25 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 import torch
-from tensordict.nn import TensorDictModule
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.modules import MLP
 
-from firl_torchrl.keys import STATE_VALUE, STATE_VALUE_QUANTILES, VALUE_TARGET_QUANTILES
+from firl_torchrl.keys import (
+    STATE_ACTION_MEAN,
+    STATE_VALUE,
+    STATE_VALUE_QUANTILES,
+    VALUE_TARGET_QUANTILES,
+)
 
 __all__ = [
+    "STATE_ACTION_MEAN",
     "STATE_VALUE",
     "STATE_VALUE_QUANTILES",
     "VALUE_TARGET_QUANTILES",
+    "NestedCVaRQCritic",
     "make_nested_cvar_critic",
     "make_quantile_critic",
     "orthogonal_init_",
@@ -112,6 +120,69 @@ class _SplitHead(nn.Module):
         return out[..., : self.num_quantiles], out[..., self.num_quantiles :]
 
 
+class NestedCVaRQCritic(TensorDictModuleBase):
+    """The action-conditioned nested-CVaR critic: ``V_alpha(x)`` and the tail of ``y | x, a``.
+
+    Two MLPs. ``value_net`` maps the observation to ``V_alpha(x)`` (``value_key``, ``[..., 1]``).
+    ``atoms_net`` maps the observation and the action (one-hot for ``num_actions`` discrete
+    actions, as is for continuous ones) to the mean ``m(x, a)`` of the one-step target
+    ``y = r + gamma (1 - terminated) V_alpha(x')`` given the action (``mean_key``,
+    ``[..., 1]``) and ``K`` atoms at its tail levels (``quantiles_key``, ``[..., K]``). Where the
+    input has no action (the next state of a transition, all the bootstrap needs) only
+    ``V_alpha`` is written.
+
+    Why condition on the action. With the state-only critic, CVaR is taken over the action's
+    randomness too, and the Rockafellar-Uryasev advantage ``q + min(y - q, 0)/alpha - V`` is
+    the same (``q - V``) for every action outside the worst ``alpha`` tail: the actor can push
+    tail actions down but never prefers a better action that it rarely takes (a detour). With
+    the VaR atom of ``y | x, a``, the advantage is ``CVaR_alpha[y | x, a] - V(x)`` in
+    expectation and ranks actions by their own nested CVaR, the quantity the exact operator
+    ``min_u { c + gamma CVaR_alpha[V(X') | x, u] }`` compares. The estimator clips the VaR atom
+    at ``m(x, a)``: where ``y | x, a`` is nearly a point mass (a deterministic move), an atom
+    above it lowers the RU target by ``(1/alpha - 1)`` times the overshoot, and a least-squares
+    mean converges faster than a quantile. Built by :func:`make_nested_cvar_critic` with
+    ``num_actions=`` or ``action_dim=``.
+    """
+
+    def __init__(
+        self,
+        value_net: nn.Module,
+        atoms_net: nn.Module,
+        *,
+        in_keys: Sequence[NestedKey],
+        action_key: NestedKey,
+        num_actions: int | None,
+        quantiles_key: NestedKey,
+        value_key: NestedKey,
+        mean_key: NestedKey,
+    ) -> None:
+        super().__init__()
+        self.value_net, self.atoms_net = value_net, atoms_net
+        self.obs_keys = list(in_keys)
+        self.action_key, self.num_actions = action_key, num_actions
+        self.in_keys = [*self.obs_keys, action_key]
+        self.out_keys = [quantiles_key, value_key, mean_key]
+
+    @property
+    def mean_key(self) -> NestedKey:
+        """Where ``m(x, a)`` is written (the estimator clips the VaR atom at it, the losses
+        regress it onto ``y`` by least squares)."""
+        return self.out_keys[2]
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        obs = [tensordict.get(k) for k in self.obs_keys]
+        obs = obs[0] if len(obs) == 1 else torch.cat(obs, -1)
+        tensordict.set(self.out_keys[1], self.value_net(obs))
+        action = tensordict.get(self.action_key, None)
+        if action is not None:
+            if self.num_actions is not None and not action.is_floating_point():
+                action = nn.functional.one_hot(action.long(), self.num_actions)
+            out = self.atoms_net(torch.cat((obs, action.to(obs.dtype)), -1))
+            tensordict.set(self.out_keys[2], out[..., :1])
+            tensordict.set(self.out_keys[0], out[..., 1:])
+        return tensordict
+
+
 def make_nested_cvar_critic(
     num_quantiles: int = 16,
     *,
@@ -122,9 +193,17 @@ def make_nested_cvar_critic(
     num_cells: Sequence[int] = (64, 64),
     activation_class: type[nn.Module] | Callable = nn.Tanh,
     last_layer_gain: float = 0.01,
+    num_actions: int | None = None,
+    action_dim: int | None = None,
+    action_key: NestedKey = "action",
+    mean_key: NestedKey = STATE_ACTION_MEAN,
     device: torch.device | str | None = None,
-) -> TensorDictModule:
-    """Build the nested-CVaR critic: ``K`` tail atoms and a CVaR head from one MLP.
+) -> TensorDictModule | NestedCVaRQCritic:
+    """Build the nested-CVaR critic: ``K`` tail atoms and a CVaR head.
+
+    With ``num_actions`` (discrete) or ``action_dim`` (continuous) the tail atoms are those of
+    ``y`` given the action: a :class:`NestedCVaRQCritic` (see there for why). Without, one MLP
+    of the state:
 
     One MLP with ``K + 1`` outputs, written as
 
@@ -146,7 +225,11 @@ def make_nested_cvar_critic(
         in_keys: observation keys read (concatenated).
         quantiles_key, value_key: output keys.
         in_features, num_cells, activation_class, last_layer_gain, device: as in
-            :func:`make_quantile_critic`.
+            :func:`make_quantile_critic` (``in_features``: the observation width).
+        num_actions: discrete actions (integer or one-hot ``action_key``).
+        action_dim: width of a continuous ``action_key``.
+        action_key, mean_key: the action read and the mean written by the
+            action-conditioned critic.
 
     Examples:
         >>> import torch
@@ -155,6 +238,11 @@ def make_nested_cvar_critic(
         >>> critic = make_nested_cvar_critic(8, in_features=3)
         >>> td = critic(TensorDict({"observation": torch.randn(5, 3)}, [5]))
         >>> td["state_value_quantiles"].shape, td["state_value"].shape
+        (torch.Size([5, 8]), torch.Size([5, 1]))
+        >>> q = make_nested_cvar_critic(8, in_features=3, num_actions=4)
+        >>> td = TensorDict({"observation": torch.randn(5, 3), "action": torch.arange(5) % 4}, [5])
+        >>> td = q(td)
+        >>> td["state_value_quantiles"].shape, td["state_action_mean"].shape
         (torch.Size([5, 8]), torch.Size([5, 1]))
     """
     if isinstance(num_quantiles, bool) or not isinstance(num_quantiles, int) or num_quantiles < 1:
@@ -165,6 +253,38 @@ def make_nested_cvar_critic(
     in_keys = [in_keys] if isinstance(in_keys, str) else list(in_keys)
     if not in_keys:
         raise ValueError("in_keys must name at least one observation key.")
+    if num_actions is not None and action_dim is not None:
+        raise ValueError(
+            "pass num_actions (discrete actions) or action_dim (continuous), not both; got "
+            f"num_actions={num_actions!r}, action_dim={action_dim!r}."
+        )
+    width = num_actions if num_actions is not None else action_dim
+    if width is not None:
+        name = "num_actions" if num_actions is not None else "action_dim"
+        if isinstance(width, bool) or not isinstance(width, int) or width < 1:
+            raise ValueError(f"{name} must be a positive int, got {name}={width!r}.")
+        nets = []
+        for n_in, n_out in ((in_features, 1), (in_features, num_quantiles + 1)):
+            if n_in is not None and n_out > 1:
+                n_in = n_in + width
+            mlp = MLP(
+                in_features=n_in,
+                out_features=n_out,
+                num_cells=list(num_cells),
+                activation_class=activation_class,
+                device=device,
+            )
+            orthogonal_init_(mlp, gain=1.0, last_gain=last_layer_gain)
+            nets.append(mlp)
+        return NestedCVaRQCritic(
+            *nets,
+            in_keys=in_keys,
+            action_key=action_key,
+            num_actions=num_actions,
+            quantiles_key=quantiles_key,
+            value_key=value_key,
+            mean_key=mean_key,
+        )
     mlp = MLP(
         in_features=in_features,
         out_features=num_quantiles + 1,

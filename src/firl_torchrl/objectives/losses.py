@@ -220,9 +220,13 @@ class _CVaRLevel:
                 f"{None if target is None else tuple(target.shape)}). Use critic_target="
                 "'return' for a critic of the return distribution (CVaRGAE)."
             )
-        return _nested_regression(
+        loss, cvar_value, spread = _nested_regression(
             pred, value, target, g, self._nested_levels(pred), self.kappa, self.quantile_reduction
         )
+        mean_key = getattr(critic, "mean_key", None)  # NestedCVaRQCritic: m(x, a) onto y
+        if mean_key is not None:
+            loss = loss + 0.5 * (out.get(mean_key) - target.detach()).squeeze(-1).pow(2)
+        return loss, cvar_value, spread
 
 
 class QuantileCriticLoss(_CVaRLevel, LossModule):

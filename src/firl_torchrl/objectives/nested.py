@@ -124,6 +124,10 @@ class NestedCVaR(_RiskEstimator):
       head regresses onto it by least squares),
     * ``advantage`` ``[..., 1]``: ``A_t = g_t - V_alpha(x_t)``.
 
+    With an action-conditioned critic (:class:`~firl_torchrl.modules.NestedCVaRQCritic`,
+    which also writes the mean ``m(x_t, a_t)`` of ``y`` given the action) the VaR atom is
+    read at ``(x_t, a_t)`` and clipped at ``m``: ``q = min(q_alpha(x_t, a_t), m(x_t, a_t))``.
+
     Everything is computed without gradients (targets and advantages are constants for the
     losses). Truncated steps bootstrap on the stored final observation, terminated ones do
     not. No time dimension is needed: each transition is scored on its own, so the input may
@@ -217,7 +221,7 @@ class NestedCVaR(_RiskEstimator):
                     "nested critic (make_nested_cvar_critic) as value_network or write "
                     "V_alpha and its tail atoms under these keys."
                 )
-            return got[keys.value], got[keys.value_quantiles], got[_next(keys.value)]
+            return got[keys.value], got[keys.value_quantiles], got[_next(keys.value)], None
         if params is not None:
             params = params.detach()
             if target_params is None:
@@ -235,7 +239,8 @@ class NestedCVaR(_RiskEstimator):
                     "value_quantiles=...)."
                 )
             out.append(val)
-        return tuple(out)
+        mean_key = getattr(self.value_network, "mean_key", None)  # NestedCVaRQCritic
+        return (*out, None if mean_key is None else cur.get(mean_key, None))
 
     @dispatch
     def forward(
@@ -277,18 +282,21 @@ class NestedCVaR(_RiskEstimator):
         if steps_to_next_obs is not None:
             gamma = gamma ** steps_to_next_obs.view_as(reward)
         with torch.no_grad():
-            value, atoms, next_value = self._values(tensordict, params, target_params)
+            value, atoms, next_value, mean = self._values(tensordict, params, target_params)
             if value.shape != reward.shape or atoms.shape[:-1] != reward.shape[:-1]:
                 raise RuntimeError(
                     f"critic outputs V {tuple(value.shape)} and atoms {tuple(atoms.shape)} do "
                     f"not match the reward {tuple(reward.shape)}: expected [..., 1] and "
                     "[..., K] against [..., 1]."
                 )
+            var = atoms[..., -1:]
+            if mean is not None:  # an action-conditioned critic: VaR <= m(x, a) here
+                var = torch.minimum(var, mean)
             y, g, adv = nested_cvar_advantage(
                 reward,
                 terminated,
                 value,
-                atoms[..., -1:],
+                var,
                 next_value,
                 gamma,
                 self.alpha,

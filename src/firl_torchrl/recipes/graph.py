@@ -254,7 +254,9 @@ def make_actor(env: EnvBase, hidden: list[int]) -> nn.Module:
 
 def make_critic(env: EnvBase, cfg: DictConfig) -> TensorDictModule:
     """Scalar ``ValueOperator`` (``"state_value"``), nested-CVaR or return-quantile critic,
-    per ``method.critic`` (``"scalar"``, ``"nested"``, ``"quantile"``)."""
+    per ``method.critic`` (``"scalar"``, ``"nested"``, ``"nested_q"`` -- the nested critic
+    conditioned on the action, :class:`~firl_torchrl.modules.NestedCVaRQCritic` --,
+    ``"quantile"``)."""
     from firl_torchrl.modules import (
         make_nested_cvar_critic,
         make_quantile_critic,
@@ -263,9 +265,13 @@ def make_critic(env: EnvBase, cfg: DictConfig) -> TensorDictModule:
 
     obs_dim = env.observation_spec["observation"].shape[-1]
     kind = cfg.method.critic
-    if kind == "nested":
+    if kind in ("nested", "nested_q"):
+        action_dim = env.action_spec.shape[-1] if kind == "nested_q" else None
         return make_nested_cvar_critic(
-            int(cfg.method.num_quantiles), in_features=obs_dim, num_cells=list(cfg.hidden)
+            int(cfg.method.num_quantiles),
+            in_features=obs_dim,
+            num_cells=list(cfg.hidden),
+            action_dim=action_dim,
         )
     if kind == "quantile":
         return make_quantile_critic(
@@ -281,7 +287,8 @@ def make_critic(env: EnvBase, cfg: DictConfig) -> TensorDictModule:
         orthogonal_init_(mlp, gain=1.0, last_gain=0.01)
         return ValueOperator(mlp, in_keys=["observation"])
     raise RecipeError(
-        f"method.critic must be 'scalar', 'nested' or 'quantile', got method.critic={kind!r}."
+        f"method.critic must be 'scalar', 'nested', 'nested_q' or 'quantile', got "
+        f"method.critic={kind!r}."
     )
 
 

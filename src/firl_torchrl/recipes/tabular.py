@@ -61,6 +61,7 @@ def train_tabular(
     polyak: float = 0.95,
     kappa: float = 1.0,
     horizon: int | None = None,
+    action_conditioned: bool = False,
 ) -> TabularRun:
     """Train a categorical actor and a nested-CVaR critic on ``mdp`` with :class:`FiRLLoss`.
 
@@ -82,6 +83,8 @@ def train_tabular(
         num_quantiles, hidden, kappa: the critic.
         polyak: target-critic smoothing per update, in ``[0, 1)``.
         horizon: truncation of the env (default ``mdp``'s).
+        action_conditioned: the critic's tail atoms are those of ``y`` given the action
+            (:class:`~firl_torchrl.modules.NestedCVaRQCritic`); default: a state-only critic.
 
     Returns:
         :class:`TabularRun`.
@@ -90,7 +93,12 @@ def train_tabular(
     env = TabularEnv(mdp, num_envs=num_envs, horizon=horizon, seed=seed)
     obs_dim = env.observation_spec["observation"].shape[-1]
     actor = make_categorical_actor(mdp.num_actions, in_features=obs_dim, num_cells=hidden)
-    critic = make_nested_cvar_critic(num_quantiles, in_features=obs_dim, num_cells=hidden)
+    critic = make_nested_cvar_critic(
+        num_quantiles,
+        in_features=obs_dim,
+        num_cells=hidden,
+        num_actions=mdp.num_actions if action_conditioned else None,
+    )
     loss = FiRLLoss(
         actor,
         critic,
@@ -143,7 +151,7 @@ def greedy_report(run: TabularRun, mdp: TabularMDP) -> dict[str, torch.Tensor]:
 
     Returns:
         ``{"probs": [S, A] action probabilities, "greedy": [S] argmax actions,
-        "value": [S] the critic's V_alpha, "var": [S] its VaR atom}``.
+        "value": [S] the critic's V_alpha}``.
     """
     obs = TensorDict({"observation": mdp.observation()}, [mdp.num_states])
     logits = run.actor.module[0](obs.clone())["logits"]
@@ -153,5 +161,4 @@ def greedy_report(run: TabularRun, mdp: TabularMDP) -> dict[str, torch.Tensor]:
         "probs": probs,
         "greedy": probs.argmax(-1),
         "value": out["state_value"].squeeze(-1),
-        "var": out["state_value_quantiles"][..., -1],
     }

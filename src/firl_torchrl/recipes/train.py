@@ -182,7 +182,7 @@ def build_modules(cfg: DictConfig, seed: int):
     try:
         actor = graph.make_actor(probe, list(cfg.hidden))
         where = f"method.critic={cfg.method.critic}"
-        if cfg.method.critic in ("quantile", "nested"):
+        if cfg.method.critic in ("quantile", "nested", "nested_q"):
             where += f", method.num_quantiles={cfg.method.num_quantiles}"
         critic = graph.make_critic(probe, cfg)
         where = "method.loss"
