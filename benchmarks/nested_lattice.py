@@ -9,8 +9,9 @@ most likely path against the exact one, and the greedy policy's exact fall proba
 success and nested value (``TabularMDP.evaluate``).
 
 ``python benchmarks/nested_lattice.py [--cell 0.5] [--iterations 60] [--seeds 1]
-[--explore 0.0] [--onehot]`` (``--explore w``: start a fraction ``w`` of the episodes in a
-uniformly drawn cell, so that the critic sees the cells off the current path).
+[--explore 0.0] [--onehot] [--action-conditioned]`` (``--explore w``: start a fraction ``w`` of the episodes in a
+uniformly drawn cell, so that the critic sees the cells off the current path;
+``--action-conditioned``: the critic's VaR atom is that of ``y | x, a``, ``NestedCVaRQCritic``).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=1)
     parser.add_argument("--explore", type=float, default=0.0)
     parser.add_argument("--onehot", action="store_true")
+    parser.add_argument("--action-conditioned", action="store_true")
     args = parser.parse_args()
     torch.set_num_threads(1)
     mdp = directional_lattice(cell=args.cell, reward="shaped")
@@ -63,6 +65,7 @@ def main() -> None:
                 steps=32,
                 lr=3e-3,
                 kappa=0.0,
+                action_conditioned=args.action_conditioned,
             )
             rep = greedy_report(run, mdp)
             ev = mdp.evaluate(rep["greedy"], gamma, episodes=2000, alpha=0.1)
