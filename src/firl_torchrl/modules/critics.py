@@ -53,6 +53,26 @@ def orthogonal_init_(module: nn.Module, gain: float = 1.0, last_gain: float | No
             nn.init.zeros_(layer.bias)
 
 
+def _mlp(
+    in_features: int | None,
+    out_features: int,
+    num_cells: Sequence[int],
+    activation_class: type[nn.Module] | Callable,
+    last_layer_gain: float,
+    device: torch.device | str | None,
+) -> MLP:
+    """TorchRL's :class:`MLP` with the PPO example's orthogonal initialisation."""
+    mlp = MLP(
+        in_features=in_features,
+        out_features=out_features,
+        num_cells=list(num_cells),
+        activation_class=activation_class,
+        device=device,
+    )
+    orthogonal_init_(mlp, gain=1.0, last_gain=last_layer_gain)
+    return mlp
+
+
 def make_quantile_critic(
     num_quantiles: int = 32,
     *,
@@ -98,14 +118,7 @@ def make_quantile_critic(
     in_keys = [in_keys] if isinstance(in_keys, str) else list(in_keys)
     if not in_keys:
         raise ValueError("in_keys must name at least one observation key.")
-    mlp = MLP(
-        in_features=in_features,
-        out_features=num_quantiles,
-        num_cells=list(num_cells),
-        activation_class=activation_class,
-        device=device,
-    )
-    orthogonal_init_(mlp, gain=1.0, last_gain=last_layer_gain)
+    mlp = _mlp(in_features, num_quantiles, num_cells, activation_class, last_layer_gain, device)
     return TensorDictModule(mlp, in_keys=in_keys, out_keys=[out_key])
 
 
@@ -263,21 +276,14 @@ def make_nested_cvar_critic(
         name = "num_actions" if num_actions is not None else "action_dim"
         if isinstance(width, bool) or not isinstance(width, int) or width < 1:
             raise ValueError(f"{name} must be a positive int, got {name}={width!r}.")
-        nets = []
-        for n_in, n_out in ((in_features, 1), (in_features, num_quantiles + 1)):
-            if n_in is not None and n_out > 1:
-                n_in = n_in + width
-            mlp = MLP(
-                in_features=n_in,
-                out_features=n_out,
-                num_cells=list(num_cells),
-                activation_class=activation_class,
-                device=device,
-            )
-            orthogonal_init_(mlp, gain=1.0, last_gain=last_layer_gain)
-            nets.append(mlp)
+        both = (in_features, None if in_features is None else in_features + width)
+        value_net, atoms_net = (
+            _mlp(n_in, n_out, num_cells, activation_class, last_layer_gain, device)
+            for n_in, n_out in zip(both, (1, num_quantiles + 1))
+        )
         return NestedCVaRQCritic(
-            *nets,
+            value_net,
+            atoms_net,
             in_keys=in_keys,
             action_key=action_key,
             num_actions=num_actions,
@@ -285,14 +291,7 @@ def make_nested_cvar_critic(
             value_key=value_key,
             mean_key=mean_key,
         )
-    mlp = MLP(
-        in_features=in_features,
-        out_features=num_quantiles + 1,
-        num_cells=list(num_cells),
-        activation_class=activation_class,
-        device=device,
-    )
-    orthogonal_init_(mlp, gain=1.0, last_gain=last_layer_gain)
+    mlp = _mlp(in_features, num_quantiles + 1, num_cells, activation_class, last_layer_gain, device)
     return TensorDictModule(
         nn.Sequential(mlp, _SplitHead(num_quantiles)),
         in_keys=in_keys,

@@ -309,15 +309,3 @@ class NestedCVaR(_RiskEstimator):
         tensordict.set(keys.value, value)
         tensordict.set(keys.value_target_quantiles, y)
         return tensordict
-
-    def value_estimate(
-        self,
-        tensordict,
-        params: TensorDictBase | None = None,
-        target_params: TensorDictBase | None = None,
-        time_dim: int | None = None,
-        **kwargs,
-    ) -> torch.Tensor:
-        """The Rockafellar-Uryasev target ``g`` (the ``V_alpha`` head's regression target)."""
-        out = self.forward(tensordict.copy(), params=params, target_params=target_params)
-        return out.get(self.tensor_keys.value_target)

@@ -153,6 +153,21 @@ class _RiskEstimator(ValueEstimatorBase):
         conf.update(kwargs)
         self._tensor_keys = self._AcceptedKeys(**conf)
 
+    def value_estimate(
+        self,
+        tensordict,
+        params: TensorDictBase | None = None,
+        target_params: TensorDictBase | None = None,
+        time_dim: int | None = None,
+        **kwargs,
+    ) -> torch.Tensor:
+        """The scalar ``value_target`` the estimator writes (CVaRGAE: the CVaR lambda-return;
+        NestedCVaR: the Rockafellar-Uryasev target), without touching the input."""
+        out = self.forward(
+            tensordict.copy(), params=params, target_params=target_params, time_dim=time_dim
+        )
+        return out.get(self.tensor_keys.value_target)
+
 
 @register_value_estimator(
     RiskValueEstimators.CVaRGAE,
@@ -411,17 +426,3 @@ class CVaRGAE(_RiskEstimator):
         tensordict.set(keys.value, value)
         tensordict.set(keys.value_target_quantiles, target)
         return tensordict
-
-    def value_estimate(
-        self,
-        tensordict,
-        params: TensorDictBase | None = None,
-        target_params: TensorDictBase | None = None,
-        time_dim: int | None = None,
-        **kwargs,
-    ) -> torch.Tensor:
-        """The CVaR lambda-return ``A + V_alpha`` (scalar target), without touching the input."""
-        out = self.forward(
-            tensordict.copy(), params=params, target_params=target_params, time_dim=time_dim
-        )
-        return out.get(self.tensor_keys.value_target)
