@@ -37,13 +37,20 @@ mean (the quantile atoms then sit at the midpoint levels and are only a diagnost
 no lambda: mixing realised rewards of later steps into the target (TD(lambda), GAE, n-step
 returns) replaces the nested CVaR of those steps by their mean, and the objective drifts
 towards the static, time-inconsistent CVaR of the return (``lambda -> 1``) or the mean. To
-learn over long horizons within a small budget, shorten the horizon in decisions instead:
-an action repeat (``FrameSkipTransform``) keeps the nested objective of the repeated-action
-MDP exactly.
+learn over long horizons within a small budget, shorten the horizon in decisions instead: a
+coarser control step keeps the nested objective of the coarser MDP exactly (an action repeat
+must stop at each env's own termination; TorchRL's ``FrameSkipTransform`` steps a batched env
+on past it). On DirectionalTerrain-contour a 4x coarser step did not help at the demo budget
+(``docs/recipes.md``); the recipes keep the task's step and the PPO loop's once-per-epoch
+targets.
 
-**The policy's own noise counts as risk.** CVaR over ``a ~ pi`` penalises exploration that
-occasionally picks a bad action; without an entropy bonus (``entropy_coeff > 0`` in the
-loss) the policy collapses early to a deterministic one.
+**The policy's own noise counts as risk.** With a state-only critic the CVaR is over
+``a ~ pi`` too: it penalises exploration that occasionally picks a bad action (without an
+entropy bonus, ``entropy_coeff > 0``, the policy collapses early to a deterministic one), and
+the advantage is the same ``q - V`` for every action outside the worst ``alpha`` tail, so the
+actor cannot prefer a better action it rarely takes. An action-conditioned critic
+(:class:`~firl_torchrl.modules.NestedCVaRQCritic`) reads the VaR atom of ``y`` given the action
+instead (``docs/risk.md``).
 """
 
 from __future__ import annotations
