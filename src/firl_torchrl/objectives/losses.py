@@ -12,9 +12,9 @@ from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule, dispatch
 from tensordict.utils import NestedKey
 from torchrl.objectives import ClipPPOLoss, LossModule
-from torchrl.objectives.common import _make_target_param
 from torchrl.objectives.utils import dispatch_value_estimator
 
+from firl_torchrl._compat import make_target_param
 from firl_torchrl.modules.critics import STATE_VALUE_QUANTILES, VALUE_TARGET_QUANTILES
 from firl_torchrl.objectives.nested import NestedCVaR
 from firl_torchrl.objectives.value import CVaRGAE, RiskValueEstimators, _check_tail, _next
@@ -570,9 +570,7 @@ class FiRLLoss(_CVaRLevel, ClipPPOLoss):
             # what convert_to_functional(create_target_params=True) builds, for the critic
             # ClipPPOLoss has already made functional.
             target = TensorDictParams(
-                self.critic_network_params.apply(
-                    _make_target_param(clone=True), filter_empty=False
-                ),
+                self.critic_network_params.apply(make_target_param(clone=True), filter_empty=False),
                 no_convert=True,
             )
             self.target_critic_network_params = target

@@ -21,12 +21,12 @@ from tensordict.nn import TensorDictModule, dispatch
 from tensordict.utils import NestedKey, unravel_key
 from torchrl.objectives.utils import hold_out_net, register_value_estimator
 from torchrl.objectives.value import ValueEstimatorBase
-from torchrl.objectives.value.advantages import _self_set_grad_enabled, _self_set_skip_existing
 from torchrl.objectives.value.functional import (
     generalized_advantage_estimate,
     vec_generalized_advantage_estimate,
 )
 
+from firl_torchrl._compat import self_set_grad_enabled, self_set_skip_existing
 from firl_torchrl.modules.critics import STATE_VALUE_QUANTILES, VALUE_TARGET_QUANTILES
 from firl_torchrl.risk.cvar import Tail, check_alpha, cvar
 from firl_torchrl.risk.quantile import distributional_td_target
@@ -345,8 +345,8 @@ class CVaRGAE(_RiskEstimator):
             )
         return quantiles, next_quantiles.detach()
 
-    @_self_set_skip_existing
-    @_self_set_grad_enabled
+    @self_set_skip_existing
+    @self_set_grad_enabled
     @dispatch
     def forward(
         self,

@@ -12,12 +12,13 @@ import math
 import mujoco
 import numpy as np
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from torchrl.data import Composite, Unbounded
 from torchrl.envs import EnvBase, Transform
 from torchrl.envs.batched_envs import BatchedEnvBase
 
 from firl_torchrl import keys
+from firl_torchrl._compat import set_validated
 
 __all__ = ["MujocoKinematics", "mujoco_handles"]
 
@@ -323,12 +324,7 @@ class MujocoKinematics(Transform):
         self.__dict__["_last"] = source
         physics = tensordict.get(keys.PHYSICS, None)
         if physics is None:
-            tensordict._set_str(
-                keys.PHYSICS,
-                TensorDict._new_unsafe(source, batch_size=batch, device=tensordict.device),
-                validated=True,
-                inplace=False,
-            )
+            set_validated(tensordict, keys.PHYSICS, source, batch, tensordict.device)
         else:
             physics.update(source)
         return tensordict
