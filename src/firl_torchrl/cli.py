@@ -51,17 +51,10 @@ def load_resume_config(run_dir: str, overrides: Sequence[str]):
     from omegaconf import OmegaConf
 
     from firl_torchrl.recipes.config import RecipeError
-    from firl_torchrl.recipes.graph import load_checkpoint
+    from firl_torchrl.recipes.graph import load_resume_checkpoint
 
     path = Path(run_dir) / "config.yaml"
-    try:
-        load_checkpoint(run_dir)  # a missing or unreadable checkpoint fails here, first
-    except FileNotFoundError as err:
-        raise FileNotFoundError(
-            f"resume={run_dir}: {err} Start a new run instead of resuming."
-        ) from None
-    except RecipeError as err:
-        raise RecipeError(f"resume={run_dir}: {err}") from None
+    load_resume_checkpoint(run_dir)  # a missing or unreadable checkpoint fails here, first
     if not path.is_file():
         raise RecipeError(
             f"resume={run_dir}: the folder holds a checkpoint but no config.yaml; resume "

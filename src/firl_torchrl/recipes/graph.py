@@ -518,3 +518,20 @@ def load_checkpoint(run_dir: str | os.PathLike) -> dict[str, Any]:
             f"{CHECKPOINT} that firl train writes in a run folder."
         )
     return ckpt
+
+
+def load_resume_checkpoint(run_dir: str | os.PathLike) -> dict[str, Any]:
+    """:func:`load_checkpoint` for ``resume=<run_dir>``: its errors name the ``resume`` value.
+
+    Raises:
+        FileNotFoundError: no checkpoint there (the message says to start a new run).
+        RecipeError: the file is not a firl checkpoint.
+    """
+    try:
+        return load_checkpoint(run_dir)
+    except FileNotFoundError as err:
+        raise FileNotFoundError(
+            f"resume={run_dir}: {err} Start a new run instead of resuming."
+        ) from None
+    except RecipeError as err:
+        raise RecipeError(f"resume={run_dir}: {err}") from None

@@ -216,14 +216,7 @@ def train(cfg: DictConfig) -> TrainResult:
     ckpt = None
     if cfg.resume:
         run_dir = Path(cfg.resume)
-        try:
-            ckpt = graph.load_checkpoint(run_dir)
-        except FileNotFoundError as err:
-            raise FileNotFoundError(
-                f"resume={cfg.resume}: {err} Start a new run instead of resuming."
-            ) from None
-        except RecipeError as err:
-            raise RecipeError(f"resume={cfg.resume}: {err}") from None
+        ckpt = graph.load_resume_checkpoint(cfg.resume)
     else:
         run_dir = resolve_run_dir(cfg)
 
