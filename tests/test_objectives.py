@@ -315,6 +315,28 @@ def test_outputs_named_and_diagnostics_not_loss(name):
 
 
 @pytest.mark.parametrize("name", LOSSES)
+def test_forward_leaves_no_state_and_diagnostics_only_in_output(name):
+    # diagnostics leave the loss in its output TensorDict (TorchRL's way), never through a
+    # mutable attribute: forward changes no attribute of the module, and FiRLLoss does not
+    # leak the names of ClipPPOLoss's critic slots it fills with its own diagnostics
+    loss = _make(name)
+    data = _data_for(loss)
+    loss(data.clone())  # the first call fills TorchRL's lazy caches (in_keys, ...)
+    before = {k: id(v) for k, v in vars(loss).items()}
+    out = loss(data)
+    assert {k: id(v) for k, v in vars(loss).items()} == before
+    if name.startswith("firl"):
+        assert not {"value_clip_fraction", "explained_variance"} & set(out.keys())
+        # loss_critic hands its diagnostics back in ClipPPOLoss's (loss, ., .) slots
+        est = loss.value_estimator
+        _, cvar_value, spread = loss.loss_critic(est(data.clone()) if est else data)
+        torch.testing.assert_close(cvar_value, out["cvar_value"])
+        torch.testing.assert_close(spread, out["quantile_spread"])
+    if "cvar_value" in out.keys():
+        assert out["cvar_value"].requires_grad is False
+
+
+@pytest.mark.parametrize("name", LOSSES)
 def test_set_keys_unknown_raises_and_round_trip(name):
     loss = _make(name)
     with pytest.raises(ValueError, match="not an accepted"):

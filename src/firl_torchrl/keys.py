@@ -60,6 +60,9 @@ EPISODE_DISTANCE = (EPISODE, "distance")
 EPISODE_PEAK_FORCE = (EPISODE, "peak_contact_force")
 EPISODE_FINSLER = (EPISODE, "finsler_cost")
 EPISODE_LENGTH = (EPISODE, "length")
+#: EnergyMeter's carried reset-time root position and forward direction, ``[..., 3]``
+EPISODE_START_POS = (EPISODE, "start_pos")
+EPISODE_FORWARD = (EPISODE, "forward")
 
 # -- distributional critic ------------------------------------------------------------------
 #: a scalar value ``[..., 1]`` (TorchRL's name; the nested-CVaR critic's ``V_alpha(x)``)

@@ -34,16 +34,17 @@ from torchrl.envs import Compose, EnvBase, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from firl_torchrl import keys
-from firl_torchrl.envs.registry import TASK_FALL, TASK_SUCCESS
 from firl_torchrl.evaluation.metrics import summarize_episodes
-from firl_torchrl.transforms.energy import (
+from firl_torchrl.keys import (
     EPISODE_DISTANCE,
     EPISODE_ENERGY,
     EPISODE_FINSLER,
     EPISODE_LENGTH,
     EPISODE_PEAK_FORCE,
-    EnergyMeter,
+    TASK_FALL,
+    TASK_SUCCESS,
 )
+from firl_torchrl.transforms.energy import EnergyMeter
 
 __all__ = ["evaluate", "run_episodes", "MODES"]
 

@@ -15,7 +15,7 @@ from torchrl.objectives import ClipPPOLoss, LossModule
 from torchrl.objectives.utils import dispatch_value_estimator
 
 from firl_torchrl._compat import make_target_param
-from firl_torchrl.modules.critics import STATE_VALUE_QUANTILES, VALUE_TARGET_QUANTILES
+from firl_torchrl.keys import STATE_VALUE_QUANTILES, VALUE_TARGET_QUANTILES
 from firl_torchrl.objectives.nested import NestedCVaR
 from firl_torchrl.objectives.value import CVaRGAE, RiskValueEstimators, _check_tail, _next
 from firl_torchrl.risk.cvar import Tail, _equal_mass_cvar, check_alpha
@@ -575,7 +575,6 @@ class FiRLLoss(_CVaRLevel, ClipPPOLoss):
             )
             self.target_critic_network_params = target
             self._has_update_associated["critic_network"] = False
-        self._critic_diagnostics = None
 
     @property
     def out_keys(self):
@@ -630,7 +629,14 @@ class FiRLLoss(_CVaRLevel, ClipPPOLoss):
         )
 
     def loss_critic(self, tensordict: TensorDictBase):
-        """Quantile-Huber critic loss ``[..., 1]`` (times ``critic_coeff``), ``None``, ``None``."""
+        """The critic regression ``[..., 1]`` (times ``critic_coeff``) and two diagnostics.
+
+        Returns ``(loss, cvar_value, quantile_spread)``: the same three slots as
+        ``ClipPPOLoss.loss_critic`` (``loss, value_clip_fraction, explained_variance``), which
+        FiRLLoss leaves unused (no value clipping, no explained variance for atoms). The
+        two detached scalars are the mean CVaR of the predicted atoms and their spread;
+        :meth:`forward` writes them to its output as ``cvar_value`` / ``quantile_spread``.
+        """
         if self.separate_losses:
             tensordict = tensordict.detach()
         ctx = (
@@ -640,8 +646,7 @@ class FiRLLoss(_CVaRLevel, ClipPPOLoss):
         )
         with ctx:
             loss, cvar_value, spread = self._critic_loss(self.critic_network, tensordict)
-        self._critic_diagnostics = (cvar_value, spread)
-        return self.critic_coeff * loss.unsqueeze(-1), None, None
+        return self.critic_coeff * loss.unsqueeze(-1), cvar_value, spread
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -651,11 +656,9 @@ class FiRLLoss(_CVaRLevel, ClipPPOLoss):
             and self._has_critic
         ):
             raise _missing_target_error(self.tensor_keys.value_target_quantiles)
-        self._critic_diagnostics = None
         td_out = super().forward(tensordict)
-        if self._critic_diagnostics is not None:
-            cvar_value, spread = self._critic_diagnostics
-            td_out.set("cvar_value", cvar_value)
-            td_out.set("quantile_spread", spread)
-            self._critic_diagnostics = None
+        # ClipPPOLoss.forward writes loss_critic's 2nd/3rd slots under its own names
+        if self._has_critic:
+            td_out.set("cvar_value", td_out.pop("value_clip_fraction"))
+            td_out.set("quantile_spread", td_out.pop("explained_variance"))
         return td_out

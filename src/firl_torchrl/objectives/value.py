@@ -27,7 +27,7 @@ from torchrl.objectives.value.functional import (
 )
 
 from firl_torchrl._compat import self_set_grad_enabled, self_set_skip_existing
-from firl_torchrl.modules.critics import STATE_VALUE_QUANTILES, VALUE_TARGET_QUANTILES
+from firl_torchrl.keys import STATE_VALUE_QUANTILES, VALUE_TARGET_QUANTILES
 from firl_torchrl.risk.cvar import Tail, check_alpha, cvar
 from firl_torchrl.risk.quantile import distributional_td_target
 

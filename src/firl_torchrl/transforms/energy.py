@@ -66,8 +66,8 @@ __all__ = [
     "env_dt",
 ]
 
-_START_POS = (EPISODE, "start_pos")
-_FORWARD = (EPISODE, "forward")
+_START_POS = keys.EPISODE_START_POS
+_FORWARD = keys.EPISODE_FORWARD
 #: what the meter can accumulate besides the Finsler cost, and their keys
 QUANTITIES = ("energy", "distance", "peak_contact_force", "length")
 _QUANTITY_KEYS = dict(
@@ -291,23 +291,23 @@ class EnergyMeter(Transform):
         wanted = self.quantities
         if "energy" in wanted:
             power = self._require(next_tensordict, self.power_key).to(torch.float32)
-            next_tensordict.set(EPISODE_ENERGY, prev.get("energy") + power * dt)
+            next_tensordict.set(EPISODE_ENERGY, tensordict.get(EPISODE_ENERGY) + power * dt)
         if "distance" in wanted:
             pos = self._require(next_tensordict, self.root_pos_key).to(torch.float32)
-            start, fwd = prev.get("start_pos"), prev.get("forward")
+            start, fwd = tensordict.get(_START_POS), tensordict.get(_FORWARD)
             next_tensordict.set(EPISODE_DISTANCE, ((pos - start) * fwd).sum(-1, keepdim=True))
             next_tensordict.set(_START_POS, start)
             next_tensordict.set(_FORWARD, fwd)
         if "peak_contact_force" in wanted:
             contact = self._require(next_tensordict, self.contact_key).to(torch.float32)
             next_tensordict.set(
-                EPISODE_PEAK_FORCE, torch.maximum(prev.get("peak_contact_force"), contact)
+                EPISODE_PEAK_FORCE, torch.maximum(tensordict.get(EPISODE_PEAK_FORCE), contact)
             )
         if "length" in wanted:
-            next_tensordict.set(EPISODE_LENGTH, prev.get("length") + 1)
+            next_tensordict.set(EPISODE_LENGTH, tensordict.get(EPISODE_LENGTH) + 1)
         if self._with_finsler(next_tensordict):
             cost = self._require(next_tensordict, self.finsler_key).to(torch.float32)
-            previous = prev.get("finsler_cost", None)
+            previous = tensordict.get(EPISODE_FINSLER, None)
             if previous is None:
                 previous = torch.zeros_like(cost)
             next_tensordict.set(EPISODE_FINSLER, previous + cost * dt)
