@@ -17,6 +17,13 @@ from firl_torchrl.geometry.distance import (
     lattice_edge_costs,
     terrain_finsler_cost,
 )
+from firl_torchrl.geometry.hazard import (
+    friction_utilisation,
+    gravity_traction,
+    slip_hazard,
+    slip_probability,
+    slip_rate,
+)
 
 __all__ = [
     "LatticeDistance",
@@ -32,4 +39,9 @@ __all__ = [
     "energy_cost",
     "finsler_cost",
     "friction_cost",
+    "friction_utilisation",
+    "gravity_traction",
+    "slip_hazard",
+    "slip_probability",
+    "slip_rate",
 ]
