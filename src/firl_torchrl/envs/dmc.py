@@ -34,8 +34,8 @@ import numpy as np
 from torchrl.envs import DMControlEnv, SerialEnv
 from torchrl.envs.libs.dm_control import DMControlWrapper
 
-from firl_torchrl.envs.batched import Wind
 from firl_torchrl.envs.sloped import quiet_compile, slope_axes, task_data, tilt_planar_spec
+from firl_torchrl.envs.wind import Wind
 
 __all__ = ["SlopedDMControlEnv", "sloped_dm_env", "build"]
 
@@ -63,7 +63,7 @@ def sloped_dm_env(
         domain: ``"walker"`` or ``"cheetah"``.
         task: ``"stand"``, ``"walk"``, ``"run"`` (walker) or ``"run"`` (cheetah).
         slope_deg: slope in degrees, positive = forward goes uphill.
-        wind: ``None``, a steady along-slope force (N) or a :class:`~firl_torchrl.envs.batched.Wind`.
+        wind: ``None``, a steady along-slope force (N) or a :class:`~firl_torchrl.envs.wind.Wind`.
         random: the task's random state or seed (as in ``suite.load``).
     """
     from dm_control.rl import control

@@ -43,8 +43,9 @@ import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 
-from firl_torchrl.envs.batched import MujocoBatchEnv, Wind, _seed_rng
+from firl_torchrl.envs.batched import MujocoBatchEnv, _seed_rng
 from firl_torchrl.envs.sloped import quiet_compile, task_data
+from firl_torchrl.envs.wind import Wind
 
 __all__ = ["spot_model_dir", "spot_scene_spec", "SpotTerrainEnv", "build"]
 
@@ -243,7 +244,7 @@ class SpotTerrainEnv(MujocoBatchEnv):
         num_envs: number of simulations (``None``: unbatched, ``batch_size=[]``).
         slope_deg: ramp angle (ramp only).
         wind: lateral (``+y``) wind force on the base: ``None``, N, or a
-            :class:`~firl_torchrl.envs.batched.Wind` mapping.
+            :class:`~firl_torchrl.envs.wind.Wind` mapping.
         seed: seed of the start noise and gusts (sim ``i`` uses ``seed + i``).
         device: torch device of the outputs.
 
