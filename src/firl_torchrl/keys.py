@@ -44,14 +44,18 @@ FINSLER_COST = "finsler_cost"
 TASK_REWARD = "task_reward"
 
 # -- task progress (every registered task writes these; see firl_torchrl.envs) -------------
+#: the sub-TensorDict of the task's per-step progress
+TASK = "task"
+#: steps since the reset (TorchRL's ``StepCounter``), ``[..., 1]`` int64
+STEP_COUNT = "step_count"
 #: along-slope distance travelled since the reset (m), ``[..., 1]`` float32
-TASK_DISTANCE = ("task", "distance")
+TASK_DISTANCE = (TASK, "distance")
 #: the step ended in a fall (the task's unhealthy termination), ``[..., 1]`` bool
-TASK_FALL = ("task", "fall")
+TASK_FALL = (TASK, "fall")
 #: the target has been reached (at this step), ``[..., 1]`` bool
-TASK_SUCCESS = ("task", "success")
+TASK_SUCCESS = (TASK, "success")
 #: root position at the reset (carried through the episode), ``[..., 3]`` float32
-TASK_START = ("task", "start_pos")
+TASK_START = (TASK, "start_pos")
 
 # -- per-episode accumulators (EnergyMeter) ---------------------------------------------------
 EPISODE = "episode"

@@ -40,8 +40,8 @@ lateral slip in the Finsler friction term.
 :class:`~firl_torchrl.transforms.FinslerTransform` works unchanged):
 
 * ``"observation"`` ``[N, 8]``: ``x, y, vx, vy, goal_x - x, goal_y - y, cos psi, sin psi``;
-* ``("task", "success")`` / ``("task", "fall")`` ``[N, 1]`` bool, observation entries (the
-  same keys as every registered task, ``firl_torchrl.envs.TASK_SUCCESS`` / ``TASK_FALL``):
+* ``keys.TASK_SUCCESS`` / ``keys.TASK_FALL`` (``("task", "success")`` / ``("task", "fall")``)
+  ``[N, 1]`` bool, observation entries (the same keys as every registered task):
   the goal was reached / the robot slipped at this step (``False`` at reset). Both imply
   ``terminated``;
 * ``keys.QVEL`` ``[N, 2]`` = ``(vx, vy)``; ``keys.MASS_MATRIX`` ``[N, 2, 2]`` = ``M(q)``;
@@ -57,6 +57,10 @@ lateral slip in the Finsler friction term.
 * ``keys.CONTACT_FORCE`` ``[N, 1]``: the normal force of the ground on the bead,
   ``m (g + h'' vy^2) / sqrt(1 + h'^2)``, plus an impact spike ``m |v| / impact_time`` at the
   step the robot slips (the fall stops its momentum within ``impact_time``).
+
+Through :func:`~firl_torchrl.envs.make_env` (``"DirectionalTerrain"``) the registry adds, as
+for every task, ``"step_count"`` and ``("task", "distance")``: the progress along the plan-view
+direction from ``start`` to ``goal`` since the reset (:func:`build_one`).
 
 **Reward** (the task's own; the Finsler cost is added by FinslerTransform):
 ``progress_weight * (d_{t-1} - d_t) - ctrl_cost_weight * ||a||^2 + goal_bonus * success``,
@@ -79,8 +83,9 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from firl_torchrl import keys
+from firl_torchrl.envs.task import TaskFinish, check_num_envs
 
-__all__ = ["DirectionalTerrain"]
+__all__ = ["DirectionalTerrain", "DIRECTIONAL_LAYOUTS", "DIRECTIONAL_OVERRIDES", "build_one"]
 
 _GRAVITY = 9.81
 #: initial heading "velocity" (m/s) pointing at the goal: the robot starts facing it
@@ -136,7 +141,8 @@ class DirectionalTerrain(EnvBase):
     (no Python loop over envs).
 
     Args:
-        num_envs: number of robots ``N`` (the env's batch size is ``[N]``).
+        num_envs: number of robots ``N`` (the env's batch size is ``[N]``); ``None``: one
+            unbatched robot (batch size ``[]``, what ``make_env`` gives without ``num_envs``).
         slope_deg: slope of the base terrain, degrees in ``[0, 60)``.
         wind: constant horizontal wind force (N). A number is the lateral (``y``, uphill
             positive) component; a pair is ``(W_x, W_y)``.
@@ -174,7 +180,7 @@ class DirectionalTerrain(EnvBase):
 
     def __init__(
         self,
-        num_envs: int = 1,
+        num_envs: int | None = 1,
         slope_deg: float = 12.0,
         wind: float | Sequence[float] = 0.5,
         normal_noise_deg: float = 0.0,
@@ -204,8 +210,8 @@ class DirectionalTerrain(EnvBase):
         ctrl_cost_weight: float = 0.01,
         goal_bonus: float = 1.0,
     ) -> None:
-        if not (isinstance(num_envs, int) and num_envs >= 1):
-            raise ValueError(f"num_envs must be an int >= 1, got num_envs={num_envs!r}.")
+        batch = torch.Size([]) if check_num_envs(num_envs) is None else torch.Size([num_envs])
+        num_envs = 1 if num_envs is None else int(num_envs)
         if not (isinstance(slope_deg, (int, float)) and 0.0 <= slope_deg < 60.0):
             raise ValueError(f"slope_deg must lie in [0, 60) degrees, got slope_deg={slope_deg!r}.")
         if not (isinstance(steep_deg, (int, float)) and slope_deg <= steep_deg < 80.0):
@@ -234,7 +240,7 @@ class DirectionalTerrain(EnvBase):
             ("ctrl_cost_weight", ctrl_cost_weight, True),
         ):
             _positive(name, value, allow_zero=zero_ok)
-        super().__init__(device=device, batch_size=torch.Size([num_envs]))
+        super().__init__(device=device, batch_size=batch)
         self.num_envs = num_envs
         self.slope_deg, self.steep_deg = float(slope_deg), float(steep_deg)
         self.steep_y, self.steep_width = float(steep_y), float(steep_width)
@@ -291,7 +297,8 @@ class DirectionalTerrain(EnvBase):
         self.observation_spec = Composite(
             {
                 "observation": box(8),
-                "task": Composite(success=flag(), fall=flag(), shape=bs, device=dev),
+                keys.TASK_SUCCESS: flag(),
+                keys.TASK_FALL: flag(),
                 keys.PHYSICS: physics,
             },
             shape=bs,
@@ -362,7 +369,8 @@ class DirectionalTerrain(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         n, dev, gen, st = self.num_envs, self.device, self._generator, self._state
         m, dt = self.mass, self.dt
-        act = tensordict.get("action").to(torch.float32).clamp(-1.0, 1.0).T.contiguous()
+        act = tensordict.get("action").to(torch.float32).clamp(-1.0, 1.0)
+        act = act.reshape(n, 2).T.contiguous()
         x, y, vx, vy, sx, sy, gx, gy, dist = st.unbind(0)
 
         # generalised forces on q = (x, y) and the Lagrangian acceleration
@@ -495,14 +503,16 @@ class DirectionalTerrain(EnvBase):
         out = {
             "observation": rows[:, 0:8],
             keys.PHYSICS: physics,
-            "task": {"success": flags[:, 0:1], "fall": flags[:, 1:2]},
+            keys.TASK_SUCCESS: flags[:, 0:1],
+            keys.TASK_FALL: flags[:, 1:2],
             "done": flags[:, 2:3],
             "terminated": flags[:, 3:4],
             "truncated": flags[:, 4:5],
         }
         if reward is not None:  # a step (no reward at reset)
             out["reward"] = rows[:, 8:9]
-        return TensorDict(out, batch_size=self.batch_size, device=self.device)
+        td = TensorDict(out, batch_size=[n], device=self.device)
+        return td if self.batch_size else td.squeeze(0)
 
     def _noisy(self, normal: torch.Tensor) -> torch.Tensor:
         """Tilt ``normal`` by an angle ``~ N(0, sigma)`` about a random tangent axis."""
@@ -529,3 +539,66 @@ class DirectionalTerrain(EnvBase):
             f"steep_deg={self.steep_deg}, wind={self.wind}, slip_prob={self.slip_prob}, "
             f"normal_noise_deg={self.normal_noise_deg}, device={self.device})"
         )
+
+
+#: DirectionalTerrain's keyword-only layout / physics / reward arguments, also overrides
+#: (``task.env_kwargs`` in the recipes; tests keep this list equal to the signature's)
+DIRECTIONAL_OVERRIDES = (
+    "steep_deg",
+    "steep_y",
+    "steep_width",
+    "slip_center",
+    "slip_radius",
+    "slip_prob",
+    "start",
+    "goal",
+    "start_noise",
+    "goal_radius",
+    "gust_std",
+    "gust_tau",
+    "mass",
+    "max_force",
+    "drag",
+    "turn_rate",
+    "impact_time",
+    "dt",
+    "horizon",
+    "progress_weight",
+    "ctrl_cost_weight",
+    "goal_bonus",
+)
+
+#: layout arguments of each DirectionalTerrain task id (overrides still win)
+DIRECTIONAL_LAYOUTS: dict[str, dict] = {
+    "DirectionalTerrain": {},
+    # goal (8, 0) on the start's contour line, slip disc (4, 0) r=1 on the straight line
+    "DirectionalTerrain-contour": {
+        "slip_center": (4.0, 0.0),
+        "slip_radius": 1.0,
+        "goal": (8.0, 0.0),
+    },
+}
+
+
+def build_one(
+    *, layout: str | None = None, num_envs: int | None = None, **kwargs
+) -> tuple[DirectionalTerrain, TaskFinish]:
+    r"""The registry's ``build_one`` of ``DirectionalTerrain`` and its layouts.
+
+    ``layout`` is the id's suffix (``None`` or ``"contour"``: :data:`DIRECTIONAL_LAYOUTS`);
+    ``kwargs`` are the env's arguments (overrides win over the layout's). The env steps
+    ``num_envs`` robots itself, writes its own physics keys, success and fall, and truncates
+    at ``horizon``; the registry adds ``"step_count"`` and ``("task", "distance")``: the
+    plan-view progress along the straight start-to-goal direction,
+    ``(root_pos - root_pos_at_reset) . (goal - start) / |goal - start|`` (the direction's
+    ``z`` is 0, so climbing does not count as progress).
+
+    Examples:
+        >>> from firl_torchrl.envs.directional import build_one
+        >>> env, finish = build_one(layout="contour", num_envs=2, goal=(0.0, 5.0))
+        >>> env.goal, finish.forward
+        ((0.0, 5.0), (0.0, 1.0, 0.0))
+    """
+    name = "DirectionalTerrain" + ("" if layout is None else f"-{layout}")
+    env = DirectionalTerrain(num_envs=num_envs, **{**DIRECTIONAL_LAYOUTS[name], **kwargs})
+    return env, TaskFinish(forward=(*env._face, 0.0))

@@ -25,19 +25,18 @@ velocity), with the walker's ``height`` measured above the slope as above. Along
 
 from __future__ import annotations
 
-import functools
-import re
 from typing import Any
 
 import mujoco
 import numpy as np
-from torchrl.envs import DMControlEnv, SerialEnv
+from torchrl.envs import DMControlEnv
 from torchrl.envs.libs.dm_control import DMControlWrapper
 
 from firl_torchrl.envs.sloped import quiet_compile, slope_axes, task_data, tilt_planar_spec
+from firl_torchrl.envs.task import TaskFinish
 from firl_torchrl.envs.wind import Wind
 
-__all__ = ["SlopedDMControlEnv", "sloped_dm_env", "build"]
+__all__ = ["SlopedDMControlEnv", "sloped_dm_env", "build_one"]
 
 DMC_TASKS: dict[str, Any] = task_data("sloped_dmc")
 
@@ -195,62 +194,39 @@ class SlopedDMControlEnv(DMControlEnv):
         )
 
 
-def _worker(match_str, overrides):
-    from firl_torchrl.envs.registry import make_env
-
-    return make_env(match_str, **overrides)
-
-
-def build(
-    match: re.Match,
+def build_one(
     *,
-    finish,
+    domain: str,
+    task: str,
+    angle: str,
     slope_deg: float | None = None,
     wind: Any = None,
-    normal_noise_deg: float = 0.0,
-    num_envs: int | None = None,
     seed: int | None = None,
     device: Any = "cpu",
     max_episode_steps: int | None = None,
     target_distance: float | None = None,
-):
-    """Registry builder of ``dmc/<domain>-<task>-slope<deg>`` (see ``make_env``)."""
-    domain, task = match.group(1), match.group(2)
+) -> tuple[SlopedDMControlEnv, TaskFinish]:
+    """The registry's ``build_one`` of ``dmc/<domain>-<task>-slope<angle>`` (one env).
+
+    The registry batches it with a ``SerialEnv`` of finished workers (``num_envs``).
+
+    Examples:
+        >>> from firl_torchrl.envs.dmc import build_one
+        >>> env, finish = build_one(domain="walker", task="walk", angle="5")
+        >>> finish.root_body, finish.cat_keys
+        ('torso', ('orientations', 'height', 'velocity'))
+    """
     info = _domain_info(domain, task)
-    angle = float(match.group(3)) if slope_deg is None else float(slope_deg)
-    if num_envs is not None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
-            raise ValueError(f"num_envs must be a positive int or None, got {num_envs!r}")
-        shared = {
-            "slope_deg": angle,
-            "wind": wind,
-            "normal_noise_deg": normal_noise_deg,
-            "device": device,
-            "max_episode_steps": max_episode_steps,
-            "target_distance": target_distance,
-        }
-        return SerialEnv(
-            num_envs,
-            [
-                functools.partial(
-                    _worker, match.group(0), {**shared, "seed": None if seed is None else seed + i}
-                )
-                for i in range(num_envs)
-            ],
-        )
-    env = SlopedDMControlEnv(domain, task, slope_deg=angle, wind=wind, device=device)
+    angle_deg = float(angle) if slope_deg is None else float(slope_deg)
+    env = SlopedDMControlEnv(domain, task, slope_deg=angle_deg, wind=wind, device=device)
     if seed is not None:
         env.set_seed(seed)
-    cat_keys = list(env.observation_spec.keys())
     steps = info["max_episode_steps"] if max_episode_steps is None else max_episode_steps
-    return finish(
-        env,
+    return env, TaskFinish(
+        forward=tuple(slope_axes(angle_deg)[0]),
+        max_episode_steps=steps,
+        target_distance=info["target_distance"] if target_distance is None else target_distance,
         root_body="torso",
         floor_geom=info["floor"],
-        forward=slope_axes(angle)[0],
-        target_distance=info["target_distance"] if target_distance is None else target_distance,
-        max_episode_steps=steps,
-        normal_noise_deg=float(normal_noise_deg),
-        seed=seed,
-        cat_keys=cat_keys,
+        cat_keys=tuple(env.observation_spec.keys()),
     )

@@ -16,6 +16,7 @@ from torchrl.data import Categorical, Composite, Unbounded
 from torchrl.envs import Transform
 
 from firl_torchrl import keys
+from firl_torchrl.envs.task import check_distance
 from firl_torchrl.keys import TASK_DISTANCE, TASK_FALL, TASK_START, TASK_SUCCESS
 
 __all__ = ["TaskProgress"]
@@ -38,7 +39,9 @@ class TaskProgress(Transform):
 
     Args:
         forward: ``[3]`` along-slope forward direction (normalised here).
-        target_distance: success distance in metres (``> 0``).
+        target_distance: success distance in metres (``> 0``), or ``None`` for an env that
+            writes its own ``("task", "success")`` / ``("task", "fall")`` (then only the
+            start and the distance are added).
         root_pos_key: where the root position is read.
         terminated_key: the termination entry.
 
@@ -53,7 +56,7 @@ class TaskProgress(Transform):
     def __init__(
         self,
         forward: Any,
-        target_distance: float,
+        target_distance: float | None,
         *,
         root_pos_key: Any = keys.ROOT_POS,
         terminated_key: Any = "terminated",
@@ -61,26 +64,27 @@ class TaskProgress(Transform):
         fwd = torch.as_tensor(np.asarray(forward, dtype=np.float64)).reshape(-1)
         if fwd.shape != (3,) or not torch.isfinite(fwd).all() or fwd.norm() == 0:
             raise ValueError(f"forward must be a non-zero 3-vector, got forward={forward!r}")
-        if not (isinstance(target_distance, (int, float)) and target_distance > 0):
-            raise ValueError(
-                f"target_distance must be a positive distance in metres, got {target_distance!r}"
-            )
+        if target_distance is not None:
+            target_distance = check_distance(target_distance)
+        flags = [] if target_distance is None else [TASK_FALL, TASK_SUCCESS]
         super().__init__(
             in_keys=[root_pos_key, terminated_key],
-            out_keys=[TASK_START, TASK_DISTANCE, TASK_FALL, TASK_SUCCESS],
+            out_keys=[TASK_START, TASK_DISTANCE, *flags],
         )
         self.register_buffer("forward_dir", (fwd / fwd.norm()).to(torch.float32))
-        self.target_distance = float(target_distance)
+        self.target_distance = target_distance
         self.root_pos_key, self.terminated_key = root_pos_key, terminated_key
 
     def _progress(self, next_td: TensorDictBase, start: torch.Tensor) -> TensorDictBase:
         pos = next_td.get(self.root_pos_key)
         dist = ((pos - start) * self.forward_dir.to(pos)).sum(-1, keepdim=True)
+        next_td.set(TASK_START, start)
+        next_td.set(TASK_DISTANCE, dist)
+        if self.target_distance is None:  # the env writes its own success / fall
+            return next_td
         success = dist >= self.target_distance
         term = next_td.get(self.terminated_key, None)
         fall = torch.zeros_like(success) if term is None else term.bool() & ~success
-        next_td.set(TASK_START, start)
-        next_td.set(TASK_DISTANCE, dist)
         next_td.set(TASK_SUCCESS, success)
         next_td.set(TASK_FALL, fall)
         return next_td
@@ -104,6 +108,8 @@ class TaskProgress(Transform):
         b, dev = observation_spec.shape, observation_spec.device
         observation_spec[TASK_START] = Unbounded((*b, 3), dtype=torch.float32, device=dev)
         observation_spec[TASK_DISTANCE] = Unbounded((*b, 1), dtype=torch.float32, device=dev)
+        if self.target_distance is None:
+            return observation_spec
         flag = Categorical(2, shape=(*b, 1), dtype=torch.bool, device=dev)
         observation_spec[TASK_FALL] = flag
         observation_spec[TASK_SUCCESS] = flag.clone()

@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import importlib.util
 import math
-import re
 from pathlib import Path
 from typing import Any
 
@@ -45,9 +44,10 @@ from tensordict import TensorDict, TensorDictBase
 
 from firl_torchrl.envs.batched import MujocoBatchEnv, _seed_rng
 from firl_torchrl.envs.sloped import quiet_compile, task_data
+from firl_torchrl.envs.task import TaskFinish, check_distance
 from firl_torchrl.envs.wind import Wind
 
-__all__ = ["spot_model_dir", "spot_scene_spec", "SpotTerrainEnv", "build"]
+__all__ = ["spot_model_dir", "spot_scene_spec", "SpotTerrainEnv", "build_one"]
 
 TERRAINS: dict[str, Any] = task_data("spot_terrains")
 _FOOT_BODIES = ("FL_foot", "FR_foot", "RL_foot", "RR_foot")
@@ -429,38 +429,40 @@ class SpotTerrainEnv(MujocoBatchEnv):
         )
 
 
-def build(
-    match: re.Match,
+def build_one(
     *,
-    finish,
+    terrain: str,
     slope_deg: float | None = None,
     wind: Any = None,
-    normal_noise_deg: float = 0.0,
     num_envs: int | None = None,
     seed: int | None = None,
     device: Any = "cpu",
     max_episode_steps: int | None = None,
     target_distance: float | None = None,
-):
-    """Registry builder of ``SpotRamp`` / ``SpotStairs`` / ``SpotBeam`` (see ``make_env``)."""
-    terrain = match.group(1).lower()
+) -> tuple[SpotTerrainEnv, TaskFinish]:
+    """The registry's ``build_one`` of ``SpotRamp`` / ``SpotStairs`` / ``SpotBeam``.
+
+    ``terrain`` is the id's name (``"Ramp"``, ...); the env steps ``num_envs`` sims itself.
+
+    Examples:
+        >>> from firl_torchrl.envs.spot import build_one  # doctest: +SKIP
+        >>> env, finish = build_one(terrain="Stairs", num_envs=2)  # doctest: +SKIP
+        >>> env.batch_size, finish.root_body  # doctest: +SKIP
+        (torch.Size([2]), 'body')
+    """
+    terrain = terrain.lower()
     env = SpotTerrainEnv(
         terrain, num_envs, slope_deg=slope_deg, wind=wind, seed=seed, device=device
     )
-    if target_distance is not None:
-        if not (isinstance(target_distance, (int, float)) and target_distance > 0):
-            raise ValueError(f"target_distance must be > 0 metres, got {target_distance!r}")
-        env.target_distance = float(target_distance)
+    if target_distance is not None:  # the env ends an episode at success: it needs it too
+        env.target_distance = check_distance(target_distance)
     steps = (
         TERRAINS[terrain]["max_episode_steps"] if max_episode_steps is None else max_episode_steps
     )
-    return finish(
-        env,
+    return env, TaskFinish(
+        forward=tuple(env.forward_dir),
+        max_episode_steps=int(steps),
+        target_distance=env.target_distance,
         root_body="body",
         floor_geom="floor",
-        forward=env.forward_dir,
-        target_distance=env.target_distance,
-        max_episode_steps=int(steps),
-        normal_noise_deg=float(normal_noise_deg),
-        seed=seed,
     )

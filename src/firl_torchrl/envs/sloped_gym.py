@@ -1,0 +1,153 @@
+r"""The sloped gymnasium walkers as a task family: ``Sloped<Robot>-<deg>``.
+
+Two backends build the same task: ``"batched"`` (default; :class:`~firl_torchrl.envs.batched.
+SlopedGymBatchEnv`, ``num_envs`` sims in one TensorDict step) and ``"gymnasium"`` (torchrl's
+``GymWrapper`` around ``gym.make("Hopper-v5", xml_file=...)``, one sim per env; the registry
+batches it with a ``SerialEnv`` of finished workers). Along-slope wind reaches the gymnasium
+backend through :class:`AlongSlopeWind`, a gymnasium wrapper applied before torchrl wraps the
+env.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from torchrl.envs import EnvBase
+
+from firl_torchrl.envs.sloped import SLOPED_ROBOTS, slope_axes, sloped_xml
+from firl_torchrl.envs.task import TaskFinish, check_int
+from firl_torchrl.envs.wind import Wind
+
+__all__ = ["AlongSlopeWind", "BACKENDS", "build_one", "batches_itself"]
+
+BACKENDS = ("batched", "gymnasium")
+
+
+class AlongSlopeWind(gym.Wrapper):
+    """Along-slope wind on a gymnasium MuJoCo env's root body (see :class:`~firl_torchrl.envs.wind.Wind`).
+
+    Before each step the force ``wind.force(x) * tangent`` is written to the root body's
+    ``xfrc_applied``; the gust state ``x`` follows the exact OU transition over the env's
+    ``dt``, drawn from its own generator (seeded ``seed``).
+
+    Args:
+        env: a gymnasium MuJoCo env.
+        wind: the :class:`~firl_torchrl.envs.wind.Wind`.
+        tangent: ``[3]`` along-slope uphill direction.
+        root_body: the body the force acts on.
+        seed: seed of the gusts' generator (``None``: fresh entropy).
+
+    Examples:
+        >>> import gymnasium as gym
+        >>> from firl_torchrl.envs.sloped_gym import AlongSlopeWind
+        >>> from firl_torchrl.envs.wind import Wind
+        >>> env = AlongSlopeWind(gym.make("Hopper-v5"), Wind(mean=20.0), (1.0, 0.0, 0.0), "torso")
+        >>> _ = env.reset(seed=0)
+        >>> _ = env.step(env.action_space.sample())
+        >>> float(env.unwrapped.data.xfrc_applied[env.root_id, 0])
+        20.0
+    """
+
+    def __init__(
+        self, env: gym.Env, wind: Wind, tangent: Any, root_body: str, seed: int | None = None
+    ) -> None:
+        super().__init__(env)
+        u = env.unwrapped
+        self.wind, self.tangent = wind, np.asarray(tangent, dtype=float)
+        self.root_id = mujoco.mj_name2id(u.model, mujoco.mjtObj.mjOBJ_BODY, root_body)
+        self._rng = np.random.default_rng(seed)
+        self._x = wind.initial(self._rng)
+
+    def reset(self, **kwargs: Any):
+        self._x = self.wind.initial(self._rng)
+        return self.env.reset(**kwargs)
+
+    def step(self, action: Any):
+        u = self.env.unwrapped
+        u.data.xfrc_applied[self.root_id, :3] = self.wind.force(self._x) * self.tangent
+        out = self.env.step(action)
+        self._x = self.wind.advance(self._x, u.dt, self._rng)
+        return out
+
+
+def batches_itself(overrides: dict[str, Any]) -> bool:
+    """Whether ``backend`` steps ``num_envs`` sims itself (``"batched"``) or needs workers."""
+    backend = overrides.get("backend", "batched")
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be 'batched' or 'gymnasium', got backend={backend!r}")
+    return backend == "batched"
+
+
+def _gymnasium_env(
+    robot: str, angle: float, wind: Any, seed: int | None, device: Any, gym_kwargs: dict
+) -> EnvBase:
+    from torchrl.envs import GymEnv, GymWrapper
+
+    info = SLOPED_ROBOTS[robot]
+    wind_obj = Wind.from_override(wind)
+    if wind_obj is None:
+        env = GymEnv(info["gym_id"], xml_file=sloped_xml(robot, angle), device=device, **gym_kwargs)
+    else:
+        # gymnasium wrappers go inside before torchrl wraps (GymEnv's own kwargs: no checker)
+        inner = gym.make(
+            info["gym_id"],
+            xml_file=sloped_xml(robot, angle),
+            disable_env_checker=True,
+            **gym_kwargs,
+        )
+        gust_seed = None if seed is None else seed + 104729
+        inner = AlongSlopeWind(inner, wind_obj, slope_axes(angle)[0], info["root_body"], gust_seed)
+        env = GymWrapper(inner, device=device)
+    if seed is not None:
+        env.set_seed(seed)
+    return env
+
+
+def build_one(
+    *,
+    robot: str,
+    angle: str,
+    slope_deg: float | None = None,
+    wind: Any = None,
+    num_envs: int | None = None,
+    seed: int | None = None,
+    device: Any = "cpu",
+    backend: str = "batched",
+    max_episode_steps: int | None = None,
+    target_distance: float | None = None,
+    gym_kwargs: dict | None = None,
+) -> tuple[EnvBase, TaskFinish]:
+    """The registry's ``build_one`` of ``Sloped<robot>-<angle>`` (see ``make_env``).
+
+    ``num_envs`` reaches the ``"batched"`` backend only (the registry gives the
+    ``"gymnasium"`` backend one sim per worker).
+
+    Examples:
+        >>> from firl_torchrl.envs.sloped_gym import build_one
+        >>> env, finish = build_one(robot="Hopper", angle="12", num_envs=2)
+        >>> env.batch_size, finish.root_body, finish.max_episode_steps
+        (torch.Size([2]), 'torso', 1000)
+    """
+    from firl_torchrl.envs.batched import SlopedGymBatchEnv
+
+    info = SLOPED_ROBOTS[robot]
+    angle_deg = float(angle) if slope_deg is None else float(slope_deg)
+    steps = info["max_episode_steps"] if max_episode_steps is None else max_episode_steps
+    steps = check_int("max_episode_steps", steps)
+    gym_kwargs = dict(gym_kwargs or {})
+    if batches_itself({"backend": backend}):
+        env = SlopedGymBatchEnv(
+            robot, angle_deg, num_envs, wind=wind, seed=seed, device=device, **gym_kwargs
+        )
+    else:
+        env = _gymnasium_env(robot, angle_deg, wind, seed, device, gym_kwargs)
+    return env, TaskFinish(
+        forward=tuple(slope_axes(angle_deg)[0]),
+        max_episode_steps=steps,
+        target_distance=info["target_distance"] if target_distance is None else target_distance,
+        root_body=info["root_body"],
+        floor_geom=info["floor"],
+    )
