@@ -83,9 +83,6 @@ class FinslerTransformConfig(TransformConfig):
     reward_coef: float = 0.0
     _target_: str = "firl_torchrl.transforms.FinslerTransform"
 
-    def __post_init__(self) -> None:
-        super().__post_init__()
-
 
 @dataclass
 class EnergyMeterConfig(TransformConfig):
@@ -94,9 +91,6 @@ class EnergyMeterConfig(TransformConfig):
     finsler: bool = True
     dt: float | None = None
     _target_: str = "firl_torchrl.transforms.EnergyMeter"
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
 
 
 def make_task_env(task_id: str, **overrides: Any):
@@ -114,9 +108,6 @@ class TaskEnvConfig(EnvConfig):
     num_envs: int | None = None
     seed: int | None = None
     _target_: str = "firl_torchrl.recipes.config.make_task_env"
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
 
 
 @dataclass
@@ -138,9 +129,6 @@ class FiRLLossConfig(LossConfig):
     normalize_advantage: bool = False
     _target_: str = "firl_torchrl.objectives.FiRLLoss"
 
-    def __post_init__(self) -> None:
-        super().__post_init__()
-
 
 @dataclass
 class QuantileCriticLossConfig(LossConfig):
@@ -153,9 +141,6 @@ class QuantileCriticLossConfig(LossConfig):
     quantile_reduction: str = "sum"
     critic_target: str = "nested"
     _target_: str = "firl_torchrl.objectives.QuantileCriticLoss"
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
 
 
 @dataclass
@@ -182,21 +167,12 @@ class CVaRPPOLossConfig(LossConfig):
     extra: dict[str, Any] = field(default_factory=dict)
     _target_: str = "firl_torchrl.recipes.config.make_cvar_ppo_loss"
 
-    def __post_init__(self) -> None:
-        super().__post_init__()
-
 
 def make_cvar_ppo_loss(*, extra: dict | None = None, **kwargs: Any):
     """Build ``firl_torchrl.objectives.CVaRPPOLoss`` (``extra`` flattened into the kwargs)."""
-    from firl_torchrl import objectives
+    from firl_torchrl.objectives import CVaRPPOLoss
 
-    cls = getattr(objectives, "CVaRPPOLoss", None)
-    if cls is None:
-        raise RecipeError(
-            "method=cvar_ppo needs firl_torchrl.objectives.CVaRPPOLoss, which this install "
-            "does not provide yet; choose another method."
-        )
-    return cls(**kwargs, **dict(extra or {}))
+    return CVaRPPOLoss(**kwargs, **dict(extra or {}))
 
 
 @dataclass
@@ -213,9 +189,6 @@ class CVaRGAEConfig(LossConfig):
     differentiable: bool = False
     vectorized: bool = True
     _target_: str = "firl_torchrl.objectives.CVaRGAE"
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
 
 
 @dataclass

@@ -32,11 +32,10 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from tqdm.auto import tqdm
 
-from firl_torchrl.envs import TASK_FALL, TASK_SUCCESS
+from firl_torchrl.keys import EPISODE_FINSLER, EPISODE_PEAK_FORCE, TASK_FALL, TASK_SUCCESS
 from firl_torchrl.recipes import graph
 from firl_torchrl.recipes.config import RecipeError, to_yaml
 from firl_torchrl.risk import cvar
-from firl_torchrl.transforms.energy import EPISODE_FINSLER, EPISODE_PEAK_FORCE
 
 __all__ = [
     "NonFiniteLossError",
