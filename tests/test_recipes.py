@@ -22,6 +22,19 @@ def test_recipe_groups_cover_every_method_and_task():
     assert (CONF_DIR / "config.yaml").is_file()
 
 
+def test_every_method_recipe_shares_the_ppo_base_block_which_is_no_method():
+    """conf/method/_ppo_base.yaml holds the shared loss/value block; it is not a choice."""
+    assert "_ppo_base" not in group_options("method")
+    with pytest.raises(RecipeError, match=r"unknown method '_ppo_base'"):
+        compose(["method=_ppo_base"])
+    for method in METHODS:
+        text = (CONF_DIR / "method" / f"{method}.yaml").read_text()
+        assert "  - _ppo_base" in text, method
+        m = compose([f"method={method}", "ppo.clip_epsilon=0.3", "ppo.gamma=0.9"]).method
+        assert (m.loss.clip_epsilon, m.value.gamma) == (0.3, 0.9), method
+        assert "clip_epsilon" not in text and "gamma" not in text, method
+
+
 def test_defaults_follow_the_torchrl_ppo_mujoco_recipe():
     cfg = compose(["method=firl"])
     assert cfg.collector.frames_per_batch == 2048

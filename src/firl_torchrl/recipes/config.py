@@ -359,13 +359,22 @@ def register_configs() -> None:
 
 
 def group_options(group: str) -> list[str]:
-    """The recipe names of a config group (``method``, ``task``, ``collector``, ``logger``)."""
+    """The recipe names of a config group (``method``, ``task``, ``collector``, ``logger``).
+
+    A file whose name starts with ``_`` (``method/_ppo_base.yaml``, the block the method
+    recipes share) is a building block, not a choice: it is not listed.
+
+    Examples:
+        >>> "ppo" in group_options("method"), "_ppo_base" in group_options("method")
+        (True, False)
+    """
     if group == "logger":
         return list(LOGGERS)
     root = CONF_DIR / group
     if not root.is_dir():
         raise RecipeError(f"unknown config group {group!r}; groups: {sorted(_GROUPS)}")
-    return sorted(str(p.relative_to(root).with_suffix("")) for p in root.rglob("*.yaml"))
+    names = (p.relative_to(root).with_suffix("") for p in root.rglob("*.yaml"))
+    return sorted(str(n) for n in names if not any(part.startswith("_") for part in n.parts))
 
 
 _GROUPS = ("method", "task", "collector", "logger")

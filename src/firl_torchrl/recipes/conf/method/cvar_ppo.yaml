@@ -3,6 +3,7 @@
 defaults:
   - /loss@loss: cvar_ppo   # firl_torchrl.recipes.config.CVaRPPOLossConfig
   - /value@value: gae
+  - _ppo_base              # the shared loss/value block
   - _self_
 
 name: cvar_ppo
@@ -13,10 +14,5 @@ episode_return: true
 loss:
   alpha: 0.1
   threshold: ${task.cvar_return_threshold}
-  clip_epsilon: ${ppo.clip_epsilon}
-  entropy_coeff: ${ppo.entropy_coeff}
-  critic_coeff: ${ppo.critic_coeff}
-  normalize_advantage: ${ppo.normalize_advantage}
 value:
-  gamma: ${ppo.gamma}
   lmbda: ${ppo.lmbda}

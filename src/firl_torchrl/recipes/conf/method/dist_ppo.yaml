@@ -4,6 +4,7 @@
 defaults:
   - /loss@loss: firl          # firl_torchrl.recipes.config.FiRLLossConfig
   - /value@value: nested_cvar # firl_torchrl.recipes.config.NestedCVaRConfig
+  - _ppo_base                 # the shared loss/value block
   - _self_
 
 name: dist_ppo
@@ -14,10 +15,6 @@ loss:
   alpha: 0.1
   kappa: 0.0
   critic_target: nested
-  clip_epsilon: ${ppo.clip_epsilon}
   entropy_coeff: 0.01
-  critic_coeff: ${ppo.critic_coeff}
-  normalize_advantage: ${ppo.normalize_advantage}
 value:
-  gamma: ${ppo.gamma}
   alpha: ${method.loss.alpha}

@@ -3,6 +3,7 @@ defaults:
   - /loss@loss: ppo     # torchrl.trainers.algorithms.configs.PPOLossConfig
   - /value@value: gae   # torchrl.trainers.algorithms.configs.GAEConfig
   - /transform@finsler: finsler
+  - _ppo_base           # the shared loss/value block
   - _self_
 
 name: ppo_finsler
@@ -16,11 +17,6 @@ finsler:
   reward_coef: ${task.cost_coef}
 loss:
   loss_type: clip
-  clip_epsilon: ${ppo.clip_epsilon}
-  entropy_coeff: ${ppo.entropy_coeff}
-  critic_coeff: ${ppo.critic_coeff}
   loss_critic_type: l2
-  normalize_advantage: ${ppo.normalize_advantage}
 value:
-  gamma: ${ppo.gamma}
   lmbda: ${ppo.lmbda}
