@@ -1,0 +1,300 @@
+"""Exact optima of the seeds' terrain (issue 10) under the four objectives.
+
+(a) task reward, mean (PPO); (b) shaped reward, mean (PPO+Finsler); (c) task reward, nested
+CVaR_0.1 (dist_ppo); (d) shaped reward, nested CVaR_0.1 (FiRL): each solved exactly by
+``firl_torchrl.risk.value_iteration`` on ``firl_torchrl.envs.terrain_lattice`` (see its
+docstring for the model) under the travel-time discount. Every number of the table is exact
+(the greedy path is deterministic, only the fall is random). Prints the table and writes
+``docs/terrain_exact.md`` and ``docs/img/terrain_exact.png``.
+
+    .venv/bin/python benchmarks/terrain_exact.py [--no-write] [--no-sweep] [--set key=value ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+from pathlib import Path
+
+import torch
+
+from firl_torchrl.envs.terrain_lattice import (
+    OBJECTIVES,
+    TerrainLayout,
+    path_report,
+    solve_terrain,
+    terrain_lattice,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+NAMES = {
+    "a": "(a) task, mean (PPO)",
+    "b": "(b) shaped, mean (PPO+Finsler)",
+    "c": "(c) task, nested CVaR_0.1 (dist_ppo)",
+    "d": "(d) shaped, nested CVaR_0.1 (FiRL)",
+}
+SWEEP = (
+    "grade",
+    "knoll_height",
+    "knoll_sigma",
+    "mu_along",
+    "lam_max",
+    "slip_width",
+    "grade_gain",
+    "cost_coef",
+    "goal_bonus",
+    "fall_penalty",
+    "gamma",
+    "joule",
+)
+
+
+def solve_all(layout: TerrainLayout) -> tuple[dict, dict]:
+    mdps = {k: terrain_lattice(layout, k) for k in ("task", "shaped")}
+    out = {}
+    for tag, (kind, alpha) in OBJECTIVES.items():
+        res = solve_terrain(mdps[kind], alpha)
+        out[tag] = path_report(mdps[kind], res.policy)
+        out[tag]["value"] = float(-res.value[mdps[kind].info["start_cell"]])
+    return mdps, out
+
+
+def picture(r: dict) -> dict[str, bool]:
+    """The seeds' picture, as the test pins it."""
+    a, c, d = r["a"], r["c"], r["d"]
+    return {
+        "a_straight_through_slip": a["enters_slip_region"] and a["max_abs_x"] < 0.5,
+        "d_avoids_slip": not d["enters_slip_region"] and d["reached"],
+        "d_tacks": d["switchbacks"] >= 2,
+        "c_avoids_slip": not c["enters_slip_region"],
+        "d_lower_cvar_cost_and_energy": d["cost_cvar"] < a["cost_cvar"]
+        and d["energy"] < a["energy"],
+    }
+
+
+def table(r: dict) -> str:
+    head = (
+        "| policy | Finsler path cost | P(fall) | success | CVaR_0.1 cost | CVaR_0.1 task return "
+        "| mean task return | length (m) | time (s) | switchbacks | max u | work (J/kg) "
+        "| energy (J/kg) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+    )
+    rows = [head]
+    for tag in "abcd":
+        e = r[tag]
+        rows.append(
+            f"| {NAMES[tag]} | {e['finsler']:.1f} | {e['p_fall']:.2e} | {e['success']:.4f} | "
+            f"{e['cost_cvar']:.1f} | {e['task_cvar']:.2f} | {e['task_mean']:.2f} | "
+            f"{e['length']:.2f} | {e['length3']:.1f} | {e['switchbacks']} | {e['umax']:.2f} | "
+            f"{e['work']:.1f} | {e['energy']:.1f} |"
+        )
+    return "\n".join(rows)
+
+
+def sweep(base: TerrainLayout) -> list[str]:
+    lines = [
+        "| change | (a) P(fall), straight? | (c) P(fall), avoids? | (d) P(fall), avoids? | "
+        "(d) switchbacks | (d) energy < (a) | picture holds |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for key in SWEEP:
+        for f in (0.7, 1.3):
+            v = getattr(base, key)
+            new = 1 - (1 - v) * f if key == "gamma" else v * f
+            changes = {key: new}
+            if key == "mu_along":
+                changes["mu_lateral"] = base.mu_lateral * f
+            _, r = solve_all(base.replace(**changes))
+            ok = picture(r)
+            a, c, d = r["a"], r["c"], r["d"]
+            label = f"{key} x{f}" if key != "gamma" else f"1-gamma x{f}"
+            lines.append(
+                f"| {label} | {a['p_fall']:.3f}, {'yes' if ok['a_straight_through_slip'] else 'no'}"
+                f" | {c['p_fall']:.4f}, {'yes' if ok['c_avoids_slip'] else 'no'}"
+                f" | {d['p_fall']:.4f}, {'yes' if ok['d_avoids_slip'] else 'no'}"
+                f" | {d['switchbacks']} | {'yes' if d['energy'] < a['energy'] else 'no'}"
+                f" | {'yes' if all(ok.values()) else 'no'} |"
+            )
+    return lines
+
+
+def plot(mdp, r: dict, fname: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    P: TerrainLayout = mdp.info["layout"]
+    xf = torch.linspace(P.x_range[0], P.x_range[1], 200, dtype=torch.float64)
+    yf = torch.linspace(P.y_range[0], P.y_range[1], 240, dtype=torch.float64)
+    YF, XF = torch.meshgrid(yf, xf, indexing="ij")
+    rate = P.worst_rate(XF, YF)
+    fig, ax = plt.subplots(figsize=(7.5, 9))
+    im = ax.pcolormesh(XF, YF, rate, cmap="Reds", shading="auto", vmin=0, vmax=P.lam_max)
+    ax.contour(XF, YF, rate, levels=[P.lam_max / 2], colors="darkred", linewidths=1.0)
+    cs = ax.contour(XF, YF, P.height(XF, YF), levels=20, colors="k", linewidths=0.5, alpha=0.6)
+    ax.clabel(cs, fmt="%.1f", fontsize=6)
+    cols = {"a": "tab:blue", "b": "tab:purple", "c": "tab:orange", "d": "tab:green"}
+    xy = mdp.info["xy"]
+    for tag, off in zip("abcd", (-0.06, -0.02, 0.02, 0.06)):
+        e = r[tag]
+        pts = xy[e["cells"]]
+        ax.plot(
+            pts[:, 0] + off,
+            pts[:, 1],
+            "-",
+            color=cols[tag],
+            lw=2.2,
+            label=f"{NAMES[tag]}: F={e['finsler']:.0f}, P(fall)={e['p_fall']:.3f}, "
+            f"CVaR$_{{0.1}}$ cost={e['cost_cvar']:.0f}",
+        )
+    ax.plot(*P.start, "ko", ms=8)
+    ax.add_patch(plt.Circle(P.goal, P.goal_radius, color="gold", ec="k", zorder=5))
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m, across the slope)")
+    ax.set_ylabel("y (m, uphill)")
+    fig.colorbar(im, ax=ax, shrink=0.6, label="slip hazard, worst heading (falls / m)")
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), fontsize=8, ncol=1)
+    ax.set_title(
+        "Exact optima on the seeds' terrain (contours: height, m; red line: u = 1)", fontsize=10
+    )
+    fig.tight_layout()
+    fig.savefig(fname, dpi=110)
+    plt.close(fig)
+
+
+def main() -> None:
+    torch.set_num_threads(1)
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--no-write", action="store_true")
+    ap.add_argument("--no-sweep", action="store_true")
+    ap.add_argument("--set", nargs="*", default=[], help="TerrainLayout overrides key=value")
+    args = ap.parse_args()
+    layout = TerrainLayout()
+    for kv in args.set:
+        k, v = kv.split("=")
+        layout = layout.replace(**{k: type(getattr(layout, k))(float(v))})
+    t0 = time.time()
+    mdps, r = solve_all(layout)
+    tab = table(r)
+    ok = picture(r)
+    print(tab)
+    print("picture:", ok, f"({time.time() - t0:.1f} s)")
+    lines = [] if args.no_sweep else sweep(layout)
+    if lines:
+        print("\n".join(lines))
+    if args.no_write:
+        return
+    plot(mdps["shaped"], r, ROOT / "docs" / "img" / "terrain_exact.png")
+    fields = "\n".join(
+        f"| `{f.name}` | {getattr(layout, f.name)} |" for f in dataclasses.fields(layout)
+    )
+    doc = TEMPLATE.format(
+        table=tab,
+        picture="\n".join(f"- `{k}`: {'yes' if v else '**no**'}" for k, v in ok.items()),
+        sweep="\n".join(lines),
+        fields=fields,
+        seconds=f"{time.time() - t0:.0f}",
+    )
+    (ROOT / "docs" / "terrain_exact.md").write_text(doc)
+    print("wrote docs/terrain_exact.md and docs/img/terrain_exact.png")
+
+
+TEMPLATE = """# The seeds' terrain: exact optima (issue 10)
+
+Written by `benchmarks/terrain_exact.py` ({seconds} s on this machine, one thread). The lattice
+model is `firl_torchrl.envs.terrain_lattice` (its docstring gives every modelling choice), the
+hazard `firl_torchrl.geometry.hazard`, the solver `firl_torchrl.risk.value_iteration` under
+the travel-time discount (`TravelTimeOperator`). No learning: these are the exact optima of
+the four objectives, the yardstick for trained agents. The layout was chosen against these
+optima only.
+
+![exact paths](img/terrain_exact.png)
+
+## The four exact optima
+
+Every entry is exact: the greedy path is deterministic and only the fall is random, so the
+episode's distribution has one atom per move. *Finsler path cost*: `sum F_edge` along the path.
+*CVaR_0.1 cost*: the static CVaR_0.1 (mean of the worst 10%) of the episode cost
+`sum F_edge + fall_penalty * fall`. *CVaR_0.1 task return*: of the discounted task return
+(lower tail). *Success*: the goal within the horizon (100 m of travel), no fall. *Time*: 3-D
+path length at 1 m/s. *max u*: the largest friction-ellipse use on the path (the slip region
+is `u >= 1`). *Work*: `sum |tau qvel| dt` (DESIGN) of a robot walking at constant speed;
+*energy*: work plus the motors' Joule heating (module docstring), both per kg.
+
+{table}
+
+The seeds' picture, as `tests/test_terrain_exact.py` pins it:
+
+{picture}
+
+## What the exact optima show
+
+- **(a) is the Blind Ascent.** The mean-optimal task policy walks straight up the fall line,
+  through the steep crescent on the knoll's near flank (u up to 1.6), and falls with
+  probability about 6%: the detour's time cost (travel-time discount) outweighs the expected
+  loss. It pays the largest Finsler cost and the worst CVaR_0.1 cost (the fall penalty sits in
+  the 10% tail).
+- **(d) is the Emergent Tacking.** The FiRL optimum zig-zags (9 switchbacks) at about the
+  critical grade of the grade-gain cost, swings out to |x| = 4.5 m, never enters the slip
+  region and reaches the goal with P(fall) 1.1e-4 (u stays below 0.73). Its CVaR_0.1 cost is 2.7x lower than
+  (a)'s, and its energy lower (it lowers the motors' force; the Joule term rewards that).
+- **(c) avoids the slip region too**, with one wide curve round the crescent: longer and
+  slower than (a), with a Finsler cost and CVaR_0.1 cost between (a) and (d).
+- **(b) = (d), almost.** As in the study, the shaped *mean* optimum already tacks and avoids
+  the crescent: the grade-gain cost prices steep ground heavily, and the hazard lives on steep
+  ground, so geometry alone does the job here. (b) and (d) differ only in detail (a slightly
+  different tack, (d) keeps a little further from the crescent: max u 0.73 vs 0.79, P(fall)
+  1.1e-4 vs 1.7e-4, Finsler cost 94.1 vs 95.0). On this layout the risk term adds almost
+  nothing to the shaping; a learned FiRL agent can only
+  be told apart from PPO+Finsler where shaping alone is not enough (a hazard that geometry
+  does not price).
+
+## Pitfalls (checked with this code)
+
+- **(c) is not more conservative than (d) here.** The seeds say CVaR-PPO "can become overly
+  conservative". On this layout (c) avoids the slip region with a *shorter* path than (d)
+  (12.1 vs 17.3 m); it is more conservative than (a) (longer, slower), and it pays more Finsler
+  cost and more CVaR_0.1 cost than (d) and falls 10x as often (1.0e-3 vs 1.1e-4, so its
+  success is 0.9990 vs 0.9999); the horizon (100 m) does not bind, and its energy is the
+  lowest of the four. The seeds'
+  "overly conservative" is not a property of the exact optimum on this layout.
+- **Energy needs the Joule term.** Under the DESIGN's mechanical work `sum |tau qvel| dt`
+  alone (column *work*), the tack spends more than the straight climb on every layout tried:
+  on a monotone slope the work of any path is the climb plus the cost of transport times its
+  length, so a detour never saves work. The *energy* column adds the Joule heating of the
+  motors (`joule = 1`: heating equal to the mechanical power at force = weight), which falls
+  with the square of the force, and (d) then spends less than (a). A continuous env must meter
+  the same quantity for the energy claim to be testable (see the lattice docstring).
+- **(a) is fragile** (the study's finding, confirmed below): it goes straight only while the
+  straight line's P(fall) (2-7%) is cheaper than the detour's time. A larger knoll, a higher
+  rate or a lower `1 - gamma` make (a) detour too.
+- **Discount by travel time.** A fixed time per move makes detours free and even (a) avoids
+  the knoll (the study). `TabularMDP.solve(gamma)` takes one scalar discount; use
+  `solve_terrain`.
+- **Nested CVaR_0.1 multiplies each move's hazard by about 10**: (c) and (d) skirt the
+  crescent's edge (max u 0.83 and 0.73) rather than giving it a wide berth; results depend on
+  the step size (finer steps compound this).
+- **The slope is steeper than the seeds' 12 deg**: the base grade is 0.40 (21.8 deg); at 12 deg
+  tacking needs a lower critical grade (a larger `grade_gain`).
+- **Zero on flat ground, exactly**: the rate is a shifted, renormalised logistic, exactly 0
+  at u = 0 (the study's plain sigmoid differs by `sigmoid(-1/w)` = 1.4e-11 of `lam_max`).
+
+## Sensitivity (+-30% of one parameter at a time, `1 - gamma` for gamma)
+
+{sweep}
+
+## The layout (`TerrainLayout()` defaults)
+
+| field | value |
+|---|---|
+{fields}
+
+Units: metres and seconds; `gamma` is the discount per `discount_length` metres of 3-D travel
+(per env step of a continuous env at speed v and step dt: `gamma ** (v dt / discount_length)`);
+`lam_max` falls per metre; rewards per unit mass where physical.
+"""
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,103 @@
+"""The seeds' terrain lattice model (firl_torchrl.envs.terrain_lattice): its exact optima
+show the seeds' picture (issue 10), and its solver is the library's.
+
+The full default layout (0.25 m cells, 16 moves), not a coarser lattice: the four exact
+solves take about a second."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from firl_torchrl.envs.terrain_lattice import (
+    OBJECTIVES,
+    TerrainLayout,
+    TravelTimeOperator,
+    path_report,
+    solve_terrain,
+    terrain_lattice,
+)
+from firl_torchrl.risk import value_iteration
+
+
+@pytest.fixture(scope="module")
+def exact():
+    layout = TerrainLayout()
+    mdps = {k: terrain_lattice(layout, k) for k in ("task", "shaped")}
+    out = {}
+    for tag, (kind, alpha) in OBJECTIVES.items():
+        res = solve_terrain(mdps[kind], alpha)
+        assert res.converged
+        out[tag] = path_report(mdps[kind], res.policy)
+    return mdps, out
+
+
+def test_a_goes_straight_up_through_the_slip_region(exact):
+    _, r = exact
+    a = r["a"]
+    assert a["enters_slip_region"] and a["umax"] > 1.3
+    assert a["max_abs_x"] == 0.0 and a["switchbacks"] == 0  # the fall line x = 0
+    assert 0.02 < a["p_fall"] < 0.1 and a["reached"]
+
+
+def test_d_tacks_and_avoids_the_slip_region(exact):
+    _, r = exact
+    d = r["d"]
+    assert not d["enters_slip_region"] and d["reached"]
+    assert d["switchbacks"] >= 2
+    assert d["p_fall"] < 0.01 * r["a"]["p_fall"]
+
+
+def test_d_has_lower_cvar_cost_and_energy_than_a(exact):
+    _, r = exact
+    a, d = r["a"], r["d"]
+    assert d["cost_cvar"] < 0.5 * a["cost_cvar"]
+    assert d["energy"] < a["energy"]
+    # the pitfall the doc states: mechanical work alone does not favour the tack
+    assert d["work"] > a["work"]
+
+
+def test_c_avoids_the_slip_region_with_a_detour(exact):
+    _, r = exact
+    a, c, d = r["a"], r["c"], r["d"]
+    assert not c["enters_slip_region"] and c["reached"]
+    assert c["length"] > a["length"] and c["p_fall"] < 0.1 * a["p_fall"]
+    # as docs/terrain_exact.md reports: (c) is costlier and riskier than (d), not longer
+    assert c["cost_cvar"] > d["cost_cvar"] and c["p_fall"] > d["p_fall"]
+
+
+def test_path_report_matches_the_solver(exact):
+    """The exact path score equals the solver's value at the start (mean objectives)."""
+    mdps, _ = exact
+    for kind in ("task", "shaped"):
+        mdp = mdps[kind]
+        res = solve_terrain(mdp, 1.0)
+        rep = path_report(mdp, res.policy)
+        v0 = float(-res.value[mdp.info["start_cell"]])
+        assert rep[f"{kind}_mean"] == pytest.approx(v0, abs=1e-6)
+
+
+def test_travel_time_operator_is_the_librarys_with_a_constant_discount():
+    """Every d = g: the library's operator of the MDP with entry rewards g * terminal_reward."""
+    mdp = terrain_lattice(TerrainLayout(cell=0.5, x_range=(-3.0, 3.0)), "shaped")
+    g = 0.97
+    const = torch.full_like(mdp.info["discount"], g)
+    ours = value_iteration(
+        TravelTimeOperator(mdp, 0.1, const), tol=1e-10, eval_steps=0, extrapolate=False
+    )
+    scaled = terrain_lattice(TerrainLayout(cell=0.5, x_range=(-3.0, 3.0)), "shaped")
+    scaled.terminal_reward = scaled.terminal_reward * g
+    lib = scaled.solve(g, 0.1, tol=1e-10)
+    live = ~mdp.terminal
+    assert torch.allclose(ours.value[live], lib.value[live], atol=1e-7)
+
+
+def test_layout_validation():
+    with pytest.raises(ValueError, match="mu_along"):
+        TerrainLayout(mu_along=-0.1)
+    with pytest.raises(ValueError, match="gamma"):
+        TerrainLayout(gamma=1.0)
+    with pytest.raises(ValueError, match="reward"):
+        terrain_lattice(reward="cost")
+    with pytest.raises(ValueError, match="goal_radius"):
+        terrain_lattice(TerrainLayout(goal_radius=0.01, goal=(0.1, 10.1)))
