@@ -97,6 +97,7 @@ def sweep(base: TerrainLayout) -> list[str]:
         "(d) switchbacks | (d) energy < (a) | picture holds |",
         "|---|---|---|---|---|---|---|",
     ]
+    n = holds = d_ok = a_ok = 0
     for key in SWEEP:
         for f in (0.7, 1.3):
             v = getattr(base, key)
@@ -108,6 +109,10 @@ def sweep(base: TerrainLayout) -> list[str]:
             ok = picture(r)
             a, c, d = r["a"], r["c"], r["d"]
             label = f"{key} x{f}" if key != "gamma" else f"1-gamma x{f}"
+            n += 1
+            holds += all(ok.values())
+            d_ok += ok["d_avoids_slip"] and ok["d_tacks"]
+            a_ok += ok["a_straight_through_slip"]
             lines.append(
                 f"| {label} | {a['p_fall']:.3f}, {'yes' if ok['a_straight_through_slip'] else 'no'}"
                 f" | {c['p_fall']:.4f}, {'yes' if ok['c_avoids_slip'] else 'no'}"
@@ -115,6 +120,10 @@ def sweep(base: TerrainLayout) -> list[str]:
                 f" | {d['switchbacks']} | {'yes' if d['energy'] < a['energy'] else 'no'}"
                 f" | {'yes' if all(ok.values()) else 'no'} |"
             )
+    lines.append(
+        f"\nThe whole picture holds in {holds} of {n} changes; (d) tacks and avoids the slip "
+        f"region in {d_ok} of {n}; (a) goes straight through it in {a_ok} of {n}."
+    )
     return lines
 
 
@@ -283,6 +292,28 @@ The seeds' picture, as `tests/test_terrain_exact.py` pins it:
 ## Sensitivity (+-30% of one parameter at a time, `1 - gamma` for gamma)
 
 {sweep}
+
+Every change that breaks the picture does so by making (a) detour (the study's fragility of
+(a): its straight line must fall with 2-7%, below the detour's time cost); (d) stays safe in
+all of them, and stops tacking only at the base grade x0.7 (0.28, one switchback).
+
+## What a continuous env must match to be judged against these optima
+
+- **Units and terrain**: metres; `TerrainLayout.height` / `.gradient` are the terrain.
+- **Hazard**: `firl_torchrl.geometry.hazard` with the layout's `mu_along`, `mu_lateral`,
+  `lam_max`, `slip_width`; per env step `p = slip_probability(slip_rate(u), |v_plan| dt,
+  dim=None)` with `u = friction_utilisation(*gravity_traction(grad h, heading), ...,
+  lateral_speed=v_perp, slip_speed=...)`: the lattice is the `v_perp = 0` case (its
+  docstring). A slip is a fall (terminal).
+- **Discount**: `gamma ** (|v_3d| dt / discount_length)` per step, i.e. one scalar per step
+  only at a fixed speed; `speed` = 1 m/s gives `0.99 ** (4 dt)` per step.
+- **Rewards and cost**: progress = decrease of the plan distance to the goal (weight 1),
+  `goal_bonus` 30 on reaching the goal disc (radius 0.4 m); shaping `- cost_coef * F` with
+  `F` integrated over the step (`int F dt` of a 1-homogeneous F, so `sum F_t dt` per step, not
+  `F_t`), `-fall_penalty` 30 on a fall; Finsler weights `w_energy = w_drift = beta = 1`,
+  `grade_gain = 80` on the climb grade, no friction term on the lattice.
+- **Energy**: per step the work `|F . v| dt` plus the Joule heating `joule |F|^2 |v| dt / (m g)`
+  (`F` the actuator force; the lattice docstring), or compare the work column only.
 
 ## The layout (`TerrainLayout()` defaults)
 
