@@ -275,6 +275,19 @@ The seeds' picture, as `tests/test_terrain_exact.py` pins it:
   motors (`joule = 1`: heating equal to the mechanical power at force = weight), which falls
   with the square of the force, and (d) then spends less than (a). A continuous env must meter
   the same quantity for the energy claim to be testable (see the lattice docstring).
+- **The CVaR_0.1 cost is mostly path cost, not falls.** With `fall_penalty` 30 against path
+  costs of 94-250, a fall *before* the end costs `sum F so far + 30`, which is below the
+  finished path's `sum F` (for (a): falls cost 161 on average against 250 for finishing), so
+  falls sit in the lower tail of the episode cost. (d)'s lower CVaR_0.1 cost is its lower
+  Finsler cost; the fall risk shows in P(fall) and in the CVaR_0.1 of the return. An
+  evaluation that wants falls in the cost's tail needs a fall penalty above the path cost
+  (a few hundred here).
+- **A hazard that geometry does not price separates (b) from (d).** With lateral traction
+  weaker than forward traction (`--set mu_lateral=0.45`; the poster: "lateral slip can be
+  riskier"), the tack's cross-slope gravity demand carries hazard that the Finsler cost does
+  not see: (b) falls with 1.5e-2, (d) with 4.8e-3 (7 switchbacks instead of 9, max u 0.90),
+  (c) with 4.2e-3, (a) still 5.9e-2 straight up; the picture's checks all hold. It is not
+  the default: (c) then falls less often than (d), and the layout was not swept.
 - **(a) is fragile** (the study's finding, confirmed below): it goes straight only while the
   straight line's P(fall) (2-7%) is cheaper than the detour's time. A larger knoll, a higher
   rate or a lower `1 - gamma` make (a) detour too.
