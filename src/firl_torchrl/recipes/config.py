@@ -420,6 +420,8 @@ def _check_group_choices(overrides: Sequence[str]) -> None:
         if not sep or key not in _GROUPS:
             continue
         options = group_options(key)
+        if key == "task" and value not in options and _store_registered_task(value):
+            continue
         if value not in options:
             close = difflib.get_close_matches(value, options, n=1)
             hint = f" Did you mean {close[0]!r}?" if close else ""
@@ -430,6 +432,22 @@ def _check_group_choices(overrides: Sequence[str]) -> None:
                     "task=SlopedHopper-12 task.id=SlopedHopper-7.5."
                 )
             raise RecipeError(f"unknown {key} {value!r}; valid {key}s: {options}.{hint}{extra}")
+
+
+def _store_registered_task(task_id: str) -> bool:
+    """``task=<id>`` for a task added with :func:`firl_torchrl.envs.register_task` that has no
+    YAML under ``recipes/conf/task``: store ``TaskConfig(id=<id>, **its recipe defaults)`` as
+    the ConfigStore node ``task/<id>`` and say so; ``False`` for an id that is not registered.
+    """
+    from hydra.core.config_store import ConfigStore
+
+    from firl_torchrl.envs import list_tasks, task_info
+
+    if task_id not in list_tasks():
+        return False
+    node = TaskConfig(id=task_id, **task_info(task_id)["recipe"])
+    ConfigStore.instance().store(group="task", name=task_id, node=node)
+    return True
 
 
 def compose(overrides: Sequence[str] = (), config_name: str = "config") -> DictConfig:
