@@ -31,6 +31,7 @@ from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from firl_torchrl.envs.sloped import SLOPED_ROBOTS, quiet_compile, slope_axes, sloped_xml
+from firl_torchrl.envs.task import check_num_envs
 from firl_torchrl.envs.wind import Wind  # re-exported: firl_torchrl.envs.batched.Wind
 
 __all__ = ["Wind", "GymLocomotionRules", "gym_rules", "SlopedGymBatchEnv"]
@@ -142,9 +143,71 @@ class MujocoBatchEnv(EnvBase):
     """Plumbing shared by our envs that step ``N`` ``MjData`` of one ``MjModel`` per TensorDict
     step (:class:`SlopedGymBatchEnv`, :class:`~firl_torchrl.envs.spot.SpotTerrainEnv`).
 
-    Subclasses set ``model``, ``datas`` (one per sim, batch order) and ``_n``, and call
-    :meth:`_make_batch_specs`. ``_rngs[i]`` is sim ``i``'s generator (seeded ``seed + i``).
+    The base owns the batch (``num_envs``: ``None`` = unbatched, batch ``[]``; else ``[N]``),
+    the partial reset through the ``"_reset"`` mask, and the TensorDicts of reset and step.
+    Subclasses set ``model`` and ``datas`` (one per sim, batch order), call
+    :meth:`_make_batch_specs`, and implement three hooks on numpy rows:
+
+    * ``_reset_sim(i)``: reset sim ``i`` (draws from ``_rngs[i]``, seeded ``seed + i``);
+    * ``_step_sims(action) -> (reward [N], terminated [N] bool)``: advance every sim by one
+      env step with ``action`` ``[N, nu]`` (the policy's values, not yet cast or clipped);
+    * ``_observation() -> [N, obs_dim]`` (float64).
+
+    Args:
+        num_envs: number of simulations (``None``: one, unbatched).
+        device: torch device of the outputs (the physics runs on CPU).
     """
+
+    def __init__(self, num_envs: int | None = None, *, device: Any = "cpu") -> None:
+        num_envs = check_num_envs(num_envs)
+        self._n = 1 if num_envs is None else num_envs
+        batch = torch.Size([]) if num_envs is None else torch.Size([num_envs])
+        super().__init__(device=device, batch_size=batch)
+        self._rngs = [_seed_rng(None) for _ in range(self._n)]
+
+    def _reset_sim(self, index: int) -> None:
+        raise NotImplementedError
+
+    def _step_sims(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        raise NotImplementedError
+
+    def _observation(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
+        if tensordict is not None and "_reset" in tensordict.keys():
+            indices = np.flatnonzero(tensordict["_reset"].reshape(-1).cpu().numpy())
+        else:
+            indices = range(self._n)
+        for i in indices:
+            self._reset_sim(int(i))
+        false = torch.zeros((*self.batch_size, 1), dtype=torch.bool, device=self.device)
+        return TensorDict(
+            {
+                "observation": self._out(self._observation(), torch.float64),
+                "done": false,
+                "terminated": false.clone(),
+                "truncated": false.clone(),
+            },
+            batch_size=self.batch_size,
+            device=self.device,
+        )
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict["action"].detach().reshape(self._n, -1).cpu().numpy()
+        reward, terminated = self._step_sims(action)
+        term = self._out(terminated[:, None], torch.bool)
+        return TensorDict(
+            {
+                "observation": self._out(self._observation(), torch.float64),
+                "reward": self._out(reward[:, None], torch.float32),
+                "done": term.clone(),
+                "terminated": term,
+                "truncated": torch.zeros_like(term),
+            },
+            batch_size=self.batch_size,
+            device=self.device,
+        )
 
     def mujoco_handles(self) -> list[tuple[mujoco.MjModel, mujoco.MjData]]:
         """``(MjModel, MjData)`` per simulation, in batch order (read by MujocoKinematics)."""
@@ -223,13 +286,7 @@ class SlopedGymBatchEnv(MujocoBatchEnv):
     ) -> None:
         if robot not in SLOPED_ROBOTS:
             raise ValueError(f"robot must be one of {sorted(SLOPED_ROBOTS)}, got robot={robot!r}")
-        if num_envs is not None and (
-            isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1
-        ):
-            raise ValueError(f"num_envs must be a positive int or None, got num_envs={num_envs!r}")
-        self._n = 1 if num_envs is None else num_envs
-        batch = torch.Size([]) if num_envs is None else torch.Size([num_envs])
-        super().__init__(device=device, batch_size=batch)
+        super().__init__(num_envs, device=device)
         self.robot, self.slope_deg = robot, float(slope_deg)
         self.rules = GymLocomotionRules(robot, **gym_kwargs)
         self.xml_file = sloped_xml(robot, self.slope_deg)
@@ -247,7 +304,6 @@ class SlopedGymBatchEnv(MujocoBatchEnv):
         self._gust = np.zeros(self._n)
         self._qpos = np.zeros((self._n, self.model.nq))
         self._qvel = np.zeros((self._n, self.model.nv))
-        self._rngs = [_seed_rng(None) for _ in range(self._n)]
         self._make_specs()
         if seed is not None:
             self.set_seed(seed)
@@ -271,35 +327,18 @@ class SlopedGymBatchEnv(MujocoBatchEnv):
         """gymnasium's ``_get_obs`` for sim ``index`` (float64)."""
         return self.rules.observation(self._qpos[index], self._qvel[index])
 
-    # ------------------------------------------------------------------ reset / step
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
-        if tensordict is not None and "_reset" in tensordict.keys():
-            mask = tensordict["_reset"].reshape(-1).cpu().numpy()
-            indices = np.flatnonzero(mask)
-        else:
-            indices = range(self._n)
-        for i in indices:
-            d = self.datas[i]
-            mujoco.mj_resetData(self.model, d)
-            qpos, qvel = self.rules.reset_state(self.init_qpos, self.init_qvel, self._rngs[i])
-            self.set_state(i, qpos, qvel)
-            if self.wind is not None:
-                self._gust[i] = self.wind.initial(self._rngs[i])
-        obs = self.rules.observation(self._qpos, self._qvel)
-        false = torch.zeros((*self.batch_size, 1), dtype=torch.bool, device=self.device)
-        return TensorDict(
-            {
-                "observation": self._out(obs, torch.float64),
-                "done": false,
-                "terminated": false.clone(),
-                "truncated": false.clone(),
-            },
-            batch_size=self.batch_size,
-            device=self.device,
-        )
+    # ------------------------------------------------------------------ reset / step hooks
+    def _reset_sim(self, index: int) -> None:
+        mujoco.mj_resetData(self.model, self.datas[index])
+        qpos, qvel = self.rules.reset_state(self.init_qpos, self.init_qvel, self._rngs[index])
+        self.set_state(index, qpos, qvel)
+        if self.wind is not None:
+            self._gust[index] = self.wind.initial(self._rngs[index])
 
-    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict["action"].detach().reshape(self._n, -1).cpu().numpy()
+    def _observation(self) -> np.ndarray:
+        return self.rules.observation(self._qpos, self._qvel)
+
+    def _step_sims(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         action = action.astype(np.float32, copy=False)
         model, fs = self.model, self.rules.frame_skip
         x_before = self._qpos[:, 0].copy()
@@ -319,16 +358,4 @@ class SlopedGymBatchEnv(MujocoBatchEnv):
         terminated = (
             ~healthy if self.rules.terminate_when_unhealthy else np.zeros(self._n, dtype=bool)
         )
-        obs = self.rules.observation(self._qpos, self._qvel)
-        term = self._out(terminated[:, None], torch.bool)
-        return TensorDict(
-            {
-                "observation": self._out(obs, torch.float64),
-                "reward": self._out(reward[:, None], torch.float32),
-                "done": term.clone(),
-                "terminated": term,
-                "truncated": torch.zeros_like(term),
-            },
-            batch_size=self.batch_size,
-            device=self.device,
-        )
+        return reward, terminated

@@ -39,10 +39,8 @@ from typing import Any
 
 import mujoco
 import numpy as np
-import torch
-from tensordict import TensorDict, TensorDictBase
 
-from firl_torchrl.envs.batched import MujocoBatchEnv, _seed_rng
+from firl_torchrl.envs.batched import MujocoBatchEnv
 from firl_torchrl.envs.sloped import quiet_compile, task_data
 from firl_torchrl.envs.task import TaskFinish, check_distance
 from firl_torchrl.envs.wind import Wind
@@ -265,13 +263,7 @@ class SpotTerrainEnv(MujocoBatchEnv):
         seed: int | None = None,
         device: Any = "cpu",
     ) -> None:
-        if num_envs is not None and (
-            isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1
-        ):
-            raise ValueError(f"num_envs must be a positive int or None, got num_envs={num_envs!r}")
-        self._n = 1 if num_envs is None else num_envs
-        batch = torch.Size([]) if num_envs is None else torch.Size([num_envs])
-        super().__init__(device=device, batch_size=batch)
+        super().__init__(num_envs, device=device)
         if terrain != "ramp" and slope_deg is not None:
             raise ValueError(f"slope_deg applies to SpotRamp only, not to terrain={terrain!r}")
         self.terrain = terrain
@@ -308,7 +300,6 @@ class SpotTerrainEnv(MujocoBatchEnv):
         self._terrain_group = np.zeros(6, dtype=np.uint8)
         self._terrain_group[_TERRAIN_GROUP] = 1
         self.datas = [mujoco.MjData(m) for _ in range(self._n)]
-        self._rngs = [_seed_rng(None) for _ in range(self._n)]
         self._gust = np.zeros(self._n)
         self._progress = np.zeros(self._n)
         self._start = np.zeros((self._n, 3))
@@ -342,7 +333,7 @@ class SpotTerrainEnv(MujocoBatchEnv):
         m = self.model
         self._make_batch_specs(m.nq - 2 + m.nv, -1.0, 1.0)
 
-    def _obs(self) -> np.ndarray:
+    def _observation(self) -> np.ndarray:
         return np.stack([np.concatenate((d.qpos[2:], d.qvel)) for d in self.datas])
 
     def _fallen(self, d: mujoco.MjData) -> bool:
@@ -363,38 +354,20 @@ class SpotTerrainEnv(MujocoBatchEnv):
         )
         return 0 <= dist < self.min_base_height
 
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
-        if tensordict is not None and "_reset" in tensordict.keys():
-            indices = np.flatnonzero(tensordict["_reset"].reshape(-1).cpu().numpy())
-        else:
-            indices = range(self._n)
-        m, s = self.model, self.reset_noise
-        for i in indices:
-            d, rng = self.datas[i], self._rngs[i]
-            mujoco.mj_resetData(m, d)
-            d.qpos[:] = self.init_qpos
-            d.qpos[7:] += rng.uniform(-s, s, m.nq - 7)
-            d.qvel[:] = rng.uniform(-s, s, m.nv)
-            d.ctrl[:] = self.home_ctrl
-            mujoco.mj_forward(m, d)
-            self._start[i] = d.xpos[self._base]
-            self._progress[i] = 0.0
-            self._gust[i] = self.wind.initial(rng) if self.wind is not None else 0.0
-        false = torch.zeros((*self.batch_size, 1), dtype=torch.bool, device=self.device)
-        return TensorDict(
-            {
-                "observation": self._out(self._obs(), torch.float64),
-                "done": false,
-                "terminated": false.clone(),
-                "truncated": false.clone(),
-            },
-            batch_size=self.batch_size,
-            device=self.device,
-        )
+    def _reset_sim(self, index: int) -> None:
+        m, s, d, rng = self.model, self.reset_noise, self.datas[index], self._rngs[index]
+        mujoco.mj_resetData(m, d)
+        d.qpos[:] = self.init_qpos
+        d.qpos[7:] += rng.uniform(-s, s, m.nq - 7)
+        d.qvel[:] = rng.uniform(-s, s, m.nv)
+        d.ctrl[:] = self.home_ctrl
+        mujoco.mj_forward(m, d)
+        self._start[index] = d.xpos[self._base]
+        self._progress[index] = 0.0
+        self._gust[index] = self.wind.initial(rng) if self.wind is not None else 0.0
 
-    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict["action"].detach().reshape(self._n, -1).cpu().numpy().astype(np.float64)
-        action = np.clip(action, -1.0, 1.0)
+    def _step_sims(self, action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        action = np.clip(action.astype(np.float64), -1.0, 1.0)
         m = self.model
         reward = np.zeros(self._n)
         fall = np.zeros(self._n, dtype=bool)
@@ -415,18 +388,7 @@ class SpotTerrainEnv(MujocoBatchEnv):
                 - self.ctrl_cost * float(action[i] @ action[i])
             )
             self._progress[i] = progress
-        term = self._out((fall | success)[:, None], torch.bool)
-        return TensorDict(
-            {
-                "observation": self._out(self._obs(), torch.float64),
-                "reward": self._out(reward[:, None], torch.float32),
-                "done": term.clone(),
-                "terminated": term,
-                "truncated": torch.zeros_like(term),
-            },
-            batch_size=self.batch_size,
-            device=self.device,
-        )
+        return reward, fall | success
 
 
 def build_one(
