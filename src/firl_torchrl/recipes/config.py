@@ -209,12 +209,14 @@ class MethodConfig:
     """One training method: reward shaping, critic kind, loss and value-estimator nodes.
 
     ``finsler`` (a :class:`FinslerTransformConfig` or ``None``) shapes the training reward
-    (``reward = task_reward - reward_coef * F``); ``critic`` is ``"scalar"`` (TorchRL
+    (``reward = task_reward - reward_coef * F``); ``critic`` names a builder of the critic
+    registry :data:`~firl_torchrl.recipes.graph.CRITICS`: ``"scalar"`` (TorchRL
     ``ValueOperator``), ``"nested"`` (:func:`~firl_torchrl.modules.make_nested_cvar_critic`:
-    ``num_quantiles`` tail atoms and ``V_alpha``) or ``"quantile"``
-    (:func:`~firl_torchrl.modules.make_quantile_critic`, a return-distribution critic
-    with ``num_quantiles`` atoms); ``loss`` / ``value`` are instantiable nodes (``_target_``)
-    built with the actor and critic passed in. ``episode_return``: the training env also
+    ``num_quantiles`` tail atoms and ``V_alpha``), ``"nested_q"`` (the same conditioned on
+    the action) or ``"quantile"`` (:func:`~firl_torchrl.modules.make_quantile_critic`, a
+    return-distribution critic with ``num_quantiles`` atoms), or one added with
+    :func:`~firl_torchrl.recipes.graph.register_critic`; ``loss`` / ``value`` are
+    instantiable nodes (``_target_``) built with the networks they take passed in. ``episode_return``: the training env also
     writes TorchRL's ``RewardSum`` ``"episode_reward"`` (the CPPO trajectory constraint reads
     it; the other methods do not pay for it).
     """

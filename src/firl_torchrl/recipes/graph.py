@@ -6,8 +6,10 @@ One function per node of the graph, in data-flow order::
     -> make_loss / make_value_estimator -> make_optimizer -> make_logger -> checkpoints
 
 Every method of the recipes is built from the same nodes; only the config differs
-(``method.finsler``: the reward shaping transform, ``method.critic``: scalar or quantile,
-``method.loss`` / ``method.value``: instantiable loss and value-estimator nodes).
+(``method.finsler``: the reward shaping transform, ``method.critic``: a name of the critic
+registry :data:`CRITICS` (``scalar``, ``quantile``, ``nested``, ``nested_q``; more with
+:func:`register_critic`), ``method.loss`` / ``method.value``: instantiable loss and
+value-estimator nodes).
 
 The training env of every method carries, after the task's own transforms,
 
@@ -29,9 +31,12 @@ crash during the write leaves the previous checkpoint untouched.
 from __future__ import annotations
 
 import functools
+import inspect
 import os
 import random
 import tempfile
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -52,8 +57,11 @@ from firl_torchrl.recipes.config import RecipeError
 
 __all__ = [
     "CHECKPOINT",
+    "CRITICS",
+    "CriticSpec",
     "FallCost",
     "build_train_env",
+    "critic_spec",
     "load_checkpoint",
     "make_actor",
     "make_collector",
@@ -64,6 +72,7 @@ __all__ = [
     "make_optimizer",
     "make_replay_buffer",
     "make_value_estimator",
+    "register_critic",
     "rng_state",
     "save_checkpoint",
     "seed_everything",
@@ -252,44 +261,132 @@ def make_actor(env: EnvBase, hidden: list[int]) -> nn.Module:
     return make_tanh_normal_actor(env.action_spec, in_features=obs_dim, num_cells=list(hidden))
 
 
-def make_critic(env: EnvBase, cfg: DictConfig) -> TensorDictModule:
-    """Scalar ``ValueOperator`` (``"state_value"``), nested-CVaR or return-quantile critic,
-    per ``method.critic`` (``"scalar"``, ``"nested"``, ``"nested_q"`` -- the nested critic
-    conditioned on the action, :class:`~firl_torchrl.modules.NestedCVaRQCritic` --,
-    ``"quantile"``)."""
-    from firl_torchrl.modules import (
-        make_nested_cvar_critic,
-        make_quantile_critic,
-        orthogonal_init_,
+#: a critic builder: ``(probe env, composed recipe) -> critic``; the env gives the sizes
+CriticBuilder = Callable[[EnvBase, DictConfig], TensorDictModule]
+
+
+@dataclass(frozen=True)
+class CriticSpec:
+    """An entry of :data:`CRITICS`: the builder and the ``method`` keys it reads.
+
+    ``reads`` are named, with their values, in the error of a builder that rejects them
+    (``method.critic=nested, method.num_quantiles=0: ...``).
+    """
+
+    build: CriticBuilder
+    reads: tuple[str, ...] = ()
+
+
+#: the critics a method can name in ``method.critic``, by name (:func:`register_critic`)
+CRITICS: dict[str, CriticSpec] = {}
+
+
+def register_critic(
+    name: str, *, reads: Sequence[str] = ()
+) -> Callable[[CriticBuilder], CriticBuilder]:
+    """Decorator: make a critic builder selectable as ``method.critic=<name>``.
+
+    The builder is called as ``build(env, cfg)`` with the probe training env (for the
+    observation and action sizes) and the composed recipe; ``reads`` names the ``method``
+    keys it uses (quoted in its errors). A name already registered raises.
+
+    Examples:
+        >>> from torchrl.modules import MLP, ValueOperator
+        >>> @register_critic("linear")
+        ... def linear_critic(env, cfg):
+        ...     obs = env.observation_spec["observation"].shape[-1]
+        ...     return ValueOperator(MLP(in_features=obs, out_features=1, depth=0), ["observation"])
+        >>> "linear" in CRITICS
+        True
+        >>> del CRITICS["linear"]  # (keep the registry as shipped)
+    """
+
+    def add(build: CriticBuilder) -> CriticBuilder:
+        if name in CRITICS:
+            raise ValueError(
+                f"a critic named {name!r} is registered already ({CRITICS[name].build!r}); "
+                "pick another name."
+            )
+        CRITICS[name] = CriticSpec(build, tuple(reads))
+        return build
+
+    return add
+
+
+def _obs_dim(env: EnvBase) -> int:
+    return env.observation_spec["observation"].shape[-1]
+
+
+@register_critic("scalar")
+def scalar_critic(env: EnvBase, cfg: DictConfig) -> TensorDictModule:
+    """TorchRL ``ValueOperator`` writing ``"state_value"`` (MLP ``hidden``, Tanh, orthogonal)."""
+    from firl_torchrl.modules import orthogonal_init_
+
+    mlp = MLP(
+        in_features=_obs_dim(env),
+        out_features=1,
+        num_cells=list(cfg.hidden),
+        activation_class=nn.Tanh,
+    )
+    orthogonal_init_(mlp, gain=1.0, last_gain=0.01)
+    return ValueOperator(mlp, in_keys=["observation"])
+
+
+@register_critic("quantile", reads=("num_quantiles",))
+def quantile_critic(env: EnvBase, cfg: DictConfig) -> TensorDictModule:
+    """The return-distribution critic (:func:`~firl_torchrl.modules.make_quantile_critic`)."""
+    from firl_torchrl.modules import make_quantile_critic
+
+    return make_quantile_critic(
+        int(cfg.method.num_quantiles), in_features=_obs_dim(env), num_cells=list(cfg.hidden)
     )
 
-    obs_dim = env.observation_spec["observation"].shape[-1]
-    kind = cfg.method.critic
-    if kind in ("nested", "nested_q"):
-        action_dim = env.action_spec.shape[-1] if kind == "nested_q" else None
-        return make_nested_cvar_critic(
-            int(cfg.method.num_quantiles),
-            in_features=obs_dim,
-            num_cells=list(cfg.hidden),
-            action_dim=action_dim,
-        )
-    if kind == "quantile":
-        return make_quantile_critic(
-            int(cfg.method.num_quantiles), in_features=obs_dim, num_cells=list(cfg.hidden)
-        )
-    if kind == "scalar":
-        mlp = MLP(
-            in_features=obs_dim,
-            out_features=1,
-            num_cells=list(cfg.hidden),
-            activation_class=nn.Tanh,
-        )
-        orthogonal_init_(mlp, gain=1.0, last_gain=0.01)
-        return ValueOperator(mlp, in_keys=["observation"])
-    raise RecipeError(
-        f"method.critic must be 'scalar', 'nested', 'nested_q' or 'quantile', got "
-        f"method.critic={kind!r}."
+
+@register_critic("nested", reads=("num_quantiles",))
+def nested_critic(env: EnvBase, cfg: DictConfig) -> TensorDictModule:
+    """The nested-CVaR critic: tail atoms and ``V_alpha``
+    (:func:`~firl_torchrl.modules.make_nested_cvar_critic`)."""
+    from firl_torchrl.modules import make_nested_cvar_critic
+
+    return make_nested_cvar_critic(
+        int(cfg.method.num_quantiles), in_features=_obs_dim(env), num_cells=list(cfg.hidden)
     )
+
+
+@register_critic("nested_q", reads=("num_quantiles",))
+def nested_q_critic(env: EnvBase, cfg: DictConfig) -> TensorDictModule:
+    """The nested-CVaR critic conditioned on the action
+    (:class:`~firl_torchrl.modules.NestedCVaRQCritic`)."""
+    from firl_torchrl.modules import make_nested_cvar_critic
+
+    return make_nested_cvar_critic(
+        int(cfg.method.num_quantiles),
+        in_features=_obs_dim(env),
+        num_cells=list(cfg.hidden),
+        action_dim=env.action_spec.shape[-1],
+    )
+
+
+def critic_spec(cfg: DictConfig) -> CriticSpec:
+    """The :data:`CRITICS` entry ``method.critic`` names.
+
+    Raises:
+        RecipeError: no critic of that name (the message lists the registered ones).
+    """
+    kind = cfg.method.critic
+    spec = CRITICS.get(kind)
+    if spec is None:
+        names = ", ".join(repr(k) for k in sorted(CRITICS))
+        raise RecipeError(
+            f"method.critic must be one of {names}, got method.critic={kind!r}; a new one is "
+            "added with firl_torchrl.recipes.graph.register_critic."
+        )
+    return spec
+
+
+def make_critic(env: EnvBase, cfg: DictConfig) -> TensorDictModule:
+    """The critic ``method.critic`` names, built by its :data:`CRITICS` entry."""
+    return critic_spec(cfg).build(env, cfg)
 
 
 # -------------------------------------------------------------------------- collector
@@ -354,9 +451,32 @@ def make_replay_buffer(cfg: DictConfig) -> ReplayBuffer:
 
 
 # ------------------------------------------------------------------------------ loss
-def make_loss(cfg: DictConfig, actor: nn.Module, critic: TensorDictModule):
-    """Instantiate ``method.loss`` with the actor and critic."""
-    return instantiate(cfg.method.loss, actor_network=actor, critic_network=critic)
+def _accepted(target: Any, offered: dict[str, Any]) -> dict[str, Any]:
+    """The entries of ``offered`` that ``target``'s signature takes (all with ``**kwargs``)."""
+    try:
+        params = inspect.signature(target).parameters.values()
+    except (TypeError, ValueError):  # no signature to read: offer everything
+        return offered
+    if any(p.kind is p.VAR_KEYWORD for p in params):
+        return offered
+    names = {p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)}
+    return {k: v for k, v in offered.items() if k in names}
+
+
+def make_loss(
+    cfg: DictConfig, actor: nn.Module, critic: TensorDictModule, **networks: nn.Module
+) -> nn.Module:
+    """Instantiate ``method.loss`` with the networks its ``_target_`` takes.
+
+    Offered: ``actor_network=actor``, ``critic_network=critic`` and ``networks``; each is
+    passed when the target's signature names it (every one when it takes ``**kwargs``,
+    as TorchRL's config factories do), so a critic-only loss
+    (:class:`~firl_torchrl.objectives.QuantileCriticLoss`) gets the critic alone.
+    """
+    from hydra.utils import get_object
+
+    offered = {"actor_network": actor, "critic_network": critic, **networks}
+    return instantiate(cfg.method.loss, **_accepted(get_object(cfg.method.loss._target_), offered))
 
 
 def make_value_estimator(cfg: DictConfig, critic: TensorDictModule):

@@ -30,6 +30,7 @@ from typing import Any
 
 import torch
 from omegaconf import DictConfig, OmegaConf
+from torch import nn
 from tqdm.auto import tqdm
 
 from firl_torchrl.keys import EPISODE_FINSLER, EPISODE_PEAK_FORCE, TASK_FALL, TASK_SUCCESS
@@ -165,8 +166,14 @@ def _cause(err: BaseException) -> str:
     return " ".join(str(err).split()) or type(err).__name__
 
 
-def build_modules(cfg: DictConfig, seed: int):
+def build_modules(cfg: DictConfig, seed: int) -> tuple[nn.Module, nn.Module, nn.Module, nn.Module]:
     """The seeded actor, critic, loss module and value estimator of ``cfg``.
+
+    The method's config builds them: ``method.critic`` names a builder of the critic
+    registry (:data:`~firl_torchrl.recipes.graph.CRITICS`), ``method.loss`` and
+    ``method.value`` are instantiated with the networks they take
+    (:func:`~firl_torchrl.recipes.graph.make_loss`,
+    :func:`~firl_torchrl.recipes.graph.make_value_estimator`).
 
     Raises:
         RecipeError: a node rejects its config (e.g. ``method.num_quantiles=0`` or a bad
@@ -180,9 +187,11 @@ def build_modules(cfg: DictConfig, seed: int):
     where = f"hidden={list(cfg.hidden)}"
     try:
         actor = graph.make_actor(probe, list(cfg.hidden))
-        where = f"method.critic={cfg.method.critic}"
-        if cfg.method.critic in ("quantile", "nested", "nested_q"):
-            where += f", method.num_quantiles={cfg.method.num_quantiles}"
+        spec = graph.critic_spec(cfg)
+        where = ", ".join(
+            [f"method.critic={cfg.method.critic}"]
+            + [f"method.{key}={cfg.method[key]}" for key in spec.reads]
+        )
         critic = graph.make_critic(probe, cfg)
         where = "method.loss"
         loss_module = graph.make_loss(cfg, actor, critic)
