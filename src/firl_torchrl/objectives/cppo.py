@@ -34,7 +34,7 @@ from torchrl.objectives import ClipPPOLoss
 from firl_torchrl.objectives.value import _next
 from firl_torchrl.risk.cvar import check_alpha, cvar
 
-__all__ = ["CVaRPPOLoss", "trajectory_returns"]
+__all__ = ["CVaRConstraintHook", "CVaRPPOLoss", "trajectory_returns"]
 
 
 def trajectory_returns(
@@ -128,6 +128,11 @@ class CVaRPPOLoss(ClipPPOLoss):
     The penalised advantage is then used by the clipped objective like any advantage
     (normalised with it when ``normalize_advantage=True``).
 
+    In the recipes' loop this runs as the loss's per-batch hook (:meth:`batch_hooks`,
+    :class:`CVaRConstraintHook`, the interface of :mod:`firl_torchrl.objectives.hooks`):
+    :meth:`update_constraint` in the first epoch of a batch, and in every later epoch the
+    same recorded penalty subtracted again from the recomputed advantage.
+
     Where this follows the paper, and where the authors' public code:
 
     * **paper**: the Lagrangian above; the penalty on the trajectory's score function;
@@ -196,6 +201,18 @@ class CVaRPPOLoss(ClipPPOLoss):
         >>> stats = loss.update_constraint(td)
         >>> int(stats["num_trajectories"])
         4
+
+        In a training loop the batch hook does this in epoch 0 (``hook.on_batch(td, 0)``);
+        in a later epoch it subtracts the recorded penalty from the recomputed advantage:
+
+        >>> (hook,) = loss.batch_hooks()
+        >>> penalised = td["advantage"].clone()
+        >>> with torch.no_grad():
+        ...     td = loss.value_estimator(td)  # epoch 1 recomputes the advantage
+        >>> hook.on_batch(td, epoch=1)
+        {}
+        >>> torch.equal(td["advantage"], penalised)
+        True
         >>> out = loss(td)
         >>> sorted(k for k in out.keys() if k.startswith("loss_"))
         ['loss_critic', 'loss_entropy', 'loss_objective']
@@ -368,6 +385,10 @@ class CVaRPPOLoss(ClipPPOLoss):
         stats["eta"] = self.eta.clone()
         return TensorDict(stats)
 
+    def batch_hooks(self) -> tuple[CVaRConstraintHook]:
+        """The per-batch step of CPPO for a training loop: one :class:`CVaRConstraintHook`."""
+        return (CVaRConstraintHook(self),)
+
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         if tensordict.get(self.tensor_keys.advantage, None) is None:
@@ -386,3 +407,45 @@ class CVaRPPOLoss(ClipPPOLoss):
         td_out.set("cvar_lagrange", self.lagrange.detach().clone())
         td_out.set("cvar_eta", self.eta.detach().clone())
         return td_out
+
+
+class CVaRConstraintHook:
+    """CPPO's per-batch step as a :class:`~firl_torchrl.objectives.hooks.BatchHook`.
+
+    ``on_batch(data, epoch)`` runs after the value estimator, on the whole ``[*B, T]``
+    batch of an iteration:
+
+    * ``epoch == 0`` (a new batch): :meth:`CVaRPPOLoss.update_constraint` penalises the
+      advantage once and takes the dual step; its statistics come back prefixed with
+      ``cppo_`` (``cppo_lagrange``, ``cppo_eta``, ``cppo_cvar``, ...);
+    * ``epoch > 0``: the value estimator has recomputed the advantage, so the penalty
+      recorded under ``cvar_penalty`` is subtracted from it again (no dual step); nothing
+      to report.
+
+    Args:
+        loss: the :class:`CVaRPPOLoss` whose constraint this is.
+
+    Examples:
+        >>> from torchrl.modules import MLP, ValueOperator
+        >>> from firl_torchrl.modules import make_tanh_normal_actor
+        >>> from firl_torchrl.objectives import CVaRPPOLoss
+        >>> actor = make_tanh_normal_actor(action_dim=1, in_features=2)
+        >>> critic = ValueOperator(MLP(in_features=2, out_features=1, num_cells=[8]), ["observation"])
+        >>> CVaRPPOLoss(actor, critic, threshold=-5.0).batch_hooks()
+        (CVaRConstraintHook(alpha=0.1, threshold=-5.0),)
+
+        Both epochs on a batch: the :class:`CVaRPPOLoss` example.
+    """
+
+    def __init__(self, loss: CVaRPPOLoss) -> None:
+        self.loss = loss
+
+    def on_batch(self, data: TensorDictBase, epoch: int) -> dict[str, torch.Tensor]:
+        if epoch == 0:
+            return {f"cppo_{k}": v for k, v in self.loss.update_constraint(data).items()}
+        keys = self.loss.tensor_keys
+        data.set(keys.advantage, data.get(keys.advantage) - data.get(keys.cvar_penalty))
+        return {}
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(alpha={self.loss.alpha}, threshold={self.loss.threshold})"

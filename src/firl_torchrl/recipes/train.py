@@ -1,7 +1,10 @@
 r"""The training loop of every recipe, top to bottom (CleanRL-style, TorchRL components).
 
 ``train(cfg)`` runs one method on one task from a composed recipe
-(:func:`~firl_torchrl.recipes.config.compose`) and returns a :class:`TrainResult`.
+(:func:`~firl_torchrl.recipes.config.compose`) and returns a :class:`TrainResult`. The loop
+knows no method: the method's config builds its critic, loss and value estimator
+(:func:`build_modules`), and a loss that acts on each collected batch (CPPO's dual update)
+does it through its per-batch hooks (:mod:`firl_torchrl.objectives.hooks`).
 
 Reproducibility and resume. The global RNGs are seeded from ``cfg.seed``; every
 ``checkpoint.every`` iterations (a *segment*) the collector's envs are re-seeded with
@@ -30,10 +33,12 @@ from typing import Any
 
 import torch
 from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDictBase
 from torch import nn
 from tqdm.auto import tqdm
 
 from firl_torchrl.keys import EPISODE_FINSLER, EPISODE_PEAK_FORCE, TASK_FALL, TASK_SUCCESS
+from firl_torchrl.objectives.hooks import batch_hooks, run_batch_hooks
 from firl_torchrl.recipes import graph
 from firl_torchrl.recipes.config import RecipeError, to_yaml
 from firl_torchrl.risk import cvar
@@ -206,11 +211,98 @@ def build_modules(cfg: DictConfig, seed: int) -> tuple[nn.Module, nn.Module, nn.
     return actor, critic, loss_module, advantage
 
 
+def _load_resume_state(
+    ckpt: dict[str, Any],
+    loss_module: nn.Module,
+    optim: torch.optim.Optimizer,
+    collector: Any,
+    window: dict[str, deque],
+) -> tuple[int, int, list[dict[str, float]]]:
+    """Load a checkpoint into the modules, the optimiser, the episode window and the RNGs.
+
+    Returns ``(iteration, frames, history)`` of the checkpoint; the collector's policy gets
+    the restored weights.
+    """
+    loss_module.load_state_dict(ckpt["loss"])
+    optim.load_state_dict(ckpt["optim"])
+    for k, v in ckpt["window"].items():
+        window[k].extend(v)
+    collector.update_policy_weights_()
+    graph.set_rng_state(ckpt["rng"])
+    return ckpt["iteration"], ckpt["frames"], list(ckpt["history"])
+
+
+def _checked_total_loss(out: TensorDictBase, iteration: int) -> torch.Tensor:
+    """The sum of the ``loss_*`` entries of ``out``, checked for NaN/inf.
+
+    Raises:
+        NonFiniteLossError: the sum is not finite; names the first non-finite term.
+    """
+    terms = {k: v for k, v in out.items() if k.startswith("loss_")}
+    total = sum(terms.values())
+    if not torch.isfinite(total).all():  # one check; then name the term
+        key, value = next(
+            ((k, v) for k, v in terms.items() if not torch.isfinite(v).all()),
+            ("loss (sum of the loss_* terms)", total),
+        )
+        raise NonFiniteLossError(iteration, key, float(value.detach().sum()))
+    return total
+
+
+def _update_epoch(
+    data: TensorDictBase,
+    rb: Any,
+    loss_module: nn.Module,
+    optim: torch.optim.Optimizer,
+    minibatches: int,
+    max_grad_norm: float,
+    iteration: int,
+    sums: dict[str, float],
+) -> None:
+    """One epoch of minibatch updates on ``data``; adds the loss's scalars to ``sums``."""
+    rb.empty()
+    rb.extend(data.reshape(-1))
+    for _ in range(minibatches):
+        batch = rb.sample()
+        out = loss_module(batch)
+        total = _checked_total_loss(out, iteration)
+        total.backward()
+        torch.nn.utils.clip_grad_norm_(loss_module.parameters(), max_grad_norm)
+        optim.step()
+        optim.zero_grad(set_to_none=True)
+        scalars = [k for k, v in out.items() if v.numel() == 1]
+        values = torch.cat([out[k].detach().reshape(1) for k in scalars])
+        for key, value in zip(scalars, values.tolist()):
+            sums[key] = sums.get(key, 0.0) + value
+
+
+def _window_metrics(window: dict[str, deque]) -> dict[str, float]:
+    """CVaR_0.1 of the episode cost and impact, success and fall rates of the window."""
+    if not window["cost"]:
+        return {}
+    return {
+        "train/episode_cost_cvar0.1": float(
+            cvar(torch.tensor(list(window["cost"])), 0.1, tail="upper")
+        ),
+        "train/impact_cvar0.1": float(
+            cvar(torch.tensor(list(window["impact"])), 0.1, tail="upper")
+        ),
+        "train/success_rate": sum(window["success"]) / len(window["success"]),
+        "train/fall_rate": sum(window["fall"]) / len(window["fall"]),
+    }
+
+
 def train(cfg: DictConfig) -> TrainResult:
     """Train ``cfg.method`` on ``cfg.task``; see the module docstring.
 
     The recipe is checked (:func:`check_config`) and the modules are built before the run
     folder is made, so a bad recipe leaves nothing behind.
+
+    Each iteration: **collect** a batch (a segment boundary re-seeds and resets the envs);
+    per epoch, **estimate** the advantage (``method.value``) and run the loss's per-batch
+    hooks (:mod:`firl_torchrl.objectives.hooks`), then **update** on its minibatches;
+    **log** the iteration's row (the loss's scalars averaged over the updates, the hooks'
+    statistics, the episode window); **checkpoint** at a segment boundary.
 
     Raises:
         FileNotFoundError: ``resume`` names a folder without a checkpoint.
@@ -229,18 +321,20 @@ def train(cfg: DictConfig) -> TrainResult:
         run_dir = resolve_run_dir(cfg)
 
     fpb, epochs = int(cfg.collector.frames_per_batch), int(cfg.ppo.epochs)
-    mbs = int(cfg.ppo.mini_batch_size)
+    minibatches = fpb // int(cfg.ppo.mini_batch_size)
     every = int(cfg.checkpoint.every)
     n_iters = _num_iterations(cfg)
     seed = int(cfg.seed)
+    # read once: an OmegaConf attribute lookup costs tens of microseconds per update
+    max_grad_norm = float(cfg.optim.max_grad_norm)
+    anneal_lr, lr0 = bool(cfg.optim.anneal_lr), float(cfg.optim.lr)
+    fall_penalty = float(cfg.task.fall_penalty)
+    log_every = int(cfg.log_every)
 
     # --- modules, loss, optimiser (seeded) ------------------------------------------
     actor, critic, loss_module, advantage = build_modules(cfg, seed)
+    hooks = batch_hooks(loss_module)
     optim = graph.make_optimizer(cfg, loss_module)
-    lr0 = float(cfg.optim.lr)
-    # read once: an OmegaConf attribute lookup costs tens of microseconds per update
-    max_grad_norm = float(cfg.optim.max_grad_norm)
-    constrain = getattr(loss_module, "update_constraint", None)
 
     run_dir.mkdir(parents=True, exist_ok=True)
     saved = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
@@ -260,13 +354,7 @@ def train(cfg: DictConfig) -> TrainResult:
         k: deque(maxlen=WINDOW) for k in ("cost", "impact", "success", "fall")
     }
     if ckpt is not None:
-        loss_module.load_state_dict(ckpt["loss"])
-        optim.load_state_dict(ckpt["optim"])
-        start, frames, history = ckpt["iteration"], ckpt["frames"], list(ckpt["history"])
-        for k, v in ckpt["window"].items():
-            window[k].extend(v)
-        collector.update_policy_weights_()
-        graph.set_rng_state(ckpt["rng"])
+        start, frames, history = _load_resume_state(ckpt, loss_module, optim, collector, window)
     else:
         graph.seed_everything(seed + 1)
 
@@ -284,7 +372,6 @@ def train(cfg: DictConfig) -> TrainResult:
             "config": to_yaml(saved),
         }
 
-    fall_penalty = float(cfg.task.fall_penalty)
     bar = tqdm(
         total=n_iters * fpb,
         initial=start * fpb,
@@ -310,52 +397,27 @@ def train(cfg: DictConfig) -> TrainResult:
                 window[k].extend(v.tolist())
             t_collect = time.perf_counter() - t0
 
-            # --- update: epochs x minibatches of clipped PPO --------------------------
-            if cfg.optim.anneal_lr:
+            if anneal_lr:
                 for group in optim.param_groups:
                     group["lr"] = lr0 * (1.0 - it / n_iters)
             sums: dict[str, float] = {}
-            n_updates = 0
+            hook_stats: dict[str, float] = {}
             for epoch in range(epochs):
+                # --- estimate: the advantage with this epoch's critic, then the hooks --
                 with torch.no_grad():
                     advantage(data)
-                    if constrain is not None:  # CPPO: penalise the advantage once per batch
-                        if epoch == 0:
-                            for k, v in constrain(data).items():
-                                sums[f"cppo_{k}"] = float(v) * (fpb // mbs) * epochs
-                        else:  # the recomputed advantage gets the same penalty again
-                            tk = loss_module.tensor_keys
-                            data.set(
-                                tk.advantage, data.get(tk.advantage) - data.get(tk.cvar_penalty)
-                            )
-                rb.empty()
-                rb.extend(data.reshape(-1))
-                for _ in range(fpb // mbs):
-                    batch = rb.sample()
-                    out = loss_module(batch)
-                    terms = {k: v for k, v in out.items() if k.startswith("loss_")}
-                    total = sum(terms.values())
-                    if not torch.isfinite(total).all():  # one check; then name the term
-                        failed = True
-                        key, value = next(
-                            ((k, v) for k, v in terms.items() if not torch.isfinite(v).all()),
-                            ("loss (sum of the loss_* terms)", total),
-                        )
-                        raise NonFiniteLossError(it + 1, key, float(value.detach().sum()))
-                    total.backward()
-                    torch.nn.utils.clip_grad_norm_(loss_module.parameters(), max_grad_norm)
-                    optim.step()
-                    optim.zero_grad(set_to_none=True)
-                    n_updates += 1
-                    scalars = [k for k, v in out.items() if v.numel() == 1]
-                    values = torch.cat([out[k].detach().reshape(1) for k in scalars])
-                    for key, value in zip(scalars, values.tolist()):
-                        sums[key] = sums.get(key, 0.0) + value
+                hook_stats.update(run_batch_hooks(hooks, data, epoch))
+                # --- update: the minibatches of clipped PPO --------------------------
+                _update_epoch(
+                    data, rb, loss_module, optim, minibatches, max_grad_norm, it + 1, sums
+                )
             collector.update_policy_weights_()
 
             # --- log -----------------------------------------------------------------
             dt = time.perf_counter() - t0
-            row = {f"train/{k}": v / n_updates for k, v in sums.items()}
+            n_updates = epochs * minibatches
+            row = {f"train/{k}": v for k, v in hook_stats.items()}
+            row.update({f"train/{k}": v / n_updates for k, v in sums.items()})
             row.update(
                 {
                     "iteration": it + 1,
@@ -365,16 +427,9 @@ def train(cfg: DictConfig) -> TrainResult:
                     "train/reward": float(data["next", "reward"].mean()),
                 }
             )
-            if window["cost"]:
-                costs = torch.tensor(list(window["cost"]))
-                row["train/episode_cost_cvar0.1"] = float(cvar(costs, 0.1, tail="upper"))
-                row["train/impact_cvar0.1"] = float(
-                    cvar(torch.tensor(list(window["impact"])), 0.1, tail="upper")
-                )
-                row["train/success_rate"] = sum(window["success"]) / len(window["success"])
-                row["train/fall_rate"] = sum(window["fall"]) / len(window["fall"])
+            row.update(_window_metrics(window))
             history.append(row)
-            if (it + 1) % int(cfg.log_every) == 0:
+            if (it + 1) % log_every == 0:
                 for k, v in row.items():
                     if k not in ("iteration", "frames") and math.isfinite(v):
                         logger.log_scalar(k, v, step=frames)
@@ -390,6 +445,9 @@ def train(cfg: DictConfig) -> TrainResult:
             completed = it + 1
     except KeyboardInterrupt:
         print(f"interrupted after {completed} iterations; resume with resume={run_dir}")
+    except NonFiniteLossError:
+        failed = True  # the run folder keeps its last good checkpoint
+        raise
     finally:
         bar.close()
         if not failed:
