@@ -14,6 +14,7 @@ from firl_torchrl.modules.critics import (
     NestedCVaRQCritic,
     make_nested_cvar_critic,
     make_quantile_critic,
+    make_scalar_critic,
     orthogonal_init_,
 )
 
@@ -26,6 +27,7 @@ __all__ = [
     "make_categorical_actor",
     "make_nested_cvar_critic",
     "make_quantile_critic",
+    "make_scalar_critic",
     "make_tanh_normal_actor",
     "orthogonal_init_",
 ]

@@ -15,7 +15,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torch import nn
-from torchrl.modules import MLP
+from torchrl.modules import MLP, ValueOperator
 
 from firl_torchrl.keys import (
     STATE_ACTION_MEAN,
@@ -32,6 +32,7 @@ __all__ = [
     "NestedCVaRQCritic",
     "make_nested_cvar_critic",
     "make_quantile_critic",
+    "make_scalar_critic",
     "orthogonal_init_",
 ]
 
@@ -71,6 +72,37 @@ def _mlp(
     )
     orthogonal_init_(mlp, gain=1.0, last_gain=last_layer_gain)
     return mlp
+
+
+def make_scalar_critic(
+    *,
+    in_keys: Sequence[NestedKey] = ("observation",),
+    out_key: NestedKey = STATE_VALUE,
+    in_features: int | None = None,
+    num_cells: Sequence[int] = (64, 64),
+    activation_class: type[nn.Module] | Callable = nn.Tanh,
+    last_layer_gain: float = 0.01,
+    device: torch.device | str | None = None,
+) -> ValueOperator:
+    """Build PPO's scalar critic: TorchRL's :class:`ValueOperator` around an MLP with one output.
+
+    The network of TorchRL's PPO example (hidden ``num_cells``, ``activation_class``,
+    orthogonal weights with gain 1 and ``last_layer_gain`` on the output layer), writing
+    ``V(x)`` ``[..., 1]`` under ``out_key``. The recipes' ``method.critic=scalar``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from firl_torchrl.modules import make_scalar_critic
+        >>> critic = make_scalar_critic(in_features=3)
+        >>> critic(TensorDict({"observation": torch.randn(5, 3)}, [5]))["state_value"].shape
+        torch.Size([5, 1])
+    """
+    in_keys = [in_keys] if isinstance(in_keys, str) else list(in_keys)
+    if not in_keys:
+        raise ValueError("in_keys must name at least one observation key.")
+    mlp = _mlp(in_features, 1, num_cells, activation_class, last_layer_gain, device)
+    return ValueOperator(mlp, in_keys=in_keys, out_keys=[out_key])
 
 
 def make_quantile_critic(

@@ -6,18 +6,23 @@ registered in TorchRL's value-estimator registry under :attr:`RiskValueEstimator
 / :attr:`RiskValueEstimators.CVaRGAE` (aliases ``"nestedcvar"`` / ``"cvargae"``).
 """
 
-from firl_torchrl.objectives.cppo import CVaRPPOLoss, trajectory_returns
+from firl_torchrl.objectives.cppo import CVaRConstraintHook, CVaRPPOLoss, trajectory_returns
+from firl_torchrl.objectives.hooks import BatchHook, batch_hooks, run_batch_hooks
 from firl_torchrl.objectives.losses import FiRLLoss, QuantileCriticLoss
 from firl_torchrl.objectives.nested import NestedCVaR, nested_cvar_advantage
 from firl_torchrl.objectives.value import CVaRGAE, RiskValueEstimators
 
 __all__ = [
+    "BatchHook",
+    "CVaRConstraintHook",
     "CVaRGAE",
     "CVaRPPOLoss",
     "FiRLLoss",
     "NestedCVaR",
     "QuantileCriticLoss",
     "RiskValueEstimators",
+    "batch_hooks",
     "nested_cvar_advantage",
+    "run_batch_hooks",
     "trajectory_returns",
 ]

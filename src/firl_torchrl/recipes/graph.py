@@ -50,7 +50,6 @@ from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.data.replay_buffers import SamplerWithoutReplacement
 from torchrl.envs import Compose, EnvBase, RewardSum, Transform, TransformedEnv
-from torchrl.modules import MLP, ValueOperator
 
 from firl_torchrl import keys
 from firl_torchrl.recipes.config import RecipeError
@@ -63,6 +62,7 @@ __all__ = [
     "build_train_env",
     "critic_spec",
     "load_checkpoint",
+    "load_resume_checkpoint",
     "make_actor",
     "make_collector",
     "make_critic",
@@ -319,17 +319,10 @@ def _obs_dim(env: EnvBase) -> int:
 
 @register_critic("scalar")
 def scalar_critic(env: EnvBase, cfg: DictConfig) -> TensorDictModule:
-    """TorchRL ``ValueOperator`` writing ``"state_value"`` (MLP ``hidden``, Tanh, orthogonal)."""
-    from firl_torchrl.modules import orthogonal_init_
+    """TorchRL ``ValueOperator`` writing ``"state_value"`` (:func:`~firl_torchrl.modules.make_scalar_critic`)."""
+    from firl_torchrl.modules import make_scalar_critic
 
-    mlp = MLP(
-        in_features=_obs_dim(env),
-        out_features=1,
-        num_cells=list(cfg.hidden),
-        activation_class=nn.Tanh,
-    )
-    orthogonal_init_(mlp, gain=1.0, last_gain=0.01)
-    return ValueOperator(mlp, in_keys=["observation"])
+    return make_scalar_critic(in_features=_obs_dim(env), num_cells=list(cfg.hidden))
 
 
 @register_critic("quantile", reads=("num_quantiles",))
