@@ -90,18 +90,22 @@ __all__ = ["DirectionalTerrain", "DIRECTIONAL_LAYOUTS", "DIRECTIONAL_OVERRIDES",
 _GRAVITY = 9.81
 #: initial heading "velocity" (m/s) pointing at the goal: the robot starts facing it
 _HEADING_SEED = 1e-3
-#: (name, shape, first row) of the physics keys in the output buffer of ``_outputs``
+#: (key, shape, first row) of the physics keys in the output buffer of ``_outputs``
 _PHYSICS_LAYOUT = (
-    ("qvel", (2,), 9),
-    ("mass_matrix", (2, 2), 11),
-    ("body_linvel", (3,), 15),
-    ("up", (3,), 18),
-    ("normal", (3,), 21),
-    ("heading", (3,), 24),
-    ("power", (1,), 27),
-    ("contact_force", (1,), 28),
-    ("root_pos", (3,), 29),
+    (keys.QVEL, (2,), 9),
+    (keys.MASS_MATRIX, (2, 2), 11),
+    (keys.BODY_LINVEL, (3,), 15),
+    (keys.UP, (3,), 18),
+    (keys.NORMAL, (3,), 21),
+    (keys.HEADING, (3,), 24),
+    (keys.POWER, (1,), 27),
+    (keys.CONTACT_FORCE, (1,), 28),
+    (keys.ROOT_POS, (3,), 29),
 )
+# the sub-keys under keys.PHYSICS (the physics dict of _outputs is nested by hand: fast)
+_UP, _NORMAL, _HEADING = keys.UP[-1], keys.NORMAL[-1], keys.HEADING[-1]
+# likewise the task flags under keys.TASK
+_SUCCESS, _FALL = keys.TASK_SUCCESS[-1], keys.TASK_FALL[-1]
 
 
 def _pair(name: str, value: float | Sequence[float], default_y: bool) -> tuple[float, float]:
@@ -292,7 +296,7 @@ class DirectionalTerrain(EnvBase):
             return Categorical(n=2, shape=(*bs, 1), dtype=torch.bool, device=dev)
 
         physics = Composite(
-            {name: box(*shape) for name, shape, _ in _PHYSICS_LAYOUT}, shape=bs, device=dev
+            {key[-1]: box(*shape) for key, shape, _ in _PHYSICS_LAYOUT}, shape=bs, device=dev
         )
         self.observation_spec = Composite(
             {
@@ -486,25 +490,24 @@ class DirectionalTerrain(EnvBase):
         ).T
         n = self.num_envs
         physics = {
-            name: rows[:, start : start + math.prod(shape)].reshape(n, *shape)
-            for name, shape, start in _PHYSICS_LAYOUT
+            key[-1]: rows[:, start : start + math.prod(shape)].reshape(n, *shape)
+            for key, shape, start in _PHYSICS_LAYOUT
         }
         if self.normal_noise_deg > 0:
-            normal = self._noisy(physics["normal"])
+            normal = self._noisy(physics[_NORMAL])
             up = -normal[:, 2:3] * normal
             up[:, 2] += 1.0
             up_norm = torch.linalg.vector_norm(up, dim=-1, keepdim=True)
-            physics["up"] = torch.where(up_norm > 1e-6, up / up_norm.clamp_min(1e-12), 0.0)
-            heading = physics["heading"]
+            physics[_UP] = torch.where(up_norm > 1e-6, up / up_norm.clamp_min(1e-12), 0.0)
+            heading = physics[_HEADING]
             heading = heading - (heading * normal).sum(-1, keepdim=True) * normal
-            physics["heading"] = _unit(heading)
-            physics["normal"] = normal
+            physics[_HEADING] = _unit(heading)
+            physics[_NORMAL] = normal
         flags = flags.T
         out = {
             "observation": rows[:, 0:8],
             keys.PHYSICS: physics,
-            keys.TASK_SUCCESS: flags[:, 0:1],
-            keys.TASK_FALL: flags[:, 1:2],
+            keys.TASK: {_SUCCESS: flags[:, 0:1], _FALL: flags[:, 1:2]},
             "done": flags[:, 2:3],
             "terminated": flags[:, 3:4],
             "truncated": flags[:, 4:5],
