@@ -139,3 +139,11 @@ def test_a_worker_family_is_fanned_out_with_serial_workers():
         env.close()
     finally:
         unregister_task("OneRobot-v0")
+
+
+def test_directional_keeps_its_own_success_and_fall():
+    """TaskProgress(target_distance=None) adds the distance and leaves the env's flags alone."""
+    env = make_env("DirectionalTerrain", num_envs=2, seed=0, start=(7.7, 0.0), start_noise=0.0)
+    td = env.rollout(20, lambda td: td.set("action", torch.tensor([[1.0, 0.0]] * 2)))
+    assert td["next", keys.TASK_SUCCESS][:, -1].all()  # the goal disc (r = 0.4) is reached
+    assert (td["next", keys.TASK_DISTANCE][:, -1] < 0.4).all()  # far short of any target
