@@ -47,3 +47,16 @@ def test_set_validated_equals_the_public_set():
     # and a TensorDictModule downstream reads it as usual
     mod = TensorDictModule(lambda x: x.sum(-1, keepdim=True), [("physics", "x")], ["s"])
     assert torch.allclose(mod(out)["s"], source["x"].sum(-1, keepdim=True))
+
+
+def test_wrapped_env_reaches_the_library_env_of_gymenv():
+    import mujoco
+    from torchrl.envs import GymEnv
+
+    env = GymEnv("Hopper-v5")
+    try:
+        inner = _compat.wrapped_env(env)
+        assert isinstance(inner.unwrapped.model, mujoco.MjModel)
+    finally:
+        env.close()
+    assert _compat.wrapped_env(object()) is None

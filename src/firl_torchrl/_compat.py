@@ -22,7 +22,22 @@ from torchrl.objectives.value.advantages import (  # noqa: F401
     _self_set_skip_existing as self_set_skip_existing,
 )
 
-__all__ = ["make_target_param", "self_set_grad_enabled", "self_set_skip_existing", "set_validated"]
+__all__ = [
+    "make_target_param",
+    "self_set_grad_enabled",
+    "self_set_skip_existing",
+    "set_validated",
+    "wrapped_env",
+]
+
+
+def wrapped_env(env: object) -> object | None:
+    """The library env inside a torchrl ``GymEnv`` / ``DMControlEnv`` (``None`` for any other env).
+
+    torchrl's ``_EnvWrapper`` keeps it in the private ``_env`` and has no public accessor;
+    MujocoKinematics reads the MuJoCo model/data through it and ``env_dt`` the control step.
+    """
+    return getattr(env, "_env", None)
 
 
 def set_validated(

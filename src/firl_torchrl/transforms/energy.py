@@ -46,6 +46,7 @@ from torchrl.data import Composite, Unbounded
 from torchrl.envs import EnvBase, Transform
 
 from firl_torchrl import keys
+from firl_torchrl._compat import wrapped_env
 from firl_torchrl.keys import (  # re-exported here
     EPISODE,
     EPISODE_DISTANCE,
@@ -89,7 +90,7 @@ def env_dt(env: EnvBase) -> float:
     dt = getattr(base, "dt", None)
     if isinstance(dt, (int, float)) and not isinstance(dt, bool):
         return float(dt)
-    inner = getattr(base, "_env", None)
+    inner = wrapped_env(base)
     unwrapped = getattr(inner, "unwrapped", None)
     dt = getattr(unwrapped, "dt", None)
     if isinstance(dt, (int, float)):

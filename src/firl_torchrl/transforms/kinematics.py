@@ -18,7 +18,7 @@ from torchrl.envs import EnvBase, Transform
 from torchrl.envs.batched_envs import BatchedEnvBase
 
 from firl_torchrl import keys
-from firl_torchrl._compat import set_validated
+from firl_torchrl._compat import set_validated, wrapped_env
 
 __all__ = ["MujocoKinematics", "mujoco_handles"]
 
@@ -45,7 +45,7 @@ def mujoco_handles(env: EnvBase) -> list[tuple[mujoco.MjModel, mujoco.MjData]]:
         raise RuntimeError(f"MujocoKinematics was placed around a {type(env).__name__}. {_FIX}")
     if hasattr(env, "mujoco_handles"):
         return list(env.mujoco_handles())
-    inner = getattr(env, "_env", None)
+    inner = wrapped_env(env)
     unwrapped = getattr(inner, "unwrapped", None)
     if unwrapped is not None and hasattr(unwrapped, "model") and hasattr(unwrapped, "data"):
         if isinstance(unwrapped.model, mujoco.MjModel):
