@@ -174,3 +174,40 @@ def test_bad_input_names_the_parameter():
         TabularEnv(mdp, num_envs=0)
     with pytest.raises(ValueError, match="mdp"):
         TabularEnv("not an mdp")
+
+
+def test_lattice_fall_mdp_arrives_or_falls_and_names_bad_layouts():
+    import pytest
+
+    from firl_torchrl.envs.tabular import lattice_fall_mdp, lattice_goal_and_start
+
+    xy = torch.tensor([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]], dtype=torch.float64)
+    dist, goal, start = lattice_goal_and_start(xy, (2.0, 0.0), 0.5, (0.1, 0.0))
+    assert dist.tolist() == [2.0, 1.0, 0.0] and goal.tolist() == [False, False, True]
+    assert start == 0
+    target = torch.tensor([[1], [2], [2]])
+    p = torch.tensor([[0.1], [0.2], [0.0]], dtype=torch.float64)
+    mdp = lattice_fall_mdp(
+        xy,
+        target,
+        p,
+        -torch.ones(3, 1, dtype=torch.float64),
+        goal,
+        start,
+        (2.0, 0.0),
+        goal_bonus=5.0,
+        fall_penalty=3.0,
+        info={"p": p},
+        pad_fill={"p": 7.0},
+    )
+    # a move arrives or falls; the fallen state (3) is absorbing
+    assert mdp.next_states[0, 0].tolist() == [1, 3] and mdp.next_states[3, 0, 0].item() == 3
+    torch.testing.assert_close(mdp.probs[1, 0], torch.tensor([0.8, 0.2], dtype=torch.float64))
+    assert mdp.info["p"][-1].item() == 7.0 and mdp.info["start_cell"] == 0
+    assert mdp.terminal.tolist() == [False, False, True, True]
+    assert mdp.terminal_reward.tolist() == [0.0, 0.0, 5.0, -3.0]
+    assert torch.isnan(mdp.info["xy"][-1]).all()
+    with pytest.raises(ValueError, match="goal_radius=0.1"):
+        lattice_goal_and_start(xy, (2.5, 0.0), 0.1, (0.0, 0.0))
+    with pytest.raises(ValueError, match="start cell lies inside"):
+        lattice_goal_and_start(xy, (2.0, 0.0), 0.5, (2.0, 0.0))

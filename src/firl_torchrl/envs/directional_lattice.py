@@ -74,7 +74,7 @@ from typing import Any
 import torch
 
 from firl_torchrl.envs.directional import DirectionalTerrain, _pair
-from firl_torchrl.envs.tabular import TabularMDP
+from firl_torchrl.envs.tabular import TabularMDP, lattice_fall_mdp, lattice_goal_and_start
 from firl_torchrl.geometry.cost import SlopeBeta
 from firl_torchrl.geometry.distance import lattice_offsets
 
@@ -247,65 +247,25 @@ def directional_lattice(
     p_hold = 1.0 - (1.0 - env.slip_prob) ** k
     p_slip = torch.where(~feasible & stay_in[:, None], p_hold, p_slip)
 
-    gx, gy = env.goal
-    dist = torch.hypot(x0 - gx, y0 - gy)
-    goal = dist < env.goal_radius
-    if not goal.any():
-        raise ValueError(
-            f"no cell centre lies within goal_radius={env.goal_radius} of goal={env.goal}; use a "
-            "smaller cell or a grid that contains the goal."
-        )
+    xy = torch.stack((x0, y0), -1)
+    dist, goal, start_cell = lattice_goal_and_start(xy, env.goal, env.goal_radius, env.start)
     progress = env.progress_weight * (dist[:, None] - dist[target])
     r = progress - ctrl
     if reward == "shaped":
         r = r - cost_coef / dt * F
 
-    S = C + 1
-    fallen = C
-    ns = torch.empty(S, A, 2, dtype=torch.long)
-    pr = torch.zeros(S, A, 2, dtype=torch.float64)
-    ns[:C, :, 0], ns[:C, :, 1] = target, fallen
-    pr[:C, :, 0], pr[:C, :, 1] = 1.0 - p_slip, p_slip
-    ns[C] = fallen
-    pr[C, :, 0] = 1.0
-    rew = torch.zeros(S, A, dtype=torch.float64)
-    rew[:C] = r
-    terminal = torch.zeros(S, dtype=torch.bool)
-    terminal[:C] = goal
-    terminal[C] = True
-    sx, sy = env.start
-    start_cell = int(torch.hypot(x0 - sx, y0 - sy).argmin())
-    if goal[start_cell]:
-        raise ValueError("the start cell lies inside the goal radius; move start or goal.")
-    start = torch.zeros(S, dtype=torch.float64)
-    start[start_cell] = 1.0
-    entry = torch.zeros(S, dtype=torch.float64)
-    entry[:C] = torch.where(goal, float(env.goal_bonus), 0.0)
-    entry[C] = -float(fall_penalty)
-    xy = torch.full((S, 2), float("nan"), dtype=torch.float64)
-    xy[:C, 0], xy[:C, 1] = x0, y0
-    features = torch.zeros(S, 4, dtype=torch.float32)
-    features[:C] = torch.stack((x0, y0, gx - x0, gy - y0), -1).float()
-
-    def pad(v: torch.Tensor, fill: float = 0.0) -> torch.Tensor:
-        out = torch.full((S, A), fill, dtype=v.dtype)
-        out[:C] = v
-        return out
-
     info = {
-        "xy": xy,
         "shape": (H, W),
         "offsets": offsets,
         "gamma": gamma_env**k,
         "gamma_env": gamma_env,
         "steps_per_move": k,
         "horizon": int(math.floor(env.horizon / k + 1e-9)),
-        "start_cell": start_cell,
-        "finsler": pad(F),
-        "length": pad(plan_len),
-        "slip": pad(p_slip),
-        "feasible": pad(feasible.to(torch.float64)).bool(),
-        "ctrl": pad(ctrl),
+        "finsler": F,
+        "length": plan_len,
+        "slip": p_slip,
+        "feasible": feasible,
+        "ctrl": ctrl,
         "reward_kind": reward,
         "cost_coef": cost_coef,
         "slip_center": env.slip_center,
@@ -315,15 +275,15 @@ def directional_lattice(
         "steep_y": env.steep_y,
         "layout": {"slope_deg": slope_deg, "wind": wind, **layout},
     }
-    return TabularMDP(
-        next_states=ns,
-        probs=pr,
-        reward=rew,
-        terminal=terminal,
-        start=start,
-        terminal_reward=entry,
-        success_states=torch.cat((goal, torch.zeros(1, dtype=torch.bool))),
-        fall_states=[fallen],
-        features=features,
+    return lattice_fall_mdp(
+        xy,
+        target,
+        p_slip,
+        r,
+        goal,
+        start_cell,
+        env.goal,
+        goal_bonus=env.goal_bonus,
+        fall_penalty=fall_penalty,
         info=info,
     )

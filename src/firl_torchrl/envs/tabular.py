@@ -48,6 +48,8 @@ __all__ = [
     "TABULAR_STATE",
     "three_state_example",
     "corridor",
+    "lattice_fall_mdp",
+    "lattice_goal_and_start",
 ]
 
 #: the integer state written by :class:`TabularEnv` (``[N]`` int64)
@@ -475,6 +477,109 @@ class TabularMDP:
                 break
             seen.add(s)
         return path
+
+
+def lattice_goal_and_start(
+    xy: torch.Tensor, goal: tuple[float, float], goal_radius: float, start: tuple[float, float]
+) -> tuple[torch.Tensor, torch.Tensor, int]:
+    """Plan distance to the goal ``[C]``, the goal cells ``[C]`` bool, the start cell of a lattice.
+
+    ``xy`` ``[C, 2]`` are the cell centres; a cell is a goal cell when its centre lies within
+    ``goal_radius`` of ``goal``; the start cell is the cell nearest ``start``.
+
+    Raises:
+        ValueError: no cell centre lies within ``goal_radius``, or the start cell is a goal cell.
+    """
+    gx, gy = goal
+    dist = torch.hypot(xy[:, 0] - gx, xy[:, 1] - gy)
+    is_goal = dist < goal_radius
+    if not is_goal.any():
+        raise ValueError(
+            f"no cell centre lies within goal_radius={goal_radius} of goal={goal}; use a "
+            "smaller cell or a larger goal_radius."
+        )
+    sx, sy = start
+    start_cell = int(torch.hypot(xy[:, 0] - sx, xy[:, 1] - sy).argmin())
+    if is_goal[start_cell]:
+        raise ValueError("the start cell lies inside the goal radius; move start or goal.")
+    return dist, is_goal, start_cell
+
+
+def lattice_fall_mdp(
+    xy: torch.Tensor,
+    target: torch.Tensor,
+    p_fall: torch.Tensor,
+    reward: torch.Tensor,
+    is_goal: torch.Tensor,
+    start_cell: int,
+    goal: tuple[float, float],
+    *,
+    goal_bonus: float,
+    fall_penalty: float,
+    info: dict[str, Any],
+    pad_fill: dict[str, float] | None = None,
+) -> TabularMDP:
+    """The :class:`TabularMDP` of a lattice where every move either arrives or falls.
+
+    ``C`` cells plus one absorbing *fallen* state ``C``: action ``a`` in cell ``c`` goes to
+    ``target[c, a]`` with probability ``1 - p_fall[c, a]`` and to the fallen state otherwise,
+    earning ``reward[c, a]``. Goal cells and the fallen state are terminal, with entry rewards
+    ``goal_bonus`` and ``-fall_penalty``. Features are ``(x, y, gx - x, gy - y)``.
+    ``info`` entries that are ``[C, A]`` tensors are padded to ``[C + 1, A]`` (fill ``0``, or
+    ``pad_fill[name]``); ``info`` also gets ``"xy"`` (``[C + 1, 2]``, NaN for the fallen state)
+    and ``"start_cell"``.
+
+    Args:
+        xy: ``[C, 2]`` cell centres; target: ``[C, A]`` long; p_fall, reward: ``[C, A]``;
+        is_goal: ``[C]`` bool; start_cell: the start; goal: the goal point.
+    """
+    C, A = target.shape
+    S, fallen, f64 = C + 1, C, torch.float64
+    ns = torch.empty(S, A, 2, dtype=torch.long)
+    pr = torch.zeros(S, A, 2, dtype=f64)
+    ns[:C, :, 0], ns[:C, :, 1] = target, fallen
+    pr[:C, :, 0], pr[:C, :, 1] = 1.0 - p_fall, p_fall
+    ns[C] = fallen
+    pr[C, :, 0] = 1.0
+    rew = torch.zeros(S, A, dtype=f64)
+    rew[:C] = reward
+    terminal = torch.cat((is_goal, torch.ones(1, dtype=torch.bool)))
+    start = torch.zeros(S, dtype=f64)
+    start[start_cell] = 1.0
+    entry = torch.zeros(S, dtype=f64)
+    entry[:C] = torch.where(is_goal, float(goal_bonus), 0.0)
+    entry[C] = -float(fall_penalty)
+    full_xy = torch.full((S, 2), float("nan"), dtype=f64)
+    full_xy[:C] = xy
+    gx, gy = goal
+    x0, y0 = xy[:, 0], xy[:, 1]
+    features = torch.zeros(S, 4, dtype=torch.float32)
+    features[:C] = torch.stack((x0, y0, gx - x0, gy - y0), -1).float()
+    fills = pad_fill or {}
+
+    def pad(name: str, v: Any) -> Any:
+        if not (isinstance(v, torch.Tensor) and v.shape == (C, A)):
+            return v
+        out = torch.full((S, A), fills.get(name, 0.0), dtype=v.dtype)
+        out[:C] = v
+        return out
+
+    return TabularMDP(
+        next_states=ns,
+        probs=pr,
+        reward=rew,
+        terminal=terminal,
+        start=start,
+        terminal_reward=entry,
+        success_states=torch.cat((is_goal, torch.zeros(1, dtype=torch.bool))),
+        fall_states=[fallen],
+        features=features,
+        info={
+            "xy": full_xy,
+            "start_cell": start_cell,
+            **{k: pad(k, v) for k, v in info.items()},
+        },
+    )
 
 
 class TabularEnv(EnvBase):

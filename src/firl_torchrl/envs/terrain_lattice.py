@@ -72,7 +72,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from firl_torchrl.envs.tabular import TabularMDP
+from firl_torchrl.envs.tabular import TabularMDP, lattice_fall_mdp, lattice_goal_and_start
 from firl_torchrl.geometry.distance import lattice_edge_costs, lattice_offsets
 from firl_torchrl.geometry.hazard import (
     friction_utilisation,
@@ -190,6 +190,16 @@ class TerrainLayout:
         k = self.knoll_height * torch.exp(-((x - cx) ** 2 + (y - cy) ** 2) / (2 * s2))
         return torch.stack((-k * (x - cx) / s2, self.grade - k * (y - cy) / s2), -1)
 
+    def hessian(
+        self, x: torch.Tensor, y: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``(h_xx, h_xy, h_yy)`` (1/m): the curvature the continuous env's dynamics need."""
+        cx, cy = self.knoll_center
+        s2 = self.knoll_sigma**2
+        dx, dy = x - cx, y - cy
+        k = self.knoll_height * torch.exp(-(dx * dx + dy * dy) / (2 * s2)) / s2
+        return k * (dx * dx / s2 - 1.0), k * dx * dy / s2, k * (dy * dy / s2 - 1.0)
+
     def utilisation(self, x: torch.Tensor, y: torch.Tensor, heading: torch.Tensor) -> torch.Tensor:
         """Friction-ellipse use ``u`` at ``(x, y)`` for a heading ``[..., 2]`` (no side slip)."""
         along, lateral = gravity_traction(self.gradient(x, y), heading)
@@ -291,82 +301,45 @@ def terrain_lattice(layout: TerrainLayout | None = None, reward: str = "shaped")
     plan = torch.where(valid, lp[None].expand(C, A), 0.0)
     disc = P.gamma ** (L3 / P.discount_length)
 
-    gx, gy = P.goal
-    dist = torch.hypot(x0 - gx, y0 - gy)
-    goal = dist < P.goal_radius
-    if not goal.any():
-        raise ValueError(
-            f"no cell centre lies within goal_radius={P.goal_radius} of goal={P.goal}; use a "
-            "smaller cell or a larger goal_radius."
-        )
-    sx, sy = P.start
-    start_cell = int(torch.hypot(x0 - sx, y0 - sy).argmin())
-    if goal[start_cell]:
-        raise ValueError("the start cell lies inside the goal radius; move start or goal.")
+    xy = torch.stack((x0, y0), -1)
+    dist, goal, start_cell = lattice_goal_and_start(xy, P.goal, P.goal_radius, P.start)
     r = P.progress_weight * (dist[:, None] - dist[nxt])
     if reward == "shaped":
         r = r - P.cost_coef * F
     r = torch.where(valid, r, -OFF_GRID)
 
-    S = C + 1
-    fallen = C
-    ns = torch.empty(S, A, 2, dtype=torch.long)
-    pr = torch.zeros(S, A, 2, dtype=f64)
-    ns[:C, :, 0], ns[:C, :, 1] = nxt, fallen
-    pr[:C, :, 0], pr[:C, :, 1] = 1.0 - p, p
-    ns[C] = fallen
-    pr[C, :, 0] = 1.0
-    rew = torch.zeros(S, A, dtype=f64)
-    rew[:C] = r
-    terminal = torch.cat((goal, torch.ones(1, dtype=torch.bool)))
-    start = torch.zeros(S, dtype=f64)
-    start[start_cell] = 1.0
-    entry = torch.zeros(S, dtype=f64)
-    entry[:C] = torch.where(goal, float(P.goal_bonus), 0.0)
-    entry[C] = -float(P.fall_penalty) if reward == "shaped" else 0.0
-    xy = torch.full((S, 2), float("nan"), dtype=f64)
-    xy[:C, 0], xy[:C, 1] = x0, y0
-    features = torch.zeros(S, 4, dtype=torch.float32)
-    features[:C] = torch.stack((x0, y0, gx - x0, gy - y0), -1).float()
-
-    def pad(v: torch.Tensor, fill: float = 0.0) -> torch.Tensor:
-        out = torch.full((S, A), fill, dtype=v.dtype)
-        out[:C] = v
-        return out
-
     info = {
-        "xy": xy,
         "shape": (H, W),
         "xs": xs,
         "ys": ys,
         "offsets": offsets,
-        "discount": pad(disc, P.gamma),
-        "finsler": pad(F),
-        "slip": pad(p),
-        "umax": pad(umax),
-        "length": pad(plan),
-        "length3": pad(L3),
-        "climb": pad(climb),
-        "work": pad(work),
-        "energy": pad(work + heat),
-        "valid": pad(valid.to(f64)).bool(),
-        "start_cell": start_cell,
+        "discount": disc,
+        "finsler": F,
+        "slip": p,
+        "umax": umax,
+        "length": plan,
+        "length3": L3,
+        "climb": climb,
+        "work": work,
+        "energy": work + heat,
+        "valid": valid,
         "goal_cells": goal.nonzero().view(-1).tolist(),
         "reward_kind": reward,
         "layout": P,
         "horizon": int(math.ceil(P.horizon_length / cs)),
     }
-    return TabularMDP(
-        next_states=ns,
-        probs=pr,
-        reward=rew,
-        terminal=terminal,
-        start=start,
-        terminal_reward=entry,
-        success_states=torch.cat((goal, torch.zeros(1, dtype=torch.bool))),
-        fall_states=[fallen],
-        features=features,
+    return lattice_fall_mdp(
+        xy,
+        nxt,
+        p,
+        r,
+        goal,
+        start_cell,
+        P.goal,
+        goal_bonus=P.goal_bonus,
+        fall_penalty=P.fall_penalty if reward == "shaped" else 0.0,
         info=info,
+        pad_fill={"discount": P.gamma},
     )
 
 
