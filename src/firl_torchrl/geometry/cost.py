@@ -34,6 +34,8 @@ from collections.abc import Callable, Mapping, Sequence
 import torch
 from torch import nn
 
+from firl_torchrl import keys
+
 __all__ = [
     "energy_cost",
     "drift_cost",
@@ -336,7 +338,7 @@ class SlopeBeta:
         self,
         base: float = 1.0,
         gain: float = 1.0,
-        normal_key: str | tuple = ("physics", "normal"),
+        normal_key: str | tuple = keys.NORMAL,
         against_gravity: Sequence[float] = (0.0, 0.0, 1.0),
     ) -> None:
         _check_weight("base", base)
