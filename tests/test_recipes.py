@@ -174,8 +174,31 @@ def test_summary_rows_mean_and_std_over_seeds():
     assert rows[1]["cvar_cost_std"] == 0.0 and rows[1]["seeds"] == 1
 
 
+def test_summary_rows_give_one_row_per_method_even_if_a_method_is_named_twice():
+    per_seed = [
+        {"method": m, "seed": s, "success_rate": v}
+        for m, s, v in [("ppo", 0, 1.0), ("firl", 0, 0.5), ("firl", 1, 0.0)]
+    ]
+    rows = summary_rows(per_seed, ["ppo", "firl", "firl"])
+    assert [r["method"] for r in rows] == ["ppo", "firl"]
+    assert rows[1]["seeds"] == 2 and rows[1]["success_rate"] == 0.25
+
+
+def test_compare_runs_the_nested_critic_methods_of_the_demo_first():
+    # the demo's two slow methods (nested critic) go to the pool first; the order key once
+    # compared with the critic's old name ("quantile") and ran them last
+    from firl_torchrl.recipes import compose, demo
+    from firl_torchrl.recipes.compare import job_order
+
+    critics = [compose([f"method={m}"]).method.critic for m in demo.METHODS for _ in demo.SEEDS]
+    slow = [i for i, c in enumerate(critics) if c != "scalar"]
+    assert {demo.METHODS[i // len(demo.SEEDS)] for i in slow} == {"dist_ppo", "firl"}
+    order = job_order(critics)
+    assert order[: len(slow)] == slow and sorted(order) == list(range(len(critics)))
+
+
 def test_compare_in_parallel_jobs_keeps_method_and_seed_order(tmp_path):
-    # jobs=2 runs the quantile-critic method first; the results still come back per method
+    # jobs=2 runs the nested-critic method first; the results still come back per method
     from firl_torchrl.recipes.compare import compare
 
     res = compare(

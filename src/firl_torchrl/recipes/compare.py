@@ -30,6 +30,7 @@ __all__ = [
     "EVAL_SEED_OFFSET",
     "compare",
     "evaluate_checkpoint",
+    "job_order",
     "load_actor",
     "rollout_paths",
     "run_one",
@@ -199,6 +200,30 @@ def _run_line(result: dict, done: int, total: int, elapsed: float) -> str:
     )
 
 
+def job_order(critics: Sequence[str]) -> list[int]:
+    """The order in which :func:`compare` submits its jobs to the pool (``critics[i]``: the
+    ``method.critic`` of job ``i``): every non-scalar critic (``nested``, ``quantile``: the
+    slower updates) before the scalar ones, job order otherwise, so that the pool does not end
+    on one slow job with the other workers idle. Results keep job order whatever this is.
+
+    Examples:
+        >>> job_order(["scalar", "scalar", "nested", "quantile"])
+        [2, 3, 0, 1]
+    """
+    return sorted(range(len(critics)), key=lambda i: critics[i] == "scalar")
+
+
+def _unique(values: Sequence, what: str) -> list:
+    """``values`` without repeats (first occurrence kept): a method or seed named twice would
+    train the same run folder twice and tabulate its row twice."""
+    out = list(dict.fromkeys(values))
+    if len(out) < len(values):
+        import warnings
+
+        warnings.warn(f"compare: {what} {list(values)} repeat a name; using {out}.", stacklevel=3)
+    return out
+
+
 def _mean_std(values: list[float]) -> tuple[float, float]:
     vals = [v for v in values if not math.isnan(v)]
     if not vals:
@@ -217,7 +242,7 @@ def summary_rows(per_seed: list[dict[str, Any]], methods: Sequence[str]) -> list
         (0.75, 0.354)
     """
     rows = []
-    for m in methods:
+    for m in dict.fromkeys(methods):  # one row per method, even if ``methods`` repeats one
         mine = [r for r in per_seed if r["method"] == m]
         row: dict[str, Any] = {"method": m, "seeds": len(mine)}
         for _, key in COLUMNS:
@@ -279,7 +304,8 @@ def compare(
 
     Every recipe is composed (and so validated) before the first run starts. ``jobs > 1``
     runs that many (method, seed) jobs in parallel processes (spawn), each with
-    ``torch_threads`` threads, the quantile-critic methods first (longest first).
+    ``torch_threads`` threads, the non-scalar-critic methods first (longest first,
+    :func:`job_order`). A method or seed named twice is run and tabulated once.
     ``progress``: a tqdm bar of runs done / total with the elapsed time, and one line per
     finished run (its evaluation's success, fall rate and CVaR_0.1 cost).
 
@@ -292,7 +318,8 @@ def compare(
     from firl_torchrl.recipes.config import RecipeError, group_options
     from firl_torchrl.recipes.train import build_modules, check_config
 
-    methods, seeds = list(methods), [int(s) for s in seeds]
+    methods = _unique([str(m) for m in methods], "methods")
+    seeds = _unique([int(s) for s in seeds], "seeds")
     if not methods:
         raise RecipeError(
             f"methods={methods} is empty; name at least one, e.g. methods=[ppo,firl] "
@@ -330,11 +357,7 @@ def compare(
 
     try:
         if jobs > 1:
-            # longest jobs first (the quantile critics cost more per update), so that the pool
-            # does not end on one slow job with the other workers idle; results keep job order
-            order = sorted(
-                range(len(jobs_args)), key=lambda i: critic[jobs_args[i][1]] != "quantile"
-            )
+            order = job_order([critic[a[1]] for a in jobs_args])
             ctx = mp.get_context("spawn")
             with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
                 futures = {pool.submit(run_one, *jobs_args[i]): i for i in order}
