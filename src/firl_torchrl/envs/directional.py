@@ -344,6 +344,16 @@ class DirectionalTerrain(EnvBase):
     # actor) must not make the state views autograd-tracked
     @torch.no_grad()
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        st = self._reset_state(tensordict)
+        dh, ddh = self.gradient(st[1])
+        inv_s = torch.rsqrt(1.0 + dh * dh)
+        contact = (_GRAVITY + ddh * st[3] * st[3]) * inv_s * self.mass
+        flags = torch.zeros(5, self.num_envs, dtype=torch.bool, device=self.device)
+        return self._outputs(dh, inv_s, None, self._zeros, contact, flags)
+
+    def _reset_state(self, tensordict: TensorDictBase | None) -> torch.Tensor:
+        """Draw fresh starts and gusts for the envs the ``"_reset"`` mask names (all without
+        one); returns the state ``[9, N]``."""
         mask = tensordict.get("_reset", None) if tensordict is not None else None
         n, dev, gen, st = self.num_envs, self.device, self._generator, self._state
         fresh = torch.empty_like(st)
@@ -362,12 +372,7 @@ class DirectionalTerrain(EnvBase):
             m = mask.reshape(n)
             st.copy_(torch.where(m, fresh, st))
             self._steps.masked_fill_(m, 0)
-        dh, ddh = self.gradient(st[1])
-        inv_s = torch.rsqrt(1.0 + dh * dh)
-        contact = (_GRAVITY + ddh * st[3] * st[3]) * inv_s * self.mass
-        z = self._zeros
-        flags = torch.zeros(5, n, dtype=torch.bool, device=dev)
-        return self._outputs(dh, inv_s, None, z, contact, flags)
+        return st
 
     @torch.no_grad()
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -488,6 +493,11 @@ class DirectionalTerrain(EnvBase):
             ),
             0,
         ).T
+        return self._pack(rows, reward is not None, flags)
+
+    def _pack(self, rows: torch.Tensor, has_reward: bool, flags: torch.Tensor) -> TensorDictBase:
+        """The output TensorDict of the ``[N, 32]`` rows (``_PHYSICS_LAYOUT``) and the
+        ``[5, N]`` flags (success, fall, done, terminated, truncated)."""
         n = self.num_envs
         physics = {
             key[-1]: rows[:, start : start + math.prod(shape)].reshape(n, *shape)
@@ -512,7 +522,7 @@ class DirectionalTerrain(EnvBase):
             "terminated": flags[:, 3:4],
             "truncated": flags[:, 4:5],
         }
-        if reward is not None:  # a step (no reward at reset)
+        if has_reward:  # a step (no reward at reset)
             out["reward"] = rows[:, 8:9]
         td = TensorDict(out, batch_size=[n], device=self.device)
         return td if self.batch_size else td.squeeze(0)

@@ -34,6 +34,9 @@ Task ids (``list_tasks()`` gives the registered ones):
   ``DirectionalTerrain-contour``: the same env with the layout kept fixed as the mean-vs-CVaR
   test (goal on the start's contour line, slip disc on the straight line; today this is also
   ``DirectionalTerrain``'s default layout; exact optima: ``benchmarks/directional_exact.py``);
+  ``DirectionalTerrain-seeds``: the same robot on the seeds' terrain (goal uphill, a knoll on
+  the direct line, the physical slip hazard; ``firl_torchrl.envs.seeds_terrain``; exact
+  optima: docs/terrain_exact.md);
 * ``SpotRamp``, ``SpotStairs``, ``SpotBeam``: Boston Dynamics Spot on MjSpec terrains (extra
   ``quadruped``: ``pip install firl-torchrl[quadruped]``).
 
@@ -75,6 +78,7 @@ from torchrl.envs import (
 from firl_torchrl import keys
 from firl_torchrl.envs.directional import DIRECTIONAL_LAYOUTS, DIRECTIONAL_OVERRIDES
 from firl_torchrl.envs.progress import TaskProgress  # re-exported (firl_torchrl.envs.TaskProgress)
+from firl_torchrl.envs.seeds_terrain import SEEDS_OVERRIDES
 from firl_torchrl.envs.task import TaskFinish, check_int, check_noise, check_num_envs
 
 __all__ = [
@@ -344,6 +348,15 @@ register_task(
     overrides=(*_COMMON, *DIRECTIONAL_OVERRIDES),
     description="torch-batched point robot crossing a slope with a slip zone "
     "(firl_torchrl.envs.directional)",
+    batches_itself=True,
+)
+register_task(
+    "DirectionalTerrain-seeds",
+    _lazy("firl_torchrl.envs.seeds_terrain", "build_one"),
+    family="directional_seeds",
+    overrides=(*_COMMON, *SEEDS_OVERRIDES),
+    description="torch-batched point robot climbing the seeds' terrain: knoll on the direct "
+    "line, physical slip hazard (firl_torchrl.envs.seeds_terrain)",
     batches_itself=True,
 )
 register_task(
