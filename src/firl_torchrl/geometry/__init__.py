@@ -9,6 +9,7 @@ from firl_torchrl.geometry.cost import (
     energy_cost,
     finsler_cost,
     friction_cost,
+    motion_grade,
 )
 from firl_torchrl.geometry.distance import (
     LatticeDistance,
@@ -39,6 +40,7 @@ __all__ = [
     "energy_cost",
     "finsler_cost",
     "friction_cost",
+    "motion_grade",
     "friction_utilisation",
     "gravity_traction",
     "slip_hazard",

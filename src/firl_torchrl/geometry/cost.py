@@ -21,7 +21,26 @@ Each term is a seminorm or a positive part of a linear form, so for ``t >= 0``
   descending does not.
 
 ``F`` is therefore an asymmetric (Randers-like) Finsler norm and its path integral a
-quasi-metric. All functions are batched over any leading dimensions, differentiable (the
+quasi-metric.
+
+**Grade gain** (``grade_gain = kappa > 0``, off by default). The drift scale may grow with the
+grade of the *motion*, ``beta + kappa [g]_+`` with
+
+.. math::
+
+    g(v) = \frac{a^\top v}{\lVert v - (a^\top v)\, a \rVert},
+
+``a = e_z`` the against-gravity direction: the climb rate over the horizontal speed (``+inf``
+for a vertical climb, where the drift is then ``inf``; 0 with no climb). ``g`` is
+0-homogeneous, so ``F`` stays positively 1-homogeneous and asymmetric, but for ``kappa > 0``
+it is **neither subadditive nor convex** in steep uphill directions: two traverses at the
+critical grade are cheaper than the direct climb (that is what makes the cheapest path tack;
+:mod:`firl_torchrl.geometry.distance` gives the argument and
+:func:`~firl_torchrl.geometry.critical_grade`). With ``up = e_z`` the drift is
+``(beta + kappa [dz/l]_+) [dz]_+`` per unit time, so ``int F dt`` along a straight edge
+travelled at constant velocity is the lattice's
+:func:`~firl_torchrl.geometry.distance.terrain_finsler_cost` of the edge (its ``M = I``
+energy term; a point of mass 1 on ``z = h`` has ``sqrt(qdot^T M qdot) = ||v||``). All functions are batched over any leading dimensions, differentiable (the
 square roots use a zero subgradient at the origin, so gradients stay finite at rest), and
 import nothing from TorchRL.
 """
@@ -39,6 +58,7 @@ from firl_torchrl import keys
 __all__ = [
     "energy_cost",
     "drift_cost",
+    "motion_grade",
     "friction_cost",
     "finsler_cost",
     "FinslerCost",
@@ -141,18 +161,50 @@ def energy_cost(qvel: torch.Tensor, mass_matrix: torch.Tensor | None = None) -> 
     return _safe_sqrt(quad)
 
 
-def drift_cost(
-    velocity: torch.Tensor, up: torch.Tensor, beta: Number | torch.Tensor = 1.0
-) -> torch.Tensor:
-    r"""Uphill drift ``beta * [u^T v]_+``: only climbing pays.
+def motion_grade(velocity: torch.Tensor) -> torch.Tensor:
+    r"""The climb grade of a motion, ``[v_z]_+ / ||(v_x, v_y)||`` (``a = e_z``, world frame).
 
-    Positively 1-homogeneous and subadditive (the positive part of a linear form), and
-    asymmetric: ``drift(-v) = 0`` whenever ``drift(v) > 0``.
+    0-homogeneous in ``v``; ``0`` without climb, ``+inf`` for a vertical climb. The grade of
+    the grade-gain drift (module docstring) and of the lattice's
+    :func:`~firl_torchrl.geometry.distance.terrain_finsler_cost`.
+
+    Examples:
+        >>> import torch
+        >>> from firl_torchrl.geometry.cost import motion_grade
+        >>> motion_grade(torch.tensor([[3.0, 4.0, 2.0], [3.0, 4.0, -2.0], [0.0, 0.0, 1.0]]))
+        tensor([0.4000, 0.0000,    inf])
+    """
+    if velocity.shape[-1] != 3:
+        raise ValueError(
+            f"the grade of a motion needs a 3-D world-frame velocity (x, y, z up), got a last "
+            f"dimension of {velocity.shape[-1]}; use grade_gain=0 for other velocities."
+        )
+    climb = torch.relu(velocity[..., 2])
+    horizontal = _norm(velocity[..., :2])
+    safe = torch.where(horizontal > 0, horizontal, torch.ones_like(horizontal))
+    return torch.where(horizontal > 0, climb / safe, torch.where(climb > 0, math.inf, 0.0))
+
+
+def drift_cost(
+    velocity: torch.Tensor,
+    up: torch.Tensor,
+    beta: Number | torch.Tensor = 1.0,
+    grade_gain: Number | torch.Tensor = 0.0,
+) -> torch.Tensor:
+    r"""Uphill drift ``(beta + kappa [g(v)]_+) [u^T v]_+``: only climbing pays.
+
+    With ``grade_gain = kappa = 0``: positively 1-homogeneous and subadditive (the positive
+    part of a linear form), and asymmetric: ``drift(-v) = 0`` whenever ``drift(v) > 0``. With
+    ``kappa > 0`` the scale grows with the motion's grade :func:`motion_grade`: still
+    1-homogeneous and asymmetric, no longer subadditive or convex (module docstring).
 
     Args:
-        velocity: ``[..., d]`` body linear velocity (world frame).
-        up: ``[..., d]`` uphill direction (unit in the tangent plane; zero on flat ground).
+        velocity: ``[..., d]`` body linear velocity (world frame; ``d = 3`` when
+            ``grade_gain > 0``).
+        up: ``[..., d]`` uphill direction (unit in the tangent plane, zero on flat ground;
+            or the against-gravity ``e_z``, the lattice's drift).
         beta: non-negative scale, a number or a ``[...]`` tensor (state dependent).
+        grade_gain: ``kappa >= 0``, extra scale per unit of the motion's grade.
 
     Returns:
         ``[...]`` tensor.
@@ -163,8 +215,15 @@ def drift_cost(
         >>> up = torch.tensor([1.0, 0.0, 0.0])
         >>> drift_cost(torch.tensor([2.0, 1.0, 0.0]), up), drift_cost(torch.tensor([-2.0, 1.0, 0.0]), up)
         (tensor(2.), tensor(0.))
+        >>> ez = torch.tensor([0.0, 0.0, 1.0])
+        >>> drift_cost(torch.tensor([3.0, 0.0, 4.0]), ez, beta=1.0, grade_gain=3.0)  # (1 + 3 * 4/3) * 4
+        tensor(20.)
     """
-    return _scale(beta, torch.relu(_dot(velocity, up)))
+    lin = torch.relu(_dot(velocity, up))
+    if _is_zero(grade_gain):
+        return _scale(beta, lin)
+    scale = beta + grade_gain * motion_grade(velocity)
+    return torch.where(lin > 0, scale * lin, torch.zeros_like(lin))
 
 
 def friction_cost(
@@ -239,11 +298,12 @@ def finsler_cost(
     w_friction: Number | torch.Tensor = 1.0,
     beta: Number | torch.Tensor = 1.0,
     lam: Number | torch.Tensor = 1.0,
+    grade_gain: Number | torch.Tensor = 0.0,
     validate: bool = True,
 ) -> torch.Tensor:
     r"""The weighted Finsler cost ``F(x, v)``.
 
-    ``F = w_energy * energy_cost(qvel, M) + w_drift * drift_cost(v, up, beta)
+    ``F = w_energy * energy_cost(qvel, M) + w_drift * drift_cost(v, up, beta, grade_gain)
     + w_friction * friction_cost(v, heading, normal, lam)``.
 
     Args:
@@ -256,6 +316,9 @@ def finsler_cost(
         w_energy, w_drift, w_friction: non-negative term weights.
         beta: non-negative drift scale (number or ``[...]`` tensor, may depend on the state).
         lam: non-negative lateral-friction coefficient.
+        grade_gain: ``kappa >= 0``: the drift scale is ``beta + kappa [g]_+`` with ``g`` the
+            motion's grade (:func:`motion_grade`; not convex for ``kappa > 0``, module
+            docstring). ``0`` (default): the plain drift.
         validate: check weights, finiteness and (when given) that ``M`` is SPD and shaped
             ``[..., nv, nv]``; raise a ``ValueError`` naming the parameter otherwise.
 
@@ -279,6 +342,7 @@ def finsler_cost(
             ("w_friction", w_friction),
             ("beta", beta),
             ("lam", lam),
+            ("grade_gain", grade_gain),
         ):
             _check_weight(name, w)
         check_finite("qvel", qvel)
@@ -289,8 +353,11 @@ def finsler_cost(
     total = None
     if not _is_zero(w_energy):
         total = _scale(w_energy, energy_cost(qvel, mass_matrix))
-    if not (_is_zero(w_drift) or _is_zero(beta)):
-        term = drift_cost(body_linvel, up, w_drift * beta)
+    if not (_is_zero(w_drift) or (_is_zero(beta) and _is_zero(grade_gain))):
+        if _is_zero(grade_gain):
+            term = drift_cost(body_linvel, up, w_drift * beta)
+        else:
+            term = drift_cost(body_linvel, up, w_drift * beta, w_drift * grade_gain)
         total = term if total is None else total + term
     if not (_is_zero(w_friction) or _is_zero(lam)):
         term = friction_cost(body_linvel, heading, normal, w_friction * lam)
@@ -376,6 +443,8 @@ class FinslerCost(nn.Module):
         w_energy, w_drift, w_friction: non-negative term weights.
         beta: drift scale (see above).
         lam: non-negative lateral-friction coefficient.
+        grade_gain: ``kappa >= 0``, the drift scale's gain per unit of the motion's grade
+            (:func:`finsler_cost`; ``0``: off).
         validate: ``"first"`` (default) checks the weights, the finiteness of the inputs and
             that ``M`` is SPD and shaped ``[..., nv, nv]`` on the first call, then only that the
             output is finite (one reduction), re-running the full diagnosis, which raises an
@@ -403,6 +472,8 @@ class FinslerCost(nn.Module):
         beta: BetaSpec = 1.0,
         lam: float = 1.0,
         validate: bool | str = "first",
+        *,
+        grade_gain: float = 0.0,
     ) -> None:
         super().__init__()
         for name, w in (
@@ -413,6 +484,13 @@ class FinslerCost(nn.Module):
         ):
             _check_weight(name, w)
             self.register_buffer(name, torch.as_tensor(float(w), dtype=torch.float32))
+        _check_weight("grade_gain", grade_gain)
+        # in the state_dict only when on: checkpoints of grade_gain = 0 keep their keys
+        self.register_buffer(
+            "grade_gain",
+            torch.as_tensor(float(grade_gain), dtype=torch.float32),
+            persistent=bool(grade_gain),
+        )
         self.beta_fn: Callable[..., torch.Tensor] | None = None
         self.beta_key: str | tuple | None = None
         if callable(beta):
@@ -492,7 +570,7 @@ class FinslerCost(nn.Module):
             w.update(
                 {
                     k: float(getattr(self, k))
-                    for k in ("w_energy", "w_drift", "w_friction", "lam", "beta")
+                    for k in ("w_energy", "w_drift", "w_friction", "lam", "beta", "grade_gain")
                 }
             )
         f = finsler_cost(
@@ -502,6 +580,7 @@ class FinslerCost(nn.Module):
             w_friction=w["w_friction"],
             beta=beta if self.needs_state else w["beta"],
             lam=w["lam"],
+            grade_gain=w["grade_gain"],
             validate=False,
         )
         if self.validate != "never" and not math.isfinite(float(f.sum())):
@@ -526,4 +605,5 @@ class FinslerCost(nn.Module):
         return (
             f"w_energy={float(self.w_energy)}, w_drift={float(self.w_drift)}, "
             f"w_friction={float(self.w_friction)}, beta={beta!r}, lam={float(self.lam)}"
+            + (f", grade_gain={float(self.grade_gain)}" if float(self.grade_gain) else "")
         )

@@ -68,7 +68,7 @@ from typing import NamedTuple
 import numpy as np
 import torch
 
-from firl_torchrl.geometry.cost import check_finite, drift_cost, energy_cost
+from firl_torchrl.geometry.cost import check_finite, drift_cost, energy_cost, motion_grade
 
 __all__ = [
     "LatticeDistance",
@@ -142,13 +142,9 @@ def terrain_finsler_cost(
         >>> terrain_finsler_cost(d, beta=1.0, grade_gain=3.0)  # + 3 * (4/3) * 4
         tensor([25.,  5.])
     """
-    climb = torch.relu(displacement[..., 2])
-    horizontal = energy_cost(displacement[..., :2])
-    if grade_gain:
-        safe = torch.where(horizontal > 0, horizontal, torch.ones_like(horizontal))
-        grade = torch.where(horizontal > 0, climb / safe, torch.where(climb > 0, math.inf, 0.0))
-        beta = beta + grade_gain * grade
     up = displacement.new_tensor([0.0, 0.0, 1.0])
+    if grade_gain:  # the grade of the motion: geometry.cost.motion_grade, as in finsler_cost
+        beta = beta + grade_gain * motion_grade(displacement)
     return w_energy * energy_cost(displacement) + w_drift * drift_cost(displacement, up, beta)
 
 

@@ -80,6 +80,8 @@ class FinslerTransformConfig(TransformConfig):
     w_friction: float = 1.0
     beta: float = 1.0
     lam: float = 1.0
+    #: the drift's grade gain (``beta + grade_gain [g]_+``, g the motion's grade; 0: off)
+    grade_gain: float = 0.0
     reward_coef: float = 0.0
     _target_: str = "firl_torchrl.transforms.FinslerTransform"
 
@@ -252,6 +254,7 @@ class TaskConfig:
             "w_friction": 1.0,
             "beta": 1.0,
             "lam": 1.0,
+            "grade_gain": 0.0,
         }
     )
     fall_penalty: float = 10.0

@@ -84,7 +84,12 @@ __all__ = [
 CHECKPOINT = "checkpoint.pt"
 #: what every checkpoint of :func:`~firl_torchrl.recipes.train.train` holds
 _CHECKPOINT_KEYS = ("iteration",)
-_WEIGHT_KEYS = ("w_energy", "w_drift", "w_friction", "beta", "lam")
+_WEIGHT_KEYS = ("w_energy", "w_drift", "w_friction", "beta", "lam", "grade_gain")
+#: the task's geometry in ``task.finsler``, given to every FinslerTransform of the task
+#: (``up_key: null``: the drift prices the climb rate on the against-gravity ``e_z``, as the
+#: lattice models do, instead of the env's tangent-plane uphill vector)
+_GEOMETRY_KEYS = ("up_key",)
+_DEFAULT_WEIGHT = {k: 0.0 if k == "grade_gain" else 1.0 for k in _WEIGHT_KEYS}
 
 
 # ----------------------------------------------------------------------------- seeds
@@ -205,10 +210,15 @@ def build_train_env(
         kwargs["num_envs"] = int(num_envs)
     env = make_env(task_id, seed=seed, **kwargs)
     transforms = []
+    geometry = {k: monitor[k] for k in _GEOMETRY_KEYS if k in monitor}
     monitor = {k: float(monitor[k]) for k in _WEIGHT_KEYS if k in monitor}
+    monitor.update(geometry)
     if shaping is not None:
-        shaping = dict(shaping)
-        same = all(float(shaping.get(k, 1.0)) == monitor.get(k, 1.0) for k in _WEIGHT_KEYS)
+        shaping = {**dict(shaping), **geometry}
+        same = all(
+            float(shaping.get(k, _DEFAULT_WEIGHT[k])) == monitor.get(k, _DEFAULT_WEIGHT[k])
+            for k in _WEIGHT_KEYS
+        )
         if same:
             transforms.append(FinslerTransform(**shaping))
         else:

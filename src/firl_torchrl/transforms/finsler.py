@@ -60,6 +60,12 @@ class FinslerTransform(Transform):
         beta: drift scale: a constant, a callable of the step's TensorDict (e.g.
             :class:`~firl_torchrl.geometry.SlopeBeta`) or a key holding it.
         lam: lateral-friction coefficient.
+        grade_gain: ``kappa >= 0``: the drift scale becomes ``beta + kappa [g]_+`` with ``g``
+            the motion's grade (:func:`~firl_torchrl.geometry.cost.motion_grade`; not
+            convex for ``kappa > 0``: steep climbs cost super-linearly, so the cheapest path
+            tacks). ``0`` (default): the plain drift. With ``up_key=None`` (the drift on the
+            against-gravity ``up = e_z``) it is the lattice's
+            :func:`~firl_torchrl.geometry.distance.terrain_finsler_cost` per unit time.
         reward_coef: if positive, subtract ``reward_coef * finsler_cost`` from the reward.
         velocity_key: velocity-only mode (see above).
         qvel_key, mass_matrix_key, body_linvel_key, up_key, normal_key, heading_key: in-keys.
@@ -91,6 +97,7 @@ class FinslerTransform(Transform):
         beta: BetaSpec = 1.0,
         lam: float = 1.0,
         *,
+        grade_gain: float = 0.0,
         reward_coef: float = 0.0,
         velocity_key: NestedKey | None = None,
         qvel_key: NestedKey = keys.QVEL,
@@ -125,7 +132,9 @@ class FinslerTransform(Transform):
         ]
         in_keys = list(dict.fromkeys(in_keys))  # velocity-only mode reads one key
         super().__init__(in_keys=in_keys, out_keys=[out_key])
-        self.cost = FinslerCost(w_energy, w_drift, w_friction, beta, lam, validate=validate)
+        self.cost = FinslerCost(
+            w_energy, w_drift, w_friction, beta, lam, validate=validate, grade_gain=grade_gain
+        )
         self.register_buffer("up_vector", torch.as_tensor(up, dtype=torch.float32))
         self.register_buffer("normal_vector", torch.as_tensor(normal, dtype=torch.float32))
         self.register_buffer("heading_vector", torch.as_tensor(heading, dtype=torch.float32))

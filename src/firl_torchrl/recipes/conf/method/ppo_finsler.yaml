@@ -14,6 +14,7 @@ finsler:
   w_friction: ${task.finsler.w_friction}
   beta: ${task.finsler.beta}
   lam: ${task.finsler.lam}
+  grade_gain: ${oc.select:task.finsler.grade_gain,0.0}
   reward_coef: ${task.cost_coef}
 loss:
   loss_type: clip

@@ -5,6 +5,6 @@ num_envs: 8
 env_kwargs: {}
 # reward = task_reward - cost_coef * F for the methods that shape the reward
 cost_coef: 0.05
-finsler: {w_energy: 1.0, w_drift: 1.0, w_friction: 1.0, beta: 1.0, lam: 1.0}
+finsler: {w_energy: 1.0, w_drift: 1.0, w_friction: 1.0, beta: 1.0, lam: 1.0, grade_gain: 0.0}
 fall_penalty: 10.0
 eval_num_envs: 50
