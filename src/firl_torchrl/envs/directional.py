@@ -374,6 +374,29 @@ class DirectionalTerrain(EnvBase):
             self._steps.masked_fill_(m, 0)
         return st
 
+    def _advance(self, fx: torch.Tensor, fy: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The step after the velocity update, shared by the terrains: position (explicit
+        Euler on the new velocity), mechanical power ``|f_x v_x| + |f_y v_y|``, the heading
+        (the velocity low-passed with time constant ``1 / turn_rate``), the OU gusts (exact
+        discretisation), the step count, and the progress toward the goal (plan distance
+        before minus after). Returns ``(power, progress)``, each ``[N]``."""
+        st, n = self._state, self.num_envs
+        x, y, vx, vy, sx, sy, dist = st[0], st[1], st[2], st[3], st[4], st[5], st[8]
+        x.add_(vx, alpha=self.dt)
+        y.add_(vy, alpha=self.dt)
+        power = (fx * vx).abs_() + (fy * vy).abs_()
+        sx.add_(vx - sx, alpha=self._heading_gain)
+        sy.add_(vy - sy, alpha=self._heading_gain)
+        st[6:8].mul_(self._gust_decay).add_(
+            torch.randn(2, n, generator=self._generator, device=self.device),
+            alpha=self._gust_kick,
+        )
+        self._steps.add_(1)
+        new_dist = torch.hypot(x - self.goal[0], y - self.goal[1])
+        progress = dist - new_dist
+        dist.copy_(new_dist)
+        return power, progress
+
     @torch.no_grad()
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         n, dev, gen, st = self.num_envs, self.device, self._generator, self._state
@@ -393,25 +416,12 @@ class DirectionalTerrain(EnvBase):
         ) / (m * metric)
         vx.add_(ax, alpha=dt)
         vy.add_(ay, alpha=dt)
-        x.add_(vx, alpha=dt)
-        y.add_(vy, alpha=dt)
-        power = (fx * vx).abs_() + (fy * vy).abs_()
-        # heading: direction of the velocity low-passed with time constant 1 / turn_rate
-        sx.add_(vx - sx, alpha=self._heading_gain)
-        sy.add_(vy - sy, alpha=self._heading_gain)
-        # OU gusts (exact discretisation)
-        st[6:8].mul_(self._gust_decay).add_(
-            torch.randn(2, n, generator=gen, device=dev), alpha=self._gust_kick
-        )
-        self._steps.add_(1)
+        power, progress = self._advance(fx, fy)
 
         # events
-        new_dist = torch.hypot(x - self.goal[0], y - self.goal[1])
-        progress = dist - new_dist
-        dist.copy_(new_dist)
         in_zone = torch.hypot(x - self.slip_center[0], y - self.slip_center[1]) < self.slip_radius
         fall = in_zone & (torch.rand(n, generator=gen, device=dev) < self.slip_prob)
-        success = (new_dist < self.goal_radius) & ~fall
+        success = (dist < self.goal_radius) & ~fall
         terminated = fall | success
         truncated = (self._steps >= self.horizon) & ~terminated
         flags = torch.stack((success, fall, terminated | truncated, terminated, truncated), 0)

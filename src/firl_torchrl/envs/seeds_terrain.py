@@ -273,20 +273,9 @@ class SeedsTerrain(DirectionalTerrain):
         gr = (gx * rx + gy * ry) / (1.0 + gx * gx + gy * gy)
         vx.add_((rx - gx * gr) / m, alpha=dt)
         vy.add_((ry - gy * gr) / m, alpha=dt)
-        x.add_(vx, alpha=dt)
-        y.add_(vy, alpha=dt)
-        power = (fx * vx).abs_() + (fy * vy).abs_()
-        sx.add_(vx - sx, alpha=self._heading_gain)
-        sy.add_(vy - sy, alpha=self._heading_gain)
-        st[6:8].mul_(self._gust_decay).add_(
-            torch.randn(2, n, generator=gen, device=dev), alpha=self._gust_kick
-        )
-        self._steps.add_(1)
+        power, progress = self._advance(fx, fy)
 
         # events: progress, the physical slip hazard at the new state, goal
-        new_dist = torch.hypot(x - self.goal[0], y - self.goal[1])
-        progress = dist - new_dist
-        dist.copy_(new_dist)
         ex, ey = self._plan_heading(sx, sy)
         heading = torch.stack((ex, ey), -1)
         v_perp = vy * ex - vx * ey
@@ -295,7 +284,7 @@ class SeedsTerrain(DirectionalTerrain):
         speed = torch.hypot(vx, vy)
         p = self.slip_probability(u, speed * dt)
         fall = torch.rand(n, generator=gen, device=dev) < p
-        success = (new_dist < self.goal_radius) & ~fall
+        success = (dist < self.goal_radius) & ~fall
         terminated = fall | success
         truncated = (self._steps >= self.horizon) & ~terminated
         flags = torch.stack((success, fall, terminated | truncated, terminated, truncated), 0)
