@@ -73,8 +73,34 @@ def _rows_unit(x: np.ndarray, eps: float = 1e-9) -> np.ndarray:
     return np.where(norm > eps, x / np.where(norm > eps, norm, 1.0), 0.0)
 
 
+def _rows_unit_into(x: np.ndarray, eps: float = 1e-9) -> None:
+    """Divide each row of ``x [N, 3]`` by its norm in place; rows with norm ``<= eps``
+    become zeros."""
+    norm = np.sqrt(np.einsum("ij,ij->i", x, x))
+    small = norm <= eps
+    if small.any():
+        norm[small] = 1.0
+        x[small] = 0.0
+    x /= norm[:, None]
+
+
+def _tangent_units(
+    normal: np.ndarray, against: np.ndarray, hx: np.ndarray, up: np.ndarray, heading: np.ndarray
+) -> None:
+    """One sim's ``up`` and ``heading`` (the rows of :meth:`MujocoKinematics._geometry`),
+    written into ``up`` / ``heading`` with Python floats."""
+    n0, n1, n2 = normal.tolist()
+    a0, a1, a2 = against.tolist()
+    h0, h1, h2 = hx.tolist()
+    for (x0, x1, x2), out, eps in (((a0, a1, a2), up, 1e-6), ((h0, h1, h2), heading, 1e-9)):
+        dot = x0 * n0 + x1 * n1 + x2 * n2
+        x0, x1, x2 = x0 - dot * n0, x1 - dot * n1, x2 - dot * n2
+        norm = math.sqrt(x0 * x0 + x1 * x1 + x2 * x2)
+        out[:] = (x0 / norm, x1 / norm, x2 / norm) if norm > eps else (0.0, 0.0, 0.0)
+
+
 def _layout(nv: int, extras: bool) -> dict[str, tuple[int, ...]]:
-    """The per-sim shape of each entry of the ``"physics"`` sub-TensorDict."""
+    """The per-sim shape of each entry of the ``"physics"`` sub-TensorDict, in buffer order."""
     shapes = {"qvel": (nv,), "mass_matrix": (nv, nv)}
     shapes.update({k: (3,) for k in ("body_linvel", "up", "normal", "heading")})
     if extras:
@@ -82,16 +108,55 @@ def _layout(nv: int, extras: bool) -> dict[str, tuple[int, ...]]:
     return shapes
 
 
+class _Buffer:
+    """The float64 scratch one call of ``MujocoKinematics`` fills for ``n`` sims.
+
+    One flat array, key-major: each output key owns the contiguous block ``[n, *shape]``
+    (so every float32 tensor cut from the cast copy is a contiguous view), followed by the
+    two scratch blocks that are not written out (``vel6``, the 6-D object velocity, and
+    ``hx``, the root body's x-axis). It is reused across calls; the float32 copy is fresh.
+    """
+
+    def __init__(self, n: int, shapes: dict[str, tuple[int, ...]]) -> None:
+        blocks = {**shapes, "vel6": (6,), "hx": (3,)}
+        sizes = {k: n * math.prod(s) for k, s in blocks.items()}
+        self.out_size = sum(sizes[k] for k in shapes)
+        self.flat = np.zeros(sum(sizes.values()))
+        self.offsets: dict[str, tuple[int, int]] = {}
+        self.views: dict[str, np.ndarray] = {}
+        offset = 0
+        for k, s in blocks.items():
+            self.offsets[k] = (offset, sizes[k])
+            self.views[k] = self.flat[offset : offset + sizes[k]].reshape(n, *s)
+            offset += sizes[k]
+        self.f6 = np.empty(6)
+        self.names = list(shapes)
+        self.sizes = [sizes[k] for k in shapes]
+        self._shapes = shapes
+        self._views: dict[tuple[int, ...], list] = {}
+
+    def view_shapes(self, lead: tuple[int, ...]) -> list:
+        """Per output key, the shape ``(*lead, *shape)`` its 1-D block must be viewed as, or
+        ``None`` where the block already has it (a ``view`` is a torch dispatch per key)."""
+        out = self._views.get(lead)
+        if out is None:
+            out = []
+            for k, size in zip(self.names, self.sizes):
+                shape = (*lead, *self._shapes[k])
+                out.append(None if shape == (size,) else shape)
+            self._views[lead] = out
+        return out
+
+
 class MujocoKinematics(Transform):
     r"""Writes the physics keys the Finsler cost needs, read from the live MuJoCo state.
 
-    At every reset and step, for each simulator of the wrapped env, it refreshes the
-    position-dependent quantities at the *current* state (``mj_kinematics``, ``mj_comPos``,
-    ``mj_makeM``, ``mj_comVel``: after ``mj_step`` they belong to the previous substep) and
-    writes, as float32 with the env's batch dims ``...``:
+    At every reset and step, for each simulator of the wrapped env, it writes, as float32 with
+    the env's batch dims ``...``:
 
     * ``("physics", "qvel")`` ``[..., nv]``: generalised velocity;
-    * ``("physics", "mass_matrix")`` ``[..., nv, nv]``: ``mj_fullM`` at the current state;
+    * ``("physics", "mass_matrix")`` ``[..., nv, nv]``: the joint-space mass matrix
+      (``mj_fullM``);
     * ``("physics", "body_linvel")`` ``[..., 3]``: root-body linear velocity, world frame
       (``mj_objectVelocity``; ``cvel`` is about the subtree CoM, not the body);
     * ``("physics", "normal")`` ``[..., 3]``: z-axis of the floor geom in the world frame
@@ -101,12 +166,45 @@ class MujocoKinematics(Transform):
     * ``("physics", "heading")`` ``[..., 3]``: root-body x-axis projected into the tangent
       plane, normalised;
     * with ``extras=True``: ``("physics", "power")`` ``[..., 1]`` =
-      ``sum_j |actuator_force_j * actuator_velocity_j|`` (W, at the end of the env step),
+      ``sum_j |actuator_force_j * actuator_velocity_j|`` (W),
       ``("physics", "contact_force")`` ``[..., 1]`` = the largest contact normal force (N),
       ``("physics", "root_pos")`` ``[..., 3]``.
 
-    The transform only reads the state: the recomputed quantities are the ones
-    ``mj_step`` recomputes anyway, so trajectories are unchanged.
+    **Which state each key is from.** ``mj_step`` ends by integrating: afterwards ``qpos`` and
+    ``qvel`` are the post-step state :math:`x_{t+1}`, while everything ``mj_forward``
+    computes (``qM``, ``xpos``/``xmat``, ``cvel``, ``actuator_force``/``actuator_velocity``,
+    the contacts and their forces) is left from the step's *last forward pass*: the
+    pre-integration state of the last substep (:math:`x_{t+1}` minus one substep ``h``:
+    Euler/implicit integrators), or RK4's last stage :math:`x_0 + h k_3` (which agrees with
+    :math:`x_{t+1}` to second order in ``h``).
+
+    * ``exact=False`` (default) reads that last forward pass as it is (no MuJoCo call):
+      ``qvel`` is post-step, ``mass_matrix``, ``body_linvel``, ``heading`` and ``root_pos``
+      belong to the last forward pass. So the energy term
+      :math:`\sqrt{\dot q^\top M \dot q}` pairs the post-step velocity with the mass matrix of
+      one substep earlier. Measured against ``exact=True`` over 300-step random-action
+      rollouts (``benchmarks/transform_overhead.py``, docs/bench_transform_overhead.md), the
+      per-step relative error of the Finsler cost is at most 6e-4 (Hopper, RK4), 6e-3
+      (Walker2d, RK4), 4.7% (HalfCheetah, Euler with ``h = 0.01 s``: median 0.7%) and 0.7%
+      (SpotRamp, Euler); ``tests/test_kinematics_fast.py`` holds it to 1% on the RK4 robots and
+      6% on the Euler ones. dm_control's ``Physics.step`` ends with ``mj_step1``, so there the
+      last forward pass already is the post-step state.
+    * ``exact=True`` refreshes the position and velocity quantities at :math:`x_{t+1}`
+      first (``mj_kinematics``, ``mj_comPos``, ``mj_makeM``, ``mj_comVel``), so
+      ``mass_matrix``, ``body_linvel``, ``heading`` and ``root_pos`` are those of ``qpos`` /
+      ``qvel``.
+
+    In both modes ``power`` and ``contact_force`` come from the last forward pass (the forces
+    MuJoCo applied during that substep, not recomputed), ``normal`` and ``up`` from the floor
+    geom (static, so the same in both), and a reset is always refreshed (``exact``
+    applies to steps only): fast and exact agree exactly at reset.
+
+    The transform only reads the state (the refresh recomputes only quantities the next
+    ``mj_step`` recomputes anyway), so trajectories are the same in both modes.
+
+    Per step it fills one reused float64 buffer for all sims and keys, casts it to one fresh
+    float32 tensor (never aliased with an earlier step's data), and writes the keys as
+    contiguous views of it.
 
     It needs one simulator's state, so it must sit inside each worker of a
     :class:`~torchrl.envs.SerialEnv` / :class:`~torchrl.envs.ParallelEnv`; placed around
@@ -124,6 +222,9 @@ class MujocoKinematics(Transform):
             ``heading`` are derived from the noisy normal.
         seed: seed of the noise generator.
         extras: also write power, contact force and root position (the evaluation keys).
+        exact: refresh the kinematics and the mass matrix at the post-step state before
+            reading them (``True``), or read the step's last forward pass as MuJoCo left it
+            (``False``, default, one substep old; see above).
 
     Examples:
         >>> from torchrl.envs import GymEnv, TransformedEnv
@@ -143,7 +244,15 @@ class MujocoKinematics(Transform):
         normal_noise_deg: float = 0.0,
         seed: int | None = None,
         extras: bool = True,
+        exact: bool = False,
     ) -> None:
+        if not isinstance(exact, (bool, np.bool_)):
+            raise TypeError(
+                f"exact must be True (refresh at the post-step state) or False (read the "
+                f"step's last forward pass), got exact={exact!r}."
+            )
+        if not isinstance(extras, (bool, np.bool_)):
+            raise TypeError(f"extras must be True or False, got extras={extras!r}.")
         if not (math.isfinite(normal_noise_deg) and normal_noise_deg >= 0):
             raise ValueError(
                 f"normal_noise_deg must be a finite non-negative angle in degrees, got "
@@ -152,7 +261,8 @@ class MujocoKinematics(Transform):
         self.root_body = root_body
         self.floor_geom = floor_geom
         self.normal_noise_deg = float(normal_noise_deg)
-        self.extras = extras
+        self.extras = bool(extras)
+        self.exact = bool(exact)
         self._rng = np.random.default_rng(seed)
         self._shapes: dict[str, tuple[int, ...]] = {}
         super().__init__(
@@ -161,6 +271,7 @@ class MujocoKinematics(Transform):
         self.__dict__["_handles"] = None
         self.__dict__["_ids"] = None
         self.__dict__["_last"] = None
+        self.__dict__["_scratch"] = {}
 
     # -- resolution -------------------------------------------------------------------
     def _base_env(self) -> EnvBase:
@@ -214,6 +325,7 @@ class MujocoKinematics(Transform):
             self.__dict__["_has_floor"] = floors.pop()
             self.__dict__["_against"] = next(iter(ids.values()))[2]
             self._shapes = _layout(handles[0][0].nv, self.extras)
+            self.__dict__["_scratch"] = {}
         return handles
 
     def reset_parent(self) -> None:
@@ -229,30 +341,68 @@ class MujocoKinematics(Transform):
         angle = math.radians(self.normal_noise_deg) * self._rng.normal(size=(n, 1))
         return normal * np.cos(angle) + np.cross(axis, normal) * np.sin(angle)
 
-    def _gather(self, m: mujoco.MjModel, d: mujoco.MjData, raw: dict, i: int) -> None:
-        """Copy sim ``i``'s raw MuJoCo quantities, refreshed at the current state."""
-        root, floor, _, actuated = self.__dict__["_ids"][id(m)]
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_comPos(m, d)
-        mujoco.mj_makeM(m, d)
-        mujoco.mj_comVel(m, d)
-        raw["qvel"][i] = d.qvel
-        mujoco.mj_fullM(m, d, raw["mass_matrix"][i])
-        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, root, raw["vel6"][i], 0)
-        if floor >= 0:
-            raw["floor_xmat"][i] = d.geom_xmat[floor]
-        raw["root_xmat"][i] = d.xmat[root]
-        if self.extras:
-            if actuated:
-                raw["power"][i] = float(np.abs(d.actuator_force * d.actuator_velocity).sum())
-            peak = 0.0
-            if d.ncon:
-                f6 = np.empty(6)
+    def _buffer(self, n: int) -> _Buffer:
+        buffers = self.__dict__["_scratch"]
+        buf = buffers.get(n)
+        if buf is None:
+            buf = buffers[n] = _Buffer(n, self._shapes)
+        return buf
+
+    def _gather(self, handles: list, buf: _Buffer, refresh: bool) -> None:
+        """Copy each sim's raw MuJoCo quantities into ``buf`` (float64), refreshing the
+        kinematics at the current ``qpos``/``qvel`` first when ``refresh``."""
+        ids = self.__dict__["_ids"]
+        v = buf.views
+        qvel, mass, vel6, normal, hx = v["qvel"], v["mass_matrix"], v["vel6"], v["normal"], v["hx"]
+        extras = self.extras
+        if extras:
+            power, contact, root_pos, f6 = v["power"], v["contact_force"], v["root_pos"], buf.f6
+        body = mujoco.mjtObj.mjOBJ_BODY
+        for i, (m, d) in enumerate(handles):
+            root, floor, _, actuated = ids[id(m)]
+            if refresh:
+                mujoco.mj_kinematics(m, d)
+                mujoco.mj_comPos(m, d)
+                mujoco.mj_makeM(m, d)
+                mujoco.mj_comVel(m, d)
+            qvel[i] = d.qvel
+            mujoco.mj_fullM(m, d, mass[i])
+            mujoco.mj_objectVelocity(m, d, body, root, vel6[i], 0)
+            if floor >= 0:
+                normal[i] = d.geom_xmat[floor, 2::3]
+            hx[i] = d.xmat[root, 0::3]
+            if extras:
+                if actuated:
+                    power[i, 0] = np.abs(d.actuator_force * d.actuator_velocity).sum()
+                peak = 0.0
                 for c in range(d.ncon):
                     mujoco.mj_contactForce(m, d, c, f6)
                     peak = max(peak, abs(f6[0]))
-            raw["contact_force"][i] = peak
-            raw["root_pos"][i] = d.xpos[root]
+                contact[i, 0] = peak
+                root_pos[i] = d.xpos[root]
+
+    def _geometry(self, buf: _Buffer) -> None:
+        """``body_linvel``, ``normal`` (noisy if asked), ``up`` and ``heading`` in ``buf``,
+        vectorised over the sims (row-major ``xmat``: column k is ``[k, k+3, k+6]``)."""
+        v = buf.views
+        against = self.__dict__["_against"]
+        normal = v["normal"]
+        if not self.__dict__["_has_floor"]:
+            normal[:] = against
+        if self.normal_noise_deg > 0:
+            normal[:] = self._noisy(normal)
+        v["body_linvel"][:] = v["vel6"][:, 3:]
+        if normal.shape[0] == 1:  # one sim: Python floats beat a dozen numpy calls on [1, 3]
+            _tangent_units(normal[0], against, v["hx"][0], v["up"][0], v["heading"][0])
+            return
+        up = v["up"]
+        np.multiply(normal, (normal @ against)[:, None], out=up)
+        np.subtract(against, up, out=up)
+        _rows_unit_into(up, eps=1e-6)
+        heading, hx = v["heading"], v["hx"]
+        np.multiply(normal, np.einsum("ij,ij->i", hx, normal)[:, None], out=heading)
+        np.subtract(hx, heading, out=heading)
+        _rows_unit_into(heading)
 
     def _write(
         self,
@@ -260,8 +410,19 @@ class MujocoKinematics(Transform):
         rows: list[int] | None = None,
         previous: TensorDictBase | None = None,
     ) -> TensorDictBase:
+        """The reset writer: every sim, or only ``rows``, refreshed at the current state."""
+        return self._fill(tensordict, rows, previous, refresh=True)
+
+    def _fill(
+        self,
+        tensordict: TensorDictBase,
+        rows: list[int] | None,
+        previous: TensorDictBase | None,
+        refresh: bool,
+    ) -> TensorDictBase:
         """Write the physics keys of every sim, or only of ``rows`` (the others copied from
-        ``previous``, the entries this transform wrote last)."""
+        ``previous``, the entries this transform wrote last), refreshing the kinematics at
+        the current state first when ``refresh``."""
         handles = self._resolve()
         batch = tensordict.batch_size
         if len(handles) != math.prod(batch):
@@ -271,55 +432,23 @@ class MujocoKinematics(Transform):
         if rows is not None:
             handles = [handles[i] for i in rows]
         n = len(handles)
-        nv = self._shapes["qvel"][0]
-        raw = {
-            "qvel": np.empty((n, nv)),
-            "mass_matrix": np.empty((n, nv, nv)),
-            "vel6": np.empty((n, 6)),
-            "floor_xmat": np.empty((n, 9)),
-            "root_xmat": np.empty((n, 9)),
-        }
-        if self.extras:
-            raw.update(power=np.zeros((n, 1)), contact_force=np.empty((n, 1)))
-            raw["root_pos"] = np.empty((n, 3))
-        for i, (m, d) in enumerate(handles):
-            self._gather(m, d, raw, i)
-        # the geometry, vectorised over the sims (row-major xmat: column k is [k, k+3, k+6])
-        against = self.__dict__["_against"]
-        if self.__dict__["_has_floor"]:
-            normal = raw["floor_xmat"][:, 2::3]
-        else:
-            normal = np.broadcast_to(against, (n, 3))
-        if self.normal_noise_deg > 0:
-            normal = self._noisy(np.ascontiguousarray(normal))
-        up = against - (normal @ against)[:, None] * normal
-        up = _rows_unit(up, eps=1e-6)
-        heading = raw["root_xmat"][:, 0::3]
-        heading = _rows_unit(heading - (heading * normal).sum(-1, keepdims=True) * normal)
-        out = {
-            "qvel": raw["qvel"],
-            "mass_matrix": raw["mass_matrix"],
-            "body_linvel": raw["vel6"][:, 3:],
-            "up": up,
-            "normal": normal,
-            "heading": heading,
-        }
-        if self.extras:
-            out.update(
-                power=raw["power"], contact_force=raw["contact_force"], root_pos=raw["root_pos"]
+        buf = self._buffer(n)
+        self._gather(handles, buf, refresh)
+        self._geometry(buf)
+        # one fresh float32 copy per call, so the tensors never alias an earlier step's data
+        flat = torch.from_numpy(buf.flat[: buf.out_size].astype(np.float32))
+        lead = tuple(batch) if rows is None else (n,)
+        source = {
+            k: part if shape is None else part.view(shape)
+            for k, part, shape in zip(
+                buf.names, flat.split(buf.sizes), buf.view_shapes(lead), strict=True
             )
-        # fresh float32 arrays every call, so the tensors never alias an earlier step's data
-        if rows is None:
-            source = {
-                k: torch.from_numpy(a.astype(np.float32).reshape(*batch, *self._shapes[k]))
-                for k, a in out.items()
-            }
-        else:
+        }
+        if rows is not None:
             index = torch.as_tensor(rows)
-            source = {}
-            for k, a in out.items():
+            for k, new in source.items():
                 full = previous[k].reshape(-1, *self._shapes[k]).clone()
-                full[index] = torch.from_numpy(a.astype(np.float32))
+                full[index] = new
                 source[k] = full.reshape(*batch, *self._shapes[k])
         self.__dict__["_last"] = source
         physics = tensordict.get(keys.PHYSICS, None)
@@ -331,7 +460,7 @@ class MujocoKinematics(Transform):
 
     # -- Transform API --------------------------------------------------------------------
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        return self._write(next_tensordict)
+        return self._fill(next_tensordict, None, None, refresh=self.exact)
 
     def _reset(
         self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
@@ -374,5 +503,6 @@ class MujocoKinematics(Transform):
     def __repr__(self) -> str:
         return (
             f"{type(self).__name__}(root_body={self.root_body!r}, floor_geom={self.floor_geom!r}, "
-            f"normal_noise_deg={self.normal_noise_deg}, extras={self.extras})"
+            f"normal_noise_deg={self.normal_noise_deg}, extras={self.extras}, "
+            f"exact={self.exact})"
         )
