@@ -12,13 +12,14 @@ hits them alike:
 4. with ``MujocoKinematics`` alone (the physics keys);
 5. with ``MujocoKinematics`` + ``FinslerTransform`` (our two transforms), with and without
    the evaluation extras (``extras=False``: power, contact force and root position off), and
-   with ``MujocoKinematics(exact=True)`` (the refresh at the post-step state).
+   with ``MujocoKinematics(exact=False)`` (the step's last forward pass, no refresh; the
+   default ``exact=True`` refreshes at the post-step state).
 
 Prints the median frames/s of each and the ratios to plain, and writes the table to
 ``docs/bench_transform_overhead.md`` with the load average before and after (the machine is
 shared). Goal (issue 11): setup 5 keeps >= 70% of plain frames/s.
 
-A third table measures what the fast default costs in accuracy: the same seeded random-action
+A third table measures what the fast option ``exact=False`` costs in accuracy: the same seeded random-action
 rollout with ``exact=False`` and ``exact=True`` on SlopedHopper-12, SlopedWalker2d-5,
 SlopedHalfCheetah-5 and SpotRamp, and the relative error of the Finsler cost and of each key.
 
@@ -116,10 +117,10 @@ def make(setup: str):
         return TransformedEnv(env, SameKeysNoWork(extras=False))
     if setup == "MujocoKinematics":
         return TransformedEnv(env, MujocoKinematics())
-    if setup == "MujocoKinematics+FinslerTransform":
+    if setup == "MujocoKinematics+FinslerTransform":  # the default: exact=True
         return TransformedEnv(env, Compose(MujocoKinematics(), FinslerTransform()))
-    if setup == "MujocoKinematics(exact=True)+FinslerTransform":
-        return TransformedEnv(env, Compose(MujocoKinematics(exact=True), FinslerTransform()))
+    if setup == "MujocoKinematics(exact=False)+FinslerTransform":
+        return TransformedEnv(env, Compose(MujocoKinematics(exact=False), FinslerTransform()))
     if setup == "MujocoKinematics(extras=False)+FinslerTransform":
         return TransformedEnv(env, Compose(MujocoKinematics(extras=False), FinslerTransform()))
     raise ValueError(setup)
@@ -228,7 +229,7 @@ def main() -> None:
         "same 7 keys (no extras), no computation",
         "MujocoKinematics",
         "MujocoKinematics+FinslerTransform",
-        "MujocoKinematics(exact=True)+FinslerTransform",
+        "MujocoKinematics(exact=False)+FinslerTransform",
         "MujocoKinematics(extras=False)+FinslerTransform",
     ]
     envs = {s: make(s) for s in setups}
@@ -281,7 +282,7 @@ def main() -> None:
         + table
         + "\n\nFinslerTransform on batched envs (the cost computed for N sims per step):\n\n"
         + batched
-        + "\n\nFast default (`exact=False`) against `exact=True`: one 300-step seeded"
+        + "\n\nThe fast option (`exact=False`) against the default `exact=True`: one 300-step seeded"
         " random-action rollout per task run in both modes (same trajectory), per-step relative"
         " error `|fast - exact| / |exact|` (vector norm; median / max over the steps):\n\n"
         + errors

@@ -1,4 +1,5 @@
-"""MujocoKinematics' fast default (the step's last forward pass) against ``exact=True``.
+"""MujocoKinematics' fast option ``exact=False`` (the step's last forward pass) against the
+default ``exact=True`` (refreshed at the post-step state).
 
 The tolerances are the measured worst case with a margin (``benchmarks/transform_overhead.py``
 prints the measurement, docs/bench_transform_overhead.md records it): per step, the Finsler
@@ -71,7 +72,7 @@ def test_fast_matches_exact_batched():
 
 def test_exact_is_the_post_step_state():
     """``exact=True`` equals a fresh MjData at (qpos, qvel) after mj_forward, on the robot where
-    the fast default differs most (HalfCheetah, Euler)."""
+    the fast option differs most (HalfCheetah, Euler)."""
     env = make_env("SlopedHalfCheetah-5", seed=1)
     kin = _kinematics(env)
     kin.exact = True

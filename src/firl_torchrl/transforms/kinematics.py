@@ -178,7 +178,7 @@ class MujocoKinematics(Transform):
     Euler/implicit integrators), or RK4's last stage :math:`x_0 + h k_3` (which agrees with
     :math:`x_{t+1}` to second order in ``h``).
 
-    * ``exact=False`` (default) reads that last forward pass as it is (no MuJoCo call):
+    * ``exact=False`` reads that last forward pass as it is (no MuJoCo call):
       ``qvel`` is post-step, ``mass_matrix``, ``body_linvel``, ``heading`` and ``root_pos``
       belong to the last forward pass. So the energy term
       :math:`\sqrt{\dot q^\top M \dot q}` pairs the post-step velocity with the mass matrix of
@@ -189,10 +189,13 @@ class MujocoKinematics(Transform):
       (SpotRamp, Euler); ``tests/test_kinematics_fast.py`` holds it to 1% on the RK4 robots and
       6% on the Euler ones. dm_control's ``Physics.step`` ends with ``mj_step1``, so there the
       last forward pass already is the post-step state.
-    * ``exact=True`` refreshes the position and velocity quantities at :math:`x_{t+1}`
-      first (``mj_kinematics``, ``mj_comPos``, ``mj_makeM``, ``mj_comVel``), so
-      ``mass_matrix``, ``body_linvel``, ``heading`` and ``root_pos`` are those of ``qpos`` /
-      ``qvel``.
+    * ``exact=True`` (default) refreshes the position and velocity quantities at
+      :math:`x_{t+1}` first (``mj_kinematics``, ``mj_comPos``, ``mj_makeM``, ``mj_comVel``),
+      so ``mass_matrix``, ``body_linvel``, ``heading`` and ``root_pos`` are those of
+      ``qpos`` / ``qvel``. It is the default because it is nearly free: the four calls take
+      about 1.6 us per step on Hopper and HalfCheetah (best of 7 x 2000, this machine), against
+      57-125 us for the gymnasium step; the transform's own tensor work, not the refresh,
+      was what the per-step overhead consisted of.
 
     In both modes ``power`` and ``contact_force`` come from the last forward pass (the forces
     MuJoCo applied during that substep, not recomputed), ``normal`` and ``up`` from the floor
@@ -223,8 +226,8 @@ class MujocoKinematics(Transform):
         seed: seed of the noise generator.
         extras: also write power, contact force and root position (the evaluation keys).
         exact: refresh the kinematics and the mass matrix at the post-step state before
-            reading them (``True``), or read the step's last forward pass as MuJoCo left it
-            (``False``, default, one substep old; see above).
+            reading them (``True``, default), or read the step's last forward pass as MuJoCo
+            left it (``False``, one substep old; see above).
 
     Examples:
         >>> from torchrl.envs import GymEnv, TransformedEnv
@@ -244,7 +247,7 @@ class MujocoKinematics(Transform):
         normal_noise_deg: float = 0.0,
         seed: int | None = None,
         extras: bool = True,
-        exact: bool = False,
+        exact: bool = True,
     ) -> None:
         if not isinstance(exact, (bool, np.bool_)):
             raise TypeError(
