@@ -38,6 +38,17 @@ def test_every_page_with_python_is_collected():
     assert {"README.md", "docs/index.md", "docs/risk.md", "docs/tasks.md"} <= set(PAGES)
 
 
+@pytest.fixture(autouse=True)
+def _task_registry_restored():
+    """A page may register tasks (docs/tasks.md "Adding a task"); later tests in this worker
+    must see the built-in registry only (test_recipes checks every listed task has a recipe)."""
+    from firl_torchrl.envs import registry
+
+    saved = list(registry._FAMILIES)
+    yield
+    registry._FAMILIES[:] = saved
+
+
 @pytest.mark.parametrize("page", PAGES)
 def test_page_snippets_run(page):
     namespace: dict = {"__name__": f"docs_{Path(page).stem}"}
