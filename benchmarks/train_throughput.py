@@ -1,15 +1,21 @@
-"""Training frames/s (collection + PPO updates) on SlopedHopper-12: firl vs plain TorchRL PPO.
+"""Training frames/s (collection + PPO updates) on SlopedHopper-12: firl, ppo, plain TorchRL, SB3.
 
-Both pipelines run side by side in this process with the same hyperparameters (TorchRL's PPO
-MuJoCo recipe: 2048 frames per batch, 10 epochs, minibatch 64, one torch thread):
+The pipelines run side by side in one run with the same hyperparameters (TorchRL's PPO
+MuJoCo recipe: 2048 frames per batch, 10 epochs, minibatch 64, lr 3e-4, one torch thread),
+each measurement in a fresh worker process (so each arm's peak resident memory is its own):
 
 * ``plain``: a TorchRL PPO script (``Collector`` + ``GAE`` + ``ClipPPOLoss``, scalar critic,
   ``make_env("SlopedHopper-12")`` without any FiRL transform);
 * ``firl``: ``firl_torchrl.recipes.train`` with ``method=firl`` (FinslerTransform shaping,
   monitoring transforms, the nested-CVaR critic (16 tail atoms + V_alpha), NestedCVaR,
-  FiRLLoss).
+  FiRLLoss);
+* ``ppo``: ``firl_torchrl.recipes.train`` with ``method=ppo`` (scalar critic, GAE, ClipPPOLoss,
+  the monitoring transforms every recipe carries);
+* ``sb3``: Stable-Baselines3's ``PPO("MlpPolicy")`` on the gymnasium id
+  ``firl/SlopedHopper-12-v0`` (``firl_torchrl.envs.gym_ids``), one env, ``n_steps=2048``
+  (the ``bench`` extra: ``pip install firl-torchrl[bench]``; skipped when SB3 is missing).
 
-Each round runs both pipelines for ``iterations`` measured iterations (after one warm-up
+Each round runs every pipeline for ``iterations`` measured iterations (after one warm-up
 iteration each), alternating which goes first, so that machine load hits them alike; the
 table reports the median over rounds and the per-round ratios.
 
@@ -84,13 +90,13 @@ def plain_ppo(iterations: int, num_envs: int = 8, fpb: int = 2048) -> float:
     return iterations * fpb / dt
 
 
-def firl_recipe(iterations: int, num_envs: int = 8) -> float:
+def firl_recipe(iterations: int, num_envs: int = 8, method: str = "firl") -> float:
     from firl_torchrl.recipes import compose, train
 
     with tempfile.TemporaryDirectory() as d:
         cfg = compose(
             [
-                "method=firl",
+                f"method={method}",
                 "task=SlopedHopper-12",
                 f"task.num_envs={num_envs}",
                 f"max_iterations={iterations + 1}",
@@ -106,35 +112,96 @@ def firl_recipe(iterations: int, num_envs: int = 8) -> float:
     )
 
 
-def main(iterations: int = 3, rounds: int = 3) -> None:
-    import os
-    import statistics
+def sb3_ppo(iterations: int) -> float:
+    """SB3 PPO frames/s over ``iterations`` rollouts of 2048 frames, after one warm-up."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+
+    env = make_vec_env("firl_torchrl.envs.gym_ids:firl/SlopedHopper-12-v0", n_envs=1, seed=0)
+    model = PPO(
+        "MlpPolicy",
+        env,
+        n_steps=2048,
+        batch_size=64,
+        n_epochs=10,
+        learning_rate=3e-4,
+        device="cpu",
+        seed=0,
+        verbose=0,
+    )
+    model.learn(2048)  # warm-up
+    t0 = time.perf_counter()
+    model.learn(2048 * iterations, reset_num_timesteps=False)
+    return 2048 * iterations / (time.perf_counter() - t0)
+
+
+def _measure(name: str, iterations: int) -> tuple[float, float]:
+    """``(frames/s, peak RSS in MiB)`` of one pipeline, in this (fresh worker) process."""
+    import resource
 
     torch.set_num_threads(1)
-    load_before = os.getloadavg()[0]
-    runs: dict[str, list[float]] = {"plain": [], "firl": []}
+    if name == "plain":
+        fps = plain_ppo(iterations)
+    elif name == "sb3":
+        fps = sb3_ppo(iterations)
+    else:
+        fps = firl_recipe(iterations, method=name)
+    return fps, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def main(iterations: int = 3, rounds: int = 3) -> None:
+    import importlib.util
+    import multiprocessing as mp
+    import os
+    import statistics
+    from concurrent.futures import ProcessPoolExecutor
+
+    names = ["plain", "ppo", "firl"]
+    if importlib.util.find_spec("stable_baselines3") is not None:
+        names.append("sb3")
+    else:
+        print("stable-baselines3 is not installed (pip install firl-torchrl[bench]): no sb3 arm")
+    load_before = os.getloadavg()
+    runs: dict[str, list[float]] = {n: [] for n in names}
+    rss: dict[str, float] = {n: 0.0 for n in names}
+    ctx = mp.get_context("spawn")
     for r in range(rounds):
-        order = ("plain", "firl") if r % 2 == 0 else ("firl", "plain")
+        order = names if r % 2 == 0 else names[::-1]
         for name in order:
-            fps = plain_ppo(iterations) if name == "plain" else firl_recipe(iterations)
+            with ProcessPoolExecutor(1, mp_context=ctx) as pool:
+                fps, peak = pool.submit(_measure, name, iterations).result()
             runs[name].append(fps)
-        print(f"round {r + 1}/{rounds}: plain {runs['plain'][-1]:.0f}, firl {runs['firl'][-1]:.0f}")
-    plain, firl = statistics.median(runs["plain"]), statistics.median(runs["firl"])
-    ratio = firl / plain
-    per_round = ", ".join(f"{f / p:.2f}" for p, f in zip(runs["plain"], runs["firl"]))
-    load = f"load average {load_before:.2f} before, {os.getloadavg()[0]:.2f} after"
+            rss[name] = max(rss[name], peak)
+        print(f"round {r + 1}/{rounds}: " + ", ".join(f"{n} {runs[n][-1]:.0f}" for n in names))
+    med = {n: statistics.median(v) for n, v in runs.items()}
+    load_after = os.getloadavg()
+    label = {
+        "plain": "plain TorchRL PPO (ClipPPOLoss + GAE)",
+        "ppo": "ppo recipe (scalar critic, GAE, ClipPPOLoss, monitoring transforms)",
+        "firl": "firl recipe (FinslerTransform + nested-CVaR critic + NestedCVaR + FiRLLoss)",
+        "sb3": "Stable-Baselines3 PPO (MlpPolicy, firl/SlopedHopper-12-v0, 1 env)",
+    }
+    rows = [f"| {label[n]} | {med[n]:.0f} | {rss[n]:.0f} |" for n in names]
+    ratios = []
+    for a, b in (("firl", "plain"), ("firl", "sb3"), ("ppo", "sb3")):
+        if a in med and b in med:
+            per = ", ".join(f"{x / y:.2f}" for x, y in zip(runs[a], runs[b]))
+            ratios.append(f"| {a} / {b} | {med[a] / med[b]:.2f} | per round: {per} |")
+    fmt = ", ".join(f"{v:.2f}" for v in load_before)
+    fmt_after = ", ".join(f"{v:.2f}" for v in load_after)
     text = (
-        "# Training throughput: FiRL vs plain TorchRL PPO (SlopedHopper-12)\n\n"
+        "# Training throughput: firl, ppo, plain TorchRL PPO and SB3 PPO (SlopedHopper-12)\n\n"
         f"`python benchmarks/train_throughput.py {iterations} {rounds}` — collection + updates, "
-        "2048 frames per batch from 8\nbatched envs, 10 epochs of minibatch 64, one torch thread, "
-        f"CPU, both in one process, {rounds} rounds of\n{iterations} iterations each (order "
-        f"alternating), median over rounds; {load}.\n\n"
-        "| pipeline | frames/s (median) |\n| --- | --- |\n"
-        f"| plain TorchRL PPO (ClipPPOLoss + GAE) | {plain:.0f} |\n"
-        f"| firl recipe (FinslerTransform + nested-CVaR critic + NestedCVaR + FiRLLoss) | {firl:.0f} |\n"
-        f"| ratio firl / plain | {ratio:.2f} (per round: {per_round}) |\n\n"
-        "Goal: ratio >= 0.9. Reference on this machine (issue): TorchRL PPO MuJoCo recipe ~600 frames/s\n"
-        "on Hopper-v5, CleanRL ~1,170, Stable-Baselines3 ~1,500.\n"
+        "2048 frames per batch (the TorchRL pipelines: 8 batched envs; SB3: one env), 10 epochs "
+        "of minibatch 64, lr 3e-4, one torch thread, CPU; each measurement in a fresh worker "
+        f"process, {rounds} rounds of {iterations} iterations each after one warm-up iteration "
+        f"(order alternating), median over rounds. Load average (1, 5, 15 min; 2 shared cores) "
+        f"{fmt} before, {fmt_after} after.\n\n"
+        "| pipeline | frames/s (median) | peak RSS (MiB) |\n| --- | ---: | ---: |\n"
+        + "\n".join(rows)
+        + "\n\n| ratio | median | |\n| --- | ---: | --- |\n"
+        + "\n".join(ratios)
+        + "\n\nGoals (issue 11): firl / sb3 >= 2.0 and ppo / sb3 >= 2.0, measured in one run.\n"
     )
     print(text)
     out = Path(__file__).resolve().parent.parent / "docs" / "bench_train_throughput.md"
