@@ -69,10 +69,11 @@ def test_the_floor_is_tilted(env_id):
     rootx = mujoco.mj_name2id(u.model, mujoco.mjtObj.mjOBJ_JOINT, SLOPED_ROBOTS[robot]["slide_x"])
     axis = u.model.jnt_axis[rootx]  # rootx slides along the uphill tangent (XML: 1e-6)
     np.testing.assert_allclose(axis, slope_axes(angle)[0], atol=1e-6)
-    # the dynamics: without friction the robot slides downhill at g sin(angle)
-    seconds = 0.3
-    expected = -0.5 * 9.81 * math.sin(math.radians(angle)) * seconds**2
-    assert _slide_along_slope(env, angle, seconds) == pytest.approx(expected, rel=0.05)
+    # the dynamics: without friction the robot slides downhill at g sin(angle); sim_seconds is
+    # simulated time (physics steps), not wall-clock time: this checks the slope, not speed
+    sim_seconds = 0.3
+    expected = -0.5 * 9.81 * math.sin(math.radians(angle)) * sim_seconds**2
+    assert _slide_along_slope(env, angle, sim_seconds) == pytest.approx(expected, rel=0.05)
 
 
 def test_slope_deg_and_stock_kwargs_reach_the_env():

@@ -260,6 +260,7 @@ def test_compare_shows_runs_done_elapsed_and_a_line_per_finished_run(tmp_path, c
     )
     captured = capsys.readouterr()
     text = captured.out + captured.err
+    # the progress bar is shown (its text, not a duration, is what is checked)
     assert "2/2 runs" in text and "elapsed" in text
     for i, seed in ((1, 0), (2, 1)):
         line = next(ln for ln in text.splitlines() if f"ppo seed {seed}:" in ln)
