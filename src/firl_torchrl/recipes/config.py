@@ -220,7 +220,9 @@ class MethodConfig:
     :func:`~firl_torchrl.recipes.graph.register_critic`; ``loss`` / ``value`` are
     instantiable nodes (``_target_``) built with the networks they take passed in. ``episode_return``: the training env also
     writes TorchRL's ``RewardSum`` ``"episode_reward"`` (the CPPO trajectory constraint reads
-    it; the other methods do not pay for it).
+    it; the other methods do not pay for it). ``target_polyak``: the Polyak factor of the
+    target critic that a loss with ``delay_value: true`` keeps
+    (:func:`~firl_torchrl.recipes.graph.make_target_updater`); unused otherwise.
     """
 
     name: str = MISSING
@@ -228,6 +230,7 @@ class MethodConfig:
     num_quantiles: int = 32
     finsler: Any = None
     episode_return: bool = False
+    target_polyak: float = 0.995
     loss: Any = MISSING
     value: Any = MISSING
 

@@ -487,6 +487,29 @@ def make_value_estimator(cfg: DictConfig, critic: TensorDictModule):
     return instantiate(cfg.method.value, value_network=critic)
 
 
+def make_target_updater(cfg: DictConfig, loss: nn.Module):
+    """TorchRL's :class:`~torchrl.objectives.SoftUpdate` of the loss's target critic, or ``None``.
+
+    A loss built with ``delay_value=True`` (``method.loss.delay_value``) keeps a target copy
+    of its critic; the value estimator then bootstraps ``V(x')`` from it and after every
+    optimiser step the copy moves by Polyak averaging,
+    ``theta_target <- eps * theta_target + (1 - eps) * theta`` with
+    ``eps = method.target_polyak`` (default 0.995). Without ``delay_value`` (every GAE method)
+    nothing changes and this returns ``None``.
+    """
+    if not getattr(loss, "delay_value", False):
+        return None
+    from torchrl.objectives import SoftUpdate
+
+    eps = float(OmegaConf.select(cfg, "method.target_polyak", default=0.995))
+    if not 0.0 < eps < 1.0:
+        raise RecipeError(
+            f"method.target_polyak must lie in (0, 1) (the Polyak factor of the target critic), "
+            f"got {eps!r}; e.g. method.target_polyak=0.995."
+        )
+    return SoftUpdate(loss, eps=eps)
+
+
 def make_optimizer(cfg: DictConfig, loss: nn.Module) -> torch.optim.Optimizer:
     """Adam over the loss module's trainable parameters."""
     params = [p for p in loss.parameters() if p.requires_grad]

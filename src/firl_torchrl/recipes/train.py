@@ -258,8 +258,10 @@ def _update_epoch(
     max_grad_norm: float,
     iteration: int,
     sums: dict[str, float],
+    target_updater: Any = None,
 ) -> None:
-    """One epoch of minibatch updates on ``data``; adds the loss's scalars to ``sums``."""
+    """One epoch of minibatch updates on ``data``; adds the loss's scalars to ``sums``;
+    ``target_updater`` (TorchRL's ``SoftUpdate``) moves the target critic after each step."""
     rb.empty()
     rb.extend(data.reshape(-1))
     for _ in range(minibatches):
@@ -270,6 +272,8 @@ def _update_epoch(
         torch.nn.utils.clip_grad_norm_(loss_module.parameters(), max_grad_norm)
         optim.step()
         optim.zero_grad(set_to_none=True)
+        if target_updater is not None:
+            target_updater.step()
         scalars = [k for k, v in out.items() if v.numel() == 1]
         values = torch.cat([out[k].detach().reshape(1) for k in scalars])
         for key, value in zip(scalars, values.tolist()):
@@ -335,6 +339,12 @@ def train(cfg: DictConfig) -> TrainResult:
     actor, critic, loss_module, advantage = build_modules(cfg, seed)
     hooks = batch_hooks(loss_module)
     optim = graph.make_optimizer(cfg, loss_module)
+    target_updater = graph.make_target_updater(cfg, loss_module)
+    target_params = (
+        {}
+        if target_updater is None
+        else {"target_params": loss_module.target_critic_network_params}
+    )
 
     run_dir.mkdir(parents=True, exist_ok=True)
     saved = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
@@ -405,11 +415,19 @@ def train(cfg: DictConfig) -> TrainResult:
             for epoch in range(epochs):
                 # --- estimate: the advantage with this epoch's critic, then the hooks --
                 with torch.no_grad():
-                    advantage(data)
+                    advantage(data, **target_params)
                 hook_stats.update(run_batch_hooks(hooks, data, epoch))
                 # --- update: the minibatches of clipped PPO --------------------------
                 _update_epoch(
-                    data, rb, loss_module, optim, minibatches, max_grad_norm, it + 1, sums
+                    data,
+                    rb,
+                    loss_module,
+                    optim,
+                    minibatches,
+                    max_grad_norm,
+                    it + 1,
+                    sums,
+                    target_updater,
                 )
             collector.update_policy_weights_()
 

@@ -10,11 +10,16 @@ defaults:
 name: dist_ppo
 critic: nested
 num_quantiles: 16
+target_polyak: 0.98
 finsler: null
 loss:
   alpha: 0.1
   kappa: 0.0
   critic_target: nested
   entropy_coeff: 0.01
+  # a Polyak target critic for the bootstrap V_alpha(x'): without it the Rockafellar-Uryasev
+  # target (slope 1/alpha in V_alpha(x') where the VaR atom lags) diverged on
+  # DirectionalTerrain-seeds (V_alpha -2 per iteration, docs/risk.md)
+  delay_value: true
 value:
   alpha: ${method.loss.alpha}

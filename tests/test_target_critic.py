@@ -1,0 +1,71 @@
+"""The nested-CVaR methods' Polyak target critic (``method.loss.delay_value``,
+``method.target_polyak``; :func:`firl_torchrl.recipes.graph.make_target_updater`).
+
+Without a target critic the deep nested-CVaR critic diverged on the seeds' terrain: the
+Rockafellar-Uryasev target ``q + min(y - q, 0) / alpha`` has slope ``1 / alpha = 10`` in the
+bootstrap ``V_alpha(x')`` wherever the VaR atom ``q`` lags ``y``, and ``V_alpha`` fell by
+about 2 per iteration without bound (docs/risk.md). These tests pin the wiring."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from torchrl.objectives import SoftUpdate
+
+from conftest import TINY
+from firl_torchrl.recipes.config import RecipeError, compose
+from firl_torchrl.recipes.graph import make_target_updater
+from firl_torchrl.recipes.train import build_modules, train
+
+
+@pytest.mark.parametrize("method", ["firl", "dist_ppo"])
+def test_nested_methods_keep_a_polyak_target_critic(method):
+    cfg = compose([f"method={method}", "task=DirectionalTerrain-contour"])
+    assert cfg.method.loss.delay_value is True and cfg.method.target_polyak == 0.98
+    _, _, loss, _ = build_modules(cfg, 0)
+    updater = make_target_updater(cfg, loss)
+    assert isinstance(updater, SoftUpdate)
+
+
+@pytest.mark.parametrize("method", ["ppo", "ppo_finsler", "cvar_ppo"])
+def test_gae_methods_have_no_target_critic(method):
+    cfg = compose([f"method={method}", "task=DirectionalTerrain-contour"])
+    _, _, loss, _ = build_modules(cfg, 0)
+    assert make_target_updater(cfg, loss) is None
+
+
+def test_the_target_trails_the_online_critic_by_polyak_averaging(tmp_path):
+    """After training, the target critic differs from both its initial copy and the online
+    critic; one more update moves it by exactly ``(1 - eps) (online - target)``."""
+    cfg = compose(["method=firl", f"run_dir={tmp_path}", "max_iterations=2", *TINY])
+    res = train(cfg)
+    _, _, loss0, _ = build_modules(cfg, int(cfg.seed))
+    init = loss0.target_critic_network_params.clone()
+    ckpt = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
+    _, _, loss, _ = build_modules(cfg, int(cfg.seed))
+    # the updater copies the online critic into the target when it is made (train builds it
+    # before a resume loads the checkpoint, as here)
+    updater = make_target_updater(cfg, loss)
+    loss.load_state_dict(ckpt["loss"])
+    target = loss.target_critic_network_params.clone()
+    online = loss.critic_network_params.detach().clone()
+    moved = (target - init).abs().apply(lambda t: t.max().reshape(1))
+    apart = (target - online).abs().apply(lambda t: t.max().reshape(1))
+    assert any(float(v) > 0 for v in moved.values(True, True))
+    assert any(float(v) > 0 for v in apart.values(True, True))
+    updater.step()
+    expected = target + (online - target) * (1.0 - 0.98)
+    after = loss.target_critic_network_params
+    for key, value in expected.items(True, True):
+        torch.testing.assert_close(after.get(key), value, rtol=1e-5, atol=1e-6)
+    assert res.iterations == 2
+
+
+@pytest.mark.parametrize("value", [0.0, 1.0, 1.5, -0.1])
+def test_bad_polyak_factor_names_the_parameter(value):
+    cfg = compose(
+        ["method=firl", "task=DirectionalTerrain-contour", f"method.target_polyak={value}"]
+    )
+    _, _, loss, _ = build_modules(cfg, 0)
+    with pytest.raises(RecipeError, match=r"method\.target_polyak must lie in \(0, 1\)"):
+        make_target_updater(cfg, loss)
