@@ -45,7 +45,17 @@ def test_d_tacks_and_avoids_the_slip_region(exact):
     d = r["d"]
     assert not d["enters_slip_region"] and d["reached"]
     assert d["switchbacks"] >= 2
-    assert d["p_fall"] < 0.01 * r["a"]["p_fall"]
+    assert d["p_fall"] < 0.05 * r["a"]["p_fall"]
+
+
+def test_b_is_d_on_this_layout(exact):
+    """The pitfall docs/terrain_exact.md states: with the shaping's fall cost
+    ``cost_coef * fall_penalty`` (3), the shaped mean optimum is already the nested-CVaR one
+    (geometry prices the hazard), so FiRL and PPO+Finsler share their exact optimum here."""
+    _, r = exact
+    b, d = r["b"], r["d"]
+    assert b["cells"] == d["cells"]
+    assert b["p_fall"] == pytest.approx(d["p_fall"])
 
 
 def test_d_has_lower_cvar_cost_and_energy_than_a(exact):

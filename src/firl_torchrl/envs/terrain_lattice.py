@@ -36,10 +36,13 @@ under the travel-time discount; :func:`path_report` scores a deterministic polic
 * **Rewards** (reward form). Task (``reward="task"``): ``progress_weight * (d(s) - d(s'))``
   (``d`` the plan distance of the cell centre to the goal) and ``goal_bonus`` on entering a
   goal cell (``d < goal_radius``, terminal, ``success_states``); a fall pays nothing.
-  Shaped (``reward="shaped"``): the task reward ``- cost_coef * F_edge`` and
-  ``-fall_penalty`` on entering the fallen state. The entry rewards (bonus, fall) are
-  discounted with the move that enters (paid on arrival): ``Q(s, a) = r(s, a) + d(s, a)
-  CVaR_alpha[V(S')]`` with ``V(goal) = goal_bonus``, ``V(fallen) = -fall_penalty`` (or 0).
+  Shaped (``reward="shaped"``): the task reward ``- cost_coef * (F_edge + fall_penalty *
+  fall)``, i.e. ``- cost_coef * F_edge`` per move and ``-cost_coef * fall_penalty`` on
+  entering the fallen state: the shaping is ``cost_coef`` times the evaluation's episode cost,
+  as the continuous task's ``FinslerTransform`` + ``FallCost`` pay it. The entry rewards
+  (bonus, fall) are discounted with the move that enters (paid on arrival): ``Q(s, a) =
+  r(s, a) + d(s, a) CVaR_alpha[V(S')]`` with ``V(goal) = goal_bonus``, ``V(fallen) =
+  -cost_coef * fall_penalty`` (or 0).
 * **Episode cost** (the evaluation's, shared/DESIGN.md): ``sum F_edge + fall_penalty * fall``
   (undiscounted).
 * **Work and energy** (J/kg). At constant speed the actuator force per unit weight along
@@ -119,7 +122,7 @@ class TerrainLayout:
     y_range: tuple[float, float] = (-0.5, 10.5)
     start: tuple[float, float] = (0.0, 0.0)
     goal: tuple[float, float] = (0.0, 10.0)
-    goal_radius: float = 0.4
+    goal_radius: float = 1.0
     samples: int = 8
     # terrain
     grade: float = 0.40
@@ -139,10 +142,10 @@ class TerrainLayout:
     # rewards
     progress_weight: float = 1.0
     goal_bonus: float = 30.0
-    cost_coef: float = 0.2
+    cost_coef: float = 0.1
     fall_penalty: float = 30.0
     # time
-    gamma: float = 0.99
+    gamma: float = 0.951
     discount_length: float = 0.25
     speed: float = 1.0
     horizon_length: float = 100.0
@@ -219,7 +222,7 @@ def terrain_lattice(layout: TerrainLayout | None = None, reward: str = "shaped")
     Args:
         layout: the :class:`TerrainLayout` (default: the chosen layout).
         reward: ``"task"`` (progress + goal bonus) or ``"shaped"`` (task ``- cost_coef F``,
-            ``-fall_penalty`` on a fall).
+            ``-cost_coef * fall_penalty`` on a fall).
 
     Returns:
         :class:`~firl_torchrl.envs.tabular.TabularMDP`; solve it with :func:`solve_terrain`.
@@ -337,7 +340,7 @@ def terrain_lattice(layout: TerrainLayout | None = None, reward: str = "shaped")
         start_cell,
         P.goal,
         goal_bonus=P.goal_bonus,
-        fall_penalty=P.fall_penalty if reward == "shaped" else 0.0,
+        fall_penalty=P.cost_coef * P.fall_penalty if reward == "shaped" else 0.0,
         info=info,
         pad_fill={"discount": P.gamma},
     )
@@ -470,7 +473,7 @@ def path_report(mdp: TabularMDP, policy: Any, alpha: float | None = None) -> dic
     out: dict[str, Any] = {}
     for name, rr, vfall in (
         ("task", prog, 0.0),
-        ("shaped", prog - P.cost_coef * Fe, -P.fall_penalty),
+        ("shaped", prog - P.cost_coef * Fe, -P.cost_coef * P.fall_penalty),
     ):
         cum = torch.cumsum(disc_before * rr, 0)
         end = cum[-1] + (disc_after[-1] * P.goal_bonus if reached else 0.0)
