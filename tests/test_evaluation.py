@@ -253,3 +253,31 @@ def test_comparison_table_normalises_per_task_and_seed():
         comparison_table({"PPO": _result("A", [0], [1.0]), "X": _result("A", [5], [1.0])}, "PPO")
     with pytest.raises(KeyError, match="baseline"):
         comparison_table({"X": _result("A", [0], [1.0])}, "PPO")
+
+
+def test_walking_to_the_goal_on_the_seeds_terrain_has_positive_distance_and_finite_energy_per_metre():
+    # the seeds' goal lies uphill along +y: the evaluation measures distance along the
+    # task's start-to-goal direction (SeedsTerrain.forward_direction), not world +x (which is
+    # across this slope and gave distance ~0, energy/m = NaN)
+    uphill = TensorDictModule(
+        lambda obs: torch.tensor([0.0, 1.0]).expand(*obs.shape[:-1], 2).clone(),
+        in_keys=["observation"],
+        out_keys=["action"],
+    )
+    calm = dict(wind=0.0, gust_std=0.0, start_noise=0.0, terrain={"lam_max": 0.0})
+    res = evaluate(
+        uphill,
+        "DirectionalTerrain-seeds",
+        episodes=4,
+        seeds=[0],
+        deterministic=True,
+        num_envs=4,
+        env_kwargs=calm,
+    )
+    det = res["deterministic"]
+    eps = det["episodes"]
+    assert bool(eps["success"].all())
+    # it ends in the goal disc (radius 0.4) 10 m uphill: 10 +- 0.4 m of progress
+    assert bool(((eps["distance"] - 10.0).abs() <= 0.4).all()), eps["distance"]
+    epm = float(det["energy_per_metre"][0])
+    assert math.isfinite(epm) and epm > 0

@@ -194,6 +194,16 @@ class SeedsTerrain(DirectionalTerrain):
         #: the friction-ellipse use ``u`` of the last step ``[N]`` (0 after a reset)
         self.last_utilisation = torch.zeros(self.num_envs, device=self.device)
 
+    @property
+    def forward_direction(self) -> tuple[float, float, float]:
+        """The task's forward direction (world frame, unit): the plan-view start-to-goal
+        direction ``(goal - start) / |goal - start|`` with ``z = 0``, so climbing is not
+        progress. The registry's ``("task", "distance")`` and the evaluation's
+        ``("episode", "distance")`` (:func:`firl_torchrl.evaluation.prepare_env`) both
+        measure along it (uphill ``+y`` here, where ``EnergyMeter``'s default "world ``+x``
+        along the slope" would be across the slope)."""
+        return (*self._face, 0.0)
+
     # -- terrain (the layout's; nothing re-declared) ------------------------------------
     def height(self, x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
         """Terrain height ``h(x, y)`` (m): ``TerrainLayout.height``."""
@@ -407,6 +417,6 @@ SEEDS_OVERRIDES = (
 
 def build_one(*, num_envs: int | None = None, **kwargs) -> tuple[SeedsTerrain, TaskFinish]:
     """The registry's ``build_one`` of ``DirectionalTerrain-seeds``: progress along the
-    plan-view direction from start to goal (as ``DirectionalTerrain``)."""
+    plan-view direction from start to goal (:attr:`SeedsTerrain.forward_direction`)."""
     env = SeedsTerrain(num_envs=num_envs, **kwargs)
-    return env, TaskFinish(forward=(*env._face, 0.0))
+    return env, TaskFinish(forward=env.forward_direction)

@@ -68,16 +68,37 @@ def _obs_keys(env: EnvBase) -> set:
     return set(env.observation_spec.keys(True, True))
 
 
+def _forward_direction(env: EnvBase) -> tuple[float, ...] | None:
+    """The innermost base env's declared ``forward_direction`` (a 3-vector), or ``None``."""
+    base = env
+    while hasattr(base, "base_env"):
+        base = base.base_env
+    forward = getattr(base, "forward_direction", None)
+    return None if forward is None else tuple(float(v) for v in forward)
+
+
 def prepare_env(
     env: EnvBase, finsler: Mapping[str, Any] | None = None, energy: Mapping[str, Any] | None = None
 ) -> EnvBase:
     """Append FinslerTransform / EnergyMeter to ``env`` where it lacks their keys.
+
+    The meter's distance runs along ``energy["forward"]`` when given, else along the base
+    env's ``forward_direction`` (a world-frame 3-vector) when it declares one (the seeds'
+    terrain: start to goal, uphill), else EnergyMeter's default ("world ``+x`` along the
+    slope").
 
     Args:
         env: the task env (it must write the physics keys).
         finsler: keyword arguments of :class:`~firl_torchrl.transforms.FinslerTransform`
             (default weights when ``None``).
         energy: keyword arguments of :class:`~firl_torchrl.transforms.energy.EnergyMeter`.
+
+    Examples:
+        >>> from firl_torchrl.envs import make_env
+        >>> from firl_torchrl.evaluation import prepare_env
+        >>> env = prepare_env(make_env("DirectionalTerrain-seeds", num_envs=2, seed=0))
+        >>> env.transform[-1].forward_vector.tolist()  # uphill, towards the goal (0, 10)
+        [0.0, 1.0, 0.0]
     """
     from firl_torchrl.transforms import FinslerTransform
 
@@ -86,7 +107,11 @@ def prepare_env(
     if keys.FINSLER_COST not in have:
         transforms.append(FinslerTransform(**dict(finsler or {})))
     if EPISODE_ENERGY not in have:
-        transforms.append(EnergyMeter(finsler=True, **dict(energy or {})))
+        energy = dict(energy or {})
+        forward = _forward_direction(env)
+        if "forward" not in energy and forward is not None:
+            energy["forward"] = forward
+        transforms.append(EnergyMeter(finsler=True, **energy))
     elif EPISODE_FINSLER not in have:
         raise ValueError(
             "the env already carries an EnergyMeter that does not accumulate finsler_cost; "
