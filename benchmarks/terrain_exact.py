@@ -26,14 +26,9 @@ from firl_torchrl.envs.terrain_lattice import (
     solve_terrain,
     terrain_lattice,
 )
+from firl_torchrl.plots import EXACT_LABELS as NAMES  # the figures' labels of (a)-(d)
 
 ROOT = Path(__file__).resolve().parents[1]
-NAMES = {
-    "a": "(a) task, mean (PPO)",
-    "b": "(b) shaped, mean (PPO+Finsler)",
-    "c": "(c) task, nested CVaR_0.1 (dist_ppo)",
-    "d": "(d) shaped, nested CVaR_0.1 (FiRL)",
-}
 SWEEP = (
     "grade",
     "knoll_height",
@@ -133,35 +128,24 @@ def plot(mdp, r: dict, fname: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from firl_torchrl.plots import draw_exact_paths, draw_terrain
+
     P: TerrainLayout = mdp.info["layout"]
-    xf = torch.linspace(P.x_range[0], P.x_range[1], 200, dtype=torch.float64)
-    yf = torch.linspace(P.y_range[0], P.y_range[1], 240, dtype=torch.float64)
-    YF, XF = torch.meshgrid(yf, xf, indexing="ij")
-    rate = P.worst_rate(XF, YF)
     fig, ax = plt.subplots(figsize=(7.5, 9))
-    im = ax.pcolormesh(XF, YF, rate, cmap="Reds", shading="auto", vmin=0, vmax=P.lam_max)
-    ax.contour(XF, YF, rate, levels=[P.lam_max / 2], colors="darkred", linewidths=1.0)
-    cs = ax.contour(XF, YF, P.height(XF, YF), levels=20, colors="k", linewidths=0.5, alpha=0.6)
-    ax.clabel(cs, fmt="%.1f", fontsize=6)
-    cols = {"a": "tab:blue", "b": "tab:purple", "c": "tab:orange", "d": "tab:green"}
+    im = draw_terrain(ax, P)
     xy = mdp.info["xy"]
-    for tag, off in zip("abcd", (-0.06, -0.02, 0.02, 0.06)):
-        e = r[tag]
-        pts = xy[e["cells"]]
-        ax.plot(
-            pts[:, 0] + off,
-            pts[:, 1],
-            "-",
-            color=cols[tag],
-            lw=2.2,
-            label=f"{NAMES[tag]}: F={e['finsler']:.0f}, P(fall)={e['p_fall']:.3f}, "
-            f"CVaR$_{{0.1}}$ cost={e['cost_cvar']:.0f}",
-        )
-    ax.plot(*P.start, "ko", ms=8)
-    ax.add_patch(plt.Circle(P.goal, P.goal_radius, color="gold", ec="k", zorder=5))
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m, across the slope)")
-    ax.set_ylabel("y (m, uphill)")
+    draw_exact_paths(
+        ax,
+        {
+            f"{NAMES[tag]}: F={r[tag]['finsler']:.0f}, P(fall)={r[tag]['p_fall']:.3f}, "
+            f"CVaR$_{{0.1}}$ cost={r[tag]['cost_cvar']:.0f}": xy[r[tag]["cells"]]
+            for tag in "abcd"
+        },
+        colors=("tab:blue", "tab:purple", "tab:orange", "tab:green"),
+        offsets=(-0.06, -0.02, 0.02, 0.06),
+        ls="-",
+        lw=2.2,
+    )
     fig.colorbar(im, ax=ax, shrink=0.6, label="slip hazard, worst heading (falls / m)")
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), fontsize=8, ncol=1)
     ax.set_title(

@@ -71,3 +71,87 @@ def test_the_comparison_table_names_its_energy_baseline():
     md = to_markdown([{"method": "ppo", "energy_norm": 1.0}], "T", seeds=[0, 1], baseline="ppo")
     assert "over seeds 0, 1" in md
     assert "energy divided by ppo's on the same task and seed" in md
+
+
+def test_pareto_with_the_pooled_summary_draws_both_error_bars(tmp_path, figures):
+    rows = [
+        {"method": m, "seed": s, "energy_norm": e, "cvar_cost": c}
+        for m, s, e, c in [
+            ("ppo", 0, 1.0, 3.0),
+            ("ppo", 1, 1.0, 3.4),
+            ("firl", 0, 0.8, 2.0),
+            ("firl", 1, 0.9, 2.2),
+        ]
+    ]
+    summary = [
+        {
+            "method": "ppo",
+            "energy_norm": 1.0,
+            "energy_norm_std": 0.0,
+            "cvar_cost_pooled": 3.2,
+            "cvar_cost_ci_low": 3.0,
+            "cvar_cost_ci_high": 3.5,
+        },
+        {
+            "method": "firl",
+            "energy_norm": 0.85,
+            "energy_norm_std": 0.07,
+            "cvar_cost_pooled": 2.1,
+            "cvar_cost_ci_low": 1.9,
+            "cvar_cost_ci_high": 2.4,
+        },
+    ]
+    plots.pareto(rows, tmp_path / "p.png", baseline="ppo", summary=summary)
+    ax = figures[-1].axes[0]
+    from matplotlib.container import ErrorbarContainer
+
+    bars = [c for c in ax.containers if isinstance(c, ErrorbarContainer)]
+    firl = next(
+        c for c in bars if len(c.lines[0].get_xdata()) and c.lines[0].get_xdata()[0] == 0.85
+    )
+    # the vertical bar spans the bootstrap interval, the horizontal one +- the seeds' std
+    segs = [seg for coll in firl.lines[2] for seg in coll.get_segments()]
+    spans = sorted((tuple(s[:, 0]), tuple(s[:, 1])) for s in segs)
+    assert ((0.85, 0.85), (1.9, 2.4)) in [
+        (tuple(map(float, x)), tuple(map(float, y))) for x, y in spans
+    ]
+    assert any(abs(float(x[0]) - 0.78) < 1e-9 and abs(float(x[1]) - 0.92) < 1e-9 for x, _ in spans)
+    texts = " ".join(t.get_text() for t in ax.get_legend().get_texts())
+    assert "one seed" in texts and "bootstrap 95% CI" in texts and "std over seeds" in texts
+
+
+def test_trajectories_over_a_terrain_draw_the_exact_optima_beneath_the_paths(tmp_path, figures):
+    from firl_torchrl.envs.terrain_lattice import TerrainLayout
+
+    layout = TerrainLayout()
+    t = torch.linspace(0, 1, 20)
+    learned = torch.stack([3.0 * torch.sin(6 * t), 10.0 * t, torch.zeros(20)], -1)
+    exact = {
+        "(a) task, mean (PPO)": torch.stack([torch.zeros(7), torch.linspace(0, 10, 7)], -1),
+        "(d) shaped, nested CVaR_0.1 (FiRL)": torch.stack(
+            [4.0 * torch.sin(torch.linspace(0, 6, 9)), torch.linspace(0, 10, 9)], -1
+        ),
+    }
+    plots.trajectories(
+        {"ppo": {0: [learned]}, "firl": {0: [learned * 0.5]}},
+        tmp_path / "t.png",
+        task="DirectionalTerrain-seeds",
+        terrain=layout,
+        exact=exact,
+    )
+    ax = figures[-1].axes[0]
+    labels = ax.get_legend_handles_labels()[1]
+    assert {"exact (a) task, mean (PPO)", "exact (d) shaped, nested CVaR_0.1 (FiRL)"} <= set(labels)
+    assert {"ppo", "firl", "seed 0", "goal", "slip region edge (u = 1)"} <= set(labels)
+    lines = {ln.get_label(): ln for ln in ax.get_lines()}
+    exact_a = lines["exact (a) task, mean (PPO)"]
+    assert exact_a.get_zorder() < lines["ppo"].get_zorder()  # beneath the learned paths
+    assert exact_a.get_linestyle() != "-" and exact_a.get_linewidth() < 2
+    # the seeds' layout, not the contour layout's disc at (4, 0) and goal (8, 0)
+    assert not any("slip zone" in lab or "steep band" in lab for lab in labels)
+    goal = [p for p in ax.patches if hasattr(p, "center")]
+    assert [tuple(map(float, p.center)) for p in goal] == [layout.goal]
+    assert ax.collections  # height contours and the slip shading
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    assert x0 <= layout.x_range[0] and x1 >= layout.x_range[1] and y0 <= 0 and y1 >= 10.5
+    assert "exact optima" in ax.get_title()

@@ -2,12 +2,20 @@
 
 * :func:`pareto`: the energy-risk scatter (energy divided by the baseline method's on the
   same task and seed vs CVaR_0.1 episode cost), one small dot per (method, seed) and a
-  diamond at the mean over seeds, both named in the legend;
+  diamond per method: at the mean over seeds, or (``summary=``, what ``compare`` draws) at
+  the pooled CVaR_0.1 with error bars (vertical: its bootstrap 95% interval over episodes;
+  horizontal: the std of the energy over seeds), all named in the legend;
 * :func:`learning_curves`: training success rate and CVaR_0.1 of the episode cost against
   frames (line: mean over seeds, band: min/max over seeds, both named in the legend);
 * :func:`trajectories`: deterministic paths of each method over the terrain, every seed (one
-  line style per seed, named in the title); plan view with the slip zone and the steep band
-  for DirectionalTerrain, x-z profile otherwise; the limits follow the data;
+  line style per seed, named in the title); given a ``terrain``
+  (:class:`~firl_torchrl.envs.terrain_lattice.TerrainLayout`) a plan view over its height
+  contours, slip region and goal (:func:`draw_terrain`) with the exact optima beneath the
+  learned paths (:func:`draw_exact_paths`); without one, the plan view with the slip disc
+  and steep band of the contour layout for DirectionalTerrain ids, x-z profile otherwise;
+  the limits follow the data;
+* :func:`draw_terrain`, :func:`draw_exact_paths`: the terrain and exact-path drawing shared
+  with ``benchmarks/terrain_exact.py`` (docs/img/terrain_exact.png);
 * :func:`robustness`: success and CVaR_0.1 against slope angle (``firl sweep-slope``).
 """
 
@@ -23,7 +31,25 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-__all__ = ["pareto", "learning_curves", "trajectories", "robustness"]
+__all__ = [
+    "EXACT_LABELS",
+    "draw_exact_paths",
+    "draw_terrain",
+    "learning_curves",
+    "pareto",
+    "robustness",
+    "trajectories",
+]
+
+#: the four exact optima of a terrain layout (``terrain_lattice.OBJECTIVES`` tags)
+EXACT_LABELS = {
+    "a": "(a) task, mean (PPO)",
+    "b": "(b) shaped, mean (PPO+Finsler)",
+    "c": "(c) task, nested CVaR_0.1 (dist_ppo)",
+    "d": "(d) shaped, nested CVaR_0.1 (FiRL)",
+}
+#: their colours (the learned paths take tab10's first colours; these avoid them)
+EXACT_COLORS = ("black", "tab:pink", "tab:olive", "tab:cyan")
 
 
 def _colors(methods: Sequence[str]) -> dict[str, Any]:
@@ -40,12 +66,120 @@ def _save(fig, path: str | Path) -> Path:
     return path
 
 
+def draw_terrain(ax, terrain, *, shade: bool = True, legend: bool = False, levels: int = 20):
+    """Draw a :class:`~firl_torchrl.envs.terrain_lattice.TerrainLayout` in plan view on ``ax``.
+
+    Over the layout's grid (``x_range x y_range``): the worst-heading slip rate as red
+    shading (``shade``), its half-maximum contour (the ``u = 1`` line: the slip region's
+    edge) in dark red, ``levels`` labelled height contours (m), the start (black dot) and
+    the goal disc (gold); equal aspect, axis labels. ``legend``: proxy entries for the slip
+    line, start and goal. The one drawing of the seeds' terrain
+    (``benchmarks/terrain_exact.py`` and :func:`trajectories`).
+
+    Returns:
+        The shading's ``QuadMesh`` (for a colour bar), or ``None`` without ``shade``.
+
+    Examples:
+        >>> import matplotlib.pyplot as plt
+        >>> from firl_torchrl.envs.terrain_lattice import TerrainLayout
+        >>> fig, ax = plt.subplots()
+        >>> mesh = draw_terrain(ax, TerrainLayout(), legend=True)
+        >>> "slip region edge (u = 1)" in ax.get_legend_handles_labels()[1]
+        True
+        >>> plt.close(fig)
+    """
+    import torch
+    from matplotlib.lines import Line2D
+
+    P = terrain
+    xf = torch.linspace(P.x_range[0], P.x_range[1], 200, dtype=torch.float64)
+    yf = torch.linspace(P.y_range[0], P.y_range[1], 240, dtype=torch.float64)
+    YF, XF = torch.meshgrid(yf, xf, indexing="ij")
+    rate = P.worst_rate(XF, YF)
+    mesh = None
+    if shade:
+        mesh = ax.pcolormesh(XF, YF, rate, cmap="Reds", shading="auto", vmin=0, vmax=P.lam_max)
+    ax.contour(XF, YF, rate, levels=[P.lam_max / 2], colors="darkred", linewidths=1.0)
+    cs = ax.contour(XF, YF, P.height(XF, YF), levels=levels, colors="k", linewidths=0.5, alpha=0.6)
+    ax.clabel(cs, fmt="%.1f", fontsize=6)
+    ax.plot(*P.start, "ko", ms=8, zorder=5)
+    ax.add_patch(plt.Circle(P.goal, P.goal_radius, color="gold", ec="k", zorder=5))
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m, across the slope)")
+    ax.set_ylabel("y (m, uphill)")
+    if legend:
+        ax.add_line(Line2D([], [], color="darkred", lw=1.0, label="slip region edge (u = 1)"))
+        ax.plot([], [], "ko", ms=6, label="start")
+        ax.plot([], [], "o", color="gold", mec="k", ms=8, label="goal")
+    return mesh
+
+
+def draw_exact_paths(
+    ax,
+    exact: Mapping[str, Any],
+    *,
+    colors: Sequence[Any] | Mapping[str, Any] | None = None,
+    offsets: Sequence[float] | None = None,
+    labels: Mapping[str, str] | None = None,
+    **line_kw: Any,
+) -> list:
+    """Draw exact optimal paths ``{label: [K, >=2] plan positions}`` on ``ax``.
+
+    Args:
+        ax: the axes (plan view).
+        exact: the paths (``x, y`` the first two columns), labelled by their keys.
+        colors: one colour per path (in order, or by key); default :data:`EXACT_COLORS`.
+        offsets: an ``x`` offset per path (m), to tell overlapping paths apart.
+        labels: legend labels by key (default: the keys).
+        **line_kw: ``Axes.plot`` keywords (``lw``, ``ls``, ``zorder``, ...).
+
+    Returns:
+        The drawn lines.
+
+    Examples:
+        >>> import matplotlib.pyplot as plt, torch
+        >>> fig, ax = plt.subplots()
+        >>> lines = draw_exact_paths(ax, {"(a)": torch.tensor([[0.0, 0.0], [0.0, 10.0]])}, ls="--")
+        >>> lines[0].get_label(), lines[0].get_linestyle()
+        ('(a)', '--')
+        >>> plt.close(fig)
+    """
+    keys = list(exact)
+    if colors is None:
+        colors = EXACT_COLORS
+    if not isinstance(colors, Mapping):
+        colors = {k: colors[i % len(colors)] for i, k in enumerate(keys)}
+    lines = []
+    for i, k in enumerate(keys):
+        p = exact[k]
+        p = p.detach().cpu().numpy() if hasattr(p, "detach") else p
+        off = offsets[i] if offsets is not None else 0.0
+        (line,) = ax.plot(
+            p[:, 0] + off,
+            p[:, 1],
+            color=colors[k],
+            label=(labels or {}).get(k, k),
+            **line_kw,
+        )
+        lines.append(line)
+    return lines
+
+
 def pareto(
-    rows: Sequence[Mapping[str, Any]], path: str | Path, title: str = "", baseline: str = "ppo"
+    rows: Sequence[Mapping[str, Any]],
+    path: str | Path,
+    title: str = "",
+    baseline: str = "ppo",
+    summary: Sequence[Mapping[str, Any]] | None = None,
 ) -> Path:
     """Energy (divided by ``baseline``'s on the same task and seed) against CVaR_0.1 cost.
 
-    Small dots: one per (method, seed); diamonds: the mean over seeds.
+    Small dots: one per (method, seed) (``rows``). Diamonds: without ``summary``, the mean
+    over seeds; with ``summary`` (``compare``'s :func:`~firl_torchrl.recipes.compare.summary_rows`
+    with pooled intervals), each method's energy mean over seeds (``energy_norm``) with a
+    horizontal error bar of its std over seeds (``energy_norm_std``), at the CVaR_0.1 of the
+    pooled episodes (``cvar_cost_pooled``) with a vertical error bar from its bootstrap 95%
+    interval over episodes (``cvar_cost_ci_low`` to ``cvar_cost_ci_high``).
 
     Examples:
         >>> import tempfile, os
@@ -57,27 +191,69 @@ def pareto(
     """
     methods = list(dict.fromkeys(r["method"] for r in rows))
     colors = _colors(methods)
-    fig, ax = plt.subplots(figsize=(5, 4))
+    pooled = {
+        r["method"]: r for r in (summary or ()) if "cvar_cost_pooled" in r and "energy_norm" in r
+    }
+    fig, ax = plt.subplots(figsize=(5.5, 4.4))
     for m in methods:
         pts = [(r["energy_norm"], r["cvar_cost"]) for r in rows if r["method"] == m]
         xs, ys = zip(*pts)
         ax.scatter(xs, ys, color=colors[m], alpha=0.4, s=20)
-        ax.scatter(  # the mean over seeds
-            [sum(xs) / len(xs)],
-            [sum(ys) / len(ys)],
+        if m in pooled:
+            s = pooled[m]
+            y = s["cvar_cost_pooled"]
+            sd = s.get("energy_norm_std", 0.0)
+            ax.errorbar(
+                [s["energy_norm"]],
+                [y],
+                xerr=[[0.0 if math.isnan(sd) else sd]] * 2,
+                yerr=[[y - s["cvar_cost_ci_low"]], [s["cvar_cost_ci_high"] - y]],
+                color=colors[m],
+                capsize=3,
+                lw=1.2,
+                zorder=3,
+            )
+            x_mean, y_mean = s["energy_norm"], y
+        else:
+            x_mean, y_mean = sum(xs) / len(xs), sum(ys) / len(ys)
+        ax.scatter(
+            [x_mean],
+            [y_mean],
             color=colors[m],
             s=90,
             marker="D",
             edgecolor="black",
             label=m,
+            zorder=4,
         )
     ax.scatter([], [], color="gray", alpha=0.4, s=20, label="one seed")
-    ax.scatter([], [], color="gray", s=90, marker="D", edgecolor="black", label="mean over seeds")
+    if pooled:
+        ax.errorbar(
+            [math.nan],
+            [math.nan],
+            xerr=[1.0],
+            yerr=[1.0],
+            color="gray",
+            marker="D",
+            mec="black",
+            capsize=3,
+            label="pooled episodes: CVaR with bootstrap 95% CI (vertical),\n"
+            "energy mean ± std over seeds (horizontal)",
+        )
+        ylabel = (
+            "CVaR$_{0.1}$ episode cost (lower is safer)\n"
+            "diamonds: the seeds' episodes pooled; dots: one seed"
+        )
+    else:
+        ax.scatter(
+            [], [], color="gray", s=90, marker="D", edgecolor="black", label="mean over seeds"
+        )
+        ylabel = "CVaR$_{0.1}$ episode cost (lower is safer)"
     ax.set_xlabel(f"energy / {baseline}'s energy (same task and seed)")
-    ax.set_ylabel("CVaR$_{0.1}$ episode cost (lower is safer)")
+    ax.set_ylabel(ylabel)
     ax.set_title(title or "energy-risk trade-off")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7)
     return _save(fig, path)
 
 
@@ -126,11 +302,20 @@ def trajectories(
     paths: Mapping[str, Sequence[Any] | Mapping[int, Sequence[Any]]],
     path: str | Path,
     task: str = "",
+    terrain: Any | None = None,
+    exact: Mapping[str, Any] | None = None,
 ) -> Path:
     """Deterministic root paths ``[T, 3]`` of each method over the terrain, every seed.
 
     ``paths[method]`` is ``{seed: [paths]}`` (one line style per seed, the seeds named in
     the title) or a plain list of paths. The axis limits cover every path and the scene.
+
+    With ``terrain`` (a :class:`~firl_torchrl.envs.terrain_lattice.TerrainLayout`): plan
+    view over :func:`draw_terrain` (height contours, slip region, goal), and ``exact``
+    (``{label: [K, 2] plan path}``, e.g. :func:`firl_torchrl.recipes.compare.exact_paths`)
+    drawn thin and dashed beneath the learned paths (:func:`draw_exact_paths`), labelled
+    "exact ...". Without it, a ``DirectionalTerrain...`` task gets the plan view of the
+    contour layout (slip disc at (4, 0), steep band, goal (8, 0)), any other an x-z profile.
 
     Examples:
         >>> import tempfile, os, torch
@@ -146,12 +331,27 @@ def trajectories(
     }
     seeds = list(dict.fromkeys(s for d in by_seed.values() for s in d if s is not None))
     styles = {s: ("-", "--", ":", "-.")[i % 4] for i, s in enumerate(seeds)}
-    fig, ax = plt.subplots(figsize=(7, 3.8))
-    plan = str(task).startswith("DirectionalTerrain")
+    plan = terrain is not None or str(task).startswith("DirectionalTerrain")
     xs, ys = [], []
-    if plan:
+    if terrain is not None:
+        fig, ax = plt.subplots(figsize=(7.5, 9.0))
+        draw_terrain(ax, terrain, legend=True)
+        xs += [float(v) for v in terrain.x_range]  # the whole layout in view
+        ys += [float(v) for v in terrain.y_range]
+        if exact:
+            draw_exact_paths(
+                ax,
+                exact,
+                labels={k: f"exact {k}" for k in exact},
+                ls=(0, (4, 2)),
+                lw=1.3,
+                alpha=0.9,
+                zorder=2,
+            )
+    elif plan:
         from matplotlib.patches import Circle
 
+        fig, ax = plt.subplots(figsize=(7, 3.8))
         ax.add_patch(Circle((4.0, 0.0), 1.0, color="red", alpha=0.15, label="slip zone"))
         ax.axhspan(1.2, 3.0, color="gray", alpha=0.15, label="steep band (26 deg)")
         ax.plot([0], [0], "ko")
@@ -161,6 +361,7 @@ def trajectories(
         ax.set_xlabel("x across the 12 deg slope (m)")
         ax.set_ylabel("y uphill (m)")
     else:
+        fig, ax = plt.subplots(figsize=(7, 3.8))
         ax.set_xlabel("x (m)")
         ax.set_ylabel("z (m)")
     for m, per_seed in by_seed.items():
@@ -179,6 +380,7 @@ def trajectories(
                     alpha=0.7,
                     lw=1.2,
                     label=m if first else None,
+                    zorder=3,
                 )
                 first = False
     for s in seeds:  # the line style of each seed
@@ -189,9 +391,18 @@ def trajectories(
         ax.set_xlim(min(xs) - pad_x, max(xs) + pad_x)
         ax.set_ylim(min(ys) - pad_y, max(ys) + pad_y)
     which = f"seeds {', '.join(map(str, seeds))}" if seeds else "all runs"
-    ax.set_title(f"{task}: deterministic paths, {which}")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="best", ncol=2)
+    if terrain is not None:
+        what = " and the exact optima (dashed)" if exact else ""
+        ax.set_title(
+            f"{task}: deterministic paths, {which}{what}\n(contours: height, m; shading: slip "
+            "hazard, worst heading)",
+            fontsize=10,
+        )
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.07), ncol=2)
+    else:
+        ax.set_title(f"{task}: deterministic paths, {which}")
+        ax.legend(fontsize=7, loc="best", ncol=2)
     if plan:
         ax.set_aspect("equal", adjustable="box")  # keeps the limits, shrinks the box
     return _save(fig, path)
