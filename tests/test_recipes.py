@@ -184,6 +184,62 @@ def test_summary_rows_give_one_row_per_method_even_if_a_method_is_named_twice():
     assert rows[1]["seeds"] == 2 and rows[1]["success_rate"] == 0.25
 
 
+def test_the_table_gives_pooled_intervals_for_success_fall_and_cvar_and_mean_std_otherwise():
+    from tensordict import TensorDict
+
+    from firl_torchrl.evaluation import wilson_interval
+    from firl_torchrl.recipes.compare import POOLED, pooled_intervals, to_markdown
+
+    def run(method, seed, k):  # 100 episodes, k successes, one fall, costs 0..99
+        success = torch.arange(100) < k
+        eps = TensorDict(
+            {"success": success, "fall": torch.arange(100) == 99, "cost": torch.arange(100.0)},
+            [100],
+        )
+        return {
+            "method": method,
+            "seed": seed,
+            "eval": TensorDict(
+                {"deterministic": TensorDict({"episodes": eps.unsqueeze(0)}, [1])}, [1]
+            ),
+        }
+
+    results = [run("ppo", 0, 90), run("ppo", 1, 80), run("firl", 0, 95)]
+    pooled = pooled_intervals(results, ["ppo", "firl"])
+    assert pooled["ppo"]["episodes"] == 200 and pooled["ppo"]["success_rate"] == 0.85
+    assert (pooled["ppo"]["success_rate_ci_low"], pooled["ppo"]["success_rate_ci_high"]) == (
+        wilson_interval(170, 200)
+    )
+    assert pooled["ppo"]["cvar_cost"] == pytest.approx(94.5)  # worst 10% of 2 x (0..99)
+    per_seed = [
+        {"method": "ppo", "success_rate": 0.9, "energy_norm": 1.0, "cvar_cost": 94.5},
+        {"method": "ppo", "success_rate": 0.8, "energy_norm": 1.0, "cvar_cost": 94.5},
+        {"method": "firl", "success_rate": 0.95, "energy_norm": 0.8, "cvar_cost": 94.5},
+    ]
+    rows = summary_rows(per_seed, ["ppo", "firl"], pooled)
+    # the per-seed mean +- std stays (comparison.csv), the pooled values come beside it
+    assert rows[0]["success_rate"] == pytest.approx(0.85)
+    assert rows[0]["success_rate_std"] == pytest.approx(math.sqrt(0.005))
+    for key in POOLED:
+        assert rows[0][f"{key}_ci_low"] <= rows[0][f"{key}_pooled"] <= rows[0][f"{key}_ci_high"]
+    md = to_markdown(rows, "T", seeds=[0, 1], baseline="ppo")
+    lo, hi = wilson_interval(170, 200)
+    ppo = next(ln for ln in md.splitlines() if ln.startswith("| ppo |")).split(" | ")
+    assert ppo[1] == f"0.850 [{lo:.3f}, {hi:.3f}]"  # success: pooled [Wilson 95%]
+    assert ppo[3] == "1.000 ± 0.000"  # energy (norm.): mean ± std over seeds
+    assert "[" in ppo[5] and "±" not in ppo[5]  # CVaR_0.1 cost: pooled [bootstrap]
+    caption = md.splitlines()[0]
+    for words in (
+        "Wilson 95% interval",
+        "bootstrap 95%",
+        "over episodes",
+        "the episodes of seeds 0, 1",
+        "mean ± std over seeds 0, 1",
+    ):
+        assert words in caption, words
+    assert "energy divided by ppo's on the same task and seed" in md
+
+
 def test_compare_runs_the_nested_critic_methods_of_the_demo_first():
     # the demo's two slow methods (nested critic) go to the pool first; the order key once
     # compared with the critic's old name ("quantile") and ran them last

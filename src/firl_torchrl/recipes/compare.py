@@ -3,11 +3,24 @@ r"""``compare``: train several methods x seeds on one task, evaluate, tabulate a
 For every (method, seed): ``train(compose([method=..., task=..., seed=...] + overrides))``,
 then :func:`firl_torchrl.evaluation.evaluate` of the trained actor (deterministic mode,
 ``episodes`` episodes, evaluation seed ``10_000 + seed`` shared by all methods: common
-random numbers), with the task's Finsler weights and fall penalty for every method. The
-table (:func:`summary_rows`) gives success, fall, energy normalised to the baseline method
-on the same seed, energy per metre, CVaR_0.1 of the episode cost and of the peak impact
-force, as mean ± std over the seeds. Files: ``comparison.csv``, ``comparison.md``,
-``runs.csv`` (per seed), and the PNG figures of :mod:`firl_torchrl.plots`.
+random numbers), with the task's Finsler weights and fall penalty for every method.
+
+The table (:func:`summary_rows`, :func:`to_markdown`), one row per method:
+
+* **success, fall**: the rate over the pooled episodes of the method's seeds (``S x
+  episodes``) with its Wilson 95% interval (:func:`~firl_torchrl.evaluation.wilson_interval`);
+* **CVaR_0.1 cost**: the CVaR_0.1 of the pooled episode costs with its percentile-bootstrap
+  95% interval over episodes (:func:`~firl_torchrl.evaluation.bootstrap_cvar_interval`);
+* **energy (norm.)** (energy divided by the baseline method's on the same seed),
+  **energy/m**, **CVaR_0.1 impact**: mean ± std over the seeds.
+
+The intervals are over evaluation episodes given the trained policies; the spread between
+training seeds is what the ± std columns show. The per-seed mean ± std of every column stays
+in ``comparison.csv`` (``<metric>``, ``<metric>_std``; the pooled values are
+``<metric>_pooled``, ``<metric>_ci_low``, ``<metric>_ci_high``), the per-seed values in
+``runs.csv``. Figures (:mod:`firl_torchrl.plots`): ``pareto.png`` (with the intervals as error
+bars), ``learning_curves.png``, ``trajectories.png`` (on a terrain task, over the terrain
+with its four exact optima, :func:`exact_paths`).
 """
 
 from __future__ import annotations
@@ -16,7 +29,7 @@ import csv
 import math
 import multiprocessing as mp
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,8 +43,10 @@ __all__ = [
     "EVAL_SEED_OFFSET",
     "compare",
     "evaluate_checkpoint",
+    "exact_paths",
     "job_order",
     "load_actor",
+    "pooled_intervals",
     "rollout_paths",
     "run_one",
     "summary_rows",
@@ -48,11 +63,16 @@ COLUMNS = (
     ("CVaR_0.1 cost", "cvar_cost"),
     ("CVaR_0.1 impact", "cvar_impact"),
 )
+#: the columns shown pooled over the seeds' episodes with a 95% interval (Wilson for the
+#: rates, percentile bootstrap over episodes for the CVaR); the others: mean ± std over seeds
+POOLED = ("success_rate", "fall_rate", "cvar_cost")
+#: coverage of the table's intervals
+CONFIDENCE = 0.95
 
 
 @dataclass
 class CompareResult:
-    """Rows (mean ± std over seeds), per-seed rows, the Markdown table and written files."""
+    """Rows (:func:`summary_rows`), per-seed rows, the Markdown table and written files."""
 
     rows: list[dict[str, Any]]
     per_seed: list[dict[str, Any]]
@@ -233,13 +253,61 @@ def _mean_std(values: list[float]) -> tuple[float, float]:
     return m, sd
 
 
-def summary_rows(per_seed: list[dict[str, Any]], methods: Sequence[str]) -> list[dict[str, Any]]:
-    """Mean and std over seeds of the :data:`COLUMNS` metrics, one row per method.
+def pooled_intervals(
+    results: Sequence[Mapping[str, Any]],
+    methods: Sequence[str],
+    mode: str = "deterministic",
+    alpha: float = 0.1,
+    confidence: float = CONFIDENCE,
+) -> dict[str, dict[str, float | int]]:
+    """The :data:`POOLED` metrics of every method over the pooled episodes of its seeds.
+
+    Args:
+        results: :func:`run_one` results (``result["eval"][mode, "episodes"]``: ``[S, E]``
+            episodes with ``success``, ``fall`` and ``cost``).
+        methods: the methods to pool (one entry each).
+        mode: the evaluation mode.
+        alpha: the CVaR level of the cost.
+        confidence: the intervals' coverage.
+
+    Returns:
+        ``{method: episode_intervals(...)}``: ``episodes``, ``success_rate``,
+        ``success_rate_ci_low``, ``success_rate_ci_high``, likewise ``fall_rate`` and
+        ``cvar_cost`` (:func:`~firl_torchrl.evaluation.episode_intervals`; the bootstrap is
+        seeded, so the table is reproducible).
+    """
+    from firl_torchrl.evaluation import episode_intervals
+
+    out = {}
+    for m in dict.fromkeys(methods):
+        eps = [r["eval"][mode, "episodes"] for r in results if r["method"] == m]
+        if eps:
+            out[m] = episode_intervals(torch.cat(eps, 0), alpha=alpha, confidence=confidence)
+    return out
+
+
+def summary_rows(
+    per_seed: list[dict[str, Any]],
+    methods: Sequence[str],
+    pooled: Mapping[str, Mapping[str, float | int]] | None = None,
+) -> list[dict[str, Any]]:
+    """One row per method: mean and std over seeds of the :data:`COLUMNS` metrics, and, for
+    the methods in ``pooled`` (:func:`pooled_intervals`), the :data:`POOLED` metrics over the
+    pooled episodes with their intervals.
+
+    Row keys: ``method``, ``seeds`` (how many), ``<metric>`` / ``<metric>_std`` (mean / std
+    over seeds) and with ``pooled``: ``episodes``, ``<metric>_pooled``, ``<metric>_ci_low``,
+    ``<metric>_ci_high``.
 
     Examples:
         >>> rows = summary_rows([{"method": "ppo", "success_rate": 0.5}, {"method": "ppo", "success_rate": 1.0}], ["ppo"])
         >>> rows[0]["success_rate"], round(rows[0]["success_rate_std"], 3)
         (0.75, 0.354)
+        >>> pooled = {"ppo": {"episodes": 200, "success_rate": 0.75, "success_rate_ci_low": 0.69,
+        ...                   "success_rate_ci_high": 0.80}}
+        >>> row = summary_rows([{"method": "ppo", "success_rate": 0.5}], ["ppo"], pooled)[0]
+        >>> row["episodes"], row["success_rate_pooled"], row["success_rate_ci_low"]
+        (200, 0.75, 0.69)
     """
     rows = []
     for m in dict.fromkeys(methods):  # one row per method, even if ``methods`` repeats one
@@ -248,8 +316,53 @@ def summary_rows(per_seed: list[dict[str, Any]], methods: Sequence[str]) -> list
         for _, key in COLUMNS:
             if any(key in r for r in mine):
                 row[key], row[f"{key}_std"] = _mean_std([float(r[key]) for r in mine if key in r])
+        mp = (pooled or {}).get(m)
+        if mp:
+            row["episodes"] = int(mp["episodes"])
+            for key in POOLED:
+                if key in mp:
+                    row[f"{key}_pooled"] = float(mp[key])
+                    row[f"{key}_ci_low"] = float(mp[f"{key}_ci_low"])
+                    row[f"{key}_ci_high"] = float(mp[f"{key}_ci_high"])
         rows.append(row)
     return rows
+
+
+def _cell(row: Mapping[str, Any], key: str) -> str:
+    """``pooled [low, high]`` for a :data:`POOLED` metric the row has, else ``mean ± std``."""
+    if f"{key}_pooled" in row:
+        return (
+            f"{row[f'{key}_pooled']:.3f} [{row[f'{key}_ci_low']:.3f}, {row[f'{key}_ci_high']:.3f}]"
+        )
+    return f"{row.get(key, math.nan):.3f} ± {row.get(f'{key}_std', math.nan):.3f}"
+
+
+def _caption(rows: Sequence[Mapping[str, Any]], task: str, seeds: Sequence[int] | None) -> str:
+    over = f"seeds {', '.join(map(str, seeds))}" if seeds else "seeds"
+    pooled = [k for k in POOLED if any(f"{k}_pooled" in r for r in rows)]
+    if not pooled:
+        return f"**{task}** (mean ± std over {over})"
+    counts = sorted({int(r["episodes"]) for r in rows if "episodes" in r})
+    n = f"the {counts[0]:,} episodes" if len(counts) == 1 else "the episodes"
+    labels = dict((k, label) for label, k in COLUMNS)
+    pct = f"{CONFIDENCE:.0%}"
+    parts = []
+    rates = [labels[k] for k in pooled if k != "cvar_cost"]
+    if rates:
+        parts.append(f"{', '.join(rates)}: rate over {n} of {over} pooled, [Wilson {pct} interval]")
+    if "cvar_cost" in pooled:
+        parts.append(
+            f"{labels['cvar_cost']}: of the pooled episode costs, [percentile bootstrap {pct} "
+            "interval over episodes]"
+        )
+    rest = [label for label, k in COLUMNS if k not in pooled]
+    if rest:
+        parts.append(f"{', '.join(rest)}: mean ± std over {over}")
+    return (
+        f"**{task}**: {'; '.join(parts)}. The intervals are over evaluation episodes of the "
+        "trained policies; the spread between training seeds is the ± std columns "
+        "(comparison.csv: every column's mean ± std over seeds; runs.csv: per seed)."
+    )
 
 
 def to_markdown(
@@ -258,16 +371,25 @@ def to_markdown(
     seeds: Sequence[int] | None = None,
     baseline: str | None = None,
 ) -> str:
-    """The comparison table, ``mean ± std`` cells (``seeds``: named in the caption;
-    ``baseline``: the method that "energy (norm.)" divides by, named under the table)."""
+    """The comparison table: ``pooled [low, high]`` cells for the :data:`POOLED` metrics of
+    rows that carry them (:func:`summary_rows` with ``pooled``), ``mean ± std`` otherwise; the
+    caption says what each cell is (``seeds``: named in it; ``baseline``: the method that
+    "energy (norm.)" divides by, named under the table).
+
+    Examples:
+        >>> row = {"method": "ppo", "episodes": 3000, "success_rate_pooled": 0.9167,
+        ...        "success_rate_ci_low": 0.9064, "success_rate_ci_high": 0.9259,
+        ...        "energy_norm": 1.0, "energy_norm_std": 0.0}
+        >>> md = to_markdown([row], "T", seeds=[0, 1, 2])
+        >>> md.splitlines()[-1].split(" | ")[1:4:2]  # success, energy (norm.)
+        ['0.917 [0.906, 0.926]', '1.000 ± 0.000']
+        >>> md.splitlines()[0][:74]
+        '**T**: success: rate over the 3,000 episodes of seeds 0, 1, 2 pooled, [Wil'
+    """
     head = "| method | " + " | ".join(label for label, _ in COLUMNS) + " |"
-    over = f"seeds {', '.join(map(str, seeds))}" if seeds else "seeds"
-    lines = [f"**{task}** (mean ± std over {over})", "", head, "|" + " --- |" * (len(COLUMNS) + 1)]
+    lines = [_caption(rows, task, seeds), "", head, "|" + " --- |" * (len(COLUMNS) + 1)]
     for r in rows:
-        cells = []
-        for _, key in COLUMNS:
-            m, sd = r.get(key, math.nan), r.get(f"{key}_std", math.nan)
-            cells.append(f"{m:.3f} ± {sd:.3f}")
+        cells = [_cell(r, key) for _, key in COLUMNS]
         lines.append(f"| {r['method']} | " + " | ".join(cells) + " |")
     if baseline:
         lines += [
@@ -286,6 +408,59 @@ def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:
             w.writerow(
                 {k: (" ".join(map(str, v)) if isinstance(v, list) else v) for k, v in r.items()}
             )
+
+
+def exact_paths(layout) -> dict[str, torch.Tensor]:
+    """The plan-view paths ``[K, 2]`` (m) of the four exact optima on ``layout``'s lattice.
+
+    (a) task reward, mean (PPO's objective); (b) shaped, mean (PPO+Finsler); (c) task,
+    nested CVaR_0.1 (dist_ppo); (d) shaped, nested CVaR_0.1 (FiRL): each solved exactly
+    (:func:`~firl_torchrl.envs.terrain_lattice.solve_terrain` on
+    :func:`~firl_torchrl.envs.terrain_lattice.terrain_lattice`, the objectives
+    :data:`~firl_torchrl.envs.terrain_lattice.OBJECTIVES`; about a second in all), keyed by
+    :data:`firl_torchrl.plots.EXACT_LABELS` (what :func:`firl_torchrl.plots.trajectories`
+    draws).
+    """
+    from firl_torchrl.envs.terrain_lattice import (
+        OBJECTIVES,
+        path_report,
+        solve_terrain,
+        terrain_lattice,
+    )
+    from firl_torchrl.plots import EXACT_LABELS
+
+    mdps = {
+        kind: terrain_lattice(layout, kind)
+        for kind in dict.fromkeys(k for k, _ in OBJECTIVES.values())
+    }
+    out = {}
+    for tag, (kind, alpha) in OBJECTIVES.items():
+        mdp = mdps[kind]
+        report = path_report(mdp, solve_terrain(mdp, alpha).policy)
+        out[EXACT_LABELS.get(tag, tag)] = mdp.info["xy"][report["cells"]]
+    return out
+
+
+def task_terrain(cfg) -> Any:
+    """The :class:`~firl_torchrl.envs.terrain_lattice.TerrainLayout` of ``cfg``'s task env
+    (its base env's ``terrain`` attribute, ``task.env_kwargs`` applied), or ``None`` when the
+    env has none: decided by the env, not by the task id."""
+    from omegaconf import OmegaConf
+
+    from firl_torchrl.envs import make_env
+    from firl_torchrl.envs.terrain_lattice import TerrainLayout
+
+    env = make_env(
+        cfg.task.id, num_envs=1, **OmegaConf.to_container(cfg.task.env_kwargs, resolve=True)
+    )
+    try:
+        base = env
+        while hasattr(base, "base_env"):
+            base = base.base_env
+        terrain = getattr(base, "terrain", None)
+    finally:
+        env.close()
+    return terrain if isinstance(terrain, TerrainLayout) else None
 
 
 def compare(
@@ -373,7 +548,7 @@ def compare(
     per_seed = comparison_table(evals, baseline=baseline, per_seed=True)
     for row in per_seed:
         row["seed"] = int(row["seed"]) - EVAL_SEED_OFFSET
-    rows = summary_rows(per_seed, methods)
+    rows = summary_rows(per_seed, methods, pooled_intervals(results, methods))
     md = to_markdown(rows, task, seeds, baseline)
     files = [out / "comparison.md", out / "comparison.csv", out / "runs.csv"]
     files[0].write_text(md + "\n", encoding="utf-8")
@@ -383,8 +558,16 @@ def compare(
     if figures:
         from firl_torchrl import plots
 
+        terrain = task_terrain(cfg)
+        exact = exact_paths(terrain) if terrain is not None else None
         paths = {m: {r["seed"]: r["paths"] for r in results if r["method"] == m} for m in methods}
-        files.append(plots.pareto(per_seed, out / "pareto.png", title=task, baseline=baseline))
+        files.append(
+            plots.pareto(per_seed, out / "pareto.png", title=task, baseline=baseline, summary=rows)
+        )
         files.append(plots.learning_curves(histories, out / "learning_curves.png", title=task))
-        files.append(plots.trajectories(paths, out / "trajectories.png", task=task))
+        files.append(
+            plots.trajectories(
+                paths, out / "trajectories.png", task=task, terrain=terrain, exact=exact
+            )
+        )
     return CompareResult(rows, per_seed, md, files, histories)
