@@ -208,6 +208,36 @@ class TerrainLayout:
         along, lateral = gravity_traction(self.gradient(x, y), heading)
         return friction_utilisation(along, lateral, self.mu_along, self.mu_lateral)
 
+    def path_utilisation(self, xy: torch.Tensor) -> torch.Tensor:
+        r"""The friction-ellipse use of a walked path, the lattice's way (no side slip).
+
+        For a plan-view path ``xy`` ``[T, 2]`` (m; e.g. a continuous episode's ``ROOT_POS``
+        ``[..., :2]``), segment ``t`` (``xy[t] -> xy[t + 1]``) is scored at its midpoint with
+        the heading of the segment, ``u_t = utilisation(m_t, unit(xy[t+1] - xy[t]))``: the
+        gravity's demand on the friction ellipse of a robot walking that way, the quantity
+        whose ``u >= 1`` is the lattice's slip region (:func:`path_report`'s
+        ``enters_slip_region``). Segments shorter than 1 mm (standing) score 0.
+
+        Returns:
+            ``[T - 1]`` float tensor (empty for ``T < 2``).
+
+        Examples:
+            >>> import torch
+            >>> P = TerrainLayout()
+            >>> straight = torch.stack((torch.zeros(41), torch.linspace(0, 10, 41)), -1)
+            >>> bool((P.path_utilisation(straight) >= 1).any())  # up the fall line: the crescent
+            True
+        """
+        xy = torch.as_tensor(xy, dtype=torch.float64)
+        if xy.ndim != 2 or xy.shape[-1] != 2:
+            raise ValueError(f"xy must be a [T, 2] plan-view path, got shape {tuple(xy.shape)}.")
+        seg = xy[1:] - xy[:-1]
+        length = torch.linalg.vector_norm(seg, dim=-1)
+        heading = seg / length.clamp_min(1e-12).unsqueeze(-1)
+        mid = 0.5 * (xy[1:] + xy[:-1])
+        u = self.utilisation(mid[:, 0], mid[:, 1], heading)
+        return torch.where(length > 1e-3, u, torch.zeros_like(u))
+
     def worst_rate(self, x: torch.Tensor, y: torch.Tensor, headings: int = 32) -> torch.Tensor:
         """The largest slip rate over ``headings`` headings (falls / m): the figure's shading."""
         th = torch.arange(headings, dtype=torch.float64) * (2 * math.pi / headings)
