@@ -225,61 +225,75 @@ The seeds' picture, as `tests/test_terrain_exact.py` pins it:
 
 - **(a) is the Blind Ascent.** The mean-optimal task policy walks straight up the fall line,
   through the steep crescent on the knoll's near flank (u up to 1.6), and falls with
-  probability about 6%: the detour's time cost (travel-time discount) outweighs the expected
-  loss. It pays the largest Finsler cost and the worst CVaR_0.1 cost (the fall penalty sits in
-  the 10% tail).
-- **(d) is the Emergent Tacking.** The FiRL optimum zig-zags (9 switchbacks) at about the
-  critical grade of the grade-gain cost, swings out to |x| = 4.5 m, never enters the slip
-  region and reaches the goal with P(fall) 1.1e-4 (u stays below 0.73). Its CVaR_0.1 cost is 2.7x lower than
-  (a)'s, and its energy lower (it lowers the motors' force; the Joule term rewards that).
-- **(c) avoids the slip region too**, with one wide curve round the crescent: longer and
-  slower than (a), with a Finsler cost and CVaR_0.1 cost between (a) and (d).
-- **(b) = (d), almost.** As in the study, the shaped *mean* optimum already tacks and avoids
-  the crescent: the grade-gain cost prices steep ground heavily, and the hazard lives on steep
-  ground, so geometry alone does the job here. (b) and (d) differ only in detail (a slightly
-  different tack, (d) keeps a little further from the crescent: max u 0.73 vs 0.79, P(fall)
-  1.1e-4 vs 1.7e-4, Finsler cost 94.1 vs 95.0). On this layout the risk term adds almost
-  nothing to the shaping; a learned FiRL agent can only
-  be told apart from PPO+Finsler where shaping alone is not enough (a hazard that geometry
-  does not price).
+  probability 5.9%: the detour's time cost (travel-time discount) outweighs the expected
+  loss. It pays the largest Finsler cost (245) and the worst CVaR_0.1 cost (245).
+- **(d) is the Emergent Tacking.** The FiRL optimum zig-zags (3 switchbacks) at about the
+  critical grade of the grade-gain cost, never enters the slip region and reaches the goal
+  with P(fall) 1.1e-3 (u stays below 0.85), 53x less often than (a). Its CVaR_0.1 cost is
+  2.2x lower than (a)'s (113 vs 245), and its energy lower (69.2 vs 77.4 J/kg: it lowers the
+  motors' force; the Joule term rewards that).
+- **(c) avoids the slip region too**, with one curve round the crescent: longer and slower
+  than (a) (11.1 vs 9.25 m), with a Finsler cost and CVaR_0.1 cost between (a) and (d) and
+  P(fall) 5.7e-3, 5x (d)'s.
+- **(b) = (d), exactly.** The shaped *mean* optimum is the same path as the nested-CVaR one
+  (`tests/test_terrain_exact.py` pins it): the grade-gain cost prices steep ground heavily,
+  and the hazard lives on steep ground, so geometry alone does the job here. On this layout
+  the risk term adds nothing to the shaping's optimum; a learned FiRL agent can only be told
+  apart from PPO+Finsler by how it learns, or where shaping alone is not enough (a hazard
+  that geometry does not price, below).
+
+## Why these parameters (chosen against the exact optima and the learners' reach)
+
+The first layout (`cost_coef` 0.2, goal radius 0.4 m, `gamma` 0.99 per 0.25 m, a shaped fall
+of -30) showed a longer tack (9 switchbacks, (d) P(fall) 1.1e-4), but its shaped optimum was
+only 7.96 above standing still: along any path the shaping cost more per metre than the
+progress paid, PPO+Finsler and FiRL stood still (one seed, 245,760 frames), and the 0.4 m goal
+disc was overshot. Today's values, each checked against the exact optima above:
+`cost_coef` 0.1 (the tack's progress, about 0.28 per metre of path, now exceeds its shaping,
+about 0.21; the straight climb's shaping, about 1.3 per metre, still exceeds its progress,
+0.93); goal radius 1.0 m; `gamma` 0.951 per 0.25 m, which is the recipes' 0.99 per 0.05 s
+step at 1 m/s (the first layout's 0.99 per 0.25 m was five times weaker than what the
+learners optimise); and the shaped fall `cost_coef * fall_penalty` (3), which is what the
+continuous task's `FallCost` pays (the first layout paid the whole `fall_penalty`, 30, in the
+shaped reward; with that, (d) was 5x safer than (b), but the continuous learners with a fall
+shaping of 30 stood still on the demo's budget: seed 0, PPO+Finsler success 0, FiRL 0.37).
 
 ## Pitfalls (checked with this code)
 
 - **(c) is not more conservative than (d) here.** The seeds say CVaR-PPO "can become overly
   conservative". On this layout (c) avoids the slip region with a *shorter* path than (d)
-  (12.1 vs 17.3 m); it is more conservative than (a) (longer, slower), and it pays more Finsler
-  cost and more CVaR_0.1 cost than (d) and falls 10x as often (1.0e-3 vs 1.1e-4, so its
-  success is 0.9990 vs 0.9999); the horizon (100 m) does not bind, and its energy is the
-  lowest of the four. The seeds'
+  (11.1 vs 12.6 m); it is more conservative than (a) (longer, slower), and it pays more
+  Finsler cost and more CVaR_0.1 cost than (d) and falls 5x as often (5.7e-3 vs 1.1e-3); the
+  horizon (100 m) does not bind, and its energy is the lowest of the four. The seeds'
   "overly conservative" is not a property of the exact optimum on this layout.
 - **Energy needs the Joule term.** Under the DESIGN's mechanical work `sum |tau qvel| dt`
-  alone (column *work*), the tack spends more than the straight climb on every layout tried:
-  on a monotone slope the work of any path is the climb plus the cost of transport times its
-  length, so a detour never saves work. The *energy* column adds the Joule heating of the
-  motors (`joule = 1`: heating equal to the mechanical power at force = weight), which falls
-  with the square of the force, and (d) then spends less than (a). A continuous env must meter
-  the same quantity for the energy claim to be testable (see the lattice docstring).
+  alone (column *work*), the tack spends more than the straight climb (49.5 vs 47.4 J/kg) on
+  every layout tried: on a monotone slope the work of any path is the climb plus the cost of
+  transport times its length, so a detour never saves work. The *energy* column adds the
+  Joule heating of the motors (`joule = 1`: heating equal to the mechanical power at force =
+  weight), which falls with the square of the force, and (d) then spends less than (a). The
+  continuous env meters the mechanical work (`keys.POWER`), so its energy column is the
+  *work* column here.
 - **The CVaR_0.1 cost is mostly path cost, not falls.** With `fall_penalty` 30 against path
-  costs of 94-250, a fall *before* the end costs `sum F so far + 30`, which is below the
-  finished path's `sum F` (for (a): falls cost 161 on average against 250 for finishing), so
-  falls sit in the lower tail of the episode cost. (d)'s lower CVaR_0.1 cost is its lower
-  Finsler cost; the fall risk shows in P(fall) and in the CVaR_0.1 of the return. An
-  evaluation that wants falls in the cost's tail needs a fall penalty above the path cost
-  (a few hundred here).
-- **A hazard that geometry does not price separates (b) from (d).** With lateral traction
-  weaker than forward traction (`--set mu_lateral=0.45`; the poster: "lateral slip can be
-  riskier"), the tack's cross-slope gravity demand carries hazard that the Finsler cost does
-  not see: (b) falls with 1.5e-2, (d) with 4.8e-3 (7 switchbacks instead of 9, max u 0.90),
-  (c) with 4.2e-3, (a) still 5.9e-2 straight up; the picture's checks all hold. It is not
-  the default: (c) then falls less often than (d), and the layout was not swept.
-- **(a) is fragile** (the study's finding, confirmed below): it goes straight only while the
-  straight line's P(fall) (2-7%) is cheaper than the detour's time. A larger knoll, a higher
-  rate or a lower `1 - gamma` make (a) detour too.
+  costs of 113-245, a fall *before* the end costs `sum F so far + 30`, which is below the
+  finished path's `sum F`, so falls sit in the lower tail of the episode cost. (d)'s lower
+  CVaR_0.1 cost is its lower Finsler cost; the fall risk shows in P(fall) and in the CVaR_0.1
+  of the return. With `fall_penalty` 300 (and the shaping's 30) (a)'s CVaR_0.1 cost is 355
+  against (d)'s 114, but then the continuous learners stood still (above).
+- **A hazard that geometry does not price** would separate (b) from (d), but not at the
+  poster's "lateral slip can be riskier" setting here: with `--set mu_lateral=0.45` (b) and
+  (d) both curve once (P(fall) 1.7e-2 and 1.3e-2), and (c) goes straight up like (a); the
+  picture's checks then fail (`c_avoids_slip`, `d_tacks`).
+- **(a) is robust, (c) and (d) less so** (table below): (a) goes straight in 23 of 24
+  one-parameter changes; a steeper base grade (x1.3) or lower forward traction (`mu_along`
+  x0.7) makes the slip region too wide to avoid and (c) and (d) cross it; several changes
+  (a lower `cost_coef` or `grade_gain`, a higher `goal_bonus`, a higher gamma) turn (d)'s
+  tack into one curve (1 switchback), which still avoids the slip region.
 - **Discount by travel time.** A fixed time per move makes detours free and even (a) avoids
   the knoll (the study). `TabularMDP.solve(gamma)` takes one scalar discount; use
   `solve_terrain`.
 - **Nested CVaR_0.1 multiplies each move's hazard by about 10**: (c) and (d) skirt the
-  crescent's edge (max u 0.83 and 0.73) rather than giving it a wide berth; results depend on
+  crescent's edge (max u 0.90 and 0.85) rather than giving it a wide berth; results depend on
   the step size (finer steps compound this).
 - **The slope is steeper than the seeds' 12 deg**: the base grade is 0.40 (21.8 deg); at 12 deg
   tacking needs a lower critical grade (a larger `grade_gain`).
@@ -290,9 +304,10 @@ The seeds' picture, as `tests/test_terrain_exact.py` pins it:
 
 {sweep}
 
-Every change that breaks the picture does so by making (a) detour (the study's fragility of
-(a): its straight line must fall with 2-7%, below the detour's time cost); (d) stays safe in
-all of them, and stops tacking only at the base grade x0.7 (0.28, one switchback).
+Read with the pitfalls above: most changes that break the picture do so through `d_tacks`
+((d) curves once instead of tacking, still outside the slip region) or, at a steeper grade
+or lower traction, by (c) and (d) crossing the slip region; (a) detours only with a narrower
+knoll (`knoll_sigma` x0.7).
 
 ## What a continuous env must match to be judged against these optima
 
@@ -303,11 +318,13 @@ all of them, and stops tacking only at the base grade x0.7 (0.28, one switchback
   lateral_speed=v_perp, slip_speed=...)`: the lattice is the `v_perp = 0` case (its
   docstring). A slip is a fall (terminal).
 - **Discount**: `gamma ** (|v_3d| dt / discount_length)` per step, i.e. one scalar per step
-  only at a fixed speed; `speed` = 1 m/s gives `0.99 ** (4 dt)` per step.
+  only at a fixed speed; `speed` = 1 m/s gives `0.951 ** (4 dt)` = 0.99 per 0.05 s step, the
+  recipes' `ppo.gamma` (a faster robot discounts less per metre).
 - **Rewards and cost**: progress = decrease of the plan distance to the goal (weight 1),
-  `goal_bonus` 30 on reaching the goal disc (radius 0.4 m); shaping `- cost_coef * F` with
+  `goal_bonus` 30 on reaching the goal disc (radius 1.0 m); shaping `- cost_coef * F` with
   `F` integrated over the step (`int F dt` of a 1-homogeneous F, so `sum F_t dt` per step, not
-  `F_t`), `-fall_penalty` 30 on a fall; Finsler weights `w_energy = w_drift = beta = 1`,
+  `F_t`), `-cost_coef * fall_penalty` = 3 on a fall (`FallCost`); Finsler weights
+  `w_energy = w_drift = beta = 1`,
   `grade_gain = 80` on the climb grade, no friction term on the lattice.
 - **Energy**: per step the work `|F . v| dt` plus the Joule heating `joule |F|^2 |v| dt / (m g)`
   (`F` the actuator force; the lattice docstring), or compare the work column only.
