@@ -124,7 +124,8 @@ def test_misspelt_override_names_valid_ones():
 
 
 def test_directional_terrain_layout_overrides_reach_the_env():
-    """Every keyword-only argument of DirectionalTerrain is an override (recipes can set them)."""
+    """Every keyword-only argument of DirectionalTerrain (the class) is an override of
+    DirectionalTerrain-contour (recipes can set them)."""
     import inspect
 
     from firl_torchrl.envs.directional import DirectionalTerrain
@@ -133,10 +134,10 @@ def test_directional_terrain_layout_overrides_reach_the_env():
     params = inspect.signature(DirectionalTerrain.__init__).parameters.values()
     kw_only = [p.name for p in params if p.kind is inspect.Parameter.KEYWORD_ONLY]
     assert list(DIRECTIONAL_OVERRIDES) == kw_only
-    env = make_env("DirectionalTerrain", num_envs=2, slip_center=(6.5, 0.0), slip_prob=0.02)
+    env = make_env("DirectionalTerrain-contour", num_envs=2, slip_center=(6.5, 0.0), slip_prob=0.02)
     assert (env.slip_center, env.slip_prob) == ((6.5, 0.0), 0.02)
     with pytest.raises(ValueError, match="slip_prob"):
-        make_env("DirectionalTerrain", slip_prob=2.0)
+        make_env("DirectionalTerrain-contour", slip_prob=2.0)
 
 
 def test_spot_without_extra_names_it(monkeypatch):
@@ -196,3 +197,16 @@ def test_parallel_worker():
         assert td["next"][keys.MASS_MATRIX].shape == torch.Size([2, 10, 6, 6])
     finally:
         par.close()
+
+
+def test_directional_ids_the_seeds_terrain_is_the_default_and_the_contour_layout_stays():
+    from firl_torchrl.envs.directional import DirectionalTerrain
+    from firl_torchrl.envs.seeds_terrain import SeedsTerrain
+
+    assert type(make_env("DirectionalTerrain").base_env) is SeedsTerrain
+    contour = make_env("DirectionalTerrain-contour").base_env
+    assert type(contour) is DirectionalTerrain
+    assert (contour.goal, contour.slip_center, contour.slip_radius) == ((8.0, 0.0), (4.0, 0.0), 1.0)
+    assert "DirectionalTerrain-seeds" not in list_tasks()  # one task, one id
+    with pytest.raises(ValueError, match="unknown task_id"):
+        make_env("DirectionalTerrain-seeds")

@@ -1,4 +1,4 @@
-"""The DirectionalTerrain-seeds recipe (recipes/conf/task/DirectionalTerrain-seeds.yaml): the
+"""The DirectionalTerrain recipe (recipes/conf/task/DirectionalTerrain.yaml): the
 lattice's Finsler cost and fall cost in the shaping, and ``firl train`` runs on it."""
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from test_seeds_terrain import follow
 
 
 def test_recipe_has_the_lattices_weights():
-    cfg = compose(["task=DirectionalTerrain-seeds", "method=firl"])
+    cfg = compose(["task=DirectionalTerrain", "method=firl"])
     P = TerrainLayout()
     fin = cfg.task.finsler
     assert (fin.w_energy, fin.w_drift, fin.beta, fin.w_friction) == (1.0, 1.0, 1.0, 0.0)
@@ -44,7 +44,7 @@ def test_continuous_cost_of_the_straight_climb_is_the_lattices():
     """``sum F dt`` along the lattice's straight path (a), with the recipe's FinslerTransform,
     is the lattice's Finsler path cost (250.1) within 3% (the follower's speed and wobble)."""
     torch.set_num_threads(1)
-    cfg = compose(["task=DirectionalTerrain-seeds", "method=firl"])
+    cfg = compose(["task=DirectionalTerrain", "method=firl"])
     fin = OmegaConf.to_container(cfg.task.finsler, resolve=True)
     mdp = terrain_lattice(TerrainLayout(), "task")
     rep = path_report(mdp, solve_terrain(mdp, 1.0).policy)
@@ -70,7 +70,7 @@ def test_continuous_cost_of_the_straight_climb_is_the_lattices():
 
 def test_firl_trains_one_iteration(tmp_path):
     run = tmp_path / "run"
-    args = ["train", "task=DirectionalTerrain-seeds", "method=firl", f"run_dir={run}"]
+    args = ["train", "task=DirectionalTerrain", "method=firl", f"run_dir={run}"]
     assert main([*args, "max_iterations=1", *TINY]) == 0
     cfg = OmegaConf.load(next(run.rglob("config.yaml")))
-    assert cfg.task.id == "DirectionalTerrain-seeds" and cfg.task.finsler.grade_gain == 80.0
+    assert cfg.task.id == "DirectionalTerrain" and cfg.task.finsler.grade_gain == 80.0

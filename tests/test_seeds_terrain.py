@@ -1,4 +1,4 @@
-"""DirectionalTerrain-seeds (firl_torchrl.envs.seeds_terrain): the continuous env on the
+"""DirectionalTerrain (firl_torchrl.envs.seeds_terrain): the continuous env on the
 seeds' terrain, checked against the lattice model's exact answers (docs/terrain_exact.md).
 
 The ground-truth check drives a scripted path follower along the lattice's exact optimal
@@ -217,15 +217,15 @@ def test_physics_keys_follow_the_height_field():
 
 
 def test_registered_with_the_layouts_numbers():
-    env = make_env("DirectionalTerrain-seeds", num_envs=2, seed=0)
+    env = make_env("DirectionalTerrain", num_envs=2, seed=0)
     base = env.base_env if hasattr(env, "base_env") else env
     P = TerrainLayout()
     assert (base.start, base.goal, base.goal_radius) == (P.start, P.goal, P.goal_radius)
     assert base.goal_bonus == P.goal_bonus and base.terrain == P
-    assert make_env("DirectionalTerrain-seeds", slope_deg=12.0).base_env.terrain.grade == (
+    assert make_env("DirectionalTerrain", slope_deg=12.0).base_env.terrain.grade == (
         pytest.approx(math.tan(math.radians(12.0)))
     )
-    env = make_env("DirectionalTerrain-seeds", terrain={"mu_lateral": 0.45}, num_envs=2)
+    env = make_env("DirectionalTerrain", terrain={"mu_lateral": 0.45}, num_envs=2)
     assert env.base_env.terrain.mu_lateral == 0.45
     with pytest.raises(ValueError, match="slope_deg"):
         SeedsTerrain(slope_deg=70.0)

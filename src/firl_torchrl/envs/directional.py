@@ -1,4 +1,8 @@
-r"""``DirectionalTerrain``: the fast, torch-batched 2-D task of the FiRL problem picture.
+r"""``DirectionalTerrain``: the fast, torch-batched 2-D point robot of the FiRL problem picture.
+
+This class with its default layout is the task ``DirectionalTerrain-contour`` (the
+mean-vs-CVaR test). The task id ``DirectionalTerrain`` is the seeds' terrain,
+:class:`~firl_torchrl.envs.seeds_terrain.SeedsTerrain`, a subclass of this one.
 
 A point robot with inertia crosses a slope to a goal. The terrain is a height field
 ``z = h(y)`` over the horizontal plane (``x`` runs across the slope along a contour line,
@@ -58,9 +62,9 @@ lateral slip in the Finsler friction term.
   ``m (g + h'' vy^2) / sqrt(1 + h'^2)``, plus an impact spike ``m |v| / impact_time`` at the
   step the robot slips (the fall stops its momentum within ``impact_time``).
 
-Through :func:`~firl_torchrl.envs.make_env` (``"DirectionalTerrain"``) the registry adds, as
-for every task, ``"step_count"`` and ``("task", "distance")``: the progress along the plan-view
-direction from ``start`` to ``goal`` since the reset (:func:`build_one`).
+Through :func:`~firl_torchrl.envs.make_env` (``"DirectionalTerrain-contour"``) the registry
+adds, as for every task, ``"step_count"`` and ``("task", "distance")``: the progress along the
+plan-view direction from ``start`` to ``goal`` since the reset (:func:`build_one`).
 
 **Reward** (the task's own; the Finsler cost is added by FinslerTransform):
 ``progress_weight * (d_{t-1} - d_t) - ctrl_cost_weight * ||a||^2 + goal_bonus * success``,
@@ -591,9 +595,9 @@ DIRECTIONAL_OVERRIDES = (
     "goal_bonus",
 )
 
-#: layout arguments of each DirectionalTerrain task id (overrides still win)
+#: layout arguments of each task id built on this class (overrides still win); the task id
+#: ``DirectionalTerrain`` is the seeds' terrain (:mod:`firl_torchrl.envs.seeds_terrain`)
 DIRECTIONAL_LAYOUTS: dict[str, dict] = {
-    "DirectionalTerrain": {},
     # goal (8, 0) on the start's contour line, slip disc (4, 0) r=1 on the straight line
     "DirectionalTerrain-contour": {
         "slip_center": (4.0, 0.0),
@@ -606,10 +610,11 @@ DIRECTIONAL_LAYOUTS: dict[str, dict] = {
 def build_one(
     *, layout: str | None = None, num_envs: int | None = None, **kwargs
 ) -> tuple[DirectionalTerrain, TaskFinish]:
-    r"""The registry's ``build_one`` of ``DirectionalTerrain`` and its layouts.
+    r"""The registry's ``build_one`` of ``DirectionalTerrain-contour`` (this class's layouts).
 
-    ``layout`` is the id's suffix (``None`` or ``"contour"``: :data:`DIRECTIONAL_LAYOUTS`);
-    ``kwargs`` are the env's arguments (overrides win over the layout's). The env steps
+    ``layout`` is the id's suffix (``"contour"``: :data:`DIRECTIONAL_LAYOUTS`; ``None``: the
+    class defaults, which are the same layout); ``kwargs`` are the env's arguments (overrides
+    win over the layout's). The env steps
     ``num_envs`` robots itself, writes its own physics keys, success and fall, and truncates
     at ``horizon``; the registry adds ``"step_count"`` and ``("task", "distance")``: the
     plan-view progress along the straight start-to-goal direction,
@@ -622,6 +627,6 @@ def build_one(
         >>> env.goal, finish.forward
         ((0.0, 5.0), (0.0, 1.0, 0.0))
     """
-    name = "DirectionalTerrain" + ("" if layout is None else f"-{layout}")
-    env = DirectionalTerrain(num_envs=num_envs, **{**DIRECTIONAL_LAYOUTS[name], **kwargs})
+    base = {} if layout is None else DIRECTIONAL_LAYOUTS[f"DirectionalTerrain-{layout}"]
+    env = DirectionalTerrain(num_envs=num_envs, **{**base, **kwargs})
     return env, TaskFinish(forward=(*env._face, 0.0))

@@ -81,9 +81,9 @@ from firl_torchrl.geometry.distance import lattice_offsets
 __all__ = ["directional_lattice", "CONTOUR_FINSLER", "CONTOUR_COST_COEF"]
 
 _GRAVITY = 9.81
-#: the Finsler weights of the recipes' DirectionalTerrain task config
+#: the Finsler weights of the recipes' DirectionalTerrain-contour task config
 CONTOUR_FINSLER = {"w_energy": 1.0, "w_drift": 1.0, "w_friction": 1.0, "beta": 1.0, "lam": 1.0}
-#: the recipes' ``task.cost_coef`` of DirectionalTerrain
+#: the recipes' ``task.cost_coef`` of DirectionalTerrain-contour
 CONTOUR_COST_COEF = 0.02
 
 

@@ -20,7 +20,7 @@ rest, the same way for every family:
   3. ``StepCounter(max_steps)`` (``"step_count"``, truncation at the task's horizon);
   4. :class:`~firl_torchrl.envs.progress.TaskProgress` (``("task", "distance")``,
      ``("task", "fall")``, ``("task", "success")``: the per-step quantities the evaluation
-     aggregates; ``DirectionalTerrain`` writes its own success and fall).
+     aggregates; the ``DirectionalTerrain`` tasks write their own success and fall).
 
 Task ids (``list_tasks()`` gives the registered ones):
 
@@ -30,13 +30,12 @@ Task ids (``list_tasks()`` gives the registered ones):
 * ``dmc/<domain>-<task>-slope<deg>``: dm_control ``walker`` (``stand``/``walk``/``run``) and
   ``cheetah`` (``run``) on a tilted floor (registered: ``dmc/walker-walk-slope5``,
   ``dmc/cheetah-run-slope5``);
-* ``DirectionalTerrain``: the torch-batched point-robot slope (``firl_torchrl.envs.directional``);
-  ``DirectionalTerrain-contour``: the same env with the layout kept fixed as the mean-vs-CVaR
-  test (goal on the start's contour line, slip disc on the straight line; today this is also
-  ``DirectionalTerrain``'s default layout; exact optima: ``benchmarks/directional_exact.py``);
-  ``DirectionalTerrain-seeds``: the same robot on the seeds' terrain (goal uphill, a knoll on
-  the direct line, the physical slip hazard; ``firl_torchrl.envs.seeds_terrain``; exact
-  optima: docs/terrain_exact.md);
+* ``DirectionalTerrain``: the torch-batched point robot on the seeds' terrain (goal uphill, a
+  knoll on the direct line, the physical slip hazard; ``firl_torchrl.envs.seeds_terrain``;
+  exact optima: docs/terrain_exact.md); ``DirectionalTerrain-contour``: the same robot on the
+  earlier layout, the mean-vs-CVaR test (goal on the start's contour line, slip disc on the
+  straight line, a steep uphill band; ``firl_torchrl.envs.directional``; exact optima:
+  ``benchmarks/directional_exact.py``);
 * ``SpotRamp``, ``SpotStairs``, ``SpotBeam``: Boston Dynamics Spot on MjSpec terrains (extra
   ``quadruped``: ``pip install firl-torchrl[quadruped]``).
 
@@ -45,8 +44,11 @@ naming the valid ones for that task): ``slope_deg``, ``wind``, ``normal_noise_de
 ``num_envs``, ``seed``, ``device``, ``max_episode_steps``, ``target_distance``, and per
 family ``backend`` (sloped gym: ``"batched"`` (default, one TensorDict step for ``num_envs``
 sims) or ``"gymnasium"`` (torchrl ``GymEnv`` around gymnasium's ``Hopper-v5`` etc. with
-``xml_file=``)) and ``gym_kwargs`` (extra gymnasium arguments); ``DirectionalTerrain`` also takes its layout,
-physics and reward arguments (``slip_center``, ``slip_prob``, ``goal``, ``horizon``, ...:
+``xml_file=``)) and ``gym_kwargs`` (extra gymnasium arguments); ``DirectionalTerrain`` also
+takes its terrain, physics and reward arguments (``terrain``, ``slip_speed``, ``goal``,
+``horizon``, ...: :data:`~firl_torchrl.envs.seeds_terrain.SEEDS_OVERRIDES`) and
+``DirectionalTerrain-contour`` its layout, physics and reward arguments (``slip_center``,
+``slip_prob``, ``goal``, ``horizon``, ...:
 :data:`~firl_torchrl.envs.directional.DIRECTIONAL_OVERRIDES`).
 
 No family module imports this one (``tests/test_registry.py`` checks it): the families
@@ -210,9 +212,9 @@ def register_task(
         >>> _ = register_task(
         ...     "DirectionalTerrain-doc",
         ...     functools.partial(directional.build_one, goal=(10.0, 0.0)),
-        ...     overrides=task_info("DirectionalTerrain")["overrides"],
+        ...     overrides=task_info("DirectionalTerrain-contour")["overrides"],
         ...     batches_itself=True,
-        ...     description="DirectionalTerrain with the goal 10 m away",
+        ...     description="DirectionalTerrain-contour with the goal 10 m away",
         ... )
         >>> env = make_env("DirectionalTerrain-doc", num_envs=2, seed=0)
         >>> env.goal, env.rollout(3)["next", "task", "distance"].shape
@@ -341,22 +343,22 @@ register_task(
     id_help="'dmc/walker-{stand,walk,run}-slope<deg>', 'dmc/cheetah-run-slope<deg>'",
 )
 register_task(
-    pattern=r"DirectionalTerrain(?:-(?P<layout>contour))?",
-    build_one=_lazy("firl_torchrl.envs.directional", "build_one"),
-    family="directional",
-    registered=tuple(DIRECTIONAL_LAYOUTS),
-    overrides=(*_COMMON, *DIRECTIONAL_OVERRIDES),
-    description="torch-batched point robot crossing a slope with a slip zone "
-    "(firl_torchrl.envs.directional)",
-    batches_itself=True,
-)
-register_task(
-    "DirectionalTerrain-seeds",
+    "DirectionalTerrain",
     _lazy("firl_torchrl.envs.seeds_terrain", "build_one"),
-    family="directional_seeds",
+    family="directional",
     overrides=(*_COMMON, *SEEDS_OVERRIDES),
     description="torch-batched point robot climbing the seeds' terrain: knoll on the direct "
     "line, physical slip hazard (firl_torchrl.envs.seeds_terrain)",
+    batches_itself=True,
+)
+register_task(
+    pattern=r"DirectionalTerrain-(?P<layout>contour)",
+    build_one=_lazy("firl_torchrl.envs.directional", "build_one"),
+    family="directional_contour",
+    registered=tuple(DIRECTIONAL_LAYOUTS),
+    overrides=(*_COMMON, *DIRECTIONAL_OVERRIDES),
+    description="torch-batched point robot crossing a slope to a goal on the start's contour "
+    "line, slip disc on the straight line (firl_torchrl.envs.directional)",
     batches_itself=True,
 )
 register_task(

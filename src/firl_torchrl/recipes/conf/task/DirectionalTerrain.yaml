@@ -1,14 +1,19 @@
-# torch-batched point robot crossing a 12 deg slope with a slip zone
+# the torch-batched point robot on the seeds' terrain: goal uphill, a knoll on the direct line,
+# the physical slip hazard (firl_torchrl.envs.seeds_terrain; exact optima: docs/terrain_exact.md)
 # (firl_torchrl.envs.make_env("DirectionalTerrain", ...); task.env_kwargs are make_env overrides)
 id: DirectionalTerrain
 num_envs: 64
 env_kwargs: {}
-# reward = task_reward - cost_coef * F for the methods that shape the reward
-cost_coef: 0.02
-finsler: {w_energy: 1.0, w_drift: 1.0, w_friction: 1.0, beta: 1.0, lam: 1.0, grade_gain: 0.0}
-fall_penalty: 10.0
-# with true, the shaping methods also pay cost_coef / dt * fall_penalty per fall (FallCost)
-fall_cost: false
+# reward = task_reward - cost_coef * F per step, F a rate: cost_coef = the lattice's 0.2 per
+# int F dt times dt = 0.05 s, i.e. 0.01 (docs/tasks.md, "DirectionalTerrain: the seeds' terrain")
+cost_coef: 0.01
+# the lattice's Finsler cost: w_e = w_d = beta = 1, grade gain 80 on the motion's grade, the
+# drift on the climb rate (up_key: null, up = e_z), no friction term (the lattice has none)
+finsler: {w_energy: 1.0, w_drift: 1.0, w_friction: 0.0, beta: 1.0, lam: 1.0, grade_gain: 80.0, up_key: null}
+# the evaluation's episode cost sum F dt + fall_penalty * fall, as the lattice's
+fall_penalty: 30.0
+# the shaping methods also pay cost_coef / dt * fall_penalty = 6 per fall (FallCost)
+fall_cost: true
 eval_num_envs: 50
-# CPPO (method=cvar_ppo): required CVaR_0.1 of the episode return (a success returns about 9)
-cvar_return_threshold: 4.0
+# CPPO (method=cvar_ppo): required CVaR_0.1 of the episode return (a success returns about 40)
+cvar_return_threshold: 30.0
