@@ -1,4 +1,4 @@
-"""The lattice model of DirectionalTerrain(-contour): construction and the exact mean-vs-CVaR
+"""The lattice model of DirectionalTerrain-contour: construction and the exact mean-vs-CVaR
 claim on the Finsler-shaped reward."""
 
 from __future__ import annotations

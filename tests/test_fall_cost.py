@@ -44,7 +44,7 @@ def test_fall_cost_missing_flag_names_the_option():
 
 def test_recipe_fall_cost_matches_the_evaluation_episode_cost():
     """reward = task_reward - cost_coef / dt * (F dt + fall_penalty * fall), per step."""
-    overrides = ["task=DirectionalTerrain", "method=firl", "task.num_envs=16"]
+    overrides = ["task=DirectionalTerrain-contour", "method=firl", "task.num_envs=16"]
     cfg = compose([*overrides, "task.fall_cost=true"])
     env = make_env_factory(cfg, 0)()
     dt, coef, pen = env.base_env.dt, float(cfg.task.cost_coef), float(cfg.task.fall_penalty)

@@ -14,13 +14,13 @@ from firl_torchrl.envs import directional, list_tasks, register_task, task_info,
 
 @pytest.fixture
 def far_goal():
-    """DirectionalTerrain with the goal 10 m away, registered for one test."""
+    """DirectionalTerrain-contour with the goal 10 m away, registered for one test."""
     register_task(
         "DirectionalTerrain-newcomer",
         functools.partial(directional.build_one, goal=(10.0, 0.0)),
-        overrides=task_info("DirectionalTerrain")["overrides"],
+        overrides=task_info("DirectionalTerrain-contour")["overrides"],
         batches_itself=True,
-        description="DirectionalTerrain with the goal 10 m away",
+        description="DirectionalTerrain-contour with the goal 10 m away",
         recipe={"num_envs": 8, "cvar_return_threshold": 4.0},
     )
     yield "DirectionalTerrain-newcomer"

@@ -33,7 +33,7 @@ def test_trajectories_show_every_seed_and_keep_the_paths_inside_the_axes(tmp_pat
         "ppo": {s: [_path(8.0, 1.0 + s)] for s in (0, 1, 2)},
         "firl": {s: [_path(10.5 + s, -0.5)] for s in (0, 1, 2)},  # past the old x limit of 9
     }
-    plots.trajectories(paths, tmp_path / "t.png", task="DirectionalTerrain")
+    plots.trajectories(paths, tmp_path / "t.png", task="DirectionalTerrain-contour")
     ax = figures[-1].axes[0]
     assert "seeds 0, 1, 2" in ax.get_title()
     drawn = [ln for ln in ax.get_lines() if len(ln.get_xdata()) == 20]

@@ -62,7 +62,7 @@ def test_every_task_keeps_the_contract(task, num_envs):
 def test_directional_distance_is_progress_toward_the_goal():
     # calm, flat, the goal straight ahead along +y: distance = y travelled since the reset
     env = make_env(
-        "DirectionalTerrain", slope_deg=0.0, steep_deg=0.0, wind=0.0, gust_std=0.0,
+        "DirectionalTerrain-contour", slope_deg=0.0, steep_deg=0.0, wind=0.0, gust_std=0.0,
         start=(0.0, 0.0), goal=(0.0, 5.0), start_noise=0.0, slip_prob=0.0, seed=0,
     )  # fmt: skip
     td = env.rollout(10, lambda td: td.set("action", torch.tensor([0.0, 1.0])))
@@ -143,7 +143,9 @@ def test_a_worker_family_is_fanned_out_with_serial_workers():
 
 def test_directional_keeps_its_own_success_and_fall():
     """TaskProgress(target_distance=None) adds the distance and leaves the env's flags alone."""
-    env = make_env("DirectionalTerrain", num_envs=2, seed=0, start=(7.7, 0.0), start_noise=0.0)
+    env = make_env(
+        "DirectionalTerrain-contour", num_envs=2, seed=0, start=(7.7, 0.0), start_noise=0.0
+    )
     td = env.rollout(20, lambda td: td.set("action", torch.tensor([[1.0, 0.0]] * 2)))
     assert td["next", keys.TASK_SUCCESS][:, -1].all()  # the goal disc (r = 0.4) is reached
     assert (td["next", keys.TASK_DISTANCE][:, -1] < 0.4).all()  # far short of any target
