@@ -23,3 +23,8 @@ TINY = (
     "hidden=[16,16]",
     "progress=false",
 )
+
+#: a short episode for the smoke tests that evaluate on the default task ``DirectionalTerrain``
+#: (the seeds' terrain: 600 steps of 0.05 s by default, each about 2x the contour layout's
+#: cost): 100 steps (hydra override of ``make_env``'s ``horizon``)
+SHORT = "+task.env_kwargs.horizon=100"

@@ -8,13 +8,14 @@ import os
 
 import pytest
 
-from conftest import TINY
+from conftest import SHORT, TINY
 from firl_torchrl.cli import main
 
 
 def test_train_writes_run_folder_then_resume_and_evaluate(tmp_path, capsys):
     run = tmp_path / "run"
-    assert main(["train", "method=firl", f"run_dir={run}", "max_iterations=2", *TINY]) == 0
+    args = ["train", "method=firl", f"run_dir={run}", "max_iterations=2", *TINY, SHORT]
+    assert main(args) == 0
     assert {"config.yaml", "checkpoint.pt", "logs"} <= {p.name for p in run.iterdir()}
     assert "method:\n  name: firl" in (run / "config.yaml").read_text()
     scalars = list((run / "logs").rglob("train_loss_critic.csv")) or list(

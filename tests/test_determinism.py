@@ -9,13 +9,24 @@ from __future__ import annotations
 
 import torch
 
-from conftest import TINY
+from conftest import SHORT, TINY
 from firl_torchrl.recipes import compose, train
 from firl_torchrl.recipes.compare import compare
 
 #: metrics that measure time, not learning
 TIMING = ("fps", "fps_collect")
 RUN = [*TINY, "max_iterations=3", "checkpoint.every=2", "method.num_quantiles=8"]
+
+
+def _same(a: list[dict], b: list[dict]) -> bool:
+    """Rows equal key for key, ``NaN`` equal to ``NaN``."""
+
+    def eq(x, y):
+        return x == y or (isinstance(x, float) and isinstance(y, float) and x != x and y != y)
+
+    return len(a) == len(b) and all(
+        r.keys() == s.keys() and all(eq(r[k], s[k]) for k in r) for r, s in zip(a, b)
+    )
 
 
 def _rows(history: list[dict[str, float]]) -> list[dict[str, float]]:
@@ -44,12 +55,13 @@ def test_compare_gives_the_same_per_seed_rows_with_one_job_or_a_pool_of_two(tmp_
         methods=["ppo", "firl"],
         seeds=[0],
         episodes=4,
-        overrides=[*RUN, "max_iterations=2", "task.eval_num_envs=4"],
+        overrides=[*RUN, SHORT, "max_iterations=2", "task.eval_num_envs=4"],
         figures=False,
         progress=False,
     )
     one = compare(out_dir=tmp_path / "one", jobs=1, **kwargs)
     pool = compare(out_dir=tmp_path / "pool", jobs=2, **kwargs)
-    assert one.per_seed == pool.per_seed
+    # NaN-aware (energy_per_metre is NaN when an episode makes no progress): the same numbers
+    assert _same(one.per_seed, pool.per_seed)
     for m in kwargs["methods"]:
         assert [_rows(h) for h in one.histories[m]] == [_rows(h) for h in pool.histories[m]]

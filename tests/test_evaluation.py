@@ -144,7 +144,14 @@ def test_deterministic_and_stochastic_modes_differ_as_torchrl_defines_them():
 
 
 def test_through_the_registry():
-    res = evaluate(None, "DirectionalTerrain", episodes=4, seeds=[0, 1], num_envs=4)
+    res = evaluate(
+        None,
+        "DirectionalTerrain",
+        episodes=4,
+        seeds=[0, 1],
+        num_envs=4,
+        env_kwargs={"horizon": 100},
+    )
     for mode in ("deterministic", "stochastic"):
         m = res[mode]
         assert m["success_rate"].shape == (2,)

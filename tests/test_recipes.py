@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from conftest import TINY
+from conftest import SHORT, TINY
 from firl_torchrl.envs import list_tasks
 from firl_torchrl.recipes import RecipeError, compose, train
 from firl_torchrl.recipes.compare import load_actor, summary_rows
@@ -207,7 +207,13 @@ def test_compare_in_parallel_jobs_keeps_method_and_seed_order(tmp_path):
         seeds=[0, 1],
         episodes=4,
         out_dir=tmp_path,
-        overrides=[*TINY, "max_iterations=1", "method.num_quantiles=8", "task.eval_num_envs=4"],
+        overrides=[
+            *TINY,
+            SHORT,
+            "max_iterations=1",
+            "method.num_quantiles=8",
+            "task.eval_num_envs=4",
+        ],
         jobs=2,
         figures=False,
     )
@@ -232,7 +238,7 @@ def test_sweep_slope_trains_at_each_angle_and_writes_the_figure(tmp_path):
         seeds=[0],
         episodes=4,
         out_dir=tmp_path,
-        overrides=[*TINY, "max_iterations=1", "task.eval_num_envs=4"],
+        overrides=[*TINY, SHORT, "max_iterations=1", "task.eval_num_envs=4"],
     )
     assert [(r["method"], r["slope_deg"]) for r in res.rows] == [("ppo", 0.0), ("ppo", 12.0)]
     assert all(0.0 <= r["success_rate"] <= 1.0 for r in res.rows)
@@ -255,7 +261,7 @@ def test_compare_shows_runs_done_elapsed_and_a_line_per_finished_run(tmp_path, c
         seeds=[0, 1],
         episodes=4,
         out_dir=tmp_path,
-        overrides=[*TINY, "max_iterations=1", "task.eval_num_envs=4"],
+        overrides=[*TINY, SHORT, "max_iterations=1", "task.eval_num_envs=4"],
         figures=False,
     )
     captured = capsys.readouterr()
