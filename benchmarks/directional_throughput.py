@@ -1,4 +1,8 @@
-"""Throughput of DirectionalTerrain inside TorchRL (random actions), written to docs/.
+"""Throughput of the class DirectionalTerrain inside TorchRL (random actions), written to docs/.
+
+The env is the class ``DirectionalTerrain`` built directly (without the registry's finishing
+transforms) on its default layout, the layout of the task ``DirectionalTerrain-contour`` (the
+task ``DirectionalTerrain`` is the seeds' terrain, ``SeedsTerrain``).
 
 Measures env steps per second (batch size x batched steps / wall time) for
 
@@ -78,7 +82,7 @@ def main() -> None:
         )
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     lines = [
-        "# DirectionalTerrain throughput",
+        "# DirectionalTerrain throughput (the class, on the DirectionalTerrain-contour layout)",
         "",
         "Env steps per second (batch size x batched steps / wall time), random actions "
         "(`env.rand_action`), inside TorchRL, auto-reset on. Best of "

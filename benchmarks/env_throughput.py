@@ -166,7 +166,7 @@ def main() -> None:
     )
     args = parser.parse_args()
     torch.set_num_threads(1)
-    tasks = args.tasks or [t for t in list_tasks() if t != "DirectionalTerrain"]
+    tasks = args.tasks or [t for t in list_tasks() if not t.startswith("DirectionalTerrain")]
     lines = [
         "# Env throughput (env-steps/s)",
         "",

@@ -24,7 +24,7 @@ rollout with ``exact=False`` and ``exact=True`` on SlopedHopper-12, SlopedWalker
 SlopedHalfCheetah-5 and SpotRamp, and the relative error of the Finsler cost and of each key.
 
 A second table measures ``FinslerTransform`` where the cost is computed for many sims at
-once (one TensorDict step for N sims): ``DirectionalTerrain`` with N = 4096 and the batched
+once (one TensorDict step for N sims): ``DirectionalTerrain-contour`` with N = 4096 and the batched
 ``SlopedHopper-12`` (N = 16 and 64 MjData per step), each with and without the transform
 (goal: <= 5% overhead).
 
@@ -137,8 +137,8 @@ def batched_rows(rounds: int) -> list[str]:
     from firl_torchrl.envs import make_env
 
     cases = {
-        "DirectionalTerrain, N=4096": (
-            lambda: make_env("DirectionalTerrain", num_envs=4096, seed=0),
+        "DirectionalTerrain-contour, N=4096": (
+            lambda: make_env("DirectionalTerrain-contour", num_envs=4096, seed=0),
             100,
         ),
         "SlopedHopper-12, N=16": (lambda: make_env("SlopedHopper-12", num_envs=16, seed=0), 600),
