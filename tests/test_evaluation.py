@@ -144,7 +144,14 @@ def test_deterministic_and_stochastic_modes_differ_as_torchrl_defines_them():
 
 
 def test_through_the_registry():
-    res = evaluate(None, "DirectionalTerrain", episodes=4, seeds=[0, 1], num_envs=4)
+    res = evaluate(
+        None,
+        "DirectionalTerrain",
+        episodes=4,
+        seeds=[0, 1],
+        num_envs=4,
+        env_kwargs={"horizon": 100},
+    )
     for mode in ("deterministic", "stochastic"):
         m = res[mode]
         assert m["success_rate"].shape == (2,)
@@ -267,7 +274,7 @@ def test_walking_to_the_goal_on_the_seeds_terrain_has_positive_distance_and_fini
     calm = dict(wind=0.0, gust_std=0.0, start_noise=0.0, terrain={"lam_max": 0.0})
     res = evaluate(
         uphill,
-        "DirectionalTerrain-seeds",
+        "DirectionalTerrain",
         episodes=4,
         seeds=[0],
         deterministic=True,
@@ -277,7 +284,10 @@ def test_walking_to_the_goal_on_the_seeds_terrain_has_positive_distance_and_fini
     det = res["deterministic"]
     eps = det["episodes"]
     assert bool(eps["success"].all())
-    # it ends in the goal disc (radius 0.4) 10 m uphill: 10 +- 0.4 m of progress
-    assert bool(((eps["distance"] - 10.0).abs() <= 0.4).all()), eps["distance"]
+    # it ends in the goal disc 10 m uphill: 10 m +- the goal radius of progress
+    from firl_torchrl.envs.terrain_lattice import TerrainLayout
+
+    radius = TerrainLayout().goal_radius
+    assert bool(((eps["distance"] - 10.0).abs() <= radius).all()), eps["distance"]
     epm = float(det["energy_per_metre"][0])
     assert math.isfinite(epm) and epm > 0

@@ -19,7 +19,7 @@ loss:
   entropy_coeff: 0.01
   # a Polyak target critic for the bootstrap V_alpha(x'): without it the Rockafellar-Uryasev
   # target (slope 1/alpha in V_alpha(x') where the VaR atom lags) diverged on
-  # DirectionalTerrain-seeds (V_alpha -2 per iteration, docs/risk.md)
+  # DirectionalTerrain, the seeds' terrain (V_alpha -2 per iteration, docs/risk.md)
   delay_value: true
 value:
   alpha: ${method.loss.alpha}
