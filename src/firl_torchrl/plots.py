@@ -12,7 +12,8 @@
   (:class:`~firl_torchrl.envs.terrain_lattice.TerrainLayout`) a plan view over its height
   contours, slip region and goal (:func:`draw_terrain`) with the exact optima beneath the
   learned paths (:func:`draw_exact_paths`); without one, the plan view with the slip disc
-  and steep band of the contour layout for DirectionalTerrain ids, x-z profile otherwise;
+  and steep band of the contour layout (``DirectionalTerrain-contour``) for DirectionalTerrain
+  ids, x-z profile otherwise;
   the limits follow the data;
 * :func:`draw_terrain`, :func:`draw_exact_paths`: the terrain and exact-path drawing shared
   with ``benchmarks/terrain_exact.py`` (docs/img/terrain_exact.png);
@@ -298,6 +299,17 @@ def learning_curves(
     return _save(fig, path)
 
 
+def _inside(x: Any, y: Any, terrain: Any, margin: float = 0.5) -> bool:
+    """Whether a plan path stays within ``margin`` m of the layout's grid."""
+    (x0, x1), (y0, y1) = terrain.x_range, terrain.y_range
+    return bool(
+        x.min() >= x0 - margin
+        and x.max() <= x1 + margin
+        and y.min() >= y0 - margin
+        and y.max() <= y1 + margin
+    )
+
+
 def trajectories(
     paths: Mapping[str, Sequence[Any] | Mapping[int, Sequence[Any]]],
     path: str | Path,
@@ -315,13 +327,13 @@ def trajectories(
     (``{label: [K, 2] plan path}``, e.g. :func:`firl_torchrl.recipes.compare.exact_paths`)
     drawn thin and dashed beneath the learned paths (:func:`draw_exact_paths`), labelled
     "exact ...". Without it, a ``DirectionalTerrain...`` task gets the plan view of the
-    contour layout (slip disc at (4, 0), steep band, goal (8, 0)), any other an x-z profile.
+    contour layout (``DirectionalTerrain-contour``; ``compare`` passes the seeds' terrain) (slip disc at (4, 0), steep band, goal (8, 0)), any other an x-z profile.
 
     Examples:
         >>> import tempfile, os, torch
         >>> p = torch.tensor([[0.0, 0.0, 0.0], [10.0, 1.0, 0.0]])
         >>> out = trajectories({"ppo": {0: [p], 1: [p]}}, os.path.join(tempfile.mkdtemp(), "t.png"),
-        ...                    task="DirectionalTerrain")
+        ...                    task="DirectionalTerrain-contour")
         >>> out.stat().st_size > 0
         True
     """
@@ -364,14 +376,18 @@ def trajectories(
         fig, ax = plt.subplots(figsize=(7, 3.8))
         ax.set_xlabel("x (m)")
         ax.set_ylabel("z (m)")
+    leaving = 0  # with a terrain the frame is the layout's: paths that leave it are clipped
     for m, per_seed in by_seed.items():
         first = True
         for s, ps in per_seed.items():
             for p in ps:
                 p = p.detach().cpu().numpy() if hasattr(p, "detach") else p
                 x, y = p[:, 0], (p[:, 1] if plan else p[:, 2])
-                xs += [float(x.min()), float(x.max())]
-                ys += [float(y.min()), float(y.max())]
+                if terrain is None:
+                    xs += [float(x.min()), float(x.max())]
+                    ys += [float(y.min()), float(y.max())]
+                elif not _inside(x, y, terrain):
+                    leaving += 1
                 ax.plot(
                     x,
                     y,
@@ -394,9 +410,10 @@ def trajectories(
     ax.grid(alpha=0.3)
     if terrain is not None:
         what = " and the exact optima (dashed)" if exact else ""
+        clipped = f"; {leaving} path(s) leave the layout, clipped" if leaving else ""
         ax.set_title(
             f"{task}: deterministic paths, {which}{what}\n(contours: height, m; shading: slip "
-            "hazard, worst heading)",
+            f"hazard, worst heading{clipped})",
             fontsize=10,
         )
         ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.07), ncol=2)

@@ -1,4 +1,4 @@
-r"""``DirectionalTerrain-seeds``: the continuous point robot on the seeds' terrain (issue 10).
+r"""``DirectionalTerrain``: the continuous point robot on the seeds' terrain (issue 10).
 
 :class:`SeedsTerrain` is :class:`~firl_torchrl.envs.directional.DirectionalTerrain` (same
 state layout, specs, seeding, wind and gusts, heading lag, perception noise, output packing)
@@ -416,7 +416,7 @@ SEEDS_OVERRIDES = (
 
 
 def build_one(*, num_envs: int | None = None, **kwargs) -> tuple[SeedsTerrain, TaskFinish]:
-    """The registry's ``build_one`` of ``DirectionalTerrain-seeds``: progress along the
+    """The registry's ``build_one`` of ``DirectionalTerrain``: progress along the
     plan-view direction from start to goal (:attr:`SeedsTerrain.forward_direction`)."""
     env = SeedsTerrain(num_envs=num_envs, **kwargs)
     return env, TaskFinish(forward=env.forward_direction)

@@ -96,7 +96,7 @@ def prepare_env(
     Examples:
         >>> from firl_torchrl.envs import make_env
         >>> from firl_torchrl.evaluation import prepare_env
-        >>> env = prepare_env(make_env("DirectionalTerrain-seeds", num_envs=2, seed=0))
+        >>> env = prepare_env(make_env("DirectionalTerrain", num_envs=2, seed=0))
         >>> env.transform[-1].forward_vector.tolist()  # uphill, towards the goal (0, 10)
         [0.0, 1.0, 0.0]
     """

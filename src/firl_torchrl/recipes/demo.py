@@ -1,13 +1,13 @@
-"""The main job: ``firl compare`` on DirectionalTerrain, ppo / ppo_finsler / dist_ppo / firl x 3 seeds.
+"""The main job: ``firl compare`` on DirectionalTerrain, ppo / ppo_finsler / cvar_ppo / dist_ppo / firl x 3 seeds.
 
 ``python -m firl_torchrl.recipes.demo [out=<folder>] [extra overrides]`` (what ``make demo``
 runs) is the same as::
 
-    firl compare task=DirectionalTerrain methods=[ppo,ppo_finsler,dist_ppo,firl] \\
-        seeds=[0,1,2] episodes=100 jobs=2 out=results/demo <PRESET overrides>
+    firl compare task=DirectionalTerrain methods=[ppo,ppo_finsler,cvar_ppo,dist_ppo,firl] \\
+        seeds=[0,1,2] episodes=1000 jobs=2 out=results/demo <PRESET overrides>
 
-:data:`PRESET` sizes each run so that the twelve runs (two at a time, one per core) fit in
-well under five minutes on two CPU cores: 4096 frames per batch from 128 parallel envs in
+:data:`PRESET` sizes each run so that the fifteen runs (two at a time, one per core), each
+evaluated on :data:`EPISODES` episodes, fit in five minutes on two CPU cores: 4096 frames per batch from 128 parallel envs in
 one process, 4 epochs of 512-frame minibatches (fewer, larger updates than the MuJoCo
 recipe), 30 iterations (122,880 frames per run), learning rate 1e-3 (the recipe's 3e-4 is
 sized for 1M frames; at this budget it leaves PPO short of the goal on some seeds), and
@@ -43,7 +43,9 @@ PRESET = (
     "checkpoint.every=10",
 )
 #: the methods the demo compares (in table order)
-METHODS = ("ppo", "ppo_finsler", "dist_ppo", "firl")
+METHODS = ("ppo", "ppo_finsler", "cvar_ppo", "dist_ppo", "firl")
+#: evaluation episodes per run (the table's binomial and bootstrap intervals pool the seeds')
+EPISODES = 1000
 #: the training seeds of every method
 SEEDS = (0, 1, 2)
 #: the demo's output folder (the only place it writes)
@@ -113,7 +115,7 @@ def main(argv: list[str] | None = None) -> int:
             "task=DirectionalTerrain",
             f"methods=[{','.join(METHODS)}]",
             f"seeds=[{','.join(map(str, SEEDS))}]",
-            "episodes=100",
+            f"episodes={EPISODES}",
             "jobs=2",
             *PRESET,
             *args,
