@@ -10,7 +10,7 @@ import torch
 from conftest import SHORT, TINY
 from firl_torchrl.envs import list_tasks
 from firl_torchrl.recipes import RecipeError, compose, train
-from firl_torchrl.recipes.compare import load_actor, summary_rows
+from firl_torchrl.recipes.compare import load_actor, summary_rows, to_markdown
 from firl_torchrl.recipes.config import CONF_DIR, group_options
 
 METHODS = ["ppo", "ppo_finsler", "riemannian_ppo", "dist_ppo", "cvar_ppo", "firl"]
@@ -172,6 +172,24 @@ def test_summary_rows_mean_and_std_over_seeds():
     )
     assert rows[0]["cvar_cost"] == 3.0 and rows[0]["cvar_cost_std"] == pytest.approx(math.sqrt(2))
     assert rows[1]["cvar_cost_std"] == 0.0 and rows[1]["seeds"] == 1
+
+
+def test_a_cell_that_leaves_out_nan_seeds_says_how_many_it_averages():
+    """energy/m is NaN for a seed that never moves forward: the cell's mean and std are over
+    the other seeds, and the table says so instead of looking like agreeing seeds."""
+    per_seed = [
+        {"method": "ppo", "energy_per_metre": 4.0},
+        {"method": "ppo", "energy_per_metre": math.nan},
+        {"method": "firl", "energy_per_metre": 3.0},
+        {"method": "firl", "energy_per_metre": 5.0},
+    ]
+    rows = summary_rows(per_seed, ["ppo", "firl"])
+    assert rows[0]["energy_per_metre_n"] == 1 and rows[1]["energy_per_metre_n"] == 2
+    md = to_markdown(rows, "T", [0, 1])
+    ppo_line = next(line for line in md.splitlines() if line.startswith("| ppo"))
+    firl_line = next(line for line in md.splitlines() if line.startswith("| firl"))
+    assert "4.000 ± 0.000 (1 of 2 seeds)" in ppo_line
+    assert "4.000 ± 1.414 |" in firl_line and "of 2 seeds" not in firl_line
 
 
 def test_summary_rows_give_one_row_per_method_even_if_a_method_is_named_twice():

@@ -315,7 +315,9 @@ def summary_rows(
         row: dict[str, Any] = {"method": m, "seeds": len(mine)}
         for _, key in COLUMNS:
             if any(key in r for r in mine):
-                row[key], row[f"{key}_std"] = _mean_std([float(r[key]) for r in mine if key in r])
+                vals = [float(r[key]) for r in mine if key in r]
+                row[key], row[f"{key}_std"] = _mean_std(vals)
+                row[f"{key}_n"] = sum(not math.isnan(v) for v in vals)
         mp = (pooled or {}).get(m)
         if mp:
             row["episodes"] = int(mp["episodes"])
@@ -334,7 +336,11 @@ def _cell(row: Mapping[str, Any], key: str) -> str:
         return (
             f"{row[f'{key}_pooled']:.3f} [{row[f'{key}_ci_low']:.3f}, {row[f'{key}_ci_high']:.3f}]"
         )
-    return f"{row.get(key, math.nan):.3f} ± {row.get(f'{key}_std', math.nan):.3f}"
+    cell = f"{row.get(key, math.nan):.3f} ± {row.get(f'{key}_std', math.nan):.3f}"
+    n, seeds = row.get(f"{key}_n"), row.get("seeds")
+    if n is not None and seeds is not None and 0 < n < seeds:  # NaN seeds left out: say so
+        cell += f" ({n} of {seeds} seeds)"
+    return cell
 
 
 def _caption(rows: Sequence[Mapping[str, Any]], task: str, seeds: Sequence[int] | None) -> str:
