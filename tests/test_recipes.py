@@ -81,6 +81,8 @@ def test_defaults_follow_the_torchrl_ppo_mujoco_recipe():
             r"unknown override 'method.loss.alphaa'.*'alpha'",
         ),
         (["task.id=Nope"], r"unknown task_id 'Nope'"),
+        (["torch_threads=-1"], r"torch_threads=-1 must be a positive integer"),
+        (["torch_threads=0"], r"torch_threads=0 must be a positive integer"),
         (["+task.env_kwargs.slop_deg=3"], r"unknown task.env_kwargs \['slop_deg'\].*slope_deg"),
     ],
 )

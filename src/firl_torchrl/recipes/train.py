@@ -122,6 +122,7 @@ POSITIVE_KEYS = (
     "ppo.mini_batch_size",
     "checkpoint.every",
     "log_every",
+    "torch_threads",
 )
 
 
@@ -315,8 +316,8 @@ def train(cfg: DictConfig) -> TrainResult:
             value (``collector.total_frames=0``, ``method.loss.alpha=1.5``), or a ``resume``
             folder whose checkpoint.pt is not a firl checkpoint.
     """
-    torch.set_num_threads(int(cfg.torch_threads))
     check_config(cfg)
+    torch.set_num_threads(int(cfg.torch_threads))
     ckpt = None
     if cfg.resume:
         run_dir = Path(cfg.resume)
