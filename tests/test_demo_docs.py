@@ -11,8 +11,9 @@ from firl_torchrl.recipes import demo
 from firl_torchrl.recipes.compare import COLUMNS
 
 ROOT = Path(__file__).resolve().parents[1]
-#: a table cell: ``mean ± std`` over seeds, or ``pooled [low, high]`` (a 95% interval)
-CELL = re.compile(r"^-?\d+\.\d+ (± \d+\.\d+|\[-?\d+\.\d+, -?\d+\.\d+\])$")
+#: a table cell: ``mean ± std`` over seeds (with "(k of n seeds)" when NaN seeds are left out),
+#: or ``pooled [low, high]`` (a 95% interval)
+CELL = re.compile(r"^-?\d+\.\d+ (± \d+\.\d+( \(\d+ of \d+ seeds\))?|\[-?\d+\.\d+, -?\d+\.\d+\])$")
 
 
 def _table(text: str) -> list[list[str]]:
