@@ -265,7 +265,13 @@ shaping of 30 stood still on the demo's budget: seed 0, PPO+Finsler success 0, F
   (11.1 vs 12.6 m); it is more conservative than (a) (longer, slower), and it pays more
   Finsler cost and more CVaR_0.1 cost than (d) and falls 5x as often (5.7e-3 vs 1.1e-3); the
   horizon (100 m) does not bind, and its energy is the lowest of the four. The seeds'
-  "overly conservative" is not a property of the exact optimum on this layout.
+  "overly conservative" is not a property of the exact optimum on this layout, nor on any of
+  the 24 one-parameter changes of the sensitivity table: in every one (c)'s path is shorter
+  than (d)'s (10.5-12.5 m against 11.1-14.0 m) and its success lower (0.9827-0.9980 against
+  0.9934-0.9999), except at the base grade x1.3, where (d) stops 0.5 m from the start
+  (success 0) and (c) climbs straight through the slip region (checked 2026-12-16 with
+  `solve_all` over the table's layouts). Without the Finsler cost nothing pushes (c) off the
+  short line but the hazard, so it skirts the crescent more tightly than the tack does.
 - **Energy needs the Joule term.** Under the DESIGN's mechanical work `sum |tau qvel| dt`
   alone (column *work*), the tack spends more than the straight climb (49.5 vs 47.4 J/kg) on
   every layout tried: on a monotone slope the work of any path is the climb plus the cost of
