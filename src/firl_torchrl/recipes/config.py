@@ -303,6 +303,9 @@ class OptimSection:
     weight_decay: float = 0.0
     max_grad_norm: float = 0.5
     anneal_lr: bool = False
+    #: torch's fused (single-kernel) Adam step on CPU; not bit-equal to the for-loop step
+    #: (same update within float32 rounding), see docs/benchmarks.md
+    fused: bool = False
 
 
 @dataclass

@@ -511,11 +511,21 @@ def make_target_updater(cfg: DictConfig, loss: nn.Module):
 
 
 def make_optimizer(cfg: DictConfig, loss: nn.Module) -> torch.optim.Optimizer:
-    """Adam over the loss module's trainable parameters."""
+    """Adam over the loss module's trainable parameters.
+
+    ``optim.fused=true`` takes torch's fused Adam kernel (one pass over all parameters per
+    step instead of a Python loop over them); its update equals the default one within
+    float32 rounding, not bit for bit (tests/test_speed_paths.py).
+    """
     params = [p for p in loss.parameters() if p.requires_grad]
     o = cfg.optim
+    fused = bool(OmegaConf.select(cfg, "optim.fused", default=False))
     return torch.optim.Adam(
-        params, lr=float(o.lr), eps=float(o.eps), weight_decay=float(o.weight_decay)
+        params,
+        lr=float(o.lr),
+        eps=float(o.eps),
+        weight_decay=float(o.weight_decay),
+        **({"fused": True} if fused else {}),
     )
 
 
