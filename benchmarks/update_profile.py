@@ -20,8 +20,10 @@ when it is missing).
 
 Variants: ``ppo`` with TorchRL's default ``functional=True`` loss (the recipe now sets
 ``method.loss.functional=false``, bit-equal, tests/test_speed_paths.py), ``optim.fused=true``,
-and ``entropy_bonus=false`` (a diagnostic: the Monte-Carlo entropy of the tanh-normal actor
-that PPO computes even at ``entropy_coeff=0``; not adopted, the recipe logs the entropy).
+``entropy_bonus=false`` (a diagnostic: the Monte-Carlo entropy of the tanh-normal actor
+that PPO computes even at ``entropy_coeff=0``; not adopted, the recipe logs the entropy), and
+``compile=true`` (:func:`firl_torchrl.recipes.train.compile_loss`: the loss's forward and
+backward as compiled graphs; its compile time is the last column, not counted in the rest).
 
 Writes docs/bench_update_profile.md. ``python benchmarks/update_profile.py [rounds]``.
 """
@@ -43,7 +45,12 @@ TASK = "SlopedHopper-12"
 def recipe_profile(method: str, overrides: list[str], rounds: int) -> dict[str, float]:
     """Seconds per 2048-frame iteration of each phase of the ``method`` recipe."""
     from firl_torchrl.recipes import compose, graph
-    from firl_torchrl.recipes.train import _checked_total_loss, build_modules
+    from firl_torchrl.recipes.train import (
+        _checked_total_loss,
+        build_modules,
+        check_compile,
+        compile_loss,
+    )
 
     cfg = compose([f"method={method}", f"task={TASK}", "task.num_envs=8", *overrides])
     fpb, epochs = int(cfg.collector.frames_per_batch), int(cfg.ppo.epochs)
@@ -54,6 +61,7 @@ def recipe_profile(method: str, overrides: list[str], rounds: int) -> dict[str, 
     tp = {} if target is None else {"target_params": loss.target_critic_network_params}
     collector = graph.make_collector(cfg, actor, 0, total_frames=fpb * 4)
     rb = graph.make_replay_buffer(cfg)
+    compiled = compile_loss(loss) if check_compile(cfg) else None
     stream = iter(collector)
     next(stream)  # warm-up
     t0 = time.perf_counter()
@@ -63,6 +71,13 @@ def recipe_profile(method: str, overrides: list[str], rounds: int) -> dict[str, 
     with torch.no_grad():
         advantage(data, **tp)
     out_t["advantage"] = epochs * (time.perf_counter() - t0)
+    if compiled is not None:  # compile the forward and the backward graphs, untimed
+        rb.empty()
+        rb.extend(data.reshape(-1))
+        t0 = time.perf_counter()
+        compiled(rb.sample())[1].backward()
+        optim.zero_grad(set_to_none=True)
+        out_t["compile_s"] = time.perf_counter() - t0
     per_round: dict[str, list[float]] = {k: [] for k in PHASES}
     clip = float(cfg.optim.max_grad_norm)
     params = list(loss.parameters())
@@ -75,9 +90,14 @@ def recipe_profile(method: str, overrides: list[str], rounds: int) -> dict[str, 
                 t = [time.perf_counter()]
                 batch = rb.sample()
                 t.append(time.perf_counter())
-                out = loss(batch)
-                t.append(time.perf_counter())
-                total = _checked_total_loss(out, 1)
+                if compiled is None:
+                    out = loss(batch)
+                    t.append(time.perf_counter())
+                    total = _checked_total_loss(out, 1)
+                else:
+                    out, total = compiled(batch)
+                    t.append(time.perf_counter())
+                    total = _checked_total_loss(out, 1, total)
                 t.append(time.perf_counter())
                 total.backward()
                 t.append(time.perf_counter())
@@ -153,8 +173,12 @@ def main(rounds: int = 3) -> None:
         "ppo, functional=true (TorchRL default)": ("ppo", ["method.loss.functional=true"]),
         "ppo + optim.fused": ("ppo", ["optim.fused=true"]),
         "ppo, entropy_bonus=false (diagnostic)": ("ppo", ["method.loss.entropy_bonus=false"]),
+        "ppo + compile": ("ppo", ["compile=true"]),
+        "ppo + compile + optim.fused": ("ppo", ["compile=true", "optim.fused=true"]),
         "firl (recipe)": ("firl", []),
         "firl + optim.fused": ("firl", ["optim.fused=true"]),
+        "firl + compile": ("firl", ["compile=true"]),
+        "firl + compile + optim.fused": ("firl", ["compile=true", "optim.fused=true"]),
     }
     rows = {}
     for name, (method, overrides) in arms.items():
@@ -177,14 +201,17 @@ def main(rounds: int = 3) -> None:
         f"(per-minibatch phases summed over the 320 minibatches, median of {rounds} passes); "
         "frames/s = 2048 / total.",
         "",
-        "| arm | " + " | ".join(cols) + " | frames/s | ms per minibatch |",
-        "|---|" + "---:|" * (len(cols) + 2),
+        "| arm | " + " | ".join(cols) + " | frames/s | ms per minibatch | compile (s) |",
+        "|---|" + "---:|" * (len(cols) + 3),
     ]
     for name, r in rows.items():
         cells = [_ms(r.get(c)) for c in cols]
         per_mb = 1e3 * r["update"] / r["minibatches"]
         lines.append(
-            f"| {name} | " + " | ".join(cells) + f" | {2048 / r['total']:.0f} | {per_mb:.2f} |"
+            f"| {name} | "
+            + " | ".join(cells)
+            + f" | {2048 / r['total']:.0f} | {per_mb:.2f} | "
+            + (f"{r['compile_s']:.0f} |" if "compile_s" in r else " |")
         )
     if sb3 is not None:
         budget = sb3["total"] / 2

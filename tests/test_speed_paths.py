@@ -63,3 +63,50 @@ def test_fused_adam_trains_like_the_default_adam_within_float32_rounding(tmp_pat
 def test_fused_adam_needs_a_boolean(tmp_path):
     with pytest.raises(RecipeError, match="optim.fused"):
         _train(tmp_path, "bad", "method=ppo", "optim.fused=maybe")
+
+
+@pytest.mark.parametrize("method", ["ppo", "firl"])
+def test_a_compiled_loss_trains_like_the_eager_one_within_float32_rounding(tmp_path, method):
+    # compiles the loss's forward and backward once (about 20-30 s on 2 CPU cores)
+    extra = ["method.num_quantiles=8"] if method == "firl" else []
+    a = _train(tmp_path, "eager", f"method={method}", *extra)
+    b = _train(tmp_path, "compiled", f"method={method}", "compile=true", *extra)
+    pa, pb = _params(a), _params(b)
+    for k in pa:
+        torch.testing.assert_close(pb[k], pa[k], rtol=1e-4, atol=1e-5, msg=k)
+    for ra, rb in zip(a.history, b.history):
+        assert ra.keys() == rb.keys()
+        la, lb = ra["train/loss_objective"], rb["train/loss_objective"]
+        assert abs(la - lb) <= 1e-3 * abs(la) + 1e-6, (la, lb)
+
+
+def test_compile_names_the_missing_compiler(tmp_path, monkeypatch):
+    monkeypatch.setenv("PATH", str(tmp_path))  # no c++, g++ or clang++ here
+    monkeypatch.delenv("CXX", raising=False)
+    with pytest.raises(RecipeError, match="compile=true.*C\\+\\+ compiler"):
+        _train(tmp_path, "nocxx", "method=ppo", "compile=true")
+    assert not (tmp_path / "nocxx").exists()  # rejected before the run folder is made
+
+
+def test_compile_where_dynamo_is_unsupported_is_a_clear_error(tmp_path, monkeypatch):
+    import torch._dynamo
+
+    monkeypatch.setattr(torch._dynamo, "is_dynamo_supported", lambda: False)
+    with pytest.raises(RecipeError, match="compile=true: torch.compile is not supported"):
+        _train(tmp_path, "nodynamo", "method=ppo", "compile=true")
+
+
+def test_the_actor_keeps_one_row_of_bounds_for_a_batched_env():
+    from firl_torchrl.envs import make_env
+    from firl_torchrl.modules import make_tanh_normal_actor
+
+    env = make_env("DirectionalTerrain", num_envs=8, seed=0)
+    actor = make_tanh_normal_actor(
+        env.action_spec, in_features=env.observation_spec["observation"].shape[-1]
+    )
+    lows = [
+        m.distribution_kwargs["low"]
+        for m in actor.modules()
+        if getattr(m, "distribution_kwargs", None)
+    ]
+    assert lows and all(low.shape == env.action_spec.shape[-1:] for low in lows)

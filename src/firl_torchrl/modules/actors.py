@@ -91,7 +91,7 @@ def make_tanh_normal_actor(
                 "action_spec must be a bounded continuous spec (e.g. Bounded) so that the "
                 f"TanhNormal bounds are known; got {type(action_spec).__name__}."
             )
-        low, high = space.low, space.high
+        low, high = _shared_bound(space.low, action_dim), _shared_bound(space.high, action_dim)
     if action_dim is None or int(action_dim) < 1:
         raise ValueError(f"give action_spec or a positive action_dim, got action_dim={action_dim}.")
     if scale not in ("state_independent", "state_dependent"):
@@ -120,6 +120,14 @@ def make_tanh_normal_actor(
         return_log_prob=True,
         default_interaction_type=InteractionType.RANDOM,
     )
+
+
+def _shared_bound(bound: torch.Tensor, action_dim: int) -> torch.Tensor:
+    """A batched env's ``[*batch, action_dim]`` bound as one ``[action_dim]`` row when every
+    env has the same bounds (the same distribution; a minibatch of any size then broadcasts
+    against it, which ``torch.compile`` of the loss needs), else unchanged."""
+    rows = bound.reshape(-1, action_dim)
+    return rows[0].clone() if bool((rows == rows[0]).all()) else bound
 
 
 def make_categorical_actor(

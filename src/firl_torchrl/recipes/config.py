@@ -331,6 +331,8 @@ class TrainConfig:
     seed: int = 0
     device: str = "cpu"
     torch_threads: int = 1
+    #: ``torch.compile`` the minibatch loss (forward + backward), :func:`~firl_torchrl.recipes.train.compile_loss`
+    compile: bool = False
     hidden: list[int] = field(default_factory=lambda: [64, 64])
     run_dir: str | None = None
     runs_root: str = "runs"

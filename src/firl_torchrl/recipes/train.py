@@ -24,6 +24,7 @@ checkpoint (nothing is written on that path).
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -233,14 +234,23 @@ def _load_resume_state(
     return ckpt["iteration"], ckpt["frames"], list(ckpt["history"])
 
 
-def _checked_total_loss(out: TensorDictBase, iteration: int) -> torch.Tensor:
-    """The sum of the ``loss_*`` entries of ``out``, checked for NaN/inf.
+def _total_loss(out: TensorDictBase) -> torch.Tensor:
+    """The sum of the ``loss_*`` entries of a loss module's output."""
+    return sum(v for k, v in out.items() if k.startswith("loss_"))
+
+
+def _checked_total_loss(
+    out: TensorDictBase, iteration: int, total: torch.Tensor | None = None
+) -> torch.Tensor:
+    """The sum of the ``loss_*`` entries of ``out`` (or ``total``, that sum computed by a
+    compiled loss), checked for NaN/inf.
 
     Raises:
         NonFiniteLossError: the sum is not finite; names the first non-finite term.
     """
     terms = {k: v for k, v in out.items() if k.startswith("loss_")}
-    total = sum(terms.values())
+    if total is None:
+        total = sum(terms.values())
     if not torch.isfinite(total).all():  # one check; then name the term
         key, value = next(
             ((k, v) for k, v in terms.items() if not torch.isfinite(v).all()),
@@ -260,15 +270,21 @@ def _update_epoch(
     iteration: int,
     sums: dict[str, float],
     target_updater: Any = None,
+    compiled: Any = None,
 ) -> None:
     """One epoch of minibatch updates on ``data``; adds the loss's scalars to ``sums``;
-    ``target_updater`` (TorchRL's ``SoftUpdate``) moves the target critic after each step."""
+    ``target_updater`` (TorchRL's ``SoftUpdate``) moves the target critic after each step;
+    ``compiled`` (:func:`compile_loss`) replaces the eager loss call when given."""
     rb.empty()
     rb.extend(data.reshape(-1))
     for _ in range(minibatches):
         batch = rb.sample()
-        out = loss_module(batch)
-        total = _checked_total_loss(out, iteration)
+        if compiled is None:
+            out = loss_module(batch)
+            total = _checked_total_loss(out, iteration)
+        else:
+            out, total = compiled(batch)
+            total = _checked_total_loss(out, iteration, total)
         total.backward()
         torch.nn.utils.clip_grad_norm_(loss_module.parameters(), max_grad_norm)
         optim.step()
@@ -279,6 +295,55 @@ def _update_epoch(
         values = torch.cat([out[k].detach().reshape(1) for k in scalars])
         for key, value in zip(scalars, values.tolist()):
             sums[key] = sums.get(key, 0.0) + value
+
+
+def check_compile(cfg: DictConfig) -> bool:
+    """``cfg.compile`` as a bool, after checking that ``torch.compile`` can run here.
+
+    Raises:
+        RecipeError: ``compile`` is not a bool, dynamo does not support this Python or
+            platform, or no C++ compiler for inductor's CPU code is on ``PATH``.
+    """
+    import shutil
+
+    value = OmegaConf.select(cfg, "compile", default=False)
+    if not isinstance(value, bool):
+        raise RecipeError(f"compile={value!r} must be true or false; e.g. compile=true.")
+    if not value:
+        return False
+    import torch._dynamo
+
+    if not torch._dynamo.is_dynamo_supported():
+        raise RecipeError(
+            "compile=true: torch.compile is not supported by this Python/torch build "
+            f"(torch {torch.__version__}); set compile=false."
+        )
+    if str(cfg.device).startswith("cpu") and not any(
+        shutil.which(c) for c in (os.environ.get("CXX", "c++"), "g++", "clang++")
+    ):
+        raise RecipeError(
+            "compile=true: torch.compile's CPU backend (inductor) needs a C++ compiler and "
+            "none (c++, g++, clang++ or $CXX) is on PATH; install one (e.g. apt install "
+            "g++) or set compile=false."
+        )
+    return True
+
+
+def compile_loss(loss_module: nn.Module) -> Any:
+    """``torch.compile`` of one minibatch's loss: ``batch -> (loss output, sum of loss_*)``.
+
+    The forward and (through AOTAutograd) the backward of the loss run as compiled graphs;
+    the non-finite check, the gradient clipping, the optimiser step and the target update
+    stay eager, so ``optim.anneal_lr`` and checkpoints work as without it. The first
+    minibatch compiles (about 20 s for ppo and 25 s for firl on this machine's CPU); the
+    updates equal the eager ones within float32 rounding (tests/test_speed_paths.py).
+    """
+
+    def loss_and_total(batch: TensorDictBase) -> tuple[TensorDictBase, torch.Tensor]:
+        out = loss_module(batch)
+        return out, _total_loss(out)
+
+    return torch.compile(loss_and_total)
 
 
 def _window_metrics(window: dict[str, deque]) -> dict[str, float]:
@@ -317,6 +382,7 @@ def train(cfg: DictConfig) -> TrainResult:
             folder whose checkpoint.pt is not a firl checkpoint.
     """
     check_config(cfg)
+    use_compile = check_compile(cfg)
     torch.set_num_threads(int(cfg.torch_threads))
     ckpt = None
     if cfg.resume:
@@ -339,6 +405,7 @@ def train(cfg: DictConfig) -> TrainResult:
     # --- modules, loss, optimiser (seeded) ------------------------------------------
     actor, critic, loss_module, advantage = build_modules(cfg, seed)
     hooks = batch_hooks(loss_module)
+    compiled = compile_loss(loss_module) if use_compile else None
     optim = graph.make_optimizer(cfg, loss_module)
     target_updater = graph.make_target_updater(cfg, loss_module)
     target_params = (
@@ -429,6 +496,7 @@ def train(cfg: DictConfig) -> TrainResult:
                     it + 1,
                     sums,
                     target_updater,
+                    compiled,
                 )
             collector.update_policy_weights_()
 
