@@ -11,6 +11,9 @@ each measurement in a fresh worker process (so each arm's peak resident memory i
   FiRLLoss);
 * ``ppo``: ``firl_torchrl.recipes.train`` with ``method=ppo`` (scalar critic, GAE, ClipPPOLoss,
   the monitoring transforms every recipe carries);
+* ``ppo+compile``, ``firl+compile``: the same recipes with ``compile=true``, and ``+2w``
+  with ``collector=multi`` besides (two collector worker processes, one per core), see
+  :data:`RECIPES`;
 * ``sb3``: Stable-Baselines3's ``PPO("MlpPolicy")`` on the gymnasium id
   ``firl/SlopedHopper-12-v0`` (``firl_torchrl.envs.gym_ids``), one env, ``n_steps=2048``
   (the ``bench`` extra: ``pip install firl-torchrl[bench]``; skipped when SB3 is missing).
@@ -90,7 +93,23 @@ def plain_ppo(iterations: int, num_envs: int = 8, fpb: int = 2048) -> float:
     return iterations * fpb / dt
 
 
-def firl_recipe(iterations: int, num_envs: int = 8, method: str = "firl") -> float:
+#: recipe arms: name -> (method, hydra overrides); "+compile": compile=true (the minibatch
+#: loss's forward and backward compiled, firl_torchrl.recipes.train.compile_loss; its compile
+#: time falls in the warm-up iteration), "+2w": collector=multi (a MultiSyncCollector with
+#: two worker processes, one per core)
+RECIPES = {
+    "ppo": ("ppo", []),
+    "firl": ("firl", []),
+    "ppo+compile": ("ppo", ["compile=true"]),
+    "firl+compile": ("firl", ["compile=true"]),
+    "ppo+compile+2w": ("ppo", ["compile=true", "collector=multi"]),
+    "firl+compile+2w": ("firl", ["compile=true", "collector=multi"]),
+}
+
+
+def firl_recipe(
+    iterations: int, num_envs: int = 8, method: str = "firl", overrides: tuple = ()
+) -> float:
     from firl_torchrl.recipes import compose, train
 
     with tempfile.TemporaryDirectory() as d:
@@ -103,6 +122,7 @@ def firl_recipe(iterations: int, num_envs: int = 8, method: str = "firl") -> flo
                 f"run_dir={d}",
                 "progress=false",
                 "checkpoint.every=1000",
+                *overrides,
             ]
         )
         res = train(cfg)
@@ -145,7 +165,8 @@ def _measure(name: str, iterations: int) -> tuple[float, float]:
     elif name == "sb3":
         fps = sb3_ppo(iterations)
     else:
-        fps = firl_recipe(iterations, method=name)
+        method, overrides = RECIPES[name]
+        fps = firl_recipe(iterations, method=method, overrides=tuple(overrides))
     return fps, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
@@ -156,7 +177,7 @@ def main(iterations: int = 3, rounds: int = 3) -> None:
     import statistics
     from concurrent.futures import ProcessPoolExecutor
 
-    names = ["plain", "ppo", "firl"]
+    names = ["plain", *RECIPES]
     if importlib.util.find_spec("stable_baselines3") is not None:
         names.append("sb3")
     else:
@@ -180,10 +201,16 @@ def main(iterations: int = 3, rounds: int = 3) -> None:
         "ppo": "ppo recipe (scalar critic, GAE, ClipPPOLoss, monitoring transforms)",
         "firl": "firl recipe (FinslerTransform + nested-CVaR critic + NestedCVaR + FiRLLoss)",
         "sb3": "Stable-Baselines3 PPO (MlpPolicy, firl/SlopedHopper-12-v0, 1 env)",
+        "ppo+compile": "ppo recipe, compile=true",
+        "firl+compile": "firl recipe, compile=true",
+        "ppo+compile+2w": "ppo recipe, compile=true, collector=multi (2 workers)",
+        "firl+compile+2w": "firl recipe, compile=true, collector=multi (2 workers)",
     }
     rows = [f"| {label[n]} | {med[n]:.0f} | {rss[n]:.0f} |" for n in names]
     ratios = []
-    for a, b in (("firl", "plain"), ("firl", "sb3"), ("ppo", "sb3")):
+    pairs = [("firl", "plain"), ("firl", "sb3"), ("ppo", "sb3")]
+    pairs += [(n, "sb3") for n in RECIPES if "+" in n]
+    for a, b in pairs:
         if a in med and b in med:
             per = ", ".join(f"{x / y:.2f}" for x, y in zip(runs[a], runs[b]))
             ratios.append(f"| {a} / {b} | {med[a] / med[b]:.2f} | per round: {per} |")
