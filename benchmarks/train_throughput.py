@@ -132,13 +132,14 @@ def firl_recipe(
     )
 
 
-def sb3_ppo(iterations: int) -> float:
-    """SB3 PPO frames/s over ``iterations`` rollouts of 2048 frames, after one warm-up."""
+def make_sb3_ppo():
+    """SB3's ``PPO("MlpPolicy")`` on ``firl/SlopedHopper-12-v0`` (one env), the MuJoCo PPO
+    hyperparameters (2048 steps per rollout, 10 epochs of minibatch 64, lr 3e-4), CPU."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
 
     env = make_vec_env("firl_torchrl.envs.gym_ids:firl/SlopedHopper-12-v0", n_envs=1, seed=0)
-    model = PPO(
+    return PPO(
         "MlpPolicy",
         env,
         n_steps=2048,
@@ -149,6 +150,11 @@ def sb3_ppo(iterations: int) -> float:
         seed=0,
         verbose=0,
     )
+
+
+def sb3_ppo(iterations: int) -> float:
+    """SB3 PPO frames/s over ``iterations`` rollouts of 2048 frames, after one warm-up."""
+    model = make_sb3_ppo()
     model.learn(2048)  # warm-up
     t0 = time.perf_counter()
     model.learn(2048 * iterations, reset_num_timesteps=False)

@@ -126,23 +126,13 @@ def recipe_profile(method: str, overrides: list[str], rounds: int) -> dict[str, 
 
 def sb3_profile(rounds: int) -> dict[str, float] | None:
     """SB3 PPO's collect and update seconds per 2048-frame iteration (median of rounds)."""
-    try:
-        from stable_baselines3 import PPO
-        from stable_baselines3.common.env_util import make_vec_env
-    except ImportError:
-        return None
-    env = make_vec_env("firl_torchrl.envs.gym_ids:firl/SlopedHopper-12-v0", n_envs=1, seed=0)
-    model = PPO(
-        "MlpPolicy",
-        env,
-        n_steps=2048,
-        batch_size=64,
-        n_epochs=10,
-        learning_rate=3e-4,
-        device="cpu",
-        seed=0,
-        verbose=0,
-    )
+    import importlib.util
+
+    if importlib.util.find_spec("stable_baselines3") is None:
+        return None  # pip install firl-torchrl[bench]
+    from train_throughput import make_sb3_ppo  # this folder's script: the same SB3 arm
+
+    model = make_sb3_ppo()
     model.learn(2048)  # warm-up; leaves a full rollout buffer
     updates, totals = [], []
     for _ in range(rounds):

@@ -48,16 +48,25 @@ def test_a_non_functional_ppo_loss_trains_bit_for_bit_like_the_functional_one(tm
     assert rows[0] == rows[1]
 
 
-@pytest.mark.parametrize("method", ["ppo", "firl"])
-def test_fused_adam_trains_like_the_default_adam_within_float32_rounding(tmp_path, method):
+def _close_runs(tmp_path, method: str, *speed_path: str):
+    """Train ``method`` plainly and with ``speed_path``; assert the two runs agree within
+    float32 rounding: weights (two iterations, dozens of Adam steps on data collected by
+    the updated policy, move by ~1e-2 from their start) and the logged objective."""
     extra = ["method.num_quantiles=8"] if method == "firl" else []
-    a = _train(tmp_path, "loop", f"method={method}", *extra)
-    b = _train(tmp_path, "fused", f"method={method}", "optim.fused=true", *extra)
+    a = _train(tmp_path, "plain", f"method={method}", *extra)
+    b = _train(tmp_path, "fast", f"method={method}", *speed_path, *extra)
     pa, pb = _params(a), _params(b)
-    # two iterations (dozens of Adam steps, data collected by the updated policy): the
-    # weights move by ~1e-2 from their start; the two kernels differ by float32 rounding
     for k in pa:
         torch.testing.assert_close(pb[k], pa[k], rtol=1e-4, atol=1e-5, msg=k)
+    for ra, rb in zip(a.history, b.history, strict=True):
+        assert ra.keys() == rb.keys()
+        la, lb = ra["train/loss_objective"], rb["train/loss_objective"]
+        assert abs(la - lb) <= 1e-3 * abs(la) + 1e-6, (la, lb)
+
+
+@pytest.mark.parametrize("method", ["ppo", "firl"])
+def test_fused_adam_trains_like_the_default_adam_within_float32_rounding(tmp_path, method):
+    _close_runs(tmp_path, method, "optim.fused=true")
 
 
 def test_fused_adam_needs_a_boolean(tmp_path):
@@ -68,16 +77,7 @@ def test_fused_adam_needs_a_boolean(tmp_path):
 @pytest.mark.parametrize("method", ["ppo", "firl"])
 def test_a_compiled_loss_trains_like_the_eager_one_within_float32_rounding(tmp_path, method):
     # compiles the loss's forward and backward once (about 20-30 s on 2 CPU cores)
-    extra = ["method.num_quantiles=8"] if method == "firl" else []
-    a = _train(tmp_path, "eager", f"method={method}", *extra)
-    b = _train(tmp_path, "compiled", f"method={method}", "compile=true", *extra)
-    pa, pb = _params(a), _params(b)
-    for k in pa:
-        torch.testing.assert_close(pb[k], pa[k], rtol=1e-4, atol=1e-5, msg=k)
-    for ra, rb in zip(a.history, b.history):
-        assert ra.keys() == rb.keys()
-        la, lb = ra["train/loss_objective"], rb["train/loss_objective"]
-        assert abs(la - lb) <= 1e-3 * abs(la) + 1e-6, (la, lb)
+    _close_runs(tmp_path, method, "compile=true")
 
 
 def test_compile_names_the_missing_compiler(tmp_path, monkeypatch):
