@@ -96,7 +96,7 @@ def plain_ppo(iterations: int, num_envs: int = 8, fpb: int = 2048) -> float:
 #: recipe arms: name -> (method, hydra overrides); "+compile": compile=true (the minibatch
 #: loss's forward and backward compiled, firl_torchrl.recipes.train.compile_loss; its compile
 #: time falls in the warm-up iteration), "+2w": collector=multi (a MultiSyncCollector with
-#: two worker processes, one per core)
+#: two worker processes, one per core, of 4 envs each: the same 8 envs as the other arms)
 RECIPES = {
     "ppo": ("ppo", []),
     "firl": ("firl", []),
@@ -172,7 +172,8 @@ def _measure(name: str, iterations: int) -> tuple[float, float]:
         fps = sb3_ppo(iterations)
     else:
         method, overrides = RECIPES[name]
-        fps = firl_recipe(iterations, method=method, overrides=tuple(overrides))
+        num_envs = 4 if "collector=multi" in overrides else 8  # 8 envs in all
+        fps = firl_recipe(iterations, num_envs, method=method, overrides=tuple(overrides))
     return fps, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
@@ -209,8 +210,8 @@ def main(iterations: int = 3, rounds: int = 3) -> None:
         "sb3": "Stable-Baselines3 PPO (MlpPolicy, firl/SlopedHopper-12-v0, 1 env)",
         "ppo+compile": "ppo recipe, compile=true",
         "firl+compile": "firl recipe, compile=true",
-        "ppo+compile+2w": "ppo recipe, compile=true, collector=multi (2 workers)",
-        "firl+compile+2w": "firl recipe, compile=true, collector=multi (2 workers)",
+        "ppo+compile+2w": "ppo recipe, compile=true, collector=multi (2 workers x 4 envs)",
+        "firl+compile+2w": "firl recipe, compile=true, collector=multi (2 workers x 4 envs)",
     }
     rows = [f"| {label[n]} | {med[n]:.0f} | {rss[n]:.0f} |" for n in names]
     ratios = []
