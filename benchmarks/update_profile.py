@@ -6,7 +6,9 @@ updates per iteration). This script splits one iteration into its phases, in one
 one torch thread:
 
 * **collect**: one 2048-frame batch from the recipe's collector (8 envs), after a warm-up
-  batch;
+  batch; **physics** is the part of it spent in ``mujoco.mj_step`` (what threaded
+  ``mujoco.rollout`` could spread over the cores; the rest is the collector, the env's
+  Python, the transforms and the policy);
 * **advantage**: the recipe's value estimator on the batch (once per epoch in the recipe);
 * per minibatch: **sample** (TorchRL's replay buffer, ``SamplerWithoutReplacement``),
   **forward** (the loss module), **check** (the recipe's non-finite check and sum),
@@ -30,6 +32,7 @@ Writes docs/bench_update_profile.md. ``python benchmarks/update_profile.py [roun
 
 from __future__ import annotations
 
+import contextlib
 import os
 import statistics
 import sys
@@ -40,6 +43,26 @@ import torch
 
 PHASES = ("sample", "forward", "check", "backward", "clip", "step", "target", "log")
 TASK = "SlopedHopper-12"
+
+
+@contextlib.contextmanager
+def _timed_mj_step():
+    """Sum the seconds spent in ``mujoco.mj_step`` (the batched MuJoCo env's physics) inside
+    the block into the yielded one-element list; the wrapper adds well under 1 us a call."""
+    import mujoco
+
+    spent, step = [0.0], mujoco.mj_step
+
+    def timed(*args, **kwargs):
+        t = time.perf_counter()
+        step(*args, **kwargs)
+        spent[0] += time.perf_counter() - t
+
+    mujoco.mj_step = timed
+    try:
+        yield spent
+    finally:
+        mujoco.mj_step = step
 
 
 def recipe_profile(method: str, overrides: list[str], rounds: int) -> dict[str, float]:
@@ -64,9 +87,11 @@ def recipe_profile(method: str, overrides: list[str], rounds: int) -> dict[str, 
     compiled = compile_loss(loss) if check_compile(cfg) else None
     stream = iter(collector)
     next(stream)  # warm-up
-    t0 = time.perf_counter()
-    data = next(stream)
-    out_t = {"collect": time.perf_counter() - t0}
+    with _timed_mj_step() as physics:
+        t0 = time.perf_counter()
+        data = next(stream)
+        out_t = {"collect": time.perf_counter() - t0}
+    out_t["physics"] = physics[0]
     t0 = time.perf_counter()
     with torch.no_grad():
         advantage(data, **tp)
@@ -181,7 +206,7 @@ def main(rounds: int = 3) -> None:
         print(f"SB3 PPO: {sb3['total']:.2f} s/iteration ({2048 / sb3['total']:.0f} frames/s)")
     load1 = os.getloadavg()[0]
 
-    cols = ["collect", "advantage", *PHASES, "update", "total"]
+    cols = ["collect", "physics", "advantage", *PHASES, "update", "total"]
     lines = [
         "# Update profile: where one 2048-frame iteration goes (issue 11)",
         "",
