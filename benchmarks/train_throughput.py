@@ -11,9 +11,9 @@ each measurement in a fresh worker process (so each arm's peak resident memory i
   FiRLLoss);
 * ``ppo``: ``firl_torchrl.recipes.train`` with ``method=ppo`` (scalar critic, GAE, ClipPPOLoss,
   the monitoring transforms every recipe carries);
-* ``ppo+compile``, ``firl+compile``: the same recipes with ``compile=true``, and ``+2w``
-  with ``collector=multi`` besides (two collector worker processes, one per core), see
-  :data:`RECIPES`;
+* ``ppo+cf``, ``firl+cf``: the same recipes with ``compile=true optim.fused=true``; ``+2w``
+  with ``collector=multi`` besides (two collector worker processes, one per core), ``+32envs``
+  with 32 envs in one process, see :data:`RECIPES`;
 * ``sb3``: Stable-Baselines3's ``PPO("MlpPolicy")`` on the gymnasium id
   ``firl/SlopedHopper-12-v0`` (``firl_torchrl.envs.gym_ids``), one env, ``n_steps=2048``
   (the ``bench`` extra: ``pip install firl-torchrl[bench]``; skipped when SB3 is missing).
@@ -93,17 +93,20 @@ def plain_ppo(iterations: int, num_envs: int = 8, fpb: int = 2048) -> float:
     return iterations * fpb / dt
 
 
-#: recipe arms: name -> (method, hydra overrides); "+compile": compile=true (the minibatch
-#: loss's forward and backward compiled, firl_torchrl.recipes.train.compile_loss; its compile
-#: time falls in the warm-up iteration), "+2w": collector=multi (a MultiSyncCollector with
-#: two worker processes, one per core, of 4 envs each: the same 8 envs as the other arms)
+#: recipe arms: name -> (method, hydra overrides); "+cf": compile=true (the minibatch loss's
+#: forward and backward compiled, firl_torchrl.recipes.train.compile_loss; its compile time
+#: falls in the warm-up iteration) and optim.fused=true (torch's fused Adam); "+2w":
+#: collector=multi (a MultiSyncCollector with two worker processes, one per core, of 4 envs
+#: each: the same 8 envs as the other arms); "+32envs": 32 envs in one process (64 steps
+#: per env per batch instead of 256)
 RECIPES = {
     "ppo": ("ppo", []),
     "firl": ("firl", []),
-    "ppo+compile": ("ppo", ["compile=true"]),
-    "firl+compile": ("firl", ["compile=true"]),
-    "ppo+compile+2w": ("ppo", ["compile=true", "collector=multi"]),
-    "firl+compile+2w": ("firl", ["compile=true", "collector=multi"]),
+    "ppo+cf": ("ppo", ["compile=true", "optim.fused=true"]),
+    "firl+cf": ("firl", ["compile=true", "optim.fused=true"]),
+    "firl+cf+32envs": ("firl", ["compile=true", "optim.fused=true", "task.num_envs=32"]),
+    "ppo+cf+2w": ("ppo", ["compile=true", "optim.fused=true", "collector=multi"]),
+    "firl+cf+2w": ("firl", ["compile=true", "optim.fused=true", "collector=multi"]),
 }
 
 
@@ -173,6 +176,9 @@ def _measure(name: str, iterations: int) -> tuple[float, float]:
     else:
         method, overrides = RECIPES[name]
         num_envs = 4 if "collector=multi" in overrides else 8  # 8 envs in all
+        n = [o for o in overrides if o.startswith("task.num_envs=")]
+        if n:  # an arm that sets its own number of envs
+            num_envs, overrides = int(n[0].split("=")[1]), [o for o in overrides if o not in n]
         fps = firl_recipe(iterations, num_envs, method=method, overrides=tuple(overrides))
     return fps, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
@@ -208,10 +214,11 @@ def main(iterations: int = 3, rounds: int = 3) -> None:
         "ppo": "ppo recipe (scalar critic, GAE, ClipPPOLoss, monitoring transforms)",
         "firl": "firl recipe (FinslerTransform + nested-CVaR critic + NestedCVaR + FiRLLoss)",
         "sb3": "Stable-Baselines3 PPO (MlpPolicy, firl/SlopedHopper-12-v0, 1 env)",
-        "ppo+compile": "ppo recipe, compile=true",
-        "firl+compile": "firl recipe, compile=true",
-        "ppo+compile+2w": "ppo recipe, compile=true, collector=multi (2 workers x 4 envs)",
-        "firl+compile+2w": "firl recipe, compile=true, collector=multi (2 workers x 4 envs)",
+        "ppo+cf": "ppo recipe, compile=true, optim.fused=true",
+        "firl+cf": "firl recipe, compile=true, optim.fused=true",
+        "firl+cf+32envs": "firl recipe, compile=true, optim.fused=true, 32 envs",
+        "ppo+cf+2w": "ppo recipe, compile + fused, collector=multi (2 workers x 4 envs)",
+        "firl+cf+2w": "firl recipe, compile + fused, collector=multi (2 workers x 4 envs)",
     }
     rows = [f"| {label[n]} | {med[n]:.0f} | {rss[n]:.0f} |" for n in names]
     ratios = []

@@ -19,7 +19,8 @@ finsler:
 loss:
   loss_type: clip
   # call the actor and critic directly (no parameter TensorDict swapped in per call):
-  # bit-equal, about 0.8 ms less per minibatch on CPU (issue 11, tests/test_speed_paths.py)
+  # bit-equal (tests/test_speed_paths.py); 0.6 ms less forward time per minibatch on this CPU
+  # (824 against 1005 ms per 320 minibatches, docs/bench_update_profile.md; issue 11)
   functional: false
   loss_critic_type: l2
 value:
