@@ -106,6 +106,26 @@ def test_every_method_trains_from_the_same_graph(method, tmp_path):
         assert "train/cppo_lagrange" in res.history[-1]
 
 
+@pytest.mark.parametrize("method", ["dist_ppo", "firl"])
+def test_the_documented_return_distribution_override_trains(method, tmp_path):
+    # docs/recipes.md and method/dist_ppo.yaml: "one override away"; read from the yaml so
+    # the comment cannot drift from what is tested
+    line = next(
+        ln
+        for ln in (CONF_DIR / "method" / "dist_ppo.yaml").read_text().splitlines()
+        if "one override away:" in ln
+    )
+    overrides = line.split("one override away:")[1].split()
+    assert "value@method.value=cvar_gae" in overrides
+    cfg = compose(
+        [f"method={method}", f"run_dir={tmp_path}", "max_iterations=1", *TINY, *overrides]
+    )
+    assert cfg.method.value._target_.endswith("CVaRGAE")
+    res = train(cfg)
+    assert res.iterations == 1
+    assert math.isfinite(res.history[-1]["train/loss_objective"])
+
+
 def test_shaping_methods_train_on_the_finsler_shaped_reward(tmp_path):
     from firl_torchrl.recipes import graph
 

@@ -1,6 +1,6 @@
 # Distributional PPO, nested CVaR: the nested-CVaR critic and actor of firl (NestedCVaR),
 # task reward only (no Finsler shaping). The return-distribution variant of rsl_rl's DPPO is
-# one override away: method.critic=quantile method/value=cvar_gae method.loss.critic_target=return
+# one override away: method.critic=quantile value@method.value=cvar_gae method.loss.critic_target=return method.loss.delay_value=false
 defaults:
   - /loss@loss: firl          # firl_torchrl.recipes.config.FiRLLossConfig
   - /value@value: nested_cvar # firl_torchrl.recipes.config.NestedCVaRConfig
