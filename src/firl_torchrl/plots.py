@@ -326,8 +326,10 @@ def trajectories(
     view over :func:`draw_terrain` (height contours, slip region, goal), and ``exact``
     (``{label: [K, 2] plan path}``, e.g. :func:`firl_torchrl.recipes.compare.exact_paths`)
     drawn thin and dashed beneath the learned paths (:func:`draw_exact_paths`), labelled
-    "exact ...". Without it, a ``DirectionalTerrain...`` task gets the plan view of the
-    contour layout (``DirectionalTerrain-contour``; ``compare`` passes the seeds' terrain) (slip disc at (4, 0), steep band, goal (8, 0)), any other an x-z profile.
+    "exact ...". Without it (``compare`` passes the seeds' terrain for ``DirectionalTerrain``),
+    a ``DirectionalTerrain...`` task gets the plan view of the contour layout
+    (``DirectionalTerrain-contour``: slip disc at (4, 0), steep band, goal (8, 0)), any other
+    an x-z profile.
 
     Examples:
         >>> import tempfile, os, torch

@@ -242,16 +242,16 @@ def _total_loss(out: TensorDictBase) -> torch.Tensor:
 def _checked_total_loss(
     out: TensorDictBase, iteration: int, total: torch.Tensor | None = None
 ) -> torch.Tensor:
-    """The sum of the ``loss_*`` entries of ``out`` (or ``total``, that sum computed by a
-    compiled loss), checked for NaN/inf.
+    """``total``, the sum of the ``loss_*`` entries of ``out`` (:func:`_total_loss` when not
+    given), checked for NaN/inf.
 
     Raises:
         NonFiniteLossError: the sum is not finite; names the first non-finite term.
     """
-    terms = {k: v for k, v in out.items() if k.startswith("loss_")}
     if total is None:
-        total = sum(terms.values())
+        total = _total_loss(out)
     if not torch.isfinite(total).all():  # one check; then name the term
+        terms = {k: v for k, v in out.items() if k.startswith("loss_")}
         key, value = next(
             ((k, v) for k, v in terms.items() if not torch.isfinite(v).all()),
             ("loss (sum of the loss_* terms)", total),
@@ -270,21 +270,19 @@ def _update_epoch(
     iteration: int,
     sums: dict[str, float],
     target_updater: Any = None,
-    compiled: Any = None,
+    loss_fn: Any = None,
 ) -> None:
     """One epoch of minibatch updates on ``data``; adds the loss's scalars to ``sums``;
     ``target_updater`` (TorchRL's ``SoftUpdate``) moves the target critic after each step;
-    ``compiled`` (:func:`compile_loss`) replaces the eager loss call when given."""
+    ``loss_fn`` (:func:`loss_and_total` of ``loss_module`` by default, or its
+    :func:`compile_loss`) computes each minibatch's loss output and total."""
+    loss_fn = loss_fn or loss_and_total(loss_module)
     rb.empty()
     rb.extend(data.reshape(-1))
     for _ in range(minibatches):
         batch = rb.sample()
-        if compiled is None:
-            out = loss_module(batch)
-            total = _checked_total_loss(out, iteration)
-        else:
-            out, total = compiled(batch)
-            total = _checked_total_loss(out, iteration, total)
+        out, total = loss_fn(batch)
+        total = _checked_total_loss(out, iteration, total)
         total.backward()
         torch.nn.utils.clip_grad_norm_(loss_module.parameters(), max_grad_norm)
         optim.step()
@@ -329,6 +327,16 @@ def check_compile(cfg: DictConfig) -> bool:
     return True
 
 
+def loss_and_total(loss_module: nn.Module) -> Any:
+    """One minibatch's loss, eager: ``batch -> (loss output, sum of its loss_* entries)``."""
+
+    def loss_and_total(batch: TensorDictBase) -> tuple[TensorDictBase, torch.Tensor]:
+        out = loss_module(batch)
+        return out, _total_loss(out)
+
+    return loss_and_total
+
+
 def compile_loss(loss_module: nn.Module) -> Any:
     """``torch.compile`` of one minibatch's loss: ``batch -> (loss output, sum of loss_*)``.
 
@@ -338,12 +346,7 @@ def compile_loss(loss_module: nn.Module) -> Any:
     minibatch compiles (about 20 s for ppo and 25 s for firl on this machine's CPU); the
     updates equal the eager ones within float32 rounding (tests/test_speed_paths.py).
     """
-
-    def loss_and_total(batch: TensorDictBase) -> tuple[TensorDictBase, torch.Tensor]:
-        out = loss_module(batch)
-        return out, _total_loss(out)
-
-    return torch.compile(loss_and_total)
+    return torch.compile(loss_and_total(loss_module))
 
 
 def _window_metrics(window: dict[str, deque]) -> dict[str, float]:
@@ -405,7 +408,7 @@ def train(cfg: DictConfig) -> TrainResult:
     # --- modules, loss, optimiser (seeded) ------------------------------------------
     actor, critic, loss_module, advantage = build_modules(cfg, seed)
     hooks = batch_hooks(loss_module)
-    compiled = compile_loss(loss_module) if use_compile else None
+    loss_fn = compile_loss(loss_module) if use_compile else loss_and_total(loss_module)
     optim = graph.make_optimizer(cfg, loss_module)
     target_updater = graph.make_target_updater(cfg, loss_module)
     target_params = (
@@ -496,7 +499,7 @@ def train(cfg: DictConfig) -> TrainResult:
                     it + 1,
                     sums,
                     target_updater,
-                    compiled,
+                    loss_fn,
                 )
             collector.update_policy_weights_()
 
