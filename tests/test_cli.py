@@ -180,3 +180,186 @@ def test_wandb_falls_back_to_offline_without_wandb_mode_or_credentials(tmp_path,
     assert main(["train", "logger=wandb", f"run_dir={run}", "max_iterations=1", *TINY]) == 0
     offline_runs = list((run / "wandb").glob("offline-run-*"))
     assert offline_runs, f"no offline wandb run under {run}: {os.listdir(run)}"
+
+
+# ---------------------------------------------------------------- a new user's command line
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """One tiny trained run folder (DirectionalTerrain, 100-step episodes), shared by the tests."""
+    run = tmp_path_factory.mktemp("cli") / "run"
+    assert main(["train", "method=ppo", f"run_dir={run}", "max_iterations=1", *TINY, SHORT]) == 0
+    return run
+
+
+@pytest.mark.parametrize(
+    "spelling, modes",
+    [
+        ("false", ["stochastic"]),
+        ("False", ["stochastic"]),
+        ("no", ["stochastic"]),
+        ("off", ["stochastic"]),
+        ("0", ["stochastic"]),
+        ("true", ["deterministic"]),
+        ("yes", ["deterministic"]),
+        ("both", ["deterministic", "stochastic"]),
+    ],
+)
+def test_evaluate_deterministic_takes_every_bool_spelling(tiny_run, capsys, spelling, modes):
+    assert (
+        main(["evaluate", f"checkpoint={tiny_run}", "episodes=4", f"deterministic={spelling}"]) == 0
+    )
+    printed = [ln.split(":")[0] for ln in capsys.readouterr().out.splitlines() if "success" in ln]
+    assert printed == modes
+
+
+@pytest.mark.parametrize(
+    "args, needles",
+    [
+        (["evaluate", "checkpoint=RUN", "deterministic=maybe"], ["deterministic=maybe", "both"]),
+        (["evaluate", "checkpoint=RUN", "episodes=0"], ["episodes=0", ">= 1"]),
+        (["evaluate", "checkpoint=RUN", "seeds=[a]"], ["seeds=[a]", "integers"]),
+        (["evaluate", "checkpoint=RUN", "episode=3"], ["unknown arguments", "episodes"]),
+        (["evaluate", "episodes=3"], ["checkpoint="]),
+        (["evaluate", "RUN"], ["expected key=value"]),
+        (["train", "seed=abc"], ["seed=abc", "must be an integer", "seed=0"]),
+        (["train", "ppo.epochs=abc"], ["ppo.epochs=abc", "Integer"]),
+        (["train", "oops"], ["expected key=value", "firl train --help"]),
+        (["compare", "methods=[ppo]", "seeds=[0]", "episodes=0"], ["episodes=0", ">= 1"]),
+        (["compare", "methods=[ppo]", "seeds=[x]"], ["seeds=[x]", "integers"]),
+        (["compare", "methods=[ppo]", "seeds=[0]", "jobs=0"], ["jobs=0"]),
+        (["compare", "methods=[ppo]", "seed=abc"], ["seed=abc", "must be an integer"]),
+        (["sweep-slope", "methods=[ppo]", "slopes=[a]"], ["slopes=[a]", "numbers"]),
+        (["list", "extra=1"], ["no arguments"]),
+        (["trian"], ["unknown command", "train"]),
+        (["--import"], ["--import needs a module"]),
+        (["--import", "no_such_module_xyz", "list"], ["no_such_module_xyz"]),
+    ],
+)
+def test_every_usage_error_is_one_line_exit_2_and_writes_nothing(
+    tmp_path, capsys, monkeypatch, tiny_run, args, needles
+):
+    """Each bad input: one line naming it, exit status 2, no run or results folder, and
+    nothing trained first (``compare ... episodes=0`` used to train every run, then fail)."""
+    monkeypatch.chdir(tmp_path)
+    import firl_torchrl.recipes
+
+    def no_training(cfg):
+        raise AssertionError("a usage error must stop before training")
+
+    monkeypatch.setattr(firl_torchrl.recipes, "train", no_training)  # what the commands call
+    args = [a.replace("RUN", str(tiny_run)) for a in args]
+    assert main(args) == 2
+    err = _one_line_error(capsys)
+    for needle in needles:
+        assert needle in err, (needle, err)
+    assert "num_envs" not in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_every_command_has_help_with_its_keys(capsys):
+    from firl_torchrl.cli import COMMANDS
+
+    assert main(["--help"]) == 0
+    top = capsys.readouterr().out
+    assert all(name in top for name in COMMANDS) and "--import" in top
+    for name, cmd in COMMANDS.items():
+        for flag in ("--help", "-h"):
+            assert main([name, flag]) == 0, name
+            out = capsys.readouterr().out
+            assert out.startswith(f"usage: firl {name}"), out[:80]
+            for key in cmd.keys:
+                assert f"  {key}" in out, (name, key)
+    assert main(["train", "--help"]) == 0
+    out = capsys.readouterr().out  # the recipe's keys with their defaults, from the schema
+    for line in ("collector.total_frames=1000000", "ppo.epochs=10", "seed=0", "method.name=ppo"):
+        assert line in out, line
+    assert main(["train", "method=firl", "--help"]) == 0  # the keys of the recipe asked for
+    assert "method.name=firl" in capsys.readouterr().out
+    assert main(["help", "evaluate"]) == 0
+    assert "deterministic=" in capsys.readouterr().out
+
+
+def test_firl_help_prints_without_importing_torch():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from firl_torchrl.cli import main; rc = main(['--help']); "
+        "heavy = sorted(m for m in ('torch', 'torchrl', 'tensordict', 'hydra') if m in sys.modules); "
+        "print('HEAVY', heavy); sys.exit(rc)"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert "usage: firl" in done.stdout and "HEAVY []" in done.stdout, done.stdout[-300:]
+
+
+def test_budget_is_rounded_up_to_whole_batches_and_said_in_one_line(tmp_path, capsys):
+    run = tmp_path / "run"
+    args = ["train", f"run_dir={run}", *TINY, SHORT, "collector.total_frames=100"]
+    assert main(args) == 0  # 100 frames at 64 per batch: 2 batches, 128 frames
+    out = capsys.readouterr()
+    assert "frames: 128" in out.out
+    notes = [ln for ln in out.err.splitlines() if "total_frames" in ln]
+    assert notes == [
+        "note: collector.total_frames=100 is not a multiple of collector.frames_per_batch=64; "
+        "training 128 frames (2 batches)."
+    ]
+    assert (
+        main(["train", f"run_dir={tmp_path / 'whole'}", *TINY, "collector.total_frames=128"]) == 0
+    )
+    assert "total_frames" not in capsys.readouterr().err  # a whole number of batches: no note
+
+
+def test_ctrl_c_writes_the_checkpoint_exits_130_and_resume_counts_the_budget(
+    tmp_path, capsys, monkeypatch
+):
+    """Ctrl-C in the middle of iteration 3 (after its batch was collected): the checkpoint holds
+    2 iterations and their 128 frames, the command exits 130, and the resumed run ends at the
+    budget, 5 x 64 = 320 frames (the interrupted batch used to be counted twice)."""
+    import importlib
+
+    import torch
+
+    train_module = importlib.import_module("firl_torchrl.recipes.train")
+
+    run = tmp_path / "run"
+    calls = []
+    real = train_module._update_epoch
+
+    def interrupt_in_iteration_3(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(train_module, "_update_epoch", interrupt_in_iteration_3)
+    args = ["train", f"run_dir={run}", *TINY, SHORT, "collector.total_frames=320"]
+    assert main(args) == 130
+    ckpt = torch.load(run / "checkpoint.pt", weights_only=False)
+    assert (ckpt["iteration"], ckpt["frames"]) == (2, 128)
+    assert "resume with resume=" in capsys.readouterr().out
+    monkeypatch.setattr(train_module, "_update_epoch", real)
+    assert main(["train", f"resume={run}"]) == 0
+    assert "iterations: 5  frames: 320" in capsys.readouterr().out
+
+
+def test_no_known_torchrl_warning_and_no_nan_in_the_bar(recwarn):
+    """The nested-TransformedEnv notice (once per process) is answered where the envs are
+    wrapped; the bar shows "-" until an episode has ended."""
+    import torchrl.envs.transforms._base as tbase
+
+    from firl_torchrl.envs import make_env
+    from firl_torchrl.evaluation.evaluate import prepare_env
+    from firl_torchrl.recipes import compose, graph
+    from firl_torchrl.recipes.train import _shown
+
+    monkey = pytest.MonkeyPatch()
+    monkey.setattr(tbase, "_AUTO_UNWRAP_WARNING_EMITTED", False)
+    try:
+        graph.make_env_factory(compose(list(TINY)), 0)().close()
+        prepare_env(make_env("DirectionalTerrain", num_envs=2)).close()
+    finally:
+        monkey.undo()
+    assert not [w for w in recwarn if "Nested TransformedEnvs" in str(w.message)]
+    assert _shown(float("nan"), ".2f") == "-" and _shown(None, ".3g") == "-"
+    assert _shown(0.5, ".2f") == "0.50"

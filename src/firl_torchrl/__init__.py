@@ -15,18 +15,25 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-from firl_torchrl import geometry, keys, risk
-
 __version__ = "0.1.0"
 
-_LAZY_SUBMODULES = ("envs", "evaluation", "modules", "objectives", "recipes", "transforms")
+# every submodule loads on first use (``firl.geometry``, ``import firl_torchrl.risk``): the
+# ``firl`` command's help imports this package without torch
+_LAZY_SUBMODULES = (
+    "envs",
+    "evaluation",
+    "geometry",
+    "keys",
+    "modules",
+    "objectives",
+    "recipes",
+    "risk",
+    "transforms",
+)
 
 __all__ = [
     "FinslerTransform",
     "MujocoKinematics",
-    "geometry",
-    "keys",
-    "risk",
     *_LAZY_SUBMODULES,
 ]
 
@@ -38,8 +45,8 @@ _LAZY_ATTRS = {
 
 
 def __getattr__(name: str) -> Any:
-    # TorchRL-facing pieces load on first use, so the pure math (geometry, risk) imports
-    # without TorchRL's env stack.
+    # everything loads on first use: the pure math (geometry, risk) imports without TorchRL's
+    # env stack, and ``firl --help`` without torch
     if name in _LAZY_ATTRS:
         return getattr(importlib.import_module(_LAZY_ATTRS[name]), name)
     if name in _LAZY_SUBMODULES:

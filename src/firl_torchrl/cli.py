@@ -1,51 +1,210 @@
-"""The ``firl`` console command.
+"""The ``firl`` console command (``firl --help``, ``firl <command> --help``).
 
 ::
 
+    firl [--import MODULE ...] <command> [key=value ...]
+
     firl train method=firl task=SlopedHopper-12 [hydra overrides ...]
     firl train resume=<run dir> [max_iterations=... ...]
-    firl evaluate checkpoint=<run dir or checkpoint.pt> [episodes=100 seeds=[0]]
+    firl evaluate checkpoint=<run dir or checkpoint.pt> [episodes=100 seeds=[0] deterministic=true]
     firl compare task=DirectionalTerrain methods=[ppo,firl] seeds=[0,1,2] [out=...] [overrides]
     firl sweep-slope methods=[ppo,firl] slopes=[0,3,6,9,12] seeds=[0] [overrides]
     firl list
 
-Overrides are hydra's ``key=value`` (see ``recipes/config.yaml``); a misspelt method, task or
-key fails before anything is built, naming the valid choices.
+Overrides are hydra's ``key=value`` (``firl train --help`` lists every key with its default);
+a misspelt method, task or key, or a bad value, fails before anything is built with one line
+naming it, and exit status 2. ``--import MODULE`` imports a module that adds tasks with
+:func:`firl_torchrl.envs.register_task` (installed packages can instead declare an entry point
+in the group ``firl_torchrl.tasks``); a run records the modules in its ``config.yaml``
+(``imports``), so ``firl evaluate`` and ``resume=`` of that run import them again.
+
+Nothing here imports torch or TorchRL at module level: ``firl --help`` prints at once.
 """
 
 from __future__ import annotations
 
+import importlib
+import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-USAGE = __doc__
+__all__ = ["COMMANDS", "UsageError", "main"]
+
+#: exit status of a usage error (bad command, key or value), as shells and argparse use
+EXIT_USAGE = 2
+#: exit status after Ctrl-C (128 + SIGINT), once the checkpoint is written
+EXIT_INTERRUPTED = 130
 
 
-def _split(args: Sequence[str], own: Sequence[str]) -> tuple[dict[str, Any], list[str]]:
-    """Split ``key=value`` args into this command's own keys (YAML-parsed) and overrides."""
-    from omegaconf import OmegaConf
+class UsageError(ValueError):
+    """A bad command line: one line naming the argument, the value and the fix (exit 2)."""
 
+
+@dataclass(frozen=True)
+class Command:
+    """One ``firl`` command: its runner, usage lines, own keys and whether it takes overrides."""
+
+    run: Callable[[Sequence[str]], int]
+    summary: str
+    usage: tuple[str, ...]
+    #: ``key -> (default as written, meaning)`` of the command's own arguments
+    keys: dict[str, tuple[str, str]]
+    #: it also takes every ``firl train`` key (hydra overrides of the recipe)
+    overrides: bool = False
+
+
+# ------------------------------------------------------------------------- argument parsing
+def _parse_value(key: str, raw: str) -> Any:
+    """A command-line value as hydra reads it (``[0,1]`` a list, ``3`` an int, ``true`` a bool)."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import HydraException
+
+    try:
+        return OverridesParser.create().parse_override(f"{key}={raw}").value()
+    except HydraException:
+        return raw
+
+
+def _split(
+    args: Sequence[str], own: Sequence[str], command: str
+) -> tuple[dict[str, Any], dict[str, str], list[str]]:
+    """Split ``key=value`` args into this command's own keys (parsed), their raw text, and the rest."""
     mine: dict[str, Any] = {}
+    raw: dict[str, str] = {}
     rest: list[str] = []
     for arg in args:
         key, sep, value = arg.partition("=")
         if not sep:
-            raise SystemExit(f"firl: expected key=value, got {arg!r}\n\n{USAGE}")
+            raise UsageError(
+                f"expected key=value, got {arg!r}; see `firl {command} --help` for the keys."
+            )
         if key in own:
-            mine[key] = OmegaConf.to_container(OmegaConf.create({"v": value}))["v"]
-            if isinstance(mine[key], str) and value.startswith("["):
-                mine[key] = [v.strip() for v in value.strip("[]").split(",") if v.strip()]
+            mine[key], raw[key] = _parse_value(key, value), value
         else:
             rest.append(arg)
-    return mine, rest
+    return mine, raw, rest
 
 
-def _as_list(value: Any) -> list:
-    return list(value) if isinstance(value, (list, tuple)) else [value]
+def positive_int(key: str, value: Any, raw: str | None = None) -> int:
+    """``value`` as an int >= 1, or a :class:`UsageError` naming ``key``."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        shown = raw if raw is not None else value
+        raise UsageError(f"{key}={shown} must be a positive integer (>= 1), e.g. {key}=100.")
+    return value
 
 
+def int_list(key: str, value: Any, raw: str | None = None) -> list[int]:
+    """``value`` (one int or a list of ints) as a non-empty list of ints, or a :class:`UsageError`."""
+    values = list(value) if isinstance(value, (list, tuple)) else [value]
+    shown = raw if raw is not None else value
+    if not values or not all(isinstance(v, int) and not isinstance(v, bool) for v in values):
+        raise UsageError(
+            f"{key}={shown} must be a non-empty list of integers (seeds are whole numbers), "
+            f"e.g. {key}=[0,1,2]."
+        )
+    return values
+
+
+def float_list(key: str, value: Any, raw: str | None = None) -> list[float]:
+    """``value`` (one number or a list) as a non-empty list of floats, or a :class:`UsageError`."""
+    values = list(value) if isinstance(value, (list, tuple)) else [value]
+    shown = raw if raw is not None else value
+    if not values or not all(
+        isinstance(v, (int, float)) and not isinstance(v, bool) for v in values
+    ):
+        raise UsageError(f"{key}={shown} must be a non-empty list of numbers, e.g. {key}=[0,6,12].")
+    return [float(v) for v in values]
+
+
+def str_list(key: str, value: Any, raw: str | None = None) -> list[str]:
+    """``value`` (one name or a list of names) as a list of strings."""
+    values = list(value) if isinstance(value, (list, tuple)) else [value]
+    return [str(v) for v in values]
+
+
+def parse_deterministic(value: Any, raw: str | None = None) -> bool | str:
+    """``deterministic=``: any boolean spelling OmegaConf accepts (``true``/``false``,
+    ``yes``/``no``, ``on``/``off``, ``1``/``0``, any case) or ``both``."""
+    from omegaconf.errors import ValidationError
+    from omegaconf.nodes import BooleanNode
+
+    if isinstance(value, str) and value.strip().lower() == "both":
+        return "both"
+    try:
+        return bool(BooleanNode().validate_and_convert(value))
+    except (ValidationError, ValueError):
+        shown = raw if raw is not None else value
+        raise UsageError(
+            f"deterministic={shown} must be true (the mean action), false (sampled actions) "
+            "or both."
+        ) from None
+
+
+def _check_seed_overrides(overrides: Sequence[str]) -> None:
+    """``seed=abc``: say what a seed is before hydra's type error does."""
+    for ov in overrides:
+        key, _, value = ov.partition("=")
+        if key.lstrip("+~") == "seed":
+            parsed = _parse_value("seed", value)
+            if isinstance(parsed, bool) or not isinstance(parsed, int):
+                raise UsageError(
+                    f"seed={value} must be an integer (a seed is a whole number that fixes the "
+                    "random draws), e.g. seed=0."
+                )
+
+
+# ------------------------------------------------------------------------- plugin modules
+def import_modules(modules: Sequence[str]) -> None:
+    """Import each module of ``--import`` / a run's ``imports`` (they register their tasks)."""
+    for name in modules:
+        try:
+            importlib.import_module(name)
+        except ImportError as err:
+            raise UsageError(
+                f"--import {name}: {err}; the module must be importable here (on PYTHONPATH or "
+                "installed)."
+            ) from None
+
+
+def _run_folder(path: str | Path) -> Path:
+    p = Path(path)
+    return p.parent if p.is_file() else p
+
+
+def _recorded_imports(run: str | Path) -> list[str]:
+    """The ``imports`` a run folder's ``config.yaml`` records (none when it has no config)."""
+    from omegaconf import OmegaConf
+
+    path = _run_folder(run) / "config.yaml"
+    if not path.is_file():
+        return []
+    try:
+        cfg = OmegaConf.load(path)
+    except Exception:  # an unreadable config is reported by the loader that needs it
+        return []
+    return [str(m) for m in (cfg.get("imports") or [])]
+
+
+def _task_imports(task_id: str, imports: Sequence[str]) -> list[str]:
+    """``imports`` plus the module that registered ``task_id`` when it is not built in and can
+    be imported again in a new process (not ``__main__``)."""
+    from firl_torchrl.envs import task_info
+
+    try:
+        module = task_info(task_id).get("module")
+    except ValueError:
+        module = None
+    out = list(imports)
+    if module and not module.startswith("firl_torchrl.") and module != "__main__":
+        if module not in out:
+            out.append(module)
+    return out
+
+
+# ------------------------------------------------------------------------- commands
 def load_resume_config(run_dir: str, overrides: Sequence[str]):
     """The saved config of ``run_dir`` with ``overrides`` applied (keys must exist)."""
     from omegaconf import OmegaConf
@@ -71,14 +230,39 @@ def load_resume_config(run_dir: str, overrides: Sequence[str]):
     return cfg
 
 
-def cmd_train(args: Sequence[str]) -> int:
+def budget_notice(cfg: Any) -> str | None:
+    """One line when ``collector.total_frames`` is not a whole number of batches: the run
+    rounds up to whole batches (as TorchRL's collectors do) and says so."""
+    total, fpb = int(cfg.collector.total_frames), int(cfg.collector.frames_per_batch)
+    if total % fpb == 0:
+        return None
+    batches = -(-total // fpb)
+    capped = cfg.get("max_iterations")
+    if capped is not None and int(capped) < batches:
+        return None  # max_iterations decides the length
+    return (
+        f"note: collector.total_frames={total} is not a multiple of "
+        f"collector.frames_per_batch={fpb}; training {batches * fpb} frames ({batches} batches)."
+    )
+
+
+def _notify(line: str | None) -> None:
+    if line:
+        print(line, file=sys.stderr)
+
+
+def cmd_train(args: Sequence[str], imports: Sequence[str] = ()) -> int:
+    mine, raw, rest = _split(args, ["resume"], "train")
+    _check_seed_overrides(rest)
     from firl_torchrl.recipes import compose, train
 
-    mine, rest = _split(args, ["resume"])
     if mine.get("resume"):
-        cfg = load_resume_config(mine["resume"], rest)
+        import_modules(_recorded_imports(raw["resume"]))
+        cfg = load_resume_config(raw["resume"], rest)
     else:
         cfg = compose(rest)
+        cfg.imports = _task_imports(cfg.task.id, [*cfg.get("imports", []), *imports])
+    _notify(budget_notice(cfg))
     result = train(cfg)
     last = result.history[-1] if result.history else {}
     print(
@@ -89,24 +273,26 @@ def cmd_train(args: Sequence[str]) -> int:
             else ""
         )
     )
-    return 0
+    return EXIT_INTERRUPTED if getattr(result, "interrupted", False) else 0
 
 
-def cmd_evaluate(args: Sequence[str]) -> int:
+def cmd_evaluate(args: Sequence[str], imports: Sequence[str] = ()) -> int:
+    own = list(COMMANDS["evaluate"].keys)
+    mine, raw, rest = _split(args, own, "evaluate")
+    if "checkpoint" not in mine:
+        raise UsageError("give checkpoint=<run dir or checkpoint.pt>; see `firl evaluate --help`.")
+    if rest:
+        raise UsageError(
+            f"unknown arguments {rest}; valid: {', '.join(own)} (see `firl evaluate --help`)."
+        )
+    episodes = positive_int("episodes", mine.get("episodes", 100), raw.get("episodes"))
+    seeds = int_list("seeds", mine.get("seeds", [0]), raw.get("seeds"))
+    deterministic = parse_deterministic(mine.get("deterministic", True), raw.get("deterministic"))
+    import_modules(_recorded_imports(raw["checkpoint"]))
     from firl_torchrl.recipes.compare import evaluate_checkpoint
 
-    mine, rest = _split(args, ["checkpoint", "episodes", "seeds", "deterministic"])
-    if "checkpoint" not in mine:
-        raise SystemExit("firl evaluate: give checkpoint=<run dir or checkpoint.pt>")
-    if rest:
-        raise SystemExit(
-            f"firl evaluate: unknown arguments {rest}; valid: checkpoint, episodes, seeds, deterministic"
-        )
     res = evaluate_checkpoint(
-        mine["checkpoint"],
-        episodes=int(mine.get("episodes", 100)),
-        seeds=[int(s) for s in _as_list(mine.get("seeds", [0]))],
-        deterministic=mine.get("deterministic", True),
+        raw["checkpoint"], episodes=episodes, seeds=seeds, deterministic=deterministic
     )
     for mode in ("deterministic", "stochastic"):
         if mode in res.keys():
@@ -119,48 +305,65 @@ def cmd_evaluate(args: Sequence[str]) -> int:
     return 0
 
 
-def cmd_compare(args: Sequence[str]) -> int:
+def _compare_args(command: str, args: Sequence[str]) -> tuple[dict[str, Any], list[str]]:
+    """Parse and check every own argument of compare / sweep-slope before anything is built."""
+    spec = COMMANDS[command]
+    mine, raw, rest = _split(args, list(spec.keys), command)
+    _check_seed_overrides(rest)
+    out: dict[str, Any] = {
+        "task": str(mine.get("task", spec.keys["task"][0])),
+        "methods": str_list(
+            "methods", mine.get("methods", _parse_value("m", spec.keys["methods"][0]))
+        ),
+        "seeds": int_list(
+            "seeds", mine.get("seeds", _parse_value("s", spec.keys["seeds"][0])), raw.get("seeds")
+        ),
+        "episodes": positive_int("episodes", mine.get("episodes", 100), raw.get("episodes")),
+        "jobs": positive_int("jobs", mine.get("jobs", 1), raw.get("jobs")),
+        "out_dir": raw.get("out"),
+    }
+    if "slopes" in spec.keys:
+        default = _parse_value("s", spec.keys["slopes"][0])
+        out["slopes"] = float_list("slopes", mine.get("slopes", default), raw.get("slopes"))
+    if "baseline" in spec.keys:
+        out["baseline"] = str(mine.get("baseline", "ppo"))
+    return out, rest
+
+
+def _compare_notice(a: dict[str, Any], rest: Sequence[str]) -> None:
+    """The frame-budget line, once for all runs (they share ``collector``)."""
+    if not a["methods"]:
+        return  # compare() says that methods=[] is empty
+    from firl_torchrl.recipes import compose
+
+    _notify(budget_notice(compose([f"method={a['methods'][0]}", f"task={a['task']}", *rest])))
+
+
+def cmd_compare(args: Sequence[str], imports: Sequence[str] = ()) -> int:
+    a, rest = _compare_args("compare", args)
+    _compare_notice(a, rest)
     from firl_torchrl.recipes.compare import compare
 
-    mine, rest = _split(args, ["task", "methods", "seeds", "episodes", "out", "jobs", "baseline"])
-    out = compare(
-        task=str(mine.get("task", "DirectionalTerrain")),
-        methods=[
-            str(m)
-            for m in _as_list(mine.get("methods", ["ppo", "ppo_finsler", "dist_ppo", "firl"]))
-        ],
-        seeds=[int(s) for s in _as_list(mine.get("seeds", [0, 1, 2]))],
-        episodes=int(mine.get("episodes", 100)),
-        out_dir=mine.get("out"),
-        overrides=rest,
-        jobs=int(mine.get("jobs", 1)),
-        baseline=str(mine.get("baseline", "ppo")),
-    )
+    out = compare(overrides=rest, **a)
     print(out.markdown)
     print(f"\nwritten: {', '.join(str(p) for p in out.files)}")
     return 0
 
 
-def cmd_sweep(args: Sequence[str]) -> int:
+def cmd_sweep(args: Sequence[str], imports: Sequence[str] = ()) -> int:
+    a, rest = _compare_args("sweep-slope", args)
+    _compare_notice(a, rest)
     from firl_torchrl.recipes.sweep import sweep_slope
 
-    mine, rest = _split(args, ["task", "methods", "seeds", "slopes", "episodes", "out", "jobs"])
-    out = sweep_slope(
-        task=str(mine.get("task", "DirectionalTerrain")),
-        methods=[str(m) for m in _as_list(mine.get("methods", ["ppo", "firl"]))],
-        slopes=[float(s) for s in _as_list(mine.get("slopes", [0, 3, 6, 9, 12]))],
-        seeds=[int(s) for s in _as_list(mine.get("seeds", [0]))],
-        episodes=int(mine.get("episodes", 100)),
-        out_dir=mine.get("out"),
-        overrides=rest,
-        jobs=int(mine.get("jobs", 1)),
-    )
+    out = sweep_slope(overrides=rest, **a)
     print(out.markdown)
     print(f"\nwritten: {', '.join(str(p) for p in out.files)}")
     return 0
 
 
-def cmd_list(args: Sequence[str]) -> int:
+def cmd_list(args: Sequence[str], imports: Sequence[str] = ()) -> int:
+    if args:
+        raise UsageError(f"takes no arguments, got {list(args)}.")
     from firl_torchrl.envs import list_tasks
     from firl_torchrl.recipes.config import group_options
 
@@ -172,32 +375,232 @@ def cmd_list(args: Sequence[str]) -> int:
     return 0
 
 
-COMMANDS = {
-    "train": cmd_train,
-    "evaluate": cmd_evaluate,
-    "compare": cmd_compare,
-    "sweep-slope": cmd_sweep,
-    "list": cmd_list,
+_COMPARE_KEYS = {
+    "task": ("DirectionalTerrain", "the task (`firl list`)"),
+    "methods": ("[ppo,ppo_finsler,dist_ppo,firl]", "the methods to train (`firl list`)"),
+    "seeds": ("[0,1,2]", "training seeds; each run is evaluated on seed 10000 + seed"),
+    "episodes": ("100", "evaluation episodes per run (>= 1)"),
+    "out": ("results/compare-<task>", "the output folder"),
+    "jobs": ("1", "runs trained at a time, in parallel processes (>= 1)"),
+    "baseline": ("ppo", "the method the energy column is normalised to"),
+}
+
+COMMANDS: dict[str, Command] = {
+    "train": Command(
+        cmd_train,
+        "train one method on one task; writes a run folder (config.yaml, checkpoint.pt, logs/)",
+        (
+            "firl train [method=<m>] [task=<t>] [key=value ...]",
+            "firl train resume=<run dir> [key=value ...]",
+        ),
+        {"resume": ("", "a run folder of firl train: continue it from its last checkpoint")},
+        overrides=True,
+    ),
+    "evaluate": Command(
+        cmd_evaluate,
+        "evaluate a saved run: success, fall, energy, CVaR_0.1 cost and impact",
+        ("firl evaluate checkpoint=<run dir or checkpoint.pt> [key=value ...]",),
+        {
+            "checkpoint": ("(required)", "a run folder or its checkpoint.pt"),
+            "episodes": ("100", "episodes per seed (>= 1)"),
+            "seeds": ("[0]", "evaluation seeds, e.g. [0,1,2]"),
+            "deterministic": (
+                "true",
+                "true: the mean action; false: sampled actions; both: one result each",
+            ),
+        },
+    ),
+    "compare": Command(
+        cmd_compare,
+        "train and evaluate methods x seeds on one task; table (CSV, Markdown) and figures",
+        ("firl compare [task=<t>] [methods=[...]] [seeds=[...]] [key=value ...]",),
+        dict(_COMPARE_KEYS),
+        overrides=True,
+    ),
+    "sweep-slope": Command(
+        cmd_sweep,
+        "compare at several slope angles; success and CVaR_0.1 against slope",
+        ("firl sweep-slope [methods=[...]] [slopes=[...]] [seeds=[...]] [key=value ...]",),
+        {
+            **{k: v for k, v in _COMPARE_KEYS.items() if k != "baseline"},
+            "methods": ("[ppo,firl]", "the methods to train (`firl list`)"),
+            "seeds": ("[0]", "training seeds"),
+            "slopes": ("[0,3,6,9,12]", "slope angles in degrees (task.env_kwargs.slope_deg)"),
+            "out": ("results/sweep-slope-<task>", "the output folder"),
+        },
+        overrides=True,
+    ),
+    "list": Command(
+        cmd_list,
+        "the methods, task recipes, tasks, collectors and loggers available here",
+        ("firl list",),
+        {},
+    ),
 }
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``firl`` console script."""
-    from firl_torchrl.recipes.config import RecipeError
+# ------------------------------------------------------------------------- help
+def usage() -> str:
+    """``firl --help``: the commands and the global option (no torch import)."""
+    lines = [
+        "usage: firl [--import MODULE ...] <command> [key=value ...]",
+        "",
+        "FiRL (Finsler cost + nested CVaR) training and evaluation for TorchRL.",
+        "",
+        "commands:",
+    ]
+    width = max(len(n) for n in COMMANDS)
+    lines += [f"  {name:<{width}}  {cmd.summary}" for name, cmd in COMMANDS.items()]
+    lines += [
+        "",
+        "options:",
+        "  --import MODULE  import MODULE first (a module that calls register_task); the run",
+        "                   records it, so a later evaluate or resume= imports it again",
+        "  -h, --help       this message; `firl <command> --help` lists a command's keys",
+        "",
+        "examples:",
+        "  firl train method=firl collector.total_frames=20480     # a tiny run (seconds)",
+        "  firl evaluate checkpoint=runs/<run dir> episodes=100",
+        "  firl compare methods=[ppo,firl] seeds=[0,1,2]",
+    ]
+    return "\n".join(lines)
 
+
+def _flatten(node: dict, prefix: str = "") -> list[tuple[str, Any]]:
+    """``{"a": {"b": 1}}`` -> ``[("a.b", 1)]`` (an empty dict stays one key)."""
+    out = []
+    for key, value in node.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, dict) and value:
+            out += _flatten(value, name + ".")
+        else:
+            out.append((name, value))
+    return out
+
+
+def _recipe_keys(overrides: Sequence[str]) -> list[str]:
+    """Every key of the composed recipe (``overrides`` applied) with its default, by section."""
+    from omegaconf import OmegaConf
+
+    from firl_torchrl.recipes import compose
+    from firl_torchrl.recipes.config import TrainConfig, group_options
+
+    cfg = compose(list(overrides))
+    lines = [
+        "recipe groups (choose with group=<name>):",
+        *(
+            f"  {g}: {', '.join(group_options(g))}"
+            for g in ("method", "task", "collector", "logger")
+        ),
+        "",
+        "recipe keys (key=value; the schema is firl_torchrl.recipes.config.TrainConfig, the "
+        "defaults recipes/config.yaml and its groups; `+key=value` adds a key, e.g. "
+        "+task.env_kwargs.horizon=100):",
+    ]
+    sections = {f.name: f for f in TrainConfig.__dataclass_fields__.values()}
+    last = None
+    for key, value in _flatten(OmegaConf.to_container(cfg, resolve=True)):
+        section = key.split(".")[0]
+        if section != last and "." in key:
+            doc = getattr(sections.get(section, None), "default_factory", None)
+            doc = (getattr(doc, "__doc__", "") or "").strip().splitlines()
+            lines.append(f"  [{section}]" + (f"  {doc[0]}" if doc else ""))
+            last = section
+        elif "." not in key:
+            last = None
+        shown = OmegaConf.to_yaml({"v": value}).strip()[3:].replace("\n", " ")
+        lines.append(f"    {key}={shown}" if "." in key else f"  {key}={shown}")
+    return lines
+
+
+def command_help(name: str, overrides: Sequence[str] = ()) -> str:
+    """``firl <command> --help``: usage, the command's own keys, and the recipe's keys when it
+    takes overrides (composed with ``overrides``, e.g. ``firl train method=firl --help``)."""
+    cmd = COMMANDS[name]
+    lines = [f"usage: {u}" for u in cmd.usage] + ["", cmd.summary + "."]
+    if cmd.keys:
+        lines += ["", "arguments:"]
+        width = max(len(k) for k in cmd.keys)
+        lines += [
+            f"  {k}={d:<{max(1, 28 - len(k))}} {meaning}" if d else f"  {k:<{width}}  {meaning}"
+            for k, (d, meaning) in cmd.keys.items()
+        ]
+    if cmd.overrides:
+        lines += [""] + _recipe_keys(overrides)
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------- entry point
+def _global_options(argv: list[str]) -> tuple[list[str], list[str]]:
+    """Take ``--import MODULE`` / ``--import=MODULE`` (anywhere) out of ``argv``."""
+    imports, rest = [], []
+    it = iter(argv)
+    for arg in it:
+        if arg == "--import":
+            name = next(it, None)
+            if not name or name.startswith("-") or "=" in name:
+                raise UsageError("--import needs a module name, e.g. --import mypkg.tasks.")
+            imports.append(name)
+        elif arg.startswith("--import="):
+            imports.append(arg.split("=", 1)[1])
+        else:
+            rest.append(arg)
+    return imports, rest
+
+
+def _one_line(err: BaseException) -> str:
+    return " ".join(str(err).split())
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``firl`` console script (exit 0, 2 for a usage error, 130 on Ctrl-C)."""
     argv = list(sys.argv[1:] if argv is None else argv)
-    if not argv or argv[0] in ("-h", "--help", "help"):
-        print(USAGE)
-        return 0
-    cmd = COMMANDS.get(argv[0])
-    if cmd is None:
-        print(f"firl: unknown command {argv[0]!r}; commands: {sorted(COMMANDS)}", file=sys.stderr)
-        return 2
+    # TorchRL logs INFO lines (in colour) from inside the run, e.g. when the replay buffer's
+    # storage is first filled, which land inside the progress bar: its own knob, read at its
+    # import (and inherited by compare's worker processes); set it yourself to see them
+    os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
+    name = ""
     try:
-        return cmd(argv[1:])
-    except (RecipeError, FileNotFoundError) as err:
-        print(f"firl {argv[0]}: {err}", file=sys.stderr)
-        return 2
+        imports, argv = _global_options(argv)
+        if argv[:1] == ["help"] and len(argv) > 1:
+            argv = [argv[1], "--help"]
+        if not argv or argv[0] in ("-h", "--help", "help"):
+            print(usage())
+            return 0
+        name = argv[0]
+        cmd = COMMANDS.get(name)
+        if cmd is None:
+            raise UsageError(
+                f"unknown command {name!r}; commands: {', '.join(COMMANDS)} (see `firl --help`)."
+            )
+        args = argv[1:]
+        if any(a in ("-h", "--help") for a in args):
+            import_modules(imports)
+            print(command_help(name, [a for a in args if "=" in a and cmd.overrides]))
+            return 0
+        import_modules(imports)
+        if imports:  # compare's worker processes (spawn) load them too (envs.registry)
+            from firl_torchrl.envs.registry import IMPORTS_ENV
+
+            known = [m for m in os.environ.get(IMPORTS_ENV, "").split(",") if m]
+            os.environ[IMPORTS_ENV] = ",".join(dict.fromkeys([*known, *imports]))
+        return cmd.run(args, imports)
+    except KeyboardInterrupt:
+        print(f"firl {name}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except (UsageError, FileNotFoundError) as err:
+        return _usage_error(name, err)
+    except ValueError as err:
+        from firl_torchrl.recipes.config import RecipeError
+
+        if isinstance(err, RecipeError):  # a bad recipe, override or value: before any training
+            return _usage_error(name, err)
+        raise
+
+
+def _usage_error(name: str, err: BaseException) -> int:
+    print(f"firl {name}: {_one_line(err)}" if name else f"firl: {_one_line(err)}", file=sys.stderr)
+    return EXIT_USAGE
 
 
 if __name__ == "__main__":

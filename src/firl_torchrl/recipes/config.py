@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from omegaconf import MISSING, DictConfig, OmegaConf
+from omegaconf.errors import ValidationError
 from torchrl.trainers.algorithms.configs.envs import EnvConfig
 from torchrl.trainers.algorithms.configs.objectives import LossConfig
 from torchrl.trainers.algorithms.configs.transforms import TransformConfig
@@ -341,6 +342,9 @@ class TrainConfig:
     eval_episodes: int = 100
     log_every: int = 1
     progress: bool = True
+    #: modules imported before the run is built (they register its task): ``firl --import``
+    #: and the module that registered a plugin task; ``firl evaluate`` / ``resume=`` read it
+    imports: list[str] = field(default_factory=list)
 
 
 @functools.cache
@@ -465,6 +469,15 @@ def compose(overrides: Sequence[str] = (), config_name: str = "config") -> DictC
             cfg = hydra_compose(config_name, overrides=overrides)
         except HydraException as err:
             msg = str(err)
+            cause = err.__cause__
+            if isinstance(cause, ValidationError) and getattr(cause, "full_key", None):
+                # a value of the wrong type (ppo.epochs=abc): one line naming key and value
+                given = next(
+                    (o for o in overrides if o.lstrip("+~").partition("=")[0] == cause.full_key),
+                    cause.full_key,
+                )
+                first = str(getattr(cause, "msg", cause)).splitlines()[0]
+                raise RecipeError(f"{given}: {first}.") from None
             for ov in overrides:
                 key = ov.partition("=")[0]
                 if f"'{key}'" in msg and not key.startswith("+"):
