@@ -51,6 +51,14 @@ takes its terrain, physics and reward arguments (``terrain``, ``slip_speed``, ``
 ``slip_prob``, ``goal``, ``horizon``, ...:
 :data:`~firl_torchrl.envs.directional.DIRECTIONAL_OVERRIDES`).
 
+Tasks from other packages: a module that calls :func:`register_task` at import is found by
+``firl --import <module>``, or declared as an entry point of the group ``firl_torchrl.tasks``
+(:data:`ENTRY_POINT_GROUP`; e.g. ``[project.entry-points."firl_torchrl.tasks"] mytasks =
+"mypkg.tasks"`` in its ``pyproject.toml``); :func:`make_env`, :func:`list_tasks` and
+:func:`task_info` load those plugins on first use (:func:`load_task_plugins`). Each family
+remembers the module that registered it (``task_info(id)["module"]``), which a run of the
+``firl`` command records so that a later ``firl evaluate`` or ``resume=`` imports it again.
+
 No family module imports this one (``tests/test_registry.py`` checks it): the families
 import :mod:`firl_torchrl.envs.task` and the registry imports them lazily, when a task of
 theirs is built.
@@ -61,7 +69,10 @@ from __future__ import annotations
 import functools
 import importlib
 import inspect
+import os
 import re
+import sys
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -98,6 +109,9 @@ __all__ = [
     "DIRECTIONAL_LAYOUTS",
     "DIRECTIONAL_OVERRIDES",
     "QUADRUPED_EXTRA_HINT",
+    "ENTRY_POINT_GROUP",
+    "IMPORTS_ENV",
+    "load_task_plugins",
 ]
 
 # the progress keys live in firl_torchrl.keys (one home for key names); re-exported here
@@ -123,6 +137,8 @@ class _Family:
     kinematics: bool
     id_help: str
     recipe: Mapping[str, Any]
+    #: the module that called :func:`register_task`
+    module: str = ""
 
 
 #: the registered families, in lookup order (:func:`register_task` appends)
@@ -270,6 +286,7 @@ def register_task(
     batches = batches_itself if callable(batches_itself) else (lambda _o, b=bool(batches_itself): b)
     _FAMILIES.append(
         _Family(
+            module=_caller_module(),
             name=family or task_id or regex.pattern,
             pattern=regex,
             registered=registered,
@@ -285,6 +302,50 @@ def register_task(
         )
     )
     return build_one
+
+
+def _caller_module() -> str:
+    """The ``__name__`` of the first frame outside this module and functools (who registered)."""
+    frame = sys._getframe(1)
+    while frame is not None and frame.f_globals.get("__name__") in (__name__, "functools"):
+        frame = frame.f_back
+    return "" if frame is None else str(frame.f_globals.get("__name__", ""))
+
+
+#: the entry-point group of task plugins: each entry names a module (imported; it calls
+#: :func:`register_task`) or a callable (called with no arguments)
+ENTRY_POINT_GROUP = "firl_torchrl.tasks"
+#: modules to import for their tasks, comma-separated (``firl --import`` sets it, so the
+#: worker processes of ``firl compare jobs=2`` see the same tasks)
+IMPORTS_ENV = "FIRL_TASK_MODULES"
+_PLUGINS_LOADED: list[bool] = []
+
+
+def load_task_plugins() -> None:
+    """Load the task plugins once per process: the entry points of :data:`ENTRY_POINT_GROUP`
+    and the modules named in ``$FIRL_TASK_MODULES``. A plugin that fails to load is a
+    warning naming it (the built-in tasks stay usable)."""
+    if _PLUGINS_LOADED:
+        return
+    _PLUGINS_LOADED.append(True)  # before importing: a plugin imports this module
+    from importlib.metadata import entry_points
+
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        try:
+            obj = ep.load()
+            if callable(obj) and not inspect.ismodule(obj):
+                obj()
+        except Exception as err:  # a broken plugin must not break the built-in tasks
+            warnings.warn(
+                f"task plugin {ep.name!r} ({ep.value}, entry point group {ENTRY_POINT_GROUP!r}) "
+                f"failed to load: {err}",
+                stacklevel=2,
+            )
+    for name in filter(None, (m.strip() for m in os.environ.get(IMPORTS_ENV, "").split(","))):
+        try:
+            importlib.import_module(name)
+        except ImportError as err:
+            warnings.warn(f"{IMPORTS_ENV}: module {name!r} failed to import: {err}", stacklevel=2)
 
 
 def unregister_task(family: str) -> None:
@@ -378,6 +439,7 @@ register_task(
 
 # ---------------------------------------------------------------------------- lookup
 def _lookup(task_id: str) -> tuple[_Family, dict[str, str | None]]:
+    load_task_plugins()
     if not isinstance(task_id, str):
         raise TypeError(f"task_id must be a string, got {task_id!r}")
     for fam in _FAMILIES:
@@ -403,11 +465,13 @@ def list_tasks() -> list[str]:
         >>> "SlopedHopper-12" in list_tasks()
         True
     """
+    load_task_plugins()
     return [t for fam in _FAMILIES if fam.available() for t in fam.registered]
 
 
 def task_info(task_id: str) -> dict[str, Any]:
-    """Family, description, valid overrides and recipe defaults of ``task_id`` (no env is built).
+    """Family, description, valid overrides, recipe defaults and registering module of
+    ``task_id`` (no env is built).
 
     Examples:
         >>> from firl_torchrl.envs import task_info
@@ -420,6 +484,7 @@ def task_info(task_id: str) -> dict[str, Any]:
         "description": fam.description,
         "overrides": list(fam.overrides),
         "recipe": dict(fam.recipe),
+        "module": fam.module,
     }
 
 
