@@ -119,7 +119,9 @@ def prepare_env(
         )
     if not transforms:
         return env
-    return TransformedEnv(env, Compose(*transforms))
+    return TransformedEnv(
+        env, Compose(*transforms), auto_unwrap=True
+    )  # the default, said (no warning)
 
 
 def _policy_step(policy: Callable | None, env: EnvBase, td: TensorDictBase) -> TensorDictBase:

@@ -234,7 +234,9 @@ def build_train_env(
     transforms.append(EnergyMeter(finsler=True, quantities=("peak_contact_force",)))
     if episode_return:  # the episode return ("episode_reward") the CPPO constraint reads
         transforms.append(RewardSum())
-    return TransformedEnv(env, Compose(*transforms))
+    return TransformedEnv(
+        env, Compose(*transforms), auto_unwrap=True
+    )  # the default, said (no warning)
 
 
 def make_env_factory(cfg: DictConfig, seed: int | None = None) -> functools.partial:

@@ -83,6 +83,8 @@ class TrainResult:
     critic: torch.nn.Module
     loss: torch.nn.Module
     history: list[dict[str, float]] = field(default_factory=list)
+    #: the run stopped at Ctrl-C (after writing its checkpoint)
+    interrupted: bool = False
 
 
 def resolve_run_dir(cfg: DictConfig) -> Path:
@@ -108,8 +110,10 @@ def _episode_stats(data, fall_penalty: float) -> dict[str, torch.Tensor]:
 
 
 def _num_iterations(cfg: DictConfig) -> int:
+    """Whole batches covering ``collector.total_frames`` (rounded up, as TorchRL's collectors
+    do; ``firl train`` says so in one line), capped by ``max_iterations``."""
     fpb = int(cfg.collector.frames_per_batch)
-    n = max(1, int(cfg.collector.total_frames) // fpb)
+    n = max(1, -(-int(cfg.collector.total_frames) // fpb))
     if cfg.max_iterations is not None:
         n = min(n, int(cfg.max_iterations))
     return n
@@ -365,6 +369,11 @@ def _window_metrics(window: dict[str, deque]) -> dict[str, float]:
     }
 
 
+def _shown(value: float | None, fmt: str) -> str:
+    """A bar value, ``"-"`` until there is one (no episode has ended yet)."""
+    return "-" if value is None or not math.isfinite(value) else format(value, fmt)
+
+
 def train(cfg: DictConfig) -> TrainResult:
     """Train ``cfg.method`` on ``cfg.task``; see the module docstring.
 
@@ -442,7 +451,7 @@ def train(cfg: DictConfig) -> TrainResult:
     def state(iteration: int) -> dict[str, Any]:
         return {
             "iteration": iteration,
-            "frames": frames,
+            "frames": done_frames,  # of completed iterations (an interrupted one is redone)
             "loss": loss_module.state_dict(),
             "actor": actor.state_dict(),
             "critic": critic.state_dict(),
@@ -463,7 +472,7 @@ def train(cfg: DictConfig) -> TrainResult:
         dynamic_ncols=True,
     )
     stream = iter(collector)
-    completed, failed = start, False
+    completed, failed, interrupted, done_frames = start, False, False, frames
     try:
         for it in range(start, n_iters):
             t0 = time.perf_counter()
@@ -526,14 +535,15 @@ def train(cfg: DictConfig) -> TrainResult:
             bar.update(fpb)
             bar.set_postfix(
                 fps=f"{row['fps']:.0f}",
-                cvar=f"{row.get('train/episode_cost_cvar0.1', float('nan')):.3g}",
-                succ=f"{row.get('train/success_rate', float('nan')):.2f}",
+                cvar=_shown(row.get("train/episode_cost_cvar0.1"), ".3g"),
+                succ=_shown(row.get("train/success_rate"), ".2f"),
             )
             # --- checkpoint at the segment boundary ------------------------------------
             if (it + 1) % every == 0:
                 graph.save_checkpoint(run_dir / graph.CHECKPOINT, state(it + 1))
-            completed = it + 1
+            completed, done_frames = it + 1, frames
     except KeyboardInterrupt:
+        interrupted = True
         print(f"interrupted after {completed} iterations; resume with resume={run_dir}")
     except NonFiniteLossError:
         failed = True  # the run folder keeps its last good checkpoint
@@ -546,4 +556,6 @@ def train(cfg: DictConfig) -> TrainResult:
         exp = getattr(logger, "experiment", None)
         if hasattr(exp, "finish"):
             exp.finish()
-    return TrainResult(run_dir, completed, frames, actor, critic, loss_module, history)
+    return TrainResult(
+        run_dir, completed, done_frames, actor, critic, loss_module, history, interrupted
+    )
