@@ -100,7 +100,9 @@ def int_list(key: str, value: Any, raw: str | None = None) -> list[int]:
     """``value`` (one int or a list of ints) as a non-empty list of ints, or a :class:`UsageError`."""
     values = list(value) if isinstance(value, (list, tuple)) else [value]
     shown = raw if raw is not None else value
-    if not values or not all(isinstance(v, int) and not isinstance(v, bool) for v in values):
+    if not values:
+        raise UsageError(f"{key}={shown} is empty; name at least one, e.g. {key}=[0,1,2].")
+    if not all(isinstance(v, int) and not isinstance(v, bool) for v in values):
         raise UsageError(
             f"{key}={shown} must be a non-empty list of integers (seeds are whole numbers), "
             f"e.g. {key}=[0,1,2]."
@@ -112,9 +114,9 @@ def float_list(key: str, value: Any, raw: str | None = None) -> list[float]:
     """``value`` (one number or a list) as a non-empty list of floats, or a :class:`UsageError`."""
     values = list(value) if isinstance(value, (list, tuple)) else [value]
     shown = raw if raw is not None else value
-    if not values or not all(
-        isinstance(v, (int, float)) and not isinstance(v, bool) for v in values
-    ):
+    if not values:
+        raise UsageError(f"{key}={shown} is empty; name at least one, e.g. {key}=[0,6,12].")
+    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values):
         raise UsageError(f"{key}={shown} must be a non-empty list of numbers, e.g. {key}=[0,6,12].")
     return [float(v) for v in values]
 
@@ -459,9 +461,9 @@ def usage() -> str:
         "  -h, --help       this message; `firl <command> --help` lists a command's keys",
         "",
         "examples:",
-        "  firl train method=firl collector.total_frames=20480     # a tiny run (seconds)",
-        "  firl evaluate checkpoint=runs/<run dir> episodes=100",
-        "  firl compare methods=[ppo,firl] seeds=[0,1,2]",
+        "  firl train method=firl collector.total_frames=20480   # 10 batches (the default: 1M frames)",
+        "  firl evaluate checkpoint=runs/<run dir> deterministic=both",
+        "  firl compare methods=[ppo,firl] seeds=[0,1,2] collector.total_frames=20480",
     ]
     return "\n".join(lines)
 
@@ -526,6 +528,11 @@ def command_help(name: str, overrides: Sequence[str] = ()) -> str:
             for k, (d, meaning) in cmd.keys.items()
         ]
     if cmd.overrides:
+        if name != "train":
+            lines += [
+                "",
+                "every run of it takes the firl train keys below (methods= picks the method)",
+            ]
         lines += [""] + _recipe_keys(overrides)
     return "\n".join(lines)
 

@@ -8,7 +8,7 @@ optima of docs/terrain_exact.md are its yardstick. Nothing is declared twice:
 * **Terrain**: a :class:`~firl_torchrl.envs.terrain_lattice.TerrainLayout` (default: the
   chosen layout) gives ``h(x, y)`` (base grade uphill along ``+y`` and a Gaussian knoll on
   the direct line), its gradient and Hessian; start ``(0, 0)`` below, goal ``(0, 10)``
-  uphill, goal radius 0.4 m, the progress weight and the goal bonus (30) come from it.
+  uphill, goal radius 1.0 m, the progress weight and the goal bonus (30) come from it.
 * **Slip hazard**: :mod:`firl_torchrl.geometry.hazard` with the layout's ``mu_along``,
   ``mu_lateral``, ``lam_max`` (falls per metre) and ``slip_width``. After each step, at the
   new position with the body heading ``e`` (the low-passed direction of travel) and the
@@ -112,8 +112,8 @@ class SeedsTerrain(DirectionalTerrain):
         >>> import torch
         >>> from firl_torchrl.envs.seeds_terrain import SeedsTerrain
         >>> env = SeedsTerrain(num_envs=4, seed=0)
-        >>> env.goal, env.terrain.grade
-        ((0.0, 10.0), 0.4)
+        >>> env.goal, env.goal_radius, env.terrain.grade
+        ((0.0, 10.0), 1.0, 0.4)
         >>> td = env.rollout(20, break_when_any_done=False)
         >>> td["next", "physics", "up"].shape
         torch.Size([4, 20, 3])
