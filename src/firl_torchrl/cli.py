@@ -234,7 +234,13 @@ def load_resume_config(run_dir: str, overrides: Sequence[str]):
 
 def budget_notice(cfg: Any) -> str | None:
     """One line when ``collector.total_frames`` is not a whole number of batches: the run
-    rounds up to whole batches (as TorchRL's collectors do) and says so."""
+    rounds up to whole batches (as TorchRL's collectors do) and says so.
+
+    The recipe is checked first (:func:`~firl_torchrl.recipes.train.check_config`), so a bad
+    count is its one-line error, not a note."""
+    from firl_torchrl.recipes.train import check_config
+
+    check_config(cfg)
     total, fpb = int(cfg.collector.total_frames), int(cfg.collector.frames_per_batch)
     if total % fpb == 0:
         return None

@@ -538,10 +538,10 @@ def train(cfg: DictConfig) -> TrainResult:
                 cvar=_shown(row.get("train/episode_cost_cvar0.1"), ".3g"),
                 succ=_shown(row.get("train/success_rate"), ".2f"),
             )
+            completed, done_frames = it + 1, frames
             # --- checkpoint at the segment boundary ------------------------------------
             if (it + 1) % every == 0:
                 graph.save_checkpoint(run_dir / graph.CHECKPOINT, state(it + 1))
-            completed, done_frames = it + 1, frames
     except KeyboardInterrupt:
         interrupted = True
         print(f"interrupted after {completed} iterations; resume with resume={run_dir}")
