@@ -131,3 +131,31 @@ def test_an_installed_package_adds_tasks_through_the_entry_point_group(tmp_path)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.split() == ["(10.0,", "0.0)", "mytasks_ep"]
+
+
+@pytest.mark.slow
+def test_the_readme_quickstart_runs_as_written_from_an_empty_shell(tmp_path):
+    """The README's quickstart block, verbatim, in ``bash -e`` with a clean environment (only
+    PATH and HOME), from a folder holding the venv: both commands exit 0, the figure is there."""
+    import re
+    import subprocess
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    readme = (root / "README.md").read_text(encoding="utf-8")
+    block = re.search(r"## Quickstart.*?```bash\n(.*?)```", readme, flags=re.DOTALL).group(1)
+    (tmp_path / ".venv").symlink_to(root / ".venv")
+    env = {"PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
+    done = subprocess.run(
+        ["bash", "-e", "-c", block],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert (tmp_path / "results" / "quickstart" / "trajectories.png").stat().st_size > 0
+    assert "deterministic: success" in done.stdout and "stochastic: success" in done.stdout
+    for noise in ("Traceback", "Warning", "[torchrl]"):
+        assert noise not in done.stderr, (noise, done.stderr[-3000:])
