@@ -347,8 +347,17 @@ def _compare_notice(a: dict[str, Any], rest: Sequence[str]) -> None:
     _notify(budget_notice(compose([f"method={a['methods'][0]}", f"task={a['task']}", *rest])))
 
 
+def _with_imports(task: str, rest: list[str], imports: Sequence[str]) -> list[str]:
+    """``rest`` plus ``imports=[...]`` when the task comes from a module (each run records it)."""
+    modules = _task_imports(task, imports)
+    if not modules or any(o.partition("=")[0] == "imports" for o in rest):
+        return rest
+    return [*rest, f"imports=[{','.join(modules)}]"]
+
+
 def cmd_compare(args: Sequence[str], imports: Sequence[str] = ()) -> int:
     a, rest = _compare_args("compare", args)
+    rest = _with_imports(a["task"], rest, imports)
     _compare_notice(a, rest)
     from firl_torchrl.recipes.compare import compare
 
@@ -360,6 +369,7 @@ def cmd_compare(args: Sequence[str], imports: Sequence[str] = ()) -> int:
 
 def cmd_sweep(args: Sequence[str], imports: Sequence[str] = ()) -> int:
     a, rest = _compare_args("sweep-slope", args)
+    rest = _with_imports(a["task"], rest, imports)
     _compare_notice(a, rest)
     from firl_torchrl.recipes.sweep import sweep_slope
 
