@@ -36,7 +36,10 @@ def test_every_method_recipe_shares_the_ppo_base_block_which_is_no_method():
 
 
 def test_defaults_follow_the_torchrl_ppo_mujoco_recipe():
-    cfg = compose(["method=firl"])
+    # the discount is the task's (task.gamma): 0.99 on the MuJoCo tasks, 0.9975 on
+    # DirectionalTerrain, the default task (docs/terrain_exact.md)
+    assert compose(["method=firl"]).ppo.gamma == 0.9975
+    cfg = compose(["method=firl", "task=SlopedHopper-12"])
     assert cfg.collector.frames_per_batch == 2048
     assert (cfg.ppo.epochs, cfg.ppo.mini_batch_size) == (10, 64)
     assert (cfg.optim.lr, cfg.ppo.gamma, cfg.ppo.lmbda, cfg.ppo.clip_epsilon) == (

@@ -33,6 +33,13 @@ def test_recipe_has_the_lattices_weights():
     dt = env.base_env.dt
     # per step: reward_coef * F = the lattice's cost_coef * int F dt
     assert cfg.task.cost_coef == pytest.approx(P.cost_coef * dt)
+    # every method discounts per step as the lattice per 0.25 m at 1 m/s
+    assert (
+        cfg.ppo.gamma
+        == cfg.task.gamma
+        == pytest.approx(P.gamma ** (P.speed * dt / P.discount_length))
+    )
+    assert compose(["task=SlopedHopper-12", "method=ppo"]).ppo.gamma == 0.99
     assert cfg.task.fall_penalty == P.fall_penalty and cfg.task.fall_cost
     finsler = [t for t in env.transform if isinstance(t, FinslerTransform)]
     assert len(finsler) == 1 and finsler[0].up_key is None
@@ -42,7 +49,7 @@ def test_recipe_has_the_lattices_weights():
 
 def test_continuous_cost_of_the_straight_climb_is_the_lattices():
     """``sum F dt`` along the lattice's straight path (a), with the recipe's FinslerTransform,
-    is the lattice's Finsler path cost (250.1) within 3% (the follower's speed and wobble)."""
+    is the lattice's Finsler path cost (246.6) within 3% (the follower's speed and wobble)."""
     torch.set_num_threads(1)
     cfg = compose(["task=DirectionalTerrain", "method=firl"])
     fin = OmegaConf.to_container(cfg.task.finsler, resolve=True)

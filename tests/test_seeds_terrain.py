@@ -132,10 +132,10 @@ def exact():
 
 
 def test_straight_climb_matches_the_exact_fall_probability(exact):
-    """(a): straight up x = 0 through the knoll's crescent."""
+    """(a): straight up x = 0 through the knoll's crescent (one cell's sidestep near the goal)."""
     torch.set_num_threads(1)
     mdp, rep, path = exact["a"]
-    assert rep["max_abs_x"] == 0.0
+    assert rep["max_abs_x"] <= 0.25
     env = SeedsTerrain(num_envs=N_ENVS, seed=1, start_noise=0.0)
     r = follow(env, path, speed=1.0, look=0.35)
     pf = rep["p_fall"]  # 0.0594
@@ -160,7 +160,7 @@ def test_tacking_path_matches_the_exact_fall_probability(exact):
     assert rep["switchbacks"] >= 2 and not rep["enters_slip_region"]
     env = SeedsTerrain(num_envs=N_ENVS, seed=1, start_noise=0.0, horizon=1200)
     r = follow(env, path, speed=0.6, look=0.6)
-    pf = rep["p_fall"]  # 1.1e-4
+    pf = rep["p_fall"]  # 4.15e-4
     assert pf / 3.0 <= r["conditional"] <= 3.0 * pf, r["conditional"]
     lo, hi = wilson(r["falls"], N_ENVS)
     assert lo <= 3.0 * pf and lo <= r["conditional"] <= hi, (r["falls"], r["conditional"])

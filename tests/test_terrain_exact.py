@@ -1,5 +1,5 @@
 """The seeds' terrain lattice model (firl_torchrl.envs.terrain_lattice): its exact optima
-show the seeds' picture (issue 10), and its solver is the library's.
+show the seeds' picture with a margin over the traps, and its solver is the library's.
 
 The full default layout (0.25 m cells, 16 moves), not a coarser lattice: the four exact
 solves take about a second."""
@@ -14,7 +14,9 @@ from firl_torchrl.envs.terrain_lattice import (
     TerrainLayout,
     TravelTimeOperator,
     path_report,
+    policy_value,
     solve_terrain,
+    straight_policy,
     terrain_lattice,
 )
 from firl_torchrl.risk import value_iteration
@@ -36,7 +38,8 @@ def test_a_goes_straight_up_through_the_slip_region(exact):
     _, r = exact
     a = r["a"]
     assert a["enters_slip_region"] and a["umax"] > 1.3
-    assert a["max_abs_x"] == 0.0 and a["switchbacks"] == 0  # the fall line x = 0
+    # the fall line x = 0, but for one cell's sidestep (0.25 m) near the goal
+    assert a["max_abs_x"] <= 0.25 and a["switchbacks"] <= 1
     assert 0.02 < a["p_fall"] < 0.1 and a["reached"]
 
 
@@ -48,14 +51,43 @@ def test_d_tacks_and_avoids_the_slip_region(exact):
     assert d["p_fall"] < 0.05 * r["a"]["p_fall"]
 
 
-def test_b_is_d_on_this_layout(exact):
-    """The pitfall docs/terrain_exact.md states: with the shaping's fall cost
-    ``cost_coef * fall_penalty`` (3), the shaped mean optimum is already the nested-CVaR one
-    (geometry prices the hazard), so FiRL and PPO+Finsler share their exact optimum here."""
+def test_b_and_d_differ_and_d_is_safer(exact):
+    """With the shaped fall ``cost_coef * fall_penalty`` (5.4) the shaped mean optimum (b)
+    curves once round the slip region; the nested-CVaR optimum (d) tacks wider and falls
+    6.8x less often (docs/terrain_exact.md): FiRL's optimum is not PPO+Finsler's here."""
     _, r = exact
     b, d = r["b"], r["d"]
-    assert b["cells"] == d["cells"]
-    assert b["p_fall"] == pytest.approx(d["p_fall"])
+    assert b["cells"] != d["cells"]
+    assert not b["enters_slip_region"] and b["reached"] and b["switchbacks"] < d["switchbacks"]
+    assert d["p_fall"] < b["p_fall"] / 5
+
+
+def test_every_optimum_beats_the_traps_by_a_margin(exact):
+    """The margin a learner can find: every optimum's V*(start) over standing still (worth 0
+    exactly) is at least 0.4 of the task objective's, and the shaped optima beat heading
+    straight for the goal by far (docs/terrain_exact.md: b/a 0.54, d/c 0.56)."""
+    mdps, r = exact
+    value = {}
+    for tag, (kind, alpha) in OBJECTIVES.items():
+        m = mdps[kind]
+        s0 = m.info["start_cell"]
+        value[tag] = float(policy_value(m, alpha, solve_terrain(m, alpha).policy)[s0])
+        straight = float(policy_value(m, alpha, straight_policy(m))[s0])
+        assert value[tag] > straight
+        if kind == "shaped":
+            assert value[tag] - straight > 15.0
+    assert value["b"] / value["a"] >= 0.4 and value["d"] / value["c"] >= 0.4
+    assert value["b"] > 15.0 and value["d"] > 15.0
+
+
+def test_policy_value_is_the_solvers_at_the_optimum(exact):
+    mdps, _ = exact
+    for kind, alpha in (("task", 1.0), ("shaped", 0.1)):
+        m = mdps[kind]
+        res = solve_terrain(m, alpha)
+        live = ~m.terminal
+        V = policy_value(m, alpha, res.policy)
+        assert torch.allclose(V[live], -res.value[live], atol=1e-6)
 
 
 def test_d_has_lower_cvar_cost_and_energy_than_a(exact):

@@ -89,7 +89,9 @@ __all__ = [
     "TerrainLayout",
     "TravelTimeOperator",
     "path_report",
+    "policy_value",
     "solve_terrain",
+    "straight_policy",
     "terrain_lattice",
     "OBJECTIVES",
 ]
@@ -140,12 +142,12 @@ class TerrainLayout:
     beta: float = 1.0
     grade_gain: float = 80.0
     # rewards
-    progress_weight: float = 1.0
+    progress_weight: float = 3.0
     goal_bonus: float = 30.0
-    cost_coef: float = 0.1
+    cost_coef: float = 0.18
     fall_penalty: float = 30.0
-    # time
-    gamma: float = 0.951
+    # time: 0.9975 per 0.05 s env step at 1 m/s (0.9975 ** 5 per 0.25 m), every method's
+    gamma: float = 0.9975**5
     discount_length: float = 0.25
     speed: float = 1.0
     horizon_length: float = 100.0
@@ -233,10 +235,16 @@ class TerrainLayout:
             raise ValueError(f"xy must be a [T, 2] plan-view path, got shape {tuple(xy.shape)}.")
         seg = xy[1:] - xy[:-1]
         length = torch.linalg.vector_norm(seg, dim=-1)
-        heading = seg / length.clamp_min(1e-12).unsqueeze(-1)
+        moving = length > 1e-3
+        # a standing segment has no heading: score it with any unit vector, then zero it
+        heading = torch.where(
+            moving.unsqueeze(-1),
+            seg / length.clamp_min(1e-12).unsqueeze(-1),
+            torch.tensor([0.0, 1.0], dtype=seg.dtype),
+        )
         mid = 0.5 * (xy[1:] + xy[:-1])
         u = self.utilisation(mid[:, 0], mid[:, 1], heading)
-        return torch.where(length > 1e-3, u, torch.zeros_like(u))
+        return torch.where(moving, u, torch.zeros_like(u))
 
     def worst_rate(self, x: torch.Tensor, y: torch.Tensor, headings: int = 32) -> torch.Tensor:
         """The largest slip rate over ``headings`` headings (falls / m): the figure's shading."""
@@ -445,6 +453,45 @@ def solve_terrain(
     if V0 is None:
         V0 = torch.where(mdp.terminal, -mdp.terminal_reward, 0.0)
     return value_iteration(op, V0, tol=tol, max_iters=max_iters, eval_steps=0, extrapolate=False)
+
+
+def policy_value(
+    mdp: TabularMDP, alpha: float, policy: Any, *, tol: float = 1e-10, max_iters: int = 200_000
+) -> torch.Tensor:
+    r"""Exact reward-form nested-CVaR_alpha value ``V^pi`` ``[S]`` of a deterministic policy
+    under the travel-time discount (``alpha = 1``: the mean).
+
+    ``V(s) = r(s, pi(s)) + d(s, pi(s)) CVaR_alpha[V(S') | s, pi(s)]`` (lower tail), the
+    fixed point of :meth:`TravelTimeOperator.policy_backup` by plain iteration (a
+    ``max d``-contraction). Standing still is worth exactly 0 under every objective of
+    :data:`OBJECTIVES` (no progress, ``F(0) = 0``, no hazard at rest), so ``V^pi(start)`` is
+    a policy's margin over standing still.
+
+    Raises:
+        RuntimeError: no convergence within ``max_iters`` sweeps.
+    """
+    op = TravelTimeOperator(mdp, alpha)
+    pi = mdp.policy_matrix(policy).argmax(-1)
+    V = torch.where(mdp.terminal, -mdp.terminal_reward, 0.0).to(op.dtype)
+    for _ in range(max_iters):
+        Vn = torch.where(mdp.terminal, V, op.policy_backup(V, pi))
+        if (Vn - V).abs().max() < tol:
+            return -Vn
+        V = Vn
+    raise RuntimeError(f"policy_value: no convergence within max_iters={max_iters} sweeps.")
+
+
+def straight_policy(mdp: TabularMDP) -> torch.Tensor:
+    """The deterministic policy that heads straight for the goal ``[S]``: from every cell the
+    valid move whose direction is closest to the goal's (ties: the shorter move). The
+    nearest trap of a shaped learner besides standing still (docs/terrain_exact.md)."""
+    P: TerrainLayout = mdp.info["layout"]
+    off = torch.tensor(mdp.info["offsets"], dtype=torch.float64)  # (row = y, col = x)
+    mv = torch.stack((off[:, 1], off[:, 0]), -1) * P.cell  # [A, 2] (dx, dy)
+    to_goal = torch.tensor(P.goal, dtype=torch.float64) - mdp.info["xy"]  # [S, 2]
+    cos = (to_goal @ mv.T) / (to_goal.norm(dim=-1, keepdim=True).clamp_min(1e-12) * mv.norm(dim=-1))
+    score = torch.where(mdp.info["valid"], cos - 1e-9 * mv.norm(dim=-1), -10.0)
+    return torch.nan_to_num(score, nan=-10.0).argmax(-1)
 
 
 def _switchbacks(x: np.ndarray) -> int:

@@ -12,7 +12,13 @@ The table (:func:`summary_rows`, :func:`to_markdown`), one row per method:
 * **CVaR_0.1 cost**: the CVaR_0.1 of the pooled episode costs with its percentile-bootstrap
   95% interval over episodes (:func:`~firl_torchrl.evaluation.bootstrap_cvar_interval`);
 * **energy (norm.)** (energy divided by the baseline method's on the same seed),
-  **energy/m**, **CVaR_0.1 impact**: mean ± std over the seeds.
+  **energy/m**, **CVaR_0.1 impact**: mean ± std over the seeds;
+* **reaches the goal**: ``k of n`` training seeds whose success rate is at least
+  :data:`REACH_MIN` (a seed below it stood still or failed: a trap, counted, not averaged);
+* on a terrain task (an env with a :class:`~firl_torchrl.envs.terrain_lattice.TerrainLayout`),
+  **slip-region paths**: how many of :data:`PATH_EPISODES` deterministic paths per seed
+  (pooled) enter the slip region, classified the lattice's way
+  (:func:`classify_paths`); ``runs.csv`` has the per-seed counts.
 
 The intervals are over evaluation episodes given the trained policies; the spread between
 training seeds is what the ± std columns show. The per-seed mean ± std of every column stays
@@ -43,6 +49,7 @@ __all__ = [
     "EVAL_SEED_OFFSET",
     "compare",
     "evaluate_checkpoint",
+    "classify_paths",
     "exact_paths",
     "job_order",
     "load_actor",
@@ -68,6 +75,12 @@ COLUMNS = (
 POOLED = ("success_rate", "fall_rate", "cvar_cost")
 #: coverage of the table's intervals
 CONFIDENCE = 0.95
+#: a training seed "reaches the goal" if it succeeds in at least this share of its episodes
+REACH_MIN = 0.05
+#: deterministic paths per run that a terrain task classifies (:func:`classify_paths`)
+PATH_EPISODES = 100
+#: of those, the paths per run the trajectories figure draws
+FIGURE_PATHS = 8
 
 
 @dataclass
@@ -198,15 +211,52 @@ def run_one(
     )
     result = train(cfg)
     evaluation = _evaluate(result.actor, cfg, episodes, [EVAL_SEED_OFFSET + seed])
-    paths = rollout_paths(result.actor, cfg, seed=EVAL_SEED_OFFSET + seed)
+    terrain = task_terrain(cfg)
+    n_paths = PATH_EPISODES if terrain is not None else FIGURE_PATHS
+    paths = rollout_paths(
+        result.actor, cfg, episodes=n_paths, max_steps=600, seed=EVAL_SEED_OFFSET + seed
+    )
     return {
         "method": method,
         "seed": seed,
         "eval": evaluation,
         "history": result.history,
-        "paths": paths,
+        "paths": paths[:FIGURE_PATHS],
+        "path_counts": classify_paths(paths, terrain) if terrain is not None else {},
         "run_dir": str(result.run_dir),
     }
+
+
+def classify_paths(paths: Sequence[torch.Tensor], terrain: Any) -> dict[str, int]:
+    """Count the deterministic root paths ``[T, 3]`` that enter the slip region and that
+    reach the goal, the lattice's way.
+
+    A path enters the slip region if any of its segments has friction-ellipse use ``u >= 1``
+    (:meth:`~firl_torchrl.envs.terrain_lattice.TerrainLayout.path_utilisation`, the lattice's
+    ``enters_slip_region``: the exact task-reward optimum's "Blind Ascent" does, the shaped
+    optima do not, docs/terrain_exact.md); it reaches the goal if its last point lies within
+    ``goal_radius + 0.3`` m of the goal (the last recorded step is inside the disc).
+
+    Returns:
+        ``{"paths": n, "slip_paths": k, "goal_paths": j}``.
+
+    Examples:
+        >>> import torch
+        >>> from firl_torchrl.envs.terrain_lattice import TerrainLayout
+        >>> y = torch.linspace(0, 10, 41)
+        >>> up = torch.stack((torch.zeros(41), y, torch.zeros(41)), -1)  # the fall line
+        >>> classify_paths([up, up[:2]], TerrainLayout())
+        {'paths': 2, 'slip_paths': 1, 'goal_paths': 1}
+    """
+    gx, gy = terrain.goal
+    slip = goal = 0
+    for p in paths:
+        xy = p[:, :2].double()
+        slip += bool((terrain.path_utilisation(xy) >= 1.0).any())
+        goal += bool(
+            math.hypot(float(xy[-1, 0]) - gx, float(xy[-1, 1]) - gy) < terrain.goal_radius + 0.3
+        )
+    return {"paths": len(paths), "slip_paths": slip, "goal_paths": goal}
 
 
 def _run_line(result: dict, done: int, total: int, elapsed: float) -> str:
@@ -296,13 +346,15 @@ def summary_rows(
     pooled episodes with their intervals.
 
     Row keys: ``method``, ``seeds`` (how many), ``<metric>`` / ``<metric>_std`` (mean / std
-    over seeds) and with ``pooled``: ``episodes``, ``<metric>_pooled``, ``<metric>_ci_low``,
-    ``<metric>_ci_high``.
+    over seeds), ``seeds_reaching`` (the seeds with a success rate >= :data:`REACH_MIN`),
+    ``paths`` / ``slip_paths`` / ``goal_paths`` (summed over the seeds, where every per-seed
+    row has them: :func:`classify_paths`) and with ``pooled``: ``episodes``,
+    ``<metric>_pooled``, ``<metric>_ci_low``, ``<metric>_ci_high``.
 
     Examples:
         >>> rows = summary_rows([{"method": "ppo", "success_rate": 0.5}, {"method": "ppo", "success_rate": 1.0}], ["ppo"])
-        >>> rows[0]["success_rate"], round(rows[0]["success_rate_std"], 3)
-        (0.75, 0.354)
+        >>> rows[0]["success_rate"], round(rows[0]["success_rate_std"], 3), rows[0]["seeds_reaching"]
+        (0.75, 0.354, 2)
         >>> pooled = {"ppo": {"episodes": 200, "success_rate": 0.75, "success_rate_ci_low": 0.69,
         ...                   "success_rate_ci_high": 0.80}}
         >>> row = summary_rows([{"method": "ppo", "success_rate": 0.5}], ["ppo"], pooled)[0]
@@ -318,6 +370,12 @@ def summary_rows(
                 vals = [float(r[key]) for r in mine if key in r]
                 row[key], row[f"{key}_std"] = _mean_std(vals)
                 row[f"{key}_n"] = sum(not math.isnan(v) for v in vals)
+        rates = [float(r["success_rate"]) for r in mine if "success_rate" in r]
+        if rates:
+            row["seeds_reaching"] = sum(v >= REACH_MIN for v in rates)
+        for key in ("paths", "slip_paths", "goal_paths"):
+            if mine and all(key in r for r in mine):
+                row[key] = sum(int(r[key]) for r in mine)
         mp = (pooled or {}).get(m)
         if mp:
             row["episodes"] = int(mp["episodes"])
@@ -392,16 +450,38 @@ def to_markdown(
         >>> md.splitlines()[0][:74]
         '**T**: success: rate over the 3,000 episodes of seeds 0, 1, 2 pooled, [Wil'
     """
-    head = "| method | " + " | ".join(label for label, _ in COLUMNS) + " |"
-    lines = [_caption(rows, task, seeds), "", head, "|" + " --- |" * (len(COLUMNS) + 1)]
+    labels = [label for label, _ in COLUMNS]
+    reach = any("seeds_reaching" in r for r in rows)
+    slip = any("slip_paths" in r for r in rows)
+    labels += ["reaches the goal"] * reach + ["slip-region paths"] * slip
+    head = "| method | " + " | ".join(labels) + " |"
+    lines = [_caption(rows, task, seeds), "", head, "|" + " --- |" * (len(labels) + 1)]
     for r in rows:
         cells = [_cell(r, key) for _, key in COLUMNS]
+        if reach:
+            cells.append(
+                f"{r['seeds_reaching']} of {r['seeds']} seeds" if "seeds_reaching" in r else "-"
+            )
+        if slip:
+            cells.append(f"{r['slip_paths']} of {r['paths']}" if "slip_paths" in r else "-")
         lines.append(f"| {r['method']} | " + " | ".join(cells) + " |")
+    notes = []
     if baseline:
-        lines += [
-            "",
-            f"energy (norm.): the energy divided by {baseline}'s on the same task and seed.",
-        ]
+        notes.append(
+            f"energy (norm.): the energy divided by {baseline}'s on the same task and seed."
+        )
+    if reach:
+        notes.append(
+            f"reaches the goal: the training seeds that succeed in at least {REACH_MIN:.0%} of "
+            "their episodes."
+        )
+    if slip:
+        notes.append(
+            f"slip-region paths: of {PATH_EPISODES} deterministic paths per seed, pooled, those "
+            "that enter the slip region (u >= 1, the lattice's classifier)."
+        )
+    if notes:
+        lines += ["", *notes]
     return "\n".join(lines)
 
 
@@ -552,8 +632,10 @@ def compare(
 
     evals = {m: [r["eval"] for r in results if r["method"] == m] for m in methods}
     per_seed = comparison_table(evals, baseline=baseline, per_seed=True)
+    counts = {(r["method"], r["seed"]): r.get("path_counts", {}) for r in results}
     for row in per_seed:
         row["seed"] = int(row["seed"]) - EVAL_SEED_OFFSET
+        row.update(counts.get((row["method"], row["seed"]), {}))
     rows = summary_rows(per_seed, methods, pooled_intervals(results, methods))
     md = to_markdown(rows, task, seeds, baseline)
     files = [out / "comparison.md", out / "comparison.csv", out / "runs.csv"]

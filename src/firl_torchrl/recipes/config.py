@@ -249,6 +249,9 @@ class TaskConfig:
     id: str = MISSING
     num_envs: int = 64
     env_kwargs: dict[str, Any] = field(default_factory=dict)
+    #: the discount per env step of every method on this task (``ppo.gamma`` reads it); it
+    #: belongs to the task's time scale (DirectionalTerrain: 0.9975, docs/terrain_exact.md)
+    gamma: float = 0.99
     cost_coef: float = 0.02
     finsler: dict[str, Any] = field(
         default_factory=lambda: {

@@ -1,18 +1,19 @@
-"""The main job: ``firl compare`` on DirectionalTerrain, ppo / ppo_finsler / cvar_ppo / dist_ppo / firl x 3 seeds.
+"""The main job: ``firl compare`` on DirectionalTerrain, ppo / ppo_finsler / cvar_ppo / dist_ppo / firl x 5 seeds.
 
 ``python -m firl_torchrl.recipes.demo [out=<folder>] [extra overrides]`` (what ``make demo``
 runs) is the same as::
 
     firl compare task=DirectionalTerrain methods=[ppo,ppo_finsler,cvar_ppo,dist_ppo,firl] \\
-        seeds=[0,1,2] episodes=1000 jobs=2 out=results/demo <PRESET overrides>
+        seeds=[0,1,2,3,4] episodes=1000 jobs=2 out=results/demo <PRESET overrides>
 
-:data:`PRESET` sizes each run so that the fifteen runs (two at a time, one per core), each
+:data:`PRESET` sizes each run so that the twenty-five runs (two at a time, one per core), each
 evaluated on :data:`EPISODES` episodes, fit in five minutes on two CPU cores: 4096 frames per batch from 128 parallel envs in
 one process, 4 epochs of 512-frame minibatches (fewer, larger updates than the MuJoCo
 recipe), 30 iterations (122,880 frames per run), learning rate 1e-3 (the recipe's 3e-4 is
 sized for 1M frames; at this budget it leaves PPO short of the goal on some seeds), and
 K = 16 quantiles for the risk methods (the quantile-Huber loss costs O(K^2) per sample;
 K = 32 made the quantile methods twice as slow as PPO). Every method gets the same preset.
+Five seeds, because learning can fail: the table counts the seeds that reach the goal.
 
 The demo writes only under ``out`` (``results/demo``): it never touches a tracked file.
 ``python -m firl_torchrl.recipes.demo publish [out=results/demo]`` (``make docs-results``,
@@ -47,7 +48,7 @@ METHODS = ("ppo", "ppo_finsler", "cvar_ppo", "dist_ppo", "firl")
 #: evaluation episodes per run (the table's binomial and bootstrap intervals pool the seeds')
 EPISODES = 1000
 #: the training seeds of every method
-SEEDS = (0, 1, 2)
+SEEDS = (0, 1, 2, 3, 4)
 #: the demo's output folder (the only place it writes)
 OUT = "results/demo"
 #: figures :func:`publish` copies to ``docs/img/demo_<name>``

@@ -20,7 +20,7 @@ torch_threads: 1
 ppo:
   epochs: 10
   mini_batch_size: 64
-  gamma: 0.99
+  gamma: ${task.gamma}  # the task's discount per env step (task.gamma, 0.99 unless the task sets it)
   lmbda: 0.95
   clip_epsilon: 0.2
   entropy_coeff: 0.0
