@@ -23,8 +23,14 @@ from __future__ import annotations
 import pytest
 import torch
 
-from firl_torchrl.recipes.compare import EVAL_SEED_OFFSET, classify_paths, compare, load_actor
-from firl_torchrl.recipes.compare import rollout_paths, task_terrain
+from firl_torchrl.recipes.compare import (
+    EVAL_SEED_OFFSET,
+    classify_paths,
+    compare,
+    load_actor,
+    rollout_paths,
+    task_terrain,
+)
 from firl_torchrl.recipes.demo import PRESET
 
 SEEDS = (0, 1, 2)
