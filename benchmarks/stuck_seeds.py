@@ -146,6 +146,22 @@ def tabulate() -> None:
             _write(DATA / f"{params}-{m}-pooled.csv", pooled)
 
 
+#: the previous parameters' counts as measured before this benchmark existed (2026-12-16, the
+#: same code as today's ``old`` set, training seeds 0-9 at the demo's budget, 1,000 episodes,
+#: a seed counted when it reached the goal in *no* episode; README of commit 54fbf32): shown
+#: until ``--params old`` has run here
+PREVIOUS = (
+    "| method | stuck seeds (no episode reaches the goal) | success of the others |\n"
+    "|---|---|---|\n"
+    "| ppo | 0 of 10 | 0.83-0.93 |\n"
+    "| ppo_finsler | 4 of 10 (3, 4, 6, 8) | 0.83-0.92 |\n"
+    "| cvar_ppo | not measured | |\n"
+    "| dist_ppo | 1 of 10 (7; 4 and 6 under 0.10) | 0.82-0.93 |\n"
+    "| firl | 9 of 10 (only seed 0 moves) | |\n"
+    "| firl, alpha = 1 | 10 of 10 | |"
+)
+
+
 def _f(row: dict, key: str) -> float:
     v = row.get(key, "")
     return float(v) if v not in ("", None) else math.nan
@@ -173,6 +189,17 @@ def report() -> str:
             p for p in DATA.glob(f"{params}-*.csv") if not p.name.endswith("-pooled.csv")
         )
         if not files:
+            if params == "old":
+                lines += [
+                    f"## old: {desc}",
+                    "",
+                    "Not re-run by this benchmark yet (`--params old`); the counts measured on",
+                    "2026-12-16 with the same code and budget, 1,000 episodes per run, a seed",
+                    "counted when it reached the goal in no episode:",
+                    "",
+                    PREVIOUS,
+                    "",
+                ]
             continue
         lines += [
             f"## {params}: {desc}",

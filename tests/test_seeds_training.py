@@ -12,8 +12,18 @@ the goal (standing still also avoids it, so a learner that does not move fails).
 
 A trained outcome differs from CPU to CPU (other float reductions, other weights), so every
 assertion is over seeds ("k of 3"), with the margin the ten-seed spread supports
-(docs/stuck_seeds.md, training seeds 0-9 at this budget on one machine): SPREAD below. FiRL
-is not asserted here: its learner stands still on some seeds (docs/stuck_seeds.md).
+(docs/stuck_seeds.md, training seeds 0-9 at this budget on one machine, 100 paths each):
+
+- PPO: 9 of 10 seeds take the direct climb on 94-100 of their 100 paths; seed 7 goes round
+  (0 of 100). Asserted: at least 1 of 3 seeds on >= 50 (with p = 0.9 per seed, a machine
+  fails it with probability about 1e-3).
+- PPO+Finsler: 10 of 10 seeds never enter the slip region (0 of 1,000 paths) and reach the
+  goal on 84-99 of 100. Asserted: at least 2 of 3 seeds reach it on >= 50 with <= 10 in the
+  slip region.
+- Pooled CVaR_0.1 cost: PPO+Finsler 116.7 [116.4, 117.0] against PPO 244.7 [244.3, 245.1]
+  (3,000 episodes each). Asserted: the intervals apart.
+
+FiRL is not asserted here: its learner stood still on 4 of 10 seeds (docs/stuck_seeds.md).
 
 About 2-4 minutes on 2 cores (six runs, two jobs).
 """
@@ -70,8 +80,8 @@ def test_ppo_climbs_through_the_slip_region_and_ppo_finsler_goes_round_it(tmp_pa
         and shares["ppo_finsler", s]["slip_paths"] <= 0.1
         for s in SEEDS
     ]
-    # SPREAD: see the module docstring
-    assert sum(direct) >= 2, shares
+    # the ten-seed spread behind each bound: the module docstring
+    assert sum(direct) >= 1, shares
     assert sum(round_it) >= 2, shares
     # the evaluation agrees: pooled over the seeds, PPO+Finsler's tail cost is below PPO's
     rows = {r["method"]: r for r in res.rows}
