@@ -12,14 +12,17 @@ from firl_torchrl.modules.critics import (
     STATE_VALUE_QUANTILES,
     VALUE_TARGET_QUANTILES,
     NestedCVaRQCritic,
+    RiskPremiumCritic,
     make_nested_cvar_critic,
     make_quantile_critic,
+    make_risk_premium_critic,
     make_scalar_critic,
     orthogonal_init_,
 )
 
 __all__ = [
     "NestedCVaRQCritic",
+    "RiskPremiumCritic",
     "STATE_ACTION_MEAN",
     "STATE_VALUE",
     "STATE_VALUE_QUANTILES",
@@ -27,6 +30,7 @@ __all__ = [
     "make_categorical_actor",
     "make_nested_cvar_critic",
     "make_quantile_critic",
+    "make_risk_premium_critic",
     "make_scalar_critic",
     "make_tanh_normal_actor",
     "orthogonal_init_",

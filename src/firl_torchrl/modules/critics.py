@@ -9,6 +9,7 @@ midpoint levels :func:`~firl_torchrl.risk.quantile_levels`; the atoms are writte
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import torch
 from tensordict import TensorDictBase
@@ -30,6 +31,11 @@ __all__ = [
     "STATE_VALUE_QUANTILES",
     "VALUE_TARGET_QUANTILES",
     "NestedCVaRQCritic",
+    "PREMIUM_EVENT_LOGIT",
+    "PREMIUM_Y_EVENT",
+    "PREMIUM_Y_OTHER",
+    "RiskPremiumCritic",
+    "make_risk_premium_critic",
     "make_nested_cvar_critic",
     "make_quantile_critic",
     "make_scalar_critic",
@@ -328,4 +334,197 @@ def make_nested_cvar_critic(
         nn.Sequential(mlp, _SplitHead(num_quantiles)),
         in_keys=in_keys,
         out_keys=[quantiles_key, value_key],
+    )
+
+
+# ------------------------------------------------------------------- risk-premium critic
+#: the event head's outputs at ``(x, a)`` (:class:`RiskPremiumCritic`)
+PREMIUM_EVENT_LOGIT = ("premium", "event_logit")
+PREMIUM_Y_OTHER = ("premium", "y_other")
+PREMIUM_Y_EVENT = ("premium", "y_event")
+
+
+class RiskPremiumCritic(TensorDictModuleBase):
+    r"""A scalar critic ``V(x)`` and an action-conditioned termination-event head.
+
+    ``value_net`` maps the observation to ``V(x)`` (``value_key``, ``[..., 1]``); it is the
+    ordinary critic of the premium-adjusted reward ``r~ = r + kappa(x, a)``
+    (:class:`~firl_torchrl.objectives.RiskPremiumGAE`). ``head_net`` maps the observation and
+    the action (one-hot for ``num_actions`` discrete actions, as is for continuous ones) to three
+    numbers about the one-step target ``y = r + gamma (1 - terminated) V(x')`` given ``(x, a)``:
+
+    * ``event_logit_key``: the logit of ``p(event | x, a)`` (the event: a fall, a termination;
+      trained by binary cross-entropy on the event flag),
+    * ``y_other_key``: ``E[y | x, a, no event]`` (least squares on the samples without the event),
+    * ``y_event_key``: ``E[y | x, a, event]`` (least squares on the event samples).
+
+    The premium is the closed form :func:`~firl_torchrl.risk.premium.two_point_kappa` of these
+    three: ``0`` where ``p`` is ``0`` or ``1``, so a deterministic move pays no premium whatever
+    the jitter of ``y``. Where the input has no action (the next state of a transition) only
+    ``V`` is written. The logit's bias starts at ``event_logit_init`` (a prior ``p`` of
+    ``sigmoid(-5) = 0.7%``). Built by :func:`make_risk_premium_critic`.
+
+    Raises (at call time):
+        ValueError: an action whose width does not fit the head (``num_actions`` or
+            ``action_dim``), or a discrete action outside ``[0, num_actions)``.
+    """
+
+    def __init__(
+        self,
+        value_net: nn.Module,
+        head_net: nn.Module,
+        *,
+        in_keys: Sequence[NestedKey],
+        action_key: NestedKey,
+        num_actions: int | None,
+        action_dim: int | None,
+        value_key: NestedKey,
+        event_logit_key: NestedKey = PREMIUM_EVENT_LOGIT,
+        y_other_key: NestedKey = PREMIUM_Y_OTHER,
+        y_event_key: NestedKey = PREMIUM_Y_EVENT,
+    ) -> None:
+        super().__init__()
+        self.value_net, self.head_net = value_net, head_net
+        self.obs_keys = list(in_keys)
+        self.action_key, self.num_actions, self.action_dim = action_key, num_actions, action_dim
+        self.in_keys = [*self.obs_keys, action_key]
+        self.out_keys = [value_key, event_logit_key, y_other_key, y_event_key]
+
+    @property
+    def value_key(self) -> NestedKey:
+        return self.out_keys[0]
+
+    @property
+    def head_keys(self) -> list[NestedKey]:
+        """``[event_logit_key, y_other_key, y_event_key]``."""
+        return self.out_keys[1:]
+
+    def _obs(self, tensordict: TensorDictBase) -> torch.Tensor:
+        obs = [tensordict.get(k) for k in self.obs_keys]
+        return obs[0] if len(obs) == 1 else torch.cat(obs, -1)
+
+    def _action(self, action: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
+        if self.num_actions is not None:
+            if not action.is_floating_point() and action.dtype != torch.bool:
+                if action.shape[-1:] == (self.num_actions,) and action.shape[:-1] == obs.shape[:-1]:
+                    return action.to(obs.dtype)  # integer one-hot
+                if action.shape != obs.shape[:-1]:
+                    raise ValueError(
+                        f"the premium head takes a discrete action of shape {tuple(obs.shape[:-1])} "
+                        f"(or one-hot [..., {self.num_actions}]), got {tuple(action.shape)}; "
+                        "build it with make_risk_premium_critic(action_spec=env.action_spec)."
+                    )
+                if action.numel() and (action.min() < 0 or action.max() >= self.num_actions):
+                    raise ValueError(
+                        f"the premium head has num_actions={self.num_actions} but got actions in "
+                        f"[{int(action.min())}, {int(action.max())}]; build it with "
+                        "make_risk_premium_critic(action_spec=env.action_spec)."
+                    )
+                return nn.functional.one_hot(action.long(), self.num_actions).to(obs.dtype)
+            action = action.to(obs.dtype)
+            width = self.num_actions
+        else:
+            width = self.action_dim
+        if action.shape[-1] != width:
+            name = "num_actions" if self.num_actions is not None else "action_dim"
+            raise ValueError(
+                f"the premium head was built for {name}={width} but the action has width "
+                f"{action.shape[-1]} (shape {tuple(action.shape)}); build it with "
+                "make_risk_premium_critic(action_spec=env.action_spec)."
+            )
+        return action.to(obs.dtype)
+
+    def head(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Write the three head outputs at ``(x, a)`` (``[..., 1]`` each)."""
+        obs = self._obs(tensordict)
+        action = self._action(tensordict.get(self.action_key), obs)
+        out = self.head_net(torch.cat((obs, action), -1))
+        for i, key in enumerate(self.head_keys):
+            tensordict.set(key, out[..., i : i + 1])
+        return tensordict
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        tensordict.set(self.value_key, self.value_net(self._obs(tensordict)))
+        if tensordict.get(self.action_key, None) is not None:
+            self.head(tensordict)
+        return tensordict
+
+
+def make_risk_premium_critic(
+    *,
+    in_features: int,
+    action_spec: Any = None,
+    num_actions: int | None = None,
+    action_dim: int | None = None,
+    in_keys: Sequence[NestedKey] = ("observation",),
+    value_key: NestedKey = STATE_VALUE,
+    action_key: NestedKey = "action",
+    num_cells: Sequence[int] = (64, 64),
+    activation_class: type[nn.Module] | Callable = nn.Tanh,
+    last_layer_gain: float = 0.01,
+    event_logit_init: float = -5.0,
+    device: torch.device | str | None = None,
+) -> RiskPremiumCritic:
+    """Build the :class:`RiskPremiumCritic`: a scalar ``V(x)`` and the event head at ``(x, a)``.
+
+    The action's width comes from ``action_spec`` (a TorchRL spec: ``Categorical`` /
+    ``OneHot`` give ``num_actions``, any other spec its last dimension as ``action_dim``), or
+    from ``num_actions`` / ``action_dim`` directly (exactly one of the three).
+
+    Keyword Args:
+        in_features: observation width (the concatenated ``in_keys``).
+        action_spec, num_actions, action_dim: the action the head reads (see above).
+        num_cells, activation_class, last_layer_gain, device: both MLPs (TorchRL's PPO
+            example initialisation).
+        event_logit_init: initial bias of the event logit (prior ``p = sigmoid(init)``).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from firl_torchrl.modules import make_risk_premium_critic
+        >>> critic = make_risk_premium_critic(in_features=3, num_actions=4)
+        >>> td = TensorDict({"observation": torch.randn(5, 3), "action": torch.arange(5) % 4}, [5])
+        >>> td = critic(td)
+        >>> td["state_value"].shape, td["premium", "event_logit"].shape
+        (torch.Size([5, 1]), torch.Size([5, 1]))
+    """
+    given = [x is not None for x in (action_spec, num_actions, action_dim)]
+    if sum(given) != 1:
+        raise ValueError(
+            "pass exactly one of action_spec (the env's action spec), num_actions (discrete) "
+            f"or action_dim (continuous); got action_spec={action_spec!r}, "
+            f"num_actions={num_actions!r}, action_dim={action_dim!r}."
+        )
+    if action_spec is not None:
+        n = getattr(action_spec, "n", None)
+        if n is not None and not action_spec.dtype.is_floating_point:
+            num_actions = int(n) if action_spec.__class__.__name__ != "OneHot" else int(
+                action_spec.shape[-1]
+            )
+        else:
+            if len(action_spec.shape) == 0:
+                raise ValueError(
+                    f"action_spec {action_spec!r} has no action dimension; pass num_actions or "
+                    "action_dim."
+                )
+            action_dim = int(action_spec.shape[-1])
+    width = num_actions if num_actions is not None else action_dim
+    name = "num_actions" if num_actions is not None else "action_dim"
+    if isinstance(width, bool) or not isinstance(width, int) or width < 1:
+        raise ValueError(f"{name} must be a positive int, got {name}={width!r}.")
+    if isinstance(in_features, bool) or not isinstance(in_features, int) or in_features < 1:
+        raise ValueError(f"in_features must be a positive int, got in_features={in_features!r}.")
+    in_keys = [in_keys] if isinstance(in_keys, str) else list(in_keys)
+    value_net = _mlp(in_features, 1, num_cells, activation_class, last_layer_gain, device)
+    head_net = _mlp(in_features + width, 3, num_cells, activation_class, last_layer_gain, device)
+    with torch.no_grad():
+        head_net[-1].bias[0] = float(event_logit_init)
+    return RiskPremiumCritic(
+        value_net,
+        head_net,
+        in_keys=in_keys,
+        action_key=action_key,
+        num_actions=num_actions,
+        action_dim=action_dim,
+        value_key=value_key,
     )

@@ -10,6 +10,11 @@ from firl_torchrl.objectives.cppo import CVaRConstraintHook, CVaRPPOLoss, trajec
 from firl_torchrl.objectives.hooks import BatchHook, batch_hooks, run_batch_hooks
 from firl_torchrl.objectives.losses import FiRLLoss, QuantileCriticLoss
 from firl_torchrl.objectives.nested import NestedCVaR, nested_cvar_advantage
+from firl_torchrl.objectives.premium import (
+    RiskPremiumGAE,
+    RiskPremiumLoss,
+    premium_head_loss,
+)
 from firl_torchrl.objectives.value import CVaRGAE, RiskValueEstimators
 
 __all__ = [
@@ -20,9 +25,12 @@ __all__ = [
     "FiRLLoss",
     "NestedCVaR",
     "QuantileCriticLoss",
+    "RiskPremiumGAE",
+    "RiskPremiumLoss",
     "RiskValueEstimators",
     "batch_hooks",
     "nested_cvar_advantage",
+    "premium_head_loss",
     "run_batch_hooks",
     "trajectory_returns",
 ]

@@ -45,6 +45,7 @@ class RiskValueEstimators(Enum):
 
     CVaRGAE = "GAE on CVaR values of a quantile critic, with distributional targets"
     NestedCVaR = "one-step nested CVaR: scalar bootstrap, tail atoms, Rockafellar-Uryasev advantage"
+    PremiumGAE = "GAE(lambda) on the risk-premium reward r + kappa(x, a) (nested CVaR)"
 
 
 def _next(key: NestedKey) -> tuple[str, ...]:

@@ -27,11 +27,19 @@ from tensordict import TensorDict
 from torchrl.collectors import Collector
 from torchrl.objectives import SoftUpdate
 
+from firl_torchrl import keys
 from firl_torchrl.envs.tabular import TabularEnv, TabularMDP
 from firl_torchrl.modules import make_categorical_actor, make_nested_cvar_critic
 from firl_torchrl.objectives import FiRLLoss
 
-__all__ = ["TabularRun", "greedy_report", "train_tabular"]
+__all__ = [
+    "PremiumRun",
+    "TabularRun",
+    "greedy_report",
+    "premium_report",
+    "train_tabular",
+    "train_tabular_premium",
+]
 
 
 @dataclass
@@ -161,4 +169,196 @@ def greedy_report(run: TabularRun, mdp: TabularMDP) -> dict[str, torch.Tensor]:
         "probs": probs,
         "greedy": probs.argmax(-1),
         "value": out["state_value"].squeeze(-1),
+    }
+
+
+# ----------------------------------------------------------------- the risk-premium learner
+@dataclass
+class PremiumRun:
+    """What :func:`train_tabular_premium` returns: the modules, the last batch's state-action
+    visit counts ``[S, A]`` and a per-iteration log."""
+
+    actor: torch.nn.Module
+    critic: torch.nn.Module
+    loss: torch.nn.Module
+    counts: torch.Tensor
+    history: list[dict[str, float]] = field(default_factory=list)
+
+
+class _PolicyTable(torch.nn.Module):
+    """Fixed logits ``log pi[s]`` of a given stochastic policy, read at the state index."""
+
+    def __init__(self, probs: torch.Tensor) -> None:
+        super().__init__()
+        self.register_buffer("logits", probs.clamp_min(1e-30).log().float())
+
+    def forward(self, state: torch.Tensor) -> torch.Tensor:
+        return self.logits[state]
+
+
+def _fixed_actor(probs: torch.Tensor) -> torch.nn.Module:
+    from tensordict.nn import InteractionType, TensorDictModule
+    from torchrl.modules import ProbabilisticActor
+
+    from firl_torchrl.envs.tabular import TABULAR_STATE
+
+    net = TensorDictModule(_PolicyTable(probs), in_keys=[TABULAR_STATE], out_keys=["logits"])
+    return ProbabilisticActor(
+        net,
+        in_keys=["logits"],
+        distribution_class=torch.distributions.Categorical,
+        return_log_prob=True,
+        default_interaction_type=InteractionType.RANDOM,
+    )
+
+
+def train_tabular_premium(
+    mdp: TabularMDP,
+    *,
+    alpha: float,
+    gamma: float = 0.99,
+    seed: int = 0,
+    iterations: int = 60,
+    num_envs: int = 256,
+    steps: int = 32,
+    epochs: int = 8,
+    lr: float = 3e-3,
+    lmbda: float = 0.95,
+    entropy_coeff: float = 0.01,
+    hidden: tuple[int, ...] = (64,),
+    polyak: float | None = 0.95,
+    horizon: int | None = None,
+    fixed_policy: torch.Tensor | None = None,
+    event_key=keys.TASK_FALL,
+) -> PremiumRun:
+    """Train the risk-premium learner (:class:`~firl_torchrl.objectives.RiskPremiumLoss`) on ``mdp``.
+
+    Each iteration collects ``num_envs * steps`` transitions with TorchRL's ``Collector``
+    (``[num_envs, steps]``, persistent episodes), then runs ``epochs`` full-batch updates;
+    before each, :class:`~firl_torchrl.objectives.RiskPremiumGAE` recomputes ``kappa`` from the
+    event head and GAE(``lmbda``) on ``r + kappa`` with the current ``V`` (the head's targets
+    bootstrap on the Polyak target critic, ``polyak`` per update; ``None``: on ``V`` itself).
+
+    Keyword Args:
+        alpha: CVaR level in ``(0, 1]`` (1: PPO with GAE).
+        gamma: discount per step.
+        seed: seeds torch (the networks) and the env.
+        iterations, num_envs, steps, epochs, lr: the budget.
+        lmbda: GAE lambda.
+        entropy_coeff: PPO's entropy bonus.
+        hidden: hidden widths of the actor, ``V`` and the head (on ``mdp.observation()``).
+        horizon: truncation of the env (default ``mdp``'s).
+        fixed_policy: ``[S, A]`` action probabilities: collect with this policy and train only
+            the critic and the head (the improvement-step check); default: learn the actor.
+        event_key: the event flag the head classifies (default the fall flag).
+
+    Returns:
+        :class:`PremiumRun`.
+    """
+    from firl_torchrl.envs.tabular import TABULAR_STATE
+    from firl_torchrl.modules import make_risk_premium_critic
+    from firl_torchrl.objectives import RiskPremiumLoss
+
+    torch.manual_seed(seed)
+    env = TabularEnv(mdp, num_envs=num_envs, horizon=horizon, seed=seed)
+    obs_dim = env.observation_spec["observation"].shape[-1]
+    if fixed_policy is None:
+        actor = make_categorical_actor(mdp.num_actions, in_features=obs_dim, num_cells=hidden)
+    else:
+        actor = _fixed_actor(mdp.policy_matrix(fixed_policy))
+    critic = make_risk_premium_critic(
+        in_features=obs_dim, action_spec=env.action_spec, num_cells=hidden
+    )
+    delay = polyak is not None
+    loss = RiskPremiumLoss(
+        actor,
+        critic,
+        alpha=alpha,
+        entropy_coeff=entropy_coeff,
+        normalize_advantage=False,
+        delay_value=delay,
+    )
+    loss.set_keys(event=event_key)
+    loss.make_value_estimator(gamma=gamma, lmbda=lmbda)
+    target = SoftUpdate(loss, eps=polyak) if delay else None
+    tp = {"target_params": loss.target_critic_network_params} if delay else {}
+    params = [p for p in (critic.parameters() if fixed_policy is not None else loss.parameters())]
+    optim = torch.optim.Adam([p for p in params if p.requires_grad], lr=lr)
+    collector = Collector(
+        env,
+        actor,
+        frames_per_batch=num_envs * steps,
+        total_frames=iterations * num_envs * steps,
+        auto_register_policy_transforms=False,
+    )
+    S, A = mdp.num_states, mdp.num_actions
+    history, counts = [], torch.zeros(S, A)
+    try:
+        for it, data in enumerate(collector):
+            data = data.reshape(num_envs, steps)  # [N, T] for GAE
+            for _ in range(epochs):
+                with torch.no_grad():
+                    loss.value_estimator(data, **tp)
+                out = loss(data.reshape(-1))
+                total = out["loss_critic"] + out["loss_premium"]
+                if fixed_policy is None:
+                    total = total + out["loss_objective"] + out["loss_entropy"]
+                optim.zero_grad(set_to_none=True)
+                total.backward()
+                optim.step()
+                if target is not None:
+                    target.step()
+            collector.update_policy_weights_()
+            s, a = data[TABULAR_STATE].reshape(-1), data["action"].reshape(-1)
+            counts = torch.zeros(S, A).index_put_((s, a), torch.ones(s.numel()), accumulate=True)
+            history.append(
+                {
+                    "iteration": it + 1,
+                    "kappa": float(out["kappa"]),
+                    "event_prob": float(out["event_prob"]),
+                    "entropy": float(out["entropy"]),
+                    "reward": float(data["next", "reward"].mean()),
+                }
+            )
+    finally:
+        collector.shutdown()
+    return PremiumRun(actor, critic, loss, counts, history)
+
+
+@torch.no_grad()
+def premium_report(run: PremiumRun, mdp: TabularMDP) -> dict[str, torch.Tensor]:
+    """The trained premium learner read on every state and pair of ``mdp``.
+
+    Returns:
+        ``{"probs": [S, A] the actor's action probabilities, "greedy": [S], "value": [S]
+        V(s), "kappa": [S, A] the head's premium, "p_event": [S, A] the head's p(event)}``
+        (probs from the actor's ``logits``; for a fixed-policy run, that policy).
+    """
+    from firl_torchrl.envs.tabular import TABULAR_STATE
+
+    S, A = mdp.num_states, mdp.num_actions
+    obs = TensorDict(
+        {"observation": mdp.observation(), TABULAR_STATE: torch.arange(S)}, [S]
+    )
+    logits = run.actor.module[0](obs.clone())["logits"]
+    probs = torch.softmax(logits, -1)
+    value = run.critic(obs.clone())["state_value"].squeeze(-1)
+    pairs = TensorDict(
+        {
+            "observation": mdp.observation()[:, None].expand(S, A, -1),
+            "action": torch.arange(A)[None].expand(S, A),
+        },
+        [S, A],
+    )
+    est = run.loss.value_estimator
+    kappa = est.premium(pairs).squeeze(-1)
+    head = run.critic.head(pairs.clone())
+    p_event = torch.sigmoid(head.get(run.critic.head_keys[0])).squeeze(-1)
+    kappa = torch.where(mdp.terminal[:, None], 0.0, kappa)
+    return {
+        "probs": probs,
+        "greedy": probs.argmax(-1),
+        "value": value,
+        "kappa": kappa,
+        "p_event": p_event,
     }

@@ -1,6 +1,12 @@
 """Risk measures and distributional-RL mathematics in pure torch (no TorchRL env code)."""
 
 from firl_torchrl.risk.cvar import Tail, check_alpha, cvar, rockafellar_uryasev
+from firl_torchrl.risk.premium import (
+    premium_policy_iteration,
+    tabular_kappa,
+    two_point_cvar,
+    two_point_kappa,
+)
 from firl_torchrl.risk.quantile import (
     distributional_td_target,
     quantile_huber_loss,
@@ -21,4 +27,8 @@ __all__ = [
     "quantile_levels",
     "rockafellar_uryasev",
     "tail_quantile_levels",
+    "premium_policy_iteration",
+    "tabular_kappa",
+    "two_point_cvar",
+    "two_point_kappa",
 ]
