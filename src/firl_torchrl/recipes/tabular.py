@@ -222,6 +222,7 @@ def train_tabular_premium(
     num_envs: int = 256,
     steps: int = 32,
     epochs: int = 8,
+    minibatches: int = 1,
     lr: float = 3e-3,
     lmbda: float = 0.95,
     entropy_coeff: float = 0.01,
@@ -244,6 +245,7 @@ def train_tabular_premium(
         gamma: discount per step.
         seed: seeds torch (the networks) and the env.
         iterations, num_envs, steps, epochs, lr: the budget.
+        minibatches: updates per epoch (a random split of the batch; 1: full batch).
         lmbda: GAE lambda.
         entropy_coeff: PPO's entropy bonus.
         hidden: hidden widths of the actor, ``V`` and the head (on ``mdp.observation()``).
@@ -299,15 +301,17 @@ def train_tabular_premium(
             for _ in range(epochs):
                 with torch.no_grad():
                     loss.value_estimator(data, **tp)
-                out = loss(data.reshape(-1))
-                total = out["loss_critic"] + out["loss_premium"]
-                if fixed_policy is None:
-                    total = total + out["loss_objective"] + out["loss_entropy"]
-                optim.zero_grad(set_to_none=True)
-                total.backward()
-                optim.step()
-                if target is not None:
-                    target.step()
+                flat = data.reshape(-1)
+                for idx in torch.randperm(flat.numel()).chunk(minibatches):
+                    out = loss(flat[idx])
+                    total = out["loss_critic"] + out["loss_premium"]
+                    if fixed_policy is None:
+                        total = total + out["loss_objective"] + out["loss_entropy"]
+                    optim.zero_grad(set_to_none=True)
+                    total.backward()
+                    optim.step()
+                    if target is not None:
+                        target.step()
             collector.update_policy_weights_()
             s, a = data[TABULAR_STATE].reshape(-1), data["action"].reshape(-1)
             counts = torch.zeros(S, A).index_put_((s, a), torch.ones(s.numel()), accumulate=True)

@@ -1,0 +1,227 @@
+"""The risk-premium learner: RiskPremiumCritic, RiskPremiumGAE, RiskPremiumLoss.
+
+Component checks (TorchRL's LossModule bar, DESIGN.md) and the learned checks on small
+tabular MDPs (T1, corridors) through :func:`firl_torchrl.recipes.tabular.train_tabular_premium`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.objectives.value.functional import generalized_advantage_estimate
+
+from firl_torchrl.envs.tabular import corridor, three_state_example
+from firl_torchrl.modules import make_categorical_actor, make_risk_premium_critic
+from firl_torchrl.objectives import RiskPremiumGAE, RiskPremiumLoss, RiskValueEstimators
+from firl_torchrl.objectives.premium import premium_head_loss
+from firl_torchrl.recipes.tabular import premium_report, train_tabular_premium
+from firl_torchrl.risk.premium import two_point_kappa
+
+
+def _batch(B=3, T=4, D=3, fall_at=None, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    fall = torch.zeros(B, T, 1, dtype=torch.bool)
+    if fall_at is not None:
+        fall[fall_at] = True
+    return TensorDict(
+        {
+            "observation": torch.randn(B, T, D, generator=g),
+            "action": torch.randint(2, (B, T), generator=g),
+            "next": {
+                "observation": torch.randn(B, T, D, generator=g),
+                "reward": torch.randn(B, T, 1, generator=g),
+                "done": fall.clone(),
+                "terminated": fall.clone(),
+                "task": {"fall": fall.clone()},
+            },
+        },
+        [B, T],
+    )
+
+
+def _modules(alpha=0.1, **kw):
+    torch.manual_seed(0)
+    actor = make_categorical_actor(2, in_features=3, num_cells=(8,))
+    critic = make_risk_premium_critic(in_features=3, num_actions=2, num_cells=(8,), last_layer_gain=1.0)
+    loss = RiskPremiumLoss(actor, critic, alpha=alpha, **kw)
+    loss.make_value_estimator(gamma=0.9, lmbda=0.8)
+    return actor, critic, loss
+
+
+def test_estimator_is_torchrl_gae_on_the_premium_adjusted_reward():
+    _, critic, loss = _modules()
+    td = _batch(fall_at=(0, 2))
+    est = loss.value_estimator
+    assert isinstance(est, RiskPremiumGAE) and loss.default_value_estimator is RiskValueEstimators.PremiumGAE
+    est(td)
+    with torch.no_grad():
+        v = critic(td.select("observation", "action").clone())
+        nv = critic.value_net(td["next", "observation"])
+        kappa = two_point_kappa(
+            torch.sigmoid(v["premium", "event_logit"]), v["premium", "y_event"], v["premium", "y_other"], 0.1
+        )
+        adv, ret = generalized_advantage_estimate(
+            0.9, 0.8, v["state_value"], nv, td["next", "reward"] + kappa,
+            done=td["next", "done"], terminated=td["next", "terminated"], time_dim=1,
+        )
+    torch.testing.assert_close(td["premium", "kappa"], kappa)
+    torch.testing.assert_close(td["advantage"], adv)
+    torch.testing.assert_close(td["value_target"], ret)
+    y = td["next", "reward"] + 0.9 * (~td["next", "terminated"]).float() * nv
+    torch.testing.assert_close(td["premium", "target"], y)
+    assert (td["premium", "kappa"] <= 0).all()
+
+
+def test_alpha_one_is_gae_on_the_reward():
+    _, critic, loss = _modules(alpha=1.0)
+    td = _batch()
+    loss.value_estimator(td)
+    assert torch.equal(td["premium", "kappa"], torch.zeros_like(td["premium", "kappa"]))
+
+
+def test_the_head_reads_a_target_critic_for_its_targets_only():
+    _, critic, loss = _modules(delay_value=True)
+    with torch.no_grad():
+        for p in loss.target_critic_network_params.values(True, True):
+            p.add_(1.0)
+    td = _batch()
+    loss.value_estimator(td, target_params=loss.target_critic_network_params)
+    td2 = _batch()
+    loss.value_estimator(td2)
+    torch.testing.assert_close(td["advantage"], td2["advantage"])  # GAE: the online V
+    assert not torch.allclose(td["premium", "target"], td2["premium", "target"])
+
+
+def test_loss_outputs_gradients_and_reductions():
+    actor, critic, loss = _modules()
+    td = _batch(fall_at=(1, 1))
+    with torch.no_grad():
+        actor(td)
+    loss.value_estimator(td)
+    out = loss(td.reshape(-1))
+    assert {"loss_objective", "loss_critic", "loss_entropy", "loss_premium"} <= set(out.keys())
+    assert not any(k.startswith("loss") for k in ("kappa", "event_prob"))
+    # gradients: the head only from loss_premium, V only from loss_critic, the actor only
+    # from the objective and the entropy
+    out["loss_premium"].backward(retain_graph=True)
+    assert all(p.grad is None for p in actor.parameters())
+    assert all(p.grad is None for p in critic.value_net.parameters())
+    assert any(p.grad is not None and p.grad.abs().sum() > 0 for p in critic.head_net.parameters())
+    for p in loss.parameters():
+        p.grad = None
+    out["loss_critic"].backward(retain_graph=True)
+    assert all(p.grad is None for p in critic.head_net.parameters())
+    assert all(p.grad is None for p in actor.parameters())
+    loss.reduction = "none"
+    per = loss(td.reshape(-1))
+    assert per["loss_premium"].shape == (12,)
+    loss.reduction = "sum"
+    total = float(loss(td.reshape(-1))["loss_premium"])
+    assert total == pytest.approx(float(per["loss_premium"].sum()), rel=1e-5)
+
+
+def test_head_loss_is_bce_plus_branch_least_squares():
+    logit = torch.tensor([[0.0], [2.0]])
+    y_other, y_event = torch.tensor([[1.0], [1.0]]), torch.tensor([[-5.0], [-5.0]])
+    y = torch.tensor([[3.0], [-4.0]])
+    e = torch.tensor([[False], [True]])
+    got = premium_head_loss(logit, y_other, y_event, y, e)
+    bce = torch.nn.functional.binary_cross_entropy_with_logits(logit, e.float(), reduction="none")
+    torch.testing.assert_close(got, bce + torch.tensor([[0.5 * 4.0], [0.5 * 1.0]]))
+
+
+def test_set_keys_state_dict_and_a_repeatable_call():
+    actor, critic, loss = _modules(delay_value=True)
+    with pytest.raises(ValueError):
+        loss.set_keys(not_a_key="x")
+    loss.set_keys(event="terminated")
+    assert loss.value_estimator.tensor_keys.event == "terminated"
+    assert ("next", "terminated") in loss.in_keys
+    loss.set_keys(event=("task", "fall"))
+    _, _, other = _modules(delay_value=True)
+    with torch.no_grad():
+        for p in other.parameters():
+            p.add_(0.3)
+    other.load_state_dict(loss.state_dict())
+    for a, b in zip(loss.parameters(), other.parameters()):
+        assert torch.equal(a, b)
+    td = _batch()
+    with torch.no_grad():
+        actor(td)
+    loss.value_estimator(td)
+    flat = td.reshape(-1)
+    torch.manual_seed(1)
+    a = loss(flat)
+    torch.manual_seed(1)
+    b = other(flat.clone())
+    for k in ("loss_objective", "loss_critic", "loss_premium"):
+        torch.testing.assert_close(a[k], b[k])
+
+
+def test_bad_input_names_the_parameter_and_the_fix():
+    actor = make_categorical_actor(2, in_features=3, num_cells=(8,))
+    critic = make_risk_premium_critic(in_features=3, num_actions=2, num_cells=(8,))
+    for alpha in (0.0, 1.5, -1.0):
+        with pytest.raises(ValueError, match="alpha"):
+            RiskPremiumLoss(actor, critic, alpha=alpha)
+    loss = RiskPremiumLoss(actor, critic, alpha=0.1)
+    for lmbda in (-0.1, 1.1):
+        with pytest.raises(ValueError, match="lmbda must be a scalar in \\[0, 1\\]"):
+            loss.make_value_estimator(gamma=0.99, lmbda=lmbda)
+    with pytest.raises(ValueError, match="alpha"):
+        loss.alpha = 2.0
+    # a head that does not fit the action spec
+    wide = make_risk_premium_critic(in_features=3, num_actions=3, num_cells=(8,))
+    td = TensorDict({"observation": torch.randn(4, 3), "action": torch.full((4,), 3)}, [4])
+    with pytest.raises(ValueError, match="num_actions=3.*action_spec"):
+        wide(td)
+    cont = make_risk_premium_critic(in_features=3, action_dim=2, num_cells=(8,))
+    with pytest.raises(ValueError, match="action_dim=2.*width 5"):
+        cont(TensorDict({"observation": torch.randn(4, 3), "action": torch.randn(4, 5)}, [4]))
+    with pytest.raises(ValueError, match="exactly one of action_spec"):
+        make_risk_premium_critic(in_features=3)
+    with pytest.raises(TypeError, match="RiskPremiumCritic"):
+        RiskPremiumLoss(actor, make_categorical_actor(2, in_features=3), alpha=0.1)
+    # the event flag missing
+    loss.make_value_estimator(gamma=0.99, lmbda=0.95)
+    td = _batch()
+    del td["next", "task"]
+    with pytest.raises(KeyError, match="set_keys\\(event='terminated'\\)"):
+        loss.value_estimator(td)
+
+
+def test_the_head_takes_the_env_action_spec():
+    from torchrl.data import Bounded, Categorical
+
+    c = make_risk_premium_critic(in_features=3, action_spec=Categorical(n=4, shape=()))
+    assert c.num_actions == 4
+    c = make_risk_premium_critic(in_features=3, action_spec=Bounded(-1, 1, shape=(2,)))
+    assert c.action_dim == 2
+
+
+# ------------------------------------------------------------------------ learned checks
+
+
+def test_t1_three_state_example_safe_at_alpha_01_risky_at_alpha_1():
+    """T1 with the premium learner, 3 of 3 seeds (exact: nested CVaR_0.1 risky 4.99 vs safe
+    7.99; mean 9.49 vs 7.99). Budget: 40 iterations x 64 envs x 16 steps, 8 full-batch
+    epochs, lr 1e-2."""
+    mdp = three_state_example()
+    for seed in range(3):
+        kw = dict(seed=seed, iterations=40, num_envs=64, steps=16, lr=1e-2)
+        averse = premium_report(train_tabular_premium(mdp, alpha=0.1, **kw), mdp)
+        neutral = premium_report(train_tabular_premium(mdp, alpha=1.0, **kw), mdp)
+        assert averse["probs"][0, 1] > 0.9, (seed, averse["probs"][0])
+        assert neutral["probs"][0, 0] > 0.9, (seed, neutral["probs"][0])
+        assert averse["value"][0].item() == pytest.approx(7.99, rel=0.05)
+
+
+def _corridor_run(length, seed, **kw):
+    mdp = corridor(length=length)
+    start = torch.zeros_like(mdp.start)
+    start[0] = start[1] = 0.5  # half the episodes start at the entry: the corridor stays visited
+    explore = dataclasses.replace(mdp, start=start)
+    return mdp, premium_report(train_tabular_premium(explore, alpha=0.1, seed=seed, **kw), mdp)
