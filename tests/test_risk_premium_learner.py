@@ -58,7 +58,7 @@ def test_estimator_is_torchrl_gae_on_the_premium_adjusted_reward():
     assert isinstance(est, RiskPremiumGAE) and loss.default_value_estimator is RiskValueEstimators.PremiumGAE
     est(td)
     with torch.no_grad():
-        v = critic(td.select("observation", "action").clone())
+        v = critic.head(critic(td.select("observation", "action").clone()))
         nv = critic.value_net(td["next", "observation"])
         kappa = two_point_kappa(
             torch.sigmoid(v["premium", "event_logit"]), v["premium", "y_event"], v["premium", "y_other"], 0.1
@@ -177,10 +177,10 @@ def test_bad_input_names_the_parameter_and_the_fix():
     wide = make_risk_premium_critic(in_features=3, num_actions=3, num_cells=(8,))
     td = TensorDict({"observation": torch.randn(4, 3), "action": torch.full((4,), 3)}, [4])
     with pytest.raises(ValueError, match="num_actions=3.*action_spec"):
-        wide(td)
+        wide.head(td)
     cont = make_risk_premium_critic(in_features=3, action_dim=2, num_cells=(8,))
     with pytest.raises(ValueError, match="action_dim=2.*width 5"):
-        cont(TensorDict({"observation": torch.randn(4, 3), "action": torch.randn(4, 5)}, [4]))
+        cont.head(TensorDict({"observation": torch.randn(4, 3), "action": torch.randn(4, 5)}, [4]))
     with pytest.raises(ValueError, match="exactly one of action_spec"):
         make_risk_premium_critic(in_features=3)
     with pytest.raises(TypeError, match="RiskPremiumCritic"):

@@ -360,8 +360,9 @@ class RiskPremiumCritic(TensorDictModuleBase):
 
     The premium is the closed form :func:`~firl_torchrl.risk.premium.two_point_kappa` of these
     three: ``0`` where ``p`` is ``0`` or ``1``, so a deterministic move pays no premium whatever
-    the jitter of ``y``. Where the input has no action (the next state of a transition) only
-    ``V`` is written. The logit's bias starts at ``event_logit_init`` (a prior ``p`` of
+    the jitter of ``y``. Calling the module writes ``V`` only (what PPO's critic loss and the
+    bootstrap at the next state need); :meth:`head` writes the head's three outputs (what the
+    estimator and ``loss_premium`` read), so each minibatch evaluates each network once. The logit's bias starts at ``event_logit_init`` (a prior ``p`` of
     ``sigmoid(-5) = 0.7%``). Built by :func:`make_risk_premium_critic`.
 
     Raises (at call time):
@@ -444,9 +445,8 @@ class RiskPremiumCritic(TensorDictModuleBase):
         return tensordict
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Write ``V(x)`` (``value_key``); the head is :meth:`head`."""
         tensordict.set(self.value_key, self.value_net(self._obs(tensordict)))
-        if tensordict.get(self.action_key, None) is not None:
-            self.head(tensordict)
         return tensordict
 
 
@@ -484,7 +484,7 @@ def make_risk_premium_critic(
         >>> from firl_torchrl.modules import make_risk_premium_critic
         >>> critic = make_risk_premium_critic(in_features=3, num_actions=4)
         >>> td = TensorDict({"observation": torch.randn(5, 3), "action": torch.arange(5) % 4}, [5])
-        >>> td = critic(td)
+        >>> td = critic.head(critic(td))
         >>> td["state_value"].shape, td["premium", "event_logit"].shape
         (torch.Size([5, 1]), torch.Size([5, 1]))
     """

@@ -313,7 +313,8 @@ class RiskPremiumGAE(ValueEstimatorBase):
         if params is not None:
             params = params.detach()
         with torch.no_grad():
-            cur = self._call(net, tensordict.select(*net.in_keys, strict=False).copy(), params)
+            cur = tensordict.select(*net.in_keys, strict=False).copy()
+            cur = self._call(net, self._call(net, cur, params), params, "head")
             value = cur.get(net.value_key)
             if value.shape != reward.shape:
                 raise RuntimeError(

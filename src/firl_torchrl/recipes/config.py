@@ -54,6 +54,8 @@ __all__ = [
     "PPOSection",
     "QuantileCriticLossConfig",
     "RecipeError",
+    "RiskPremiumGAEConfig",
+    "RiskPremiumLossConfig",
     "TaskConfig",
     "TaskEnvConfig",
     "TrainConfig",
@@ -203,6 +205,39 @@ class NestedCVaRConfig(LossConfig):
     tail: str = "lower"
     average_gae: bool = False
     _target_: str = "firl_torchrl.objectives.NestedCVaR"
+
+
+@dataclass
+class RiskPremiumLossConfig(LossConfig):
+    """:class:`~firl_torchrl.objectives.RiskPremiumLoss` (clipped PPO on GAE of ``r + kappa``,
+    the scalar critic and the termination-event head)."""
+
+    actor_network: Any = None
+    critic_network: Any = None
+    alpha: float = 0.1
+    premium_coeff: float = 1.0
+    delay_value: bool = False
+    clip_epsilon: float = 0.2
+    entropy_bonus: bool = True
+    entropy_coeff: float | None = None
+    critic_coeff: float | None = None
+    loss_critic_type: str = "l2"
+    normalize_advantage: bool = False
+    functional: bool = True
+    _target_: str = "firl_torchrl.objectives.RiskPremiumLoss"
+
+
+@dataclass
+class RiskPremiumGAEConfig(LossConfig):
+    """:class:`~firl_torchrl.objectives.RiskPremiumGAE` (GAE(lambda) on ``r + kappa(x, a)``)."""
+
+    gamma: float = 0.99
+    lmbda: float = 0.95
+    value_network: Any = None
+    alpha: float = 0.1
+    average_gae: bool = False
+    vectorized: bool = True
+    _target_: str = "firl_torchrl.objectives.RiskPremiumGAE"
 
 
 # ---------------------------------------------------------------- training schema
@@ -368,6 +403,8 @@ def register_configs() -> None:
     cs.store(group="loss", name="cvar_ppo", node=CVaRPPOLossConfig)
     cs.store(group="value", name="cvar_gae", node=CVaRGAEConfig)
     cs.store(group="value", name="nested_cvar", node=NestedCVaRConfig)
+    cs.store(group="loss", name="risk_premium", node=RiskPremiumLossConfig)
+    cs.store(group="value", name="premium_gae", node=RiskPremiumGAEConfig)
     cs.store(name="firl_train_schema", node=TrainConfig)
 
 

@@ -7,7 +7,7 @@ One function per node of the graph, in data-flow order::
 
 Every method of the recipes is built from the same nodes; only the config differs
 (``method.finsler``: the reward shaping transform, ``method.critic``: a name of the critic
-registry :data:`CRITICS` (``scalar``, ``quantile``, ``nested``, ``nested_q``; more with
+registry :data:`CRITICS` (``scalar``, ``quantile``, ``nested``, ``nested_q``, ``premium``; more with
 :func:`register_critic`), ``method.loss`` / ``method.value``: instantiable loss and
 value-estimator nodes).
 
@@ -367,6 +367,17 @@ def nested_q_critic(env: EnvBase, cfg: DictConfig) -> TensorDictModule:
         in_features=_obs_dim(env),
         num_cells=list(cfg.hidden),
         action_dim=env.action_spec.shape[-1],
+    )
+
+
+@register_critic("premium")
+def premium_critic(env: EnvBase, cfg: DictConfig) -> TensorDictModule:
+    """The risk-premium learner's critic: a scalar ``V(x)`` and the termination-event head at
+    ``(x, a)`` sized from the env's action spec (:func:`~firl_torchrl.modules.make_risk_premium_critic`)."""
+    from firl_torchrl.modules import make_risk_premium_critic
+
+    return make_risk_premium_critic(
+        in_features=_obs_dim(env), action_spec=env.action_spec, num_cells=list(cfg.hidden)
     )
 
 

@@ -224,6 +224,7 @@ def train_tabular_premium(
     epochs: int = 8,
     minibatches: int = 1,
     lr: float = 3e-3,
+    anneal_lr: bool = False,
     lmbda: float = 0.95,
     entropy_coeff: float = 0.01,
     hidden: tuple[int, ...] = (64,),
@@ -231,6 +232,7 @@ def train_tabular_premium(
     horizon: int | None = None,
     fixed_policy: torch.Tensor | None = None,
     event_key=keys.TASK_FALL,
+    event_logit_init: float = -5.0,
 ) -> PremiumRun:
     """Train the risk-premium learner (:class:`~firl_torchrl.objectives.RiskPremiumLoss`) on ``mdp``.
 
@@ -246,6 +248,7 @@ def train_tabular_premium(
         seed: seeds torch (the networks) and the env.
         iterations, num_envs, steps, epochs, lr: the budget.
         minibatches: updates per epoch (a random split of the batch; 1: full batch).
+        anneal_lr: decay the learning rate linearly to 0 over the iterations.
         lmbda: GAE lambda.
         entropy_coeff: PPO's entropy bonus.
         hidden: hidden widths of the actor, ``V`` and the head (on ``mdp.observation()``).
@@ -253,6 +256,7 @@ def train_tabular_premium(
         fixed_policy: ``[S, A]`` action probabilities: collect with this policy and train only
             the critic and the head (the improvement-step check); default: learn the actor.
         event_key: the event flag the head classifies (default the fall flag).
+        event_logit_init: the head's prior event logit (``sigmoid(-5) = 0.7%``).
 
     Returns:
         :class:`PremiumRun`.
@@ -269,7 +273,10 @@ def train_tabular_premium(
     else:
         actor = _fixed_actor(mdp.policy_matrix(fixed_policy))
     critic = make_risk_premium_critic(
-        in_features=obs_dim, action_spec=env.action_spec, num_cells=hidden
+        in_features=obs_dim,
+        action_spec=env.action_spec,
+        num_cells=hidden,
+        event_logit_init=event_logit_init,
     )
     delay = polyak is not None
     loss = RiskPremiumLoss(
@@ -298,6 +305,9 @@ def train_tabular_premium(
     try:
         for it, data in enumerate(collector):
             data = data.reshape(num_envs, steps)  # [N, T] for GAE
+            if anneal_lr:
+                for group in optim.param_groups:
+                    group["lr"] = lr * (1.0 - it / iterations)
             for _ in range(epochs):
                 with torch.no_grad():
                     loss.value_estimator(data, **tp)
