@@ -102,8 +102,7 @@ def scratch_run(args):
             "V_exact_own_policy": float(v_pi[s0]),
             "V_exact_own_greedy": ev["nested_value"],
             "V_exact_optimum": float(-ex.value[s0]),
-            "greedy_is_exact_path": mdp.most_likely_path(greedy)
-            == mdp.most_likely_path(ex.policy),
+            "greedy_is_exact_path": mdp.most_likely_path(greedy) == mdp.most_likely_path(ex.policy),
             "greedy_fall": ev["fall"],
             **_pair_stats(mdp, g, args.alpha, run.counts, rep["kappa"].double(), rep["value"]),
             "s": round(time.perf_counter() - t, 1),

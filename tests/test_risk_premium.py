@@ -43,7 +43,9 @@ def test_two_point_kappa_equals_cvar_of_the_weighted_law(p, y_event, y_other, al
     assert float(k) == pytest.approx(float(exact), abs=1e-9 * scale)
     assert float(k) <= 0.0
     c = two_point_cvar(pt, ye, yo, alpha)
-    assert float(c) == pytest.approx(float(cvar(values, alpha, "lower", weights=weights)), abs=1e-9 * scale)
+    assert float(c) == pytest.approx(
+        float(cvar(values, alpha, "lower", weights=weights)), abs=1e-9 * scale
+    )
 
 
 @settings(max_examples=200, deadline=None)
@@ -60,7 +62,9 @@ def test_two_point_kappa_equals_cvar_of_equal_mass_samples(n_event, n, y_event, 
     samples = torch.tensor([y_event] * n_event + [y_other] * n, dtype=f64)
     exact = cvar(samples, alpha, tail="lower") - samples.mean()
     p = torch.tensor(n_event / total, dtype=f64)
-    k = two_point_kappa(p, torch.tensor(y_event, dtype=f64), torch.tensor(y_other, dtype=f64), alpha)
+    k = two_point_kappa(
+        p, torch.tensor(y_event, dtype=f64), torch.tensor(y_other, dtype=f64), alpha
+    )
     scale = 1.0 + abs(y_event) + abs(y_other)
     assert float(k) == pytest.approx(float(exact), abs=1e-9 * scale)
 
@@ -77,7 +81,12 @@ def test_two_point_kappa_equals_cvar_of_equal_mass_samples(n_event, n, y_event, 
     ],
 )
 def test_two_point_kappa_cases(p, alpha, expected):
-    k = two_point_kappa(torch.tensor(p, dtype=f64), torch.tensor(0.0, dtype=f64), torch.tensor(10.0, dtype=f64), alpha)
+    k = two_point_kappa(
+        torch.tensor(p, dtype=f64),
+        torch.tensor(0.0, dtype=f64),
+        torch.tensor(10.0, dtype=f64),
+        alpha,
+    )
     assert float(k) == pytest.approx(expected, abs=1e-12)
 
 
@@ -107,10 +116,14 @@ def test_tabular_kappa_is_zero_on_deterministic_pairs_and_matches_the_two_point_
     V = torch.linspace(0.0, 5.0, mdp.num_states, dtype=f64)
     k = tabular_kappa(mdp, V, 0.99, 0.1)
     det = mdp.probs.max(-1).values > 1 - 1e-12
-    assert torch.equal(k[det & ~mdp.terminal[:, None]], torch.zeros_like(k[det & ~mdp.terminal[:, None]]))
+    assert torch.equal(
+        k[det & ~mdp.terminal[:, None]], torch.zeros_like(k[det & ~mdp.terminal[:, None]])
+    )
     # a corridor cell: fall (reward 1, terminal) w.p. 0.01, else 1 + 0.99 V(next)
     y_cont = 1.0 + 0.99 * V[3]
-    expect = two_point_kappa(torch.tensor(0.01, dtype=f64), torch.tensor(1.0, dtype=f64), y_cont, 0.1)
+    expect = two_point_kappa(
+        torch.tensor(0.01, dtype=f64), torch.tensor(1.0, dtype=f64), y_cont, 0.1
+    )
     assert float(k[2, 0]) == pytest.approx(float(expect), abs=1e-12)
 
 

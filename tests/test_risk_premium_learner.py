@@ -45,7 +45,9 @@ def _batch(B=3, T=4, D=3, fall_at=None, seed=0):
 def _modules(alpha=0.1, **kw):
     torch.manual_seed(0)
     actor = make_categorical_actor(2, in_features=3, num_cells=(8,))
-    critic = make_risk_premium_critic(in_features=3, num_actions=2, num_cells=(8,), last_layer_gain=1.0)
+    critic = make_risk_premium_critic(
+        in_features=3, num_actions=2, num_cells=(8,), last_layer_gain=1.0
+    )
     loss = RiskPremiumLoss(actor, critic, alpha=alpha, **kw)
     loss.make_value_estimator(gamma=0.9, lmbda=0.8)
     return actor, critic, loss
@@ -55,17 +57,29 @@ def test_estimator_is_torchrl_gae_on_the_premium_adjusted_reward():
     _, critic, loss = _modules()
     td = _batch(fall_at=(0, 2))
     est = loss.value_estimator
-    assert isinstance(est, RiskPremiumGAE) and loss.default_value_estimator is RiskValueEstimators.PremiumGAE
+    assert (
+        isinstance(est, RiskPremiumGAE)
+        and loss.default_value_estimator is RiskValueEstimators.PremiumGAE
+    )
     est(td)
     with torch.no_grad():
         v = critic.head(critic(td.select("observation", "action").clone()))
         nv = critic.value_net(td["next", "observation"])
         kappa = two_point_kappa(
-            torch.sigmoid(v["premium", "event_logit"]), v["premium", "y_event"], v["premium", "y_other"], 0.1
+            torch.sigmoid(v["premium", "event_logit"]),
+            v["premium", "y_event"],
+            v["premium", "y_other"],
+            0.1,
         )
         adv, ret = generalized_advantage_estimate(
-            0.9, 0.8, v["state_value"], nv, td["next", "reward"] + kappa,
-            done=td["next", "done"], terminated=td["next", "terminated"], time_dim=1,
+            0.9,
+            0.8,
+            v["state_value"],
+            nv,
+            td["next", "reward"] + kappa,
+            done=td["next", "done"],
+            terminated=td["next", "terminated"],
+            time_dim=1,
         )
     torch.testing.assert_close(td["premium", "kappa"], kappa)
     torch.testing.assert_close(td["advantage"], adv)
@@ -225,3 +239,62 @@ def _corridor_run(length, seed, **kw):
     start[0] = start[1] = 0.5  # half the episodes start at the entry: the corridor stays visited
     explore = dataclasses.replace(mdp, start=start)
     return mdp, premium_report(train_tabular_premium(explore, alpha=0.1, seed=seed, **kw), mdp)
+
+
+#: the corridor budget of every length (the T2 test of the one-step learner uses 60 x 512 x 16)
+CORRIDOR_BUDGET = dict(iterations=30, num_envs=128, steps=32, minibatches=4, lr=1e-2)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("length", "hazard"),
+    # hazards where the mean optimum takes the corridor and the nested CVaR_0.1 optimum the
+    # side path (exact fork action values in the docstring)
+    [(10, 0.01), (20, 0.002), (40, 0.0005)],
+)
+def test_corridors_take_the_side_path_at_one_budget(length, hazard):
+    """T2 and corridors twice and four times as long, one budget (``CORRIDOR_BUDGET``).
+
+    Exact fork values (corridor, side), gamma 0.99: L=10, h=0.01: nested 7.218 / 9.966, mean
+    10.059 / 9.966; L=20, h=0.002: nested 16.081 / 18.527, mean 18.701 / 18.527; L=40,
+    h=0.0005: nested 30.969 / 33.272, mean 33.476 / 33.272. The event prior is
+    ``sigmoid(-9) = 1.2e-4``, below every hazard, so the prior does not push the actor towards
+    the side path. 3 of 3 seeds.
+    """
+    mdp = corridor(length=length, hazard=hazard)
+    q_nested = -mdp.solve(0.99, 0.1, tol=1e-10).q_values[0]
+    q_mean = -mdp.solve(0.99, 1.0, tol=1e-10).q_values[0]
+    assert q_nested[1] > q_nested[0] and q_mean[0] > q_mean[1]
+    start = torch.zeros_like(mdp.start)
+    start[0] = start[1] = 0.5  # half the episodes start at the entry: the corridor stays visited
+    explore = dataclasses.replace(mdp, start=start)
+    for seed in range(3):
+        run = train_tabular_premium(
+            explore, alpha=0.1, seed=seed, event_logit_init=-9.0, **CORRIDOR_BUDGET
+        )
+        rep = premium_report(run, mdp)
+        assert rep["probs"][0, 1] > 0.9, (length, seed, rep["probs"][0])
+
+
+def test_kappa_is_zero_on_deterministic_transitions():
+    """No transition randomness (a corridor without hazard): the learned premium on the
+    visited pairs is 0 within 1% of the per-step reward scale (1), 3 of 3 seeds. Measured
+    (20 iterations): -7e-5 .. -9e-5."""
+    mdp = corridor(length=5, hazard=0.0)
+    pi = torch.full((mdp.num_states, 2), 0.5, dtype=torch.float64)
+    for seed in range(3):
+        run = train_tabular_premium(
+            mdp,
+            alpha=0.1,
+            seed=seed,
+            iterations=10,
+            num_envs=64,
+            steps=16,
+            minibatches=4,
+            lr=1e-2,
+            fixed_policy=pi,
+        )
+        rep = premium_report(run, mdp)
+        w = run.counts.double()
+        mean_kappa = float((w * rep["kappa"]).sum() / w.sum())
+        assert abs(mean_kappa) < 0.01 * 1.0, (seed, mean_kappa)

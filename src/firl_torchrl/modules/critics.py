@@ -498,8 +498,8 @@ def make_risk_premium_critic(
     if action_spec is not None:
         n = getattr(action_spec, "n", None)
         if n is not None and not action_spec.dtype.is_floating_point:
-            num_actions = int(n) if action_spec.__class__.__name__ != "OneHot" else int(
-                action_spec.shape[-1]
+            num_actions = (
+                int(n) if action_spec.__class__.__name__ != "OneHot" else int(action_spec.shape[-1])
             )
         else:
             if len(action_spec.shape) == 0:

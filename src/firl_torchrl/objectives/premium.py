@@ -368,7 +368,11 @@ class RiskPremiumGAE(ValueEstimatorBase):
 
 
 def premium_head_loss(
-    logit: torch.Tensor, y_other: torch.Tensor, y_event: torch.Tensor, y: torch.Tensor, event: torch.Tensor
+    logit: torch.Tensor,
+    y_other: torch.Tensor,
+    y_event: torch.Tensor,
+    y: torch.Tensor,
+    event: torch.Tensor,
 ) -> torch.Tensor:
     r"""Per-sample loss of the event head, ``[..., 1]``:
 
@@ -539,7 +543,9 @@ class RiskPremiumLoss(ClipPPOLoss):
             keys = ["loss_objective", "clip_fraction"]
             if self.entropy_bonus:
                 keys.extend(["entropy", "loss_entropy"])
-            keys.extend(["loss_critic", "explained_variance", "loss_premium", "kappa", "event_prob"])
+            keys.extend(
+                ["loss_critic", "explained_variance", "loss_premium", "kappa", "event_prob"]
+            )
             keys.extend(["ESS", "kl_approx", "max_ratio", "mean_ratio"])
             self._out_keys = keys
         return self._out_keys
@@ -633,9 +639,5 @@ class RiskPremiumLoss(ClipPPOLoss):
         td_out.set("loss_premium", self._reduce_loss(loss, tensordict).squeeze(-1))
         td_out.set("event_prob", p_mean)
         kappa = tensordict.get(k.kappa, None)
-        td_out.set(
-            "kappa", kappa.detach().mean() if kappa is not None else torch.zeros(())
-        )
+        td_out.set("kappa", kappa.detach().mean() if kappa is not None else torch.zeros(()))
         return td_out
-
-

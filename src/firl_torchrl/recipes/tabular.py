@@ -351,9 +351,7 @@ def premium_report(run: PremiumRun, mdp: TabularMDP) -> dict[str, torch.Tensor]:
     from firl_torchrl.envs.tabular import TABULAR_STATE
 
     S, A = mdp.num_states, mdp.num_actions
-    obs = TensorDict(
-        {"observation": mdp.observation(), TABULAR_STATE: torch.arange(S)}, [S]
-    )
+    obs = TensorDict({"observation": mdp.observation(), TABULAR_STATE: torch.arange(S)}, [S])
     logits = run.actor.module[0](obs.clone())["logits"]
     probs = torch.softmax(logits, -1)
     value = run.critic(obs.clone())["state_value"].squeeze(-1)
