@@ -503,6 +503,12 @@ class RiskPremiumLoss(ClipPPOLoss):
                 f"premium_coeff must be a non-negative number, got premium_coeff={premium_coeff!r}."
             )
         self._alpha = check_alpha(alpha)
+        if delay_value and kwargs.get("functional", True) is False:
+            raise ValueError(
+                "delay_value=True needs functional=True: the target critic is a copy of the "
+                "loss's functional critic parameters (TorchRL's SoftUpdate moves it); drop "
+                "functional=False or set delay_value=False."
+            )
         super().__init__(
             actor_network,
             critic_network,
@@ -631,7 +637,7 @@ class RiskPremiumLoss(ClipPPOLoss):
         if tensordict.get(k.advantage, None) is None:
             self.value_estimator(
                 tensordict,
-                params=self.critic_network_params.detach(),
+                params=self.critic_network_params.detach() if self.functional else None,
                 target_params=getattr(self, "target_critic_network_params", None),
             )
         td_out = super().forward(tensordict)
