@@ -219,13 +219,16 @@ def test_the_head_takes_the_env_action_spec():
 # ------------------------------------------------------------------------ learned checks
 
 
+@pytest.mark.slow
 def test_t1_three_state_example_safe_at_alpha_01_risky_at_alpha_1():
     """T1 with the premium learner, 3 of 3 seeds (exact: nested CVaR_0.1 risky 4.99 vs safe
-    7.99; mean 9.49 vs 7.99). Budget: 40 iterations x 64 envs x 16 steps, 8 full-batch
-    epochs, lr 1e-2."""
+    7.99; mean 9.49 vs 7.99). Budget: 80 iterations x 64 envs x 16 steps, 8 full-batch
+    epochs, lr 1e-2. Measured: P(safe) 0.981-0.999, V(s0) 7.95-7.99 at alpha 0.1; at 40
+    iterations seed 0 still had P(safe) 0.65: the premium of the action the actor leaves is
+    learned only from the few samples it still gets."""
     mdp = three_state_example()
     for seed in range(3):
-        kw = dict(seed=seed, iterations=40, num_envs=64, steps=16, lr=1e-2)
+        kw = dict(seed=seed, iterations=80, num_envs=64, steps=16, lr=1e-2)
         averse = premium_report(train_tabular_premium(mdp, alpha=0.1, **kw), mdp)
         neutral = premium_report(train_tabular_premium(mdp, alpha=1.0, **kw), mdp)
         assert averse["probs"][0, 1] > 0.9, (seed, averse["probs"][0])
