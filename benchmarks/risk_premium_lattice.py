@@ -38,9 +38,10 @@ from firl_torchrl.recipes.tabular import premium_report, train_tabular_premium
 from firl_torchrl.risk.premium import premium_policy_evaluation, tabular_kappa, tabular_one_step
 
 
-def _lattice():
+def _lattice(onehot: bool = False):
     mdp = directional_lattice(cell=0.5, reward="shaped")
-    return mdp, mdp.info["gamma"]
+    gamma = mdp.info["gamma"]
+    return (dataclasses.replace(mdp, features=None) if onehot else mdp), gamma
 
 
 def _pair_stats(mdp, gamma, alpha, counts, kappa, value):
@@ -84,7 +85,7 @@ def corridor_run(args):
 
 
 def scratch_run(args):
-    mdp, g = _lattice()
+    mdp, g = _lattice(args.onehot)
     s0 = int(mdp.start.argmax())
     ex = mdp.solve(g, args.alpha, tol=1e-10)
     for seed in args.seeds:
@@ -111,7 +112,7 @@ def scratch_run(args):
 
 
 def improve_run(args):
-    mdp, g = _lattice()
+    mdp, g = _lattice(args.onehot)
     A = mdp.num_actions
     mean_opt = mdp.solve(g, 1.0, tol=1e-10).policy
     pi_b = (1 - args.mix) * torch.nn.functional.one_hot(mean_opt, A).double() + args.mix / A
@@ -188,6 +189,7 @@ def main() -> None:
     p.add_argument("--hidden", type=int, nargs="+", default=[64])
     p.add_argument("--polyak", type=float, default=0.95, help="<= 0: no target critic")
     p.add_argument("--event-logit-init", type=float, default=-5.0)
+    p.add_argument("--onehot", action="store_true", help="lattice: one-hot state features")
     p.add_argument("--threads", type=int, default=1)
     args = p.parse_args()
     torch.set_num_threads(args.threads)
