@@ -310,3 +310,41 @@ def test_a_target_critic_needs_the_functional_loss():
     with pytest.raises(ValueError, match="delay_value=True needs functional=True"):
         RiskPremiumLoss(actor, critic, delay_value=True, functional=False)
     RiskPremiumLoss(actor, critic, delay_value=False, functional=False)  # fine
+
+
+@pytest.mark.slow
+def test_lattice_critic_and_deterministic_kappa_one_hot():
+    """The contour lattice (cell 0.5, shaped), one-hot state features, from scratch (actor
+    on), 3 of 3 seeds: the learned V(start) is within 5% of the exact nested value of the
+    learner's own final (greedy) policy (``TabularMDP.evaluate``), and the visit-weighted mean
+    learned kappa on deterministic pairs is within 1% of the per-move reward scale (mean
+    |r| = 0.34) of 0. Budget: 30 it x 256 envs x 32 steps, 8 epochs x 8 minibatches, lr 1e-2
+    (``benchmarks/risk_premium_lattice.py scratch --onehot --lr 1e-2``). With the lattice's
+    4-D features (x, y, goal offset) neither holds at this budget (docs/risk.md)."""
+    from firl_torchrl.envs.directional_lattice import directional_lattice
+
+    mdp = directional_lattice(cell=0.5, reward="shaped")
+    gamma = mdp.info["gamma"]
+    mdp = dataclasses.replace(mdp, features=None)
+    s0 = int(mdp.start.argmax())
+    live = ~mdp.terminal
+    det = (mdp.probs.max(-1).values > 1 - 1e-12) & live[:, None]
+    scale = float(mdp.reward[live].abs().mean())
+    for seed in range(3):
+        run = train_tabular_premium(
+            mdp,
+            alpha=0.1,
+            gamma=gamma,
+            seed=seed,
+            iterations=30,
+            num_envs=256,
+            steps=32,
+            minibatches=8,
+            lr=1e-2,
+        )
+        rep = premium_report(run, mdp)
+        own = mdp.evaluate(rep["greedy"], gamma, episodes=16, alpha=0.1)["nested_value"]
+        assert rep["value"][s0].item() == pytest.approx(own, rel=0.05), seed
+        w = run.counts.double() * det
+        k_det = float((w * rep["kappa"].double()).sum() / w.sum())
+        assert abs(k_det) < 0.01 * scale, (seed, k_det)
