@@ -10,7 +10,7 @@ PYTEST_ARGS ?= -n 2
 # CI installs all three, so the Spot and local-Ray-cluster tests run there.
 EXTRAS ?= dev,quadruped,distributed
 
-.PHONY: demo docs-results test lint format venv
+.PHONY: demo docs-results test test-long lint format venv
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -33,6 +33,10 @@ docs-results: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+# the learned checks that take minutes each (marked `long`; not in `make test` nor CI)
+test-long: $(STAMP)
+	$(BIN)/python -m pytest $(PYTEST_ARGS) -m long
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks

@@ -219,7 +219,7 @@ def test_the_head_takes_the_env_action_spec():
 # ------------------------------------------------------------------------ learned checks
 
 
-@pytest.mark.slow
+@pytest.mark.long  # minutes: make test-long (docs/risk.md has the measured times)
 def test_t1_three_state_example_safe_at_alpha_01_risky_at_alpha_1():
     """T1 with the premium learner, 3 of 3 seeds (exact: nested CVaR_0.1 risky 4.99 vs safe
     7.99; mean 9.49 vs 7.99). Budget: 80 iterations x 64 envs x 16 steps, 8 full-batch
@@ -248,7 +248,7 @@ def _corridor_run(length, seed, **kw):
 CORRIDOR_BUDGET = dict(iterations=30, num_envs=128, steps=32, minibatches=4, lr=1e-2)
 
 
-@pytest.mark.slow
+@pytest.mark.long  # minutes: make test-long (docs/risk.md has the measured times)
 @pytest.mark.parametrize(
     ("length", "hazard"),
     # hazards where the mean optimum takes the corridor and the nested CVaR_0.1 optimum the
@@ -312,7 +312,7 @@ def test_a_target_critic_needs_the_functional_loss():
     RiskPremiumLoss(actor, critic, delay_value=False, functional=False)  # fine
 
 
-@pytest.mark.slow
+@pytest.mark.long  # minutes: make test-long (docs/risk.md has the measured times)
 def test_lattice_critic_and_deterministic_kappa_one_hot():
     """The contour lattice (cell 0.5, shaped), one-hot state features, from scratch (actor
     on), 3 of 3 seeds: the learned V(start) is within 5% of the exact nested value of the
