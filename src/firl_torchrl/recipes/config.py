@@ -271,11 +271,18 @@ class TaskConfig:
 @dataclass
 class CollectorSection:
     """TorchRL collection: ``Collector`` (``num_workers=1``, ``backend="direct"``),
-    ``MultiSyncCollector`` (``num_workers > 1``) or ``Collector(backend="ray", ...)``."""
+    ``MultiSyncCollector`` (``num_workers > 1``) or ``Collector(backend="ray", ...)``;
+    ``sync=false``: overlapped with the update in worker processes
+    (:class:`~firl_torchrl.recipes.overlap.OverlapCollector`). ``sync`` and ``num_workers``
+    take ``auto`` (:func:`~firl_torchrl.recipes.train.resolve_speed`)."""
 
     frames_per_batch: int = 2048
     total_frames: int = 1_000_000
-    num_workers: int = 1
+    #: an int >= 1 or ``auto`` (follows the cores)
+    num_workers: Any = 1
+    #: ``true``: collect, then update (exact on-policy, bit-reproducible); ``false``:
+    #: collect the next batch during the update (policy lag one); ``auto``
+    sync: Any = "auto"
     backend: str = "direct"
     backend_options: dict[str, Any] = field(default_factory=dict)
 
@@ -304,8 +311,8 @@ class OptimSection:
     max_grad_norm: float = 0.5
     anneal_lr: bool = False
     #: torch's fused (single-kernel) Adam step on CPU; not bit-equal to the for-loop step
-    #: (same update within float32 rounding), see docs/benchmarks.md
-    fused: bool = False
+    #: (same update within float32 rounding), see docs/benchmarks.md; true, false or auto
+    fused: Any = "auto"
 
 
 @dataclass
@@ -331,8 +338,9 @@ class TrainConfig:
     seed: int = 0
     device: str = "cpu"
     torch_threads: int = 1
-    #: ``torch.compile`` the minibatch loss (forward + backward), :func:`~firl_torchrl.recipes.train.compile_loss`
-    compile: bool = False
+    #: ``torch.compile`` the minibatch loss (forward + backward),
+    #: :func:`~firl_torchrl.recipes.train.compile_loss`; true, false or auto
+    compile: Any = "auto"
     hidden: list[int] = field(default_factory=lambda: [64, 64])
     run_dir: str | None = None
     runs_root: str = "runs"

@@ -401,14 +401,48 @@ def make_collector(cfg: DictConfig, policy: nn.Module, seed: int, total_frames: 
     ``num_workers > 1``: :class:`~torchrl.collectors.MultiSyncCollector`;
     ``backend="ray"``: ``Collector(backend="ray", num_collectors=num_workers)`` (TorchRL's
     ``RayCollector``; needs ray, the ``distributed`` extra).
+
+    ``collector.sync=false``: an :class:`~firl_torchrl.recipes.overlap.OverlapCollector` of
+    ``num_workers`` processes that share ``task.num_envs`` sims and collect the next batch
+    during the update (``backend`` direct or process). The speed keys must be resolved
+    (:func:`~firl_torchrl.recipes.train.resolve_speed`; ``auto`` raises here).
     """
     c = cfg.collector
-    env_fn = make_env_factory(cfg, seed)
+    if c.sync == "auto" or c.num_workers == "auto":
+        raise RecipeError(
+            "make_collector needs collector.sync and collector.num_workers resolved; pass "
+            "firl_torchrl.recipes.train.resolve_speed(cfg)."
+        )
     fpb = int(c.frames_per_batch)
     num_envs = int(cfg.task.num_envs)
     workers = int(c.num_workers)
     if workers < 1:
         raise RecipeError(f"collector.num_workers must be >= 1, got {workers}.")
+    if not c.sync:
+        from firl_torchrl.recipes.overlap import OverlapCollector
+
+        if num_envs % workers or fpb % num_envs:
+            raise RecipeError(
+                f"collector.sync=false: task.num_envs={num_envs} must be a multiple of "
+                f"collector.num_workers={workers}, and collector.frames_per_batch={fpb} of "
+                "task.num_envs."
+            )
+        if c.backend not in ("direct", "process"):
+            raise RecipeError(
+                f"collector.sync=false runs with backend 'direct' or 'process', got "
+                f"{c.backend!r}; set collector.sync=true."
+            )
+        per = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+        per.task.num_envs = num_envs // workers
+        return OverlapCollector(
+            [make_env_factory(per, seed)] * workers,
+            policy,
+            fpb,
+            envs_per_worker=num_envs // workers,
+            device=str(cfg.device),
+            torch_threads=int(cfg.torch_threads),
+        )
+    env_fn = make_env_factory(cfg, seed)
     if fpb % (num_envs * workers):
         raise RecipeError(
             f"collector.frames_per_batch={fpb} must be a multiple of task.num_envs * "

@@ -23,6 +23,7 @@ checkpoint (nothing is written on that path).
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 import time
@@ -42,6 +43,7 @@ from firl_torchrl.keys import EPISODE_FINSLER, EPISODE_PEAK_FORCE, TASK_FALL, TA
 from firl_torchrl.objectives.hooks import batch_hooks, run_batch_hooks
 from firl_torchrl.recipes import graph
 from firl_torchrl.recipes.config import RecipeError, to_yaml
+from firl_torchrl.recipes.overlap import flat_parameters
 from firl_torchrl.risk import cvar
 
 __all__ = [
@@ -50,7 +52,9 @@ __all__ = [
     "TrainResult",
     "build_modules",
     "check_config",
+    "auto_workers",
     "resolve_run_dir",
+    "resolve_speed",
     "train",
 ]
 
@@ -217,19 +221,16 @@ def _load_resume_state(
     ckpt: dict[str, Any],
     loss_module: nn.Module,
     optim: torch.optim.Optimizer,
-    collector: Any,
     window: dict[str, deque],
 ) -> tuple[int, int, list[dict[str, float]]]:
     """Load a checkpoint into the modules, the optimiser, the episode window and the RNGs.
 
-    Returns ``(iteration, frames, history)`` of the checkpoint; the collector's policy gets
-    the restored weights.
+    Returns ``(iteration, frames, history)`` of the checkpoint.
     """
     loss_module.load_state_dict(ckpt["loss"])
     optim.load_state_dict(ckpt["optim"])
     for k, v in ckpt["window"].items():
         window[k].extend(v)
-    collector.update_policy_weights_()
     graph.set_rng_state(ckpt["rng"])
     return ckpt["iteration"], ckpt["frames"], list(ckpt["history"])
 
@@ -295,6 +296,102 @@ def _update_epoch(
             sums[key] = sums.get(key, 0.0) + value
 
 
+#: ``auto`` takes the fast path for runs of at least this many iterations (compiling the
+#: loss takes ~20 s, a collector worker's start a few; both pay back within ~20 iterations
+#: of 2048 frames on this project's CPU, docs/bench_train_throughput.md)
+AUTO_MIN_ITERATIONS = 20
+
+
+def _cpu_count() -> int:
+    """The cores this process may run on (``sched_getaffinity``, else ``os.cpu_count()``)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def auto_workers(num_envs: int, cores: int, overlapped: bool) -> int:
+    """``collector.num_workers=auto``: the largest divisor of ``num_envs`` not above the
+    cores left for collection (``cores - 1`` when the learner runs beside the workers,
+    else ``cores``), at least 1.
+
+    Examples:
+        >>> auto_workers(8, 2, overlapped=True), auto_workers(8, 16, True), auto_workers(8, 4, False)
+        (1, 8, 4)
+    """
+    free = max(1, cores - 1 if overlapped else cores)
+    return max(d for d in range(1, num_envs + 1) if num_envs % d == 0 and d <= free)
+
+
+def _steps_mujoco(task_id: str) -> bool:
+    """Whether ``task_id``'s env steps MuJoCo (a family registered with ``kinematics=True``)."""
+    from firl_torchrl.envs.registry import _lookup
+
+    try:
+        return bool(_lookup(task_id)[0].kinematics)
+    except ValueError:
+        return False
+
+
+def _choice(cfg: DictConfig, key: str) -> bool | str:
+    value = OmegaConf.select(cfg, key)
+    if isinstance(value, bool) or value == "auto":
+        return value
+    raise RecipeError(f"{key}={value!r} must be true, false or auto; e.g. {key}=auto.")
+
+
+def resolve_speed(cfg: DictConfig, n_iters: int | None = None) -> DictConfig:
+    """A copy of ``cfg`` with the speed keys' ``auto`` replaced by what this run uses.
+
+    The fast path is ``compile=true``, ``optim.fused=true``, ``collector.sync=false``
+    (collection overlapped with the update, :mod:`firl_torchrl.recipes.overlap`); ``auto``
+    takes it for a MuJoCo task (the sloped gymnasium walkers, dm_control, Spot) trained for
+    at least :data:`AUTO_MIN_ITERATIONS` iterations, and the exact path (eager loss, Adam's
+    for-loop step, collect-then-update) otherwise, which keeps the published
+    ``DirectionalTerrain`` demo and the short test runs as they were. ``compile=auto`` where
+    torch.compile cannot run (no C++ compiler) prints one line and stays eager.
+    ``collector.num_workers=auto``: :func:`auto_workers` of the cores here. ``backend=ray``
+    keeps ``sync=true``.
+
+    Raises:
+        RecipeError: a speed key that is neither true, false nor auto, or
+            ``collector.sync=false`` with ``backend=ray``.
+    """
+    cfg = copy.deepcopy(cfg)
+    n_iters = _num_iterations(cfg) if n_iters is None else n_iters
+    fast = _steps_mujoco(str(cfg.task.id)) and n_iters >= AUTO_MIN_ITERATIONS
+    ray = cfg.collector.backend == "ray"
+    sync = _choice(cfg, "collector.sync")
+    if sync == "auto":
+        sync = ray or not fast
+    if not sync and ray:
+        raise RecipeError(
+            "collector.sync=false (overlapped collection) runs its own worker processes; "
+            "with collector.backend=ray set collector.sync=true."
+        )
+    workers = cfg.collector.num_workers
+    if workers == "auto":
+        if sync and cfg.collector.backend == "direct":
+            workers = 1
+        else:
+            workers = auto_workers(int(cfg.task.num_envs), _cpu_count(), overlapped=not sync)
+    fused = _choice(cfg, "optim.fused")
+    comp = _choice(cfg, "compile")
+    if comp == "auto":
+        comp = fast
+        if comp:
+            try:
+                check_compile(OmegaConf.merge(cfg, {"compile": True}))
+            except RecipeError as err:
+                print(f"compile=auto: the loss stays eager ({str(err).split('; ')[0]}).")
+                comp = False
+    cfg.collector.sync = bool(sync)
+    cfg.collector.num_workers = workers
+    cfg.optim.fused = fast if fused == "auto" else fused
+    cfg.compile = comp
+    return cfg
+
+
 def check_compile(cfg: DictConfig) -> bool:
     """``cfg.compile`` as a bool, after checking that ``torch.compile`` can run here.
 
@@ -306,7 +403,10 @@ def check_compile(cfg: DictConfig) -> bool:
 
     value = OmegaConf.select(cfg, "compile", default=False)
     if not isinstance(value, bool):
-        raise RecipeError(f"compile={value!r} must be true or false; e.g. compile=true.")
+        raise RecipeError(
+            f"compile={value!r} must be true or false here (auto is resolved by "
+            "resolve_speed); e.g. compile=true."
+        )
     if not value:
         return False
     import torch._dynamo
@@ -385,7 +485,9 @@ def train(cfg: DictConfig) -> TrainResult:
             folder whose checkpoint.pt is not a firl checkpoint.
     """
     check_config(cfg)
+    cfg = resolve_speed(cfg)
     use_compile = check_compile(cfg)
+    overlap = not cfg.collector.sync
     torch.set_num_threads(int(cfg.torch_threads))
     ckpt = None
     if cfg.resume:
@@ -435,9 +537,14 @@ def train(cfg: DictConfig) -> TrainResult:
         k: deque(maxlen=WINDOW) for k in ("cost", "impact", "success", "fall")
     }
     if ckpt is not None:
-        start, frames, history = _load_resume_state(ckpt, loss_module, optim, collector, window)
+        start, frames, history = _load_resume_state(ckpt, loss_module, optim, window)
     else:
         graph.seed_everything(seed + 1)
+    if ckpt is not None and not overlap:  # the collector's policy gets the restored weights
+        collector.update_policy_weights_()
+
+    def segment_seed(i: int) -> int:
+        return seed + SEGMENT_SEED_STRIDE * (i // every)
 
     def state(iteration: int) -> dict[str, Any]:
         return {
@@ -451,7 +558,13 @@ def train(cfg: DictConfig) -> TrainResult:
             "window": {k: list(v) for k, v in window.items()},
             "history": history,
             "config": to_yaml(saved),
+            # overlapped collection: the actor weights batch `iteration` is collected with
+            "behaviour_actor": behaviour_weights(iteration),
         }
+
+    def behaviour_weights(iteration: int) -> torch.Tensor | None:
+        pending = collector.pending() if overlap else None
+        return pending[1] if pending is not None and pending[0] == iteration else None
 
     bar = tqdm(
         total=n_iters * fpb,
@@ -462,17 +575,33 @@ def train(cfg: DictConfig) -> TrainResult:
         desc=f"{cfg.method.name} {cfg.task.id}",
         dynamic_ncols=True,
     )
-    stream = iter(collector)
     completed, failed = start, False
     try:
+        if overlap:  # the first request: the checkpoint's in-flight weights on resume
+            first = None if ckpt is None else ckpt.get("behaviour_actor")
+            collector.send(
+                start, flat_parameters(actor) if first is None else first, segment_seed(start)
+            )
+        else:
+            stream = iter(collector)
         for it in range(start, n_iters):
             t0 = time.perf_counter()
             # --- collect (a segment boundary re-seeds and resets the envs) ----------
-            if (it % every == 0 or it == start) and hasattr(collector, "reset"):
-                # (RayCollector has no reset: Ray runs resume from fresh remote envs)
-                collector.set_seed(seed + SEGMENT_SEED_STRIDE * (it // every))
-                collector.reset()
-            data = next(stream)
+            if overlap:
+                # batch it (collected with the weights before the last update); the
+                # workers start on batch it + 1 with the current weights at once
+                data = collector.receive()
+                if it + 1 < n_iters:
+                    boundary = (it + 1) % every == 0
+                    collector.send(
+                        it + 1, flat_parameters(actor), segment_seed(it + 1) if boundary else None
+                    )
+            else:
+                if (it % every == 0 or it == start) and hasattr(collector, "reset"):
+                    # (RayCollector has no reset: Ray runs resume from fresh remote envs)
+                    collector.set_seed(segment_seed(it))
+                    collector.reset()
+                data = next(stream)
             frames += data.numel()
             for k, v in _episode_stats(data, fall_penalty).items():
                 window[k].extend(v.tolist())
@@ -501,7 +630,8 @@ def train(cfg: DictConfig) -> TrainResult:
                     target_updater,
                     loss_fn,
                 )
-            collector.update_policy_weights_()
+            if not overlap:
+                collector.update_policy_weights_()
 
             # --- log -----------------------------------------------------------------
             dt = time.perf_counter() - t0

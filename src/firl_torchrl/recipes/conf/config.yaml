@@ -30,5 +30,14 @@ optim:
   lr: 3.0e-4
   eps: 1.0e-5
   max_grad_norm: 0.5
+  # torch's fused Adam step (true), the for-loop step (false), or auto (see compile)
+  fused: auto
+# Speed (docs/recipes.md, "Speed"): compile the minibatch loss with torch.compile (true),
+# run it eager (false), or auto: compile, optim.fused and collector.sync=false (overlapped
+# collection) for MuJoCo tasks trained for >= 20 iterations, the exact path (eager, for-loop
+# Adam, collect-then-update) otherwise, e.g. on DirectionalTerrain and so in the demo; auto
+# without a C++ compiler prints one line and stays eager. Every run's config.yaml records
+# what auto became.
+compile: auto
 checkpoint:
   every: 10

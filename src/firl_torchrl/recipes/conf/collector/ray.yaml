@@ -4,5 +4,6 @@
 frames_per_batch: 2048
 total_frames: 1000000
 num_workers: 2
+sync: true
 backend: ray
 backend_options: {}

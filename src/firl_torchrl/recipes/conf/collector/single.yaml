@@ -1,5 +1,14 @@
-# one TorchRL Collector in this process (batched envs step as one TensorDict)
+# One TorchRL Collector of task.num_envs batched sims (one TensorDict step for all of them).
+# sync: true  = collect, then update, in this process (exact on-policy, bit-reproducible);
+#       false = worker processes collect the next batch while the learner updates on this one
+#               (policy lag one update; firl_torchrl.recipes.overlap, docs/recipes.md);
+#       auto  = false for MuJoCo tasks trained for >= 20 iterations, true otherwise
+#               (firl_torchrl.recipes.train.resolve_speed).
+# num_workers: the overlapped collection's worker processes, which share the task.num_envs
+#   sims; auto = the largest divisor of task.num_envs not above (cores - 1), one core being
+#   the learner's (1 on a 2-core machine). With sync: true auto is 1 (this process).
 frames_per_batch: 2048
 total_frames: 1000000
-num_workers: 1
+num_workers: auto
+sync: auto
 backend: direct
