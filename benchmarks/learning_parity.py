@@ -131,6 +131,7 @@ class _RecordingCollector:
         self._inner, self._sink = inner, sink
         self._ret = self._len = None
         self._frames = 0
+        self._reset_next = False
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._inner, name)
@@ -143,6 +144,20 @@ class _RecordingCollector:
         for data in self._inner:
             self._record(data)
             yield data
+
+    # the overlapped collector (collector.sync=false): a request with a seed re-seeds and
+    # resets the envs before its batch, so the partial episodes end with the batch before
+    def send(self, index: int, weights: Any, seed: int | None = None) -> None:
+        self._reset_next = self._reset_next or seed is not None
+        self._inner.send(index, weights, seed)
+
+    def receive(self) -> Any:
+        data = self._inner.receive()
+        if self._reset_next:
+            self._ret = self._len = None
+            self._reset_next = False
+        self._record(data)
+        return data
 
     def _record(self, data: Any) -> None:
         reward = data["next", "reward"].reshape(*data.batch_size).double()

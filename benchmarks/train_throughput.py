@@ -93,46 +93,60 @@ def plain_ppo(iterations: int, num_envs: int = 8, fpb: int = 2048) -> float:
     return iterations * fpb / dt
 
 
-#: recipe arms: name -> (method, hydra overrides); "+cf": compile=true (the minibatch loss's
-#: forward and backward compiled, firl_torchrl.recipes.train.compile_loss; its compile time
-#: falls in the warm-up iteration) and optim.fused=true (torch's fused Adam); "+2w":
-#: collector=multi (a MultiSyncCollector with two worker processes, one per core, of 4 envs
-#: each: the same 8 envs as the other arms); "+32envs": 32 envs in one process (64 steps
-#: per env per batch instead of 256)
+#: the exact path (what ``auto`` gives short runs and DirectionalTerrain): eager loss,
+#: Adam's for-loop step, collect-then-update in this process
+EXACT = ["compile=false", "optim.fused=false", "collector.sync=true"]
+
+#: recipe arms: name -> (method, hydra overrides). ``ppo`` and ``firl`` are the default
+#: recipes as ``firl train method=<m> task=SlopedHopper-12`` resolves them (its 1M frames
+#: are >= 20 iterations, so ``auto`` takes the fast path: compile + fused Adam + collection
+#: overlapped with the update in ``collector.num_workers=auto`` worker processes, 1 on two
+#: cores); ``+2w``: two collector workers of 4 sims each; ``exact``: :data:`EXACT` (the
+#: defaults before the fast path); ``cf-sync``: compile + fused but collect-then-update
+#: (what the overlap adds)
 RECIPES = {
     "ppo": ("ppo", []),
     "firl": ("firl", []),
-    "ppo+cf": ("ppo", ["compile=true", "optim.fused=true"]),
-    "firl+cf": ("firl", ["compile=true", "optim.fused=true"]),
-    "firl+cf+32envs": ("firl", ["compile=true", "optim.fused=true", "task.num_envs=32"]),
-    "ppo+cf+2w": ("ppo", ["compile=true", "optim.fused=true", "collector=multi"]),
-    "firl+cf+2w": ("firl", ["compile=true", "optim.fused=true", "collector=multi"]),
+    "firl+2w": ("firl", ["collector.num_workers=2"]),
+    "ppo-exact": ("ppo", EXACT),
+    "firl-exact": ("firl", EXACT),
+    "firl-cf-sync": ("firl", ["compile=true", "optim.fused=true", "collector.sync=true"]),
 }
 
 
 def firl_recipe(
     iterations: int, num_envs: int = 8, method: str = "firl", overrides: tuple = ()
-) -> float:
-    from firl_torchrl.recipes import compose, train
+) -> tuple[float, float, str]:
+    """``(median frames/s over the iterations after the first, the run's wall seconds from
+    compose to return, the resolved speed keys)`` of the recipe."""
+    import statistics
 
+    from firl_torchrl.recipes import compose, train
+    from firl_torchrl.recipes.train import resolve_speed
+
+    t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as d:
-        cfg = compose(
-            [
-                f"method={method}",
-                "task=SlopedHopper-12",
-                f"task.num_envs={num_envs}",
-                f"max_iterations={iterations + 1}",
-                f"run_dir={d}",
-                "progress=false",
-                "checkpoint.every=1000",
-                *overrides,
-            ]
-        )
-        res = train(cfg)
+        base = [
+            f"method={method}",
+            "task=SlopedHopper-12",
+            f"task.num_envs={num_envs}",
+            f"run_dir={d}",
+            "progress=false",
+            "checkpoint.every=1000",
+            *overrides,
+        ]
+        # the speed keys as the default 1M-frame run resolves them, then a short run
+        full = resolve_speed(compose(base))
+        speed = [
+            f"compile={full.compile}",
+            f"optim.fused={full.optim.fused}",
+            f"collector.sync={full.collector.sync}",
+            f"collector.num_workers={full.collector.num_workers}",
+        ]
+        res = train(compose([*base, *speed, f"max_iterations={iterations + 1}"]))
+    wall = time.perf_counter() - t0
     rows = res.history[1:]  # the first iteration is the warm-up
-    return sum(r["frames"] - p["frames"] for p, r in zip(res.history, rows)) / sum(
-        (r["frames"] - p["frames"]) / r["fps"] for p, r in zip(res.history, rows)
-    )
+    return statistics.median(r["fps"] for r in rows), wall, " ".join(speed)
 
 
 def make_sb3_ppo():
@@ -155,32 +169,46 @@ def make_sb3_ppo():
     )
 
 
-def sb3_ppo(iterations: int) -> float:
-    """SB3 PPO frames/s over ``iterations`` rollouts of 2048 frames, after one warm-up."""
-    model = make_sb3_ppo()
-    model.learn(2048)  # warm-up
+def sb3_ppo(iterations: int) -> tuple[float, float, str]:
+    """SB3 PPO: ``(median frames/s over the rollout+train iterations after the first, the
+    run's wall seconds from construction to return, "")``."""
+    import statistics
+
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    starts: list[float] = []
+
+    class Clock(BaseCallback):
+        def _on_rollout_start(self) -> None:
+            starts.append(time.perf_counter())
+
+        def _on_step(self) -> bool:
+            return True
+
     t0 = time.perf_counter()
-    model.learn(2048 * iterations, reset_num_timesteps=False)
-    return 2048 * iterations / (time.perf_counter() - t0)
+    model = make_sb3_ppo()
+    model.learn(2048 * (iterations + 1), callback=Clock())
+    end = time.perf_counter()
+    times = [b - a for a, b in zip(starts, [*starts[1:], end])][1:]
+    return statistics.median(2048 / t for t in times), end - t0, ""
 
 
-def _measure(name: str, iterations: int) -> tuple[float, float]:
-    """``(frames/s, peak RSS in MiB)`` of one pipeline, in this (fresh worker) process."""
+def _measure(name: str, iterations: int) -> tuple[float, float, str, float]:
+    """``(frames/s, wall s, speed keys, peak RSS in MiB)`` of one pipeline, in this (fresh
+    worker) process (the RSS is this process's: an overlapped arm's workers are not in it)."""
     import resource
 
     torch.set_num_threads(1)
     if name == "plain":
-        fps = plain_ppo(iterations)
+        t0 = time.perf_counter()
+        fps, wall, keys = plain_ppo(iterations), 0.0, ""
+        wall = time.perf_counter() - t0
     elif name == "sb3":
-        fps = sb3_ppo(iterations)
+        fps, wall, keys = sb3_ppo(iterations)
     else:
         method, overrides = RECIPES[name]
-        num_envs = 4 if "collector=multi" in overrides else 8  # 8 envs in all
-        n = [o for o in overrides if o.startswith("task.num_envs=")]
-        if n:  # an arm that sets its own number of envs
-            num_envs, overrides = int(n[0].split("=")[1]), [o for o in overrides if o not in n]
-        fps = firl_recipe(iterations, num_envs, method=method, overrides=tuple(overrides))
-    return fps, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        fps, wall, keys = firl_recipe(iterations, 8, method=method, overrides=tuple(overrides))
+    return fps, wall, keys, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 
 
 def main(iterations: int = 3, rounds: int = 3) -> None:
@@ -190,59 +218,70 @@ def main(iterations: int = 3, rounds: int = 3) -> None:
     import statistics
     from concurrent.futures import ProcessPoolExecutor
 
-    names = ["plain", *RECIPES]
+    names = list(RECIPES)
     if importlib.util.find_spec("stable_baselines3") is not None:
         names.append("sb3")
     else:
         print("stable-baselines3 is not installed (pip install firl-torchrl[bench]): no sb3 arm")
-    load_before = os.getloadavg()
     runs: dict[str, list[float]] = {n: [] for n in names}
+    walls: dict[str, list[float]] = {n: [] for n in names}
+    keys: dict[str, str] = dict.fromkeys(names, "")
     rss: dict[str, float] = {n: 0.0 for n in names}
+    loads: list[str] = []
     ctx = mp.get_context("spawn")
     for r in range(rounds):
         order = names if r % 2 == 0 else names[::-1]
+        loads.append(", ".join(f"{v:.2f}" for v in os.getloadavg()))
         for name in order:
             with ProcessPoolExecutor(1, mp_context=ctx) as pool:
-                fps, peak = pool.submit(_measure, name, iterations).result()
+                fps, wall, speed, peak = pool.submit(_measure, name, iterations).result()
             runs[name].append(fps)
+            walls[name].append(wall)
+            keys[name] = speed
             rss[name] = max(rss[name], peak)
-        print(f"round {r + 1}/{rounds}: " + ", ".join(f"{n} {runs[n][-1]:.0f}" for n in names))
+        print(
+            f"round {r + 1}/{rounds} (load {loads[-1]}): "
+            + ", ".join(f"{n} {runs[n][-1]:.0f}" for n in names),
+            flush=True,
+        )
+    loads.append(", ".join(f"{v:.2f}" for v in os.getloadavg()))
     med = {n: statistics.median(v) for n, v in runs.items()}
-    load_after = os.getloadavg()
     label = {
-        "plain": "plain TorchRL PPO (ClipPPOLoss + GAE)",
-        "ppo": "ppo recipe (scalar critic, GAE, ClipPPOLoss, monitoring transforms)",
-        "firl": "firl recipe (FinslerTransform + nested-CVaR critic + NestedCVaR + FiRLLoss)",
+        "ppo": "ppo recipe, default (scalar critic, GAE, ClipPPOLoss, monitoring transforms)",
+        "firl": "firl recipe, default (FinslerTransform + nested-CVaR critic + FiRLLoss)",
+        "firl+2w": "firl recipe, default, collector.num_workers=2 (2 workers x 4 sims)",
+        "ppo-exact": "ppo recipe, exact path (the defaults before: eager, for-loop Adam, sync)",
+        "firl-exact": "firl recipe, exact path",
+        "firl-cf-sync": "firl recipe, compile + fused Adam, collect-then-update",
         "sb3": "Stable-Baselines3 PPO (MlpPolicy, firl/SlopedHopper-12-v0, 1 env)",
-        "ppo+cf": "ppo recipe, compile=true, optim.fused=true",
-        "firl+cf": "firl recipe, compile=true, optim.fused=true",
-        "firl+cf+32envs": "firl recipe, compile=true, optim.fused=true, 32 envs",
-        "ppo+cf+2w": "ppo recipe, compile + fused, collector=multi (2 workers x 4 envs)",
-        "firl+cf+2w": "firl recipe, compile + fused, collector=multi (2 workers x 4 envs)",
     }
-    rows = [f"| {label[n]} | {med[n]:.0f} | {rss[n]:.0f} |" for n in names]
+    rows = [
+        f"| {label[n]} | {keys[n] or '-'} | {med[n]:.0f} | "
+        f"{statistics.median(walls[n]):.1f} | {rss[n]:.0f} |"
+        for n in names
+    ]
     ratios = []
-    pairs = [("firl", "plain"), ("firl", "sb3"), ("ppo", "sb3")]
-    pairs += [(n, "sb3") for n in RECIPES if "+" in n]
-    for a, b in pairs:
-        if a in med and b in med:
-            per = ", ".join(f"{x / y:.2f}" for x, y in zip(runs[a], runs[b]))
-            ratios.append(f"| {a} / {b} | {med[a] / med[b]:.2f} | per round: {per} |")
-    fmt = ", ".join(f"{v:.2f}" for v in load_before)
-    fmt_after = ", ".join(f"{v:.2f}" for v in load_after)
+    for a in names:
+        if a != "sb3" and "sb3" in med:
+            per = ", ".join(f"{x / y:.2f}" for x, y in zip(runs[a], runs["sb3"]))
+            ratios.append(f"| {a} / sb3 | {med[a] / med['sb3']:.2f} | per round: {per} |")
     text = (
-        "# Training throughput: firl, ppo, plain TorchRL PPO and SB3 PPO (SlopedHopper-12)\n\n"
+        "# Training throughput: the ppo and firl recipes against SB3 PPO (SlopedHopper-12)\n\n"
         f"`python benchmarks/train_throughput.py {iterations} {rounds}` — collection + updates, "
-        "2048 frames per batch (the TorchRL pipelines: 8 batched envs; SB3: one env), 10 epochs "
-        "of minibatch 64, lr 3e-4, one torch thread, CPU; each measurement in a fresh worker "
-        f"process, {rounds} rounds of {iterations} iterations each after one warm-up iteration "
-        f"(order alternating), median over rounds. Load average (1, 5, 15 min; 2 shared cores) "
-        f"{fmt} before, {fmt_after} after.\n\n"
-        "| pipeline | frames/s (median) | peak RSS (MiB) |\n| --- | ---: | ---: |\n"
+        "2048 frames per batch (the recipes: 8 batched sims; SB3: one env), 10 epochs "
+        "of minibatch 64, lr 3e-4, one torch thread per process, CPU; each measurement in a "
+        f"fresh worker process, {rounds} rounds of {iterations + 1} iterations (order "
+        "alternating); frames/s: the median over the iterations after the first, then over "
+        "the rounds; wall: the whole run (compose to return, with the first iteration, "
+        "compile and worker start), median over rounds. Load average (1, 5, 15 min; 2 "
+        "shared cores) at the start of each round and at the end: "
+        + "; ".join(loads)
+        + ".\n\n| pipeline | speed keys (resolved) | frames/s | wall (s) | peak RSS (MiB) |\n"
+        "| --- | --- | ---: | ---: | ---: |\n"
         + "\n".join(rows)
         + "\n\n| ratio | median | |\n| --- | ---: | --- |\n"
         + "\n".join(ratios)
-        + "\n\nGoals (issue 11): firl / sb3 >= 2.0 and ppo / sb3 >= 2.0, measured in one run.\n"
+        + "\n\nGoal: firl / sb3 >= 2.0 and ppo / sb3 >= 2.0, measured in one run.\n"
     )
     print(text)
     out = Path(__file__).resolve().parent.parent / "docs" / "bench_train_throughput.md"

@@ -1,4 +1,4 @@
-"""Issue 11's speed paths give the plain path's results at a fixed seed.
+"""The speed paths give the plain path's results at a fixed seed.
 
 * ``method.loss.functional=false`` (TorchRL's ``ClipPPOLoss`` calls the actor and critic
   directly instead of swapping a parameter TensorDict into them at every call): the same
@@ -86,6 +86,21 @@ def test_compile_names_the_missing_compiler(tmp_path, monkeypatch):
     with pytest.raises(RecipeError, match="compile=true.*C\\+\\+ compiler"):
         _train(tmp_path, "nocxx", "method=ppo", "compile=true")
     assert not (tmp_path / "nocxx").exists()  # rejected before the run folder is made
+
+
+def test_compile_auto_without_a_compiler_says_so_in_one_line_and_stays_eager(
+    tmp_path, monkeypatch, capsys
+):
+    from firl_torchrl.recipes.train import AUTO_MIN_ITERATIONS, resolve_speed
+
+    monkeypatch.setenv("PATH", str(tmp_path))  # no c++, g++ or clang++ here
+    monkeypatch.delenv("CXX", raising=False)
+    long = f"max_iterations={AUTO_MIN_ITERATIONS}"
+    cfg = resolve_speed(compose(["task=SlopedHopper-12", long]))
+    assert cfg.compile is False  # eager: the rest of the fast path stays
+    assert cfg.optim.fused is True and cfg.collector.sync is False
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("compile=auto") and "C++ compiler" in lines[0]
 
 
 def test_compile_where_dynamo_is_unsupported_is_a_clear_error(tmp_path, monkeypatch):

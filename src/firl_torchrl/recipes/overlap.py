@@ -75,6 +75,7 @@ def flat_parameters(module: nn.Module) -> torch.Tensor:
 
 def _worker(
     conn: Any,
+    stop: Any,
     env_fn: Callable[[], Any],
     actor: nn.Module,
     frames_per_batch: int,
@@ -84,7 +85,9 @@ def _worker(
     """A collection worker: ``("collect", weights, env_seed, torch_seed)`` -> one batch.
 
     The first batch goes back as a shared-memory TensorDict; later batches are written into
-    it in place and announced with ``("ready", None)``.
+    it in place and announced with ``("ready", None)``. The worker exits when ``stop`` (an
+    ``Event``) is set, after the batch it is collecting (no message needed: a learner
+    interrupted in the middle of a pipe transfer can still stop it).
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the learner handles Ctrl-C
     torch.set_num_threads(torch_threads)
@@ -104,10 +107,12 @@ def _worker(
         params = list(actor.parameters())
         buf: TensorDictBase | None = None
         while True:
-            msg = conn.recv()
-            if msg[0] == "close":
-                break
-            _, weights, env_seed, torch_seed = msg
+            while not conn.poll(0.05):
+                if stop.is_set():
+                    return
+            if stop.is_set():
+                return
+            _, weights, env_seed, torch_seed = conn.recv()
             with torch.no_grad():
                 torch.nn.utils.vector_to_parameters(torch.from_numpy(weights), params)
             if env_seed is not None:
@@ -170,6 +175,7 @@ class OverlapCollector:
                 f"workers ({n})."
             )
         ctx = mp.get_context("spawn")
+        self._stop = ctx.Event()
         self.num_workers = n
         self.envs_per_worker = int(envs_per_worker)
         self._conns, self._procs = [], []
@@ -180,7 +186,7 @@ class OverlapCollector:
             parent, child = ctx.Pipe()
             proc = ctx.Process(
                 target=_worker,
-                args=(child, fn, actor, frames_per_batch // n, str(device), int(torch_threads)),
+                args=(child, self._stop, fn, actor, frames_per_batch // n, str(device), int(torch_threads)),
                 daemon=True,
             )
             proc.start()
@@ -246,18 +252,12 @@ class OverlapCollector:
         return parts[0] if len(parts) == 1 else torch.cat(parts, 0)
 
     def shutdown(self) -> None:
-        """Let each worker finish its batch in flight, then close it (terminate after
-        :data:`SHUTDOWN_TIMEOUT` seconds)."""
+        """Stop the workers: each exits after the batch it is collecting (it is terminated
+        after :data:`SHUTDOWN_TIMEOUT` seconds)."""
         if self._closed:
             return
         self._closed = True
-        for conn, proc in zip(self._conns, self._procs):
-            try:
-                if self._pending is not None and proc.is_alive() and conn.poll(SHUTDOWN_TIMEOUT):
-                    conn.recv()  # drop the batch in flight
-                conn.send(("close",))
-            except (EOFError, BrokenPipeError, OSError):
-                pass
+        self._stop.set()
         for conn, proc in zip(self._conns, self._procs):
             proc.join(SHUTDOWN_TIMEOUT)
             if proc.is_alive():

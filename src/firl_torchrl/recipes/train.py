@@ -559,12 +559,10 @@ def train(cfg: DictConfig) -> TrainResult:
             "history": history,
             "config": to_yaml(saved),
             # overlapped collection: the actor weights batch `iteration` is collected with
-            "behaviour_actor": behaviour_weights(iteration),
+            # (those before the update on batch iteration - 1), so that resume continues
+            # exactly
+            "behaviour_actor": behaviour.get(iteration),
         }
-
-    def behaviour_weights(iteration: int) -> torch.Tensor | None:
-        pending = collector.pending() if overlap else None
-        return pending[1] if pending is not None and pending[0] == iteration else None
 
     bar = tqdm(
         total=n_iters * fpb,
@@ -576,12 +574,13 @@ def train(cfg: DictConfig) -> TrainResult:
         dynamic_ncols=True,
     )
     completed, failed = start, False
+    # overlapped collection: iteration -> the actor weights its batch is collected with
+    behaviour: dict[int, torch.Tensor] = {}
     try:
-        if overlap:  # the first request: the checkpoint's in-flight weights on resume
+        if overlap:  # the first request: on resume, the weights the checkpoint recorded
             first = None if ckpt is None else ckpt.get("behaviour_actor")
-            collector.send(
-                start, flat_parameters(actor) if first is None else first, segment_seed(start)
-            )
+            behaviour[start] = flat_parameters(actor) if first is None else first
+            collector.send(start, behaviour[start], segment_seed(start))
         else:
             stream = iter(collector)
         for it in range(start, n_iters):
@@ -591,10 +590,11 @@ def train(cfg: DictConfig) -> TrainResult:
                 # batch it (collected with the weights before the last update); the
                 # workers start on batch it + 1 with the current weights at once
                 data = collector.receive()
+                behaviour = {it: behaviour[it], it + 1: flat_parameters(actor)}
                 if it + 1 < n_iters:
                     boundary = (it + 1) % every == 0
                     collector.send(
-                        it + 1, flat_parameters(actor), segment_seed(it + 1) if boundary else None
+                        it + 1, behaviour[it + 1], segment_seed(it + 1) if boundary else None
                     )
             else:
                 if (it % every == 0 or it == start) and hasattr(collector, "reset"):
