@@ -108,7 +108,6 @@ RECIPES = {
     "ppo": ("ppo", []),
     "firl": ("firl", []),
     "firl+2w": ("firl", ["collector.num_workers=2"]),
-    "ppo-exact": ("ppo", EXACT),
     "firl-exact": ("firl", EXACT),
     "firl-cf-sync": ("firl", ["compile=true", "optim.fused=true", "collector.sync=true"]),
 }

@@ -142,7 +142,10 @@ def test_auto_takes_the_fast_path_for_long_mujoco_runs_only():
     fast = resolve_speed(compose(["task=SlopedHopper-12", long]))
     assert fast.collector.sync is False and fast.optim.fused is True
     assert fast.collector.num_workers >= 1
-    for overrides in (["task=DirectionalTerrain", long], ["task=SlopedHopper-12", *TINY, "max_iterations=3"]):
+    for overrides in (
+        ["task=DirectionalTerrain", long],
+        ["task=SlopedHopper-12", *TINY, "max_iterations=3"],
+    ):
         exact = resolve_speed(compose(overrides))
         assert exact.collector.sync is True and exact.compile is False
         assert exact.optim.fused is False and exact.collector.num_workers == 1

@@ -125,3 +125,37 @@ def test_the_actor_keeps_one_row_of_bounds_for_a_batched_env():
         if getattr(m, "distribution_kwargs", None)
     ]
     assert lows and all(low.shape == env.action_spec.shape[-1:] for low in lows)
+
+
+def test_epoch_minibatches_are_torchrls_replay_buffer_batches_rng_included():
+    """The loop's minibatcher = ``rb.empty(); rb.extend(data); rb.sample()`` x n/mb with
+    ``SamplerWithoutReplacement``: the same rows and the same global RNG stream, with the
+    loss's own draws (the Monte-Carlo entropy) between the samples."""
+    from tensordict import TensorDict
+    from torchrl.data import LazyTensorStorage, ReplayBuffer
+    from torchrl.data.replay_buffers import SamplerWithoutReplacement
+
+    from firl_torchrl.recipes.train import epoch_minibatches
+
+    data = TensorDict({"x": torch.randn(8, 32, 3), "i": torch.arange(256).view(8, 32)}, [8, 32])
+    rb = ReplayBuffer(
+        storage=LazyTensorStorage(256), sampler=SamplerWithoutReplacement(), batch_size=32
+    )
+
+    def torchrl_epoch():
+        rb.empty()
+        rb.extend(data.reshape(-1))
+        for _ in range(8):
+            yield rb.sample()
+
+    def run(epoch) -> list:
+        torch.manual_seed(0)
+        out = []
+        for _ in range(3):
+            for batch in epoch():
+                out += [batch["i"].clone(), batch["x"].clone(), torch.rand(2)]
+        return [*out, torch.rand(3)]
+
+    ours = run(lambda: epoch_minibatches(data, 32))
+    theirs = run(torchrl_epoch)
+    assert len(ours) == len(theirs) and all(torch.equal(a, b) for a, b in zip(ours, theirs))

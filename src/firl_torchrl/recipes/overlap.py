@@ -186,7 +186,15 @@ class OverlapCollector:
             parent, child = ctx.Pipe()
             proc = ctx.Process(
                 target=_worker,
-                args=(child, self._stop, fn, actor, frames_per_batch // n, str(device), int(torch_threads)),
+                args=(
+                    child,
+                    self._stop,
+                    fn,
+                    actor,
+                    frames_per_batch // n,
+                    str(device),
+                    int(torch_threads),
+                ),
                 daemon=True,
             )
             proc.start()

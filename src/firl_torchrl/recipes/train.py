@@ -28,6 +28,7 @@ import math
 import os
 import time
 from collections import deque
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -261,12 +262,46 @@ def _checked_total_loss(
     return total
 
 
+def epoch_minibatches(data: TensorDictBase, mini_batch_size: int) -> Iterator[TensorDictBase]:
+    """One epoch's minibatches of ``data`` (flattened), drawn as TorchRL's
+    ``ReplayBuffer(LazyTensorStorage, SamplerWithoutReplacement)`` draws them after
+    ``rb.empty(); rb.extend(data)``: the rows of ``torch.randperm(n)`` in order, ``n /
+    mini_batch_size`` batches of ``mini_batch_size``.
+
+    Bit-equal to the replay buffer, RNG included: its sampler draws the permutation at the
+    first ``sample()`` and a second one (which the next epoch's ``empty()`` discards) when the
+    last batch empties its list, i.e. right before the last batch is returned; this draws
+    both at the same points (``tests/test_speed_paths.py``). It gathers the shuffled rows
+    once and hands out views, instead of copying the batch into a storage and indexing it
+    per minibatch (~90 ms less per 2048-frame iteration of 32 x 10 minibatches on this CPU,
+    docs/bench_update_profile.md).
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> _ = torch.manual_seed(0)
+        >>> td = TensorDict({"x": torch.arange(8)}, [8])
+        >>> [b["x"].tolist() for b in epoch_minibatches(td, 4)]
+        [[4, 0, 7, 3], [2, 5, 1, 6]]
+    """
+    flat = data.reshape(-1)
+    n = flat.shape[0]
+    if n % mini_batch_size:
+        raise ValueError(
+            f"{n} rows do not split into minibatches of mini_batch_size={mini_batch_size}."
+        )
+    shuffled = flat[torch.randperm(n)]
+    count = n // mini_batch_size
+    for i in range(count):
+        if i == count - 1:
+            torch.randperm(n)  # the sampler's refill when its list runs out
+        yield shuffled[i * mini_batch_size : (i + 1) * mini_batch_size]
+
+
 def _update_epoch(
     data: TensorDictBase,
-    rb: Any,
+    mini_batch_size: int,
     loss_module: nn.Module,
     optim: torch.optim.Optimizer,
-    minibatches: int,
     max_grad_norm: float,
     iteration: int,
     sums: dict[str, float],
@@ -278,10 +313,7 @@ def _update_epoch(
     ``loss_fn`` (:func:`loss_and_total` of ``loss_module`` by default, or its
     :func:`compile_loss`) computes each minibatch's loss output and total."""
     loss_fn = loss_fn or loss_and_total(loss_module)
-    rb.empty()
-    rb.extend(data.reshape(-1))
-    for _ in range(minibatches):
-        batch = rb.sample()
+    for batch in epoch_minibatches(data, mini_batch_size):
         out, total = loss_fn(batch)
         total = _checked_total_loss(out, iteration, total)
         total.backward()
@@ -497,7 +529,8 @@ def train(cfg: DictConfig) -> TrainResult:
         run_dir = resolve_run_dir(cfg)
 
     fpb, epochs = int(cfg.collector.frames_per_batch), int(cfg.ppo.epochs)
-    minibatches = fpb // int(cfg.ppo.mini_batch_size)
+    mbs = int(cfg.ppo.mini_batch_size)
+    minibatches = fpb // mbs
     every = int(cfg.checkpoint.every)
     n_iters = _num_iterations(cfg)
     seed = int(cfg.seed)
@@ -527,7 +560,6 @@ def train(cfg: DictConfig) -> TrainResult:
 
     # --- data: collector + replay buffer --------------------------------------------
     collector = graph.make_collector(cfg, actor, seed, total_frames=n_iters * fpb)
-    rb = graph.make_replay_buffer(cfg)
     logger = graph.make_logger(
         cfg, run_dir, resume_step=None if ckpt is None else int(ckpt["frames"])
     )
@@ -620,10 +652,9 @@ def train(cfg: DictConfig) -> TrainResult:
                 # --- update: the minibatches of clipped PPO --------------------------
                 _update_epoch(
                     data,
-                    rb,
+                    mbs,
                     loss_module,
                     optim,
-                    minibatches,
                     max_grad_norm,
                     it + 1,
                     sums,
