@@ -1,7 +1,7 @@
 """Where one training iteration's time goes: the ppo and firl recipes against SB3 PPO.
 
-Issue 11 asks for firl and ppo at >= 2x Stable-Baselines3 PPO's frames/s on SlopedHopper-12
-with the same hyperparameters (2048 frames per batch, 10 epochs, minibatch 64: 320 minibatch
+The goal: firl and ppo at >= 2x Stable-Baselines3 PPO's frames/s on SlopedHopper-12 with
+the same hyperparameters (2048 frames per batch, 10 epochs, minibatch 64: 320 minibatch
 updates per iteration). This script splits one iteration into its phases, in one process,
 one torch thread:
 
@@ -20,12 +20,14 @@ is split the same way (``collect_rollouts`` against ``train()``) on the gymnasiu
 ``firl/SlopedHopper-12-v0`` (SB3 comes from the ``bench`` extra; the SB3 rows are left out
 when it is missing).
 
-Variants: ``ppo`` with TorchRL's default ``functional=True`` loss (the recipe now sets
-``method.loss.functional=false``, bit-equal, tests/test_speed_paths.py), ``optim.fused=true``,
-``entropy_bonus=false`` (a diagnostic: the Monte-Carlo entropy of the tanh-normal actor
-that PPO computes even at ``entropy_coeff=0``; not adopted, the recipe logs the entropy), and
-``compile=true`` (:func:`firl_torchrl.recipes.train.compile_loss`: the loss's forward and
-backward as compiled graphs; its compile time is the last column, not counted in the rest).
+Arms: the exact path (eager loss, Adam's for-loop step) and the fast path's update
+(``compile=true``, :func:`firl_torchrl.recipes.train.compile_loss`, + ``optim.fused=true``;
+the compile time is the last column, not counted in the rest) for ppo and firl, each
+collect-then-update so that the phases are timed apart. Then the default recipes as ``firl
+train`` resolves them for a long run (collection overlapped with the update,
+``collector.sync=false``): the iteration and the learner's wait for its batch; and the
+physical floor: ``mj_step`` alone for 2048 frames, plus the compiled loss's forward and
+backward.
 
 Writes docs/bench_update_profile.md. ``python benchmarks/update_profile.py [rounds]``.
 """
@@ -73,9 +75,15 @@ def recipe_profile(method: str, overrides: list[str], rounds: int) -> dict[str, 
         build_modules,
         check_compile,
         compile_loss,
+        epoch_minibatches,
+        resolve_speed,
     )
 
-    cfg = compose([f"method={method}", f"task={TASK}", "task.num_envs=8", *overrides])
+    # collect-then-update, so that the collection is timed on its own (the overlap: below)
+    cfg = compose(
+        [f"method={method}", f"task={TASK}", "task.num_envs=8", *overrides, "collector.sync=true"]
+    )
+    cfg = resolve_speed(cfg, n_iters=1)
     fpb, epochs = int(cfg.collector.frames_per_batch), int(cfg.ppo.epochs)
     minibatches = fpb // int(cfg.ppo.mini_batch_size)
     actor, _, loss, advantage = build_modules(cfg, 0)
@@ -83,7 +91,6 @@ def recipe_profile(method: str, overrides: list[str], rounds: int) -> dict[str, 
     target = graph.make_target_updater(cfg, loss)
     tp = {} if target is None else {"target_params": loss.target_critic_network_params}
     collector = graph.make_collector(cfg, actor, 0, total_frames=fpb * 4)
-    rb = graph.make_replay_buffer(cfg)
     compiled = compile_loss(loss) if check_compile(cfg) else None
     stream = iter(collector)
     next(stream)  # warm-up
@@ -96,11 +103,10 @@ def recipe_profile(method: str, overrides: list[str], rounds: int) -> dict[str, 
     with torch.no_grad():
         advantage(data, **tp)
     out_t["advantage"] = epochs * (time.perf_counter() - t0)
+    mbs = int(cfg.ppo.mini_batch_size)
     if compiled is not None:  # compile the forward and the backward graphs, untimed
-        rb.empty()
-        rb.extend(data.reshape(-1))
         t0 = time.perf_counter()
-        compiled(rb.sample())[1].backward()
+        compiled(next(epoch_minibatches(data, mbs)))[1].backward()
         optim.zero_grad(set_to_none=True)
         out_t["compile_s"] = time.perf_counter() - t0
     per_round: dict[str, list[float]] = {k: [] for k in PHASES}
@@ -109,11 +115,10 @@ def recipe_profile(method: str, overrides: list[str], rounds: int) -> dict[str, 
     for _ in range(rounds):
         acc = dict.fromkeys(PHASES, 0.0)
         for _ in range(epochs):
-            rb.empty()
-            rb.extend(data.reshape(-1))
+            batches = epoch_minibatches(data, mbs)
             for _ in range(minibatches):
                 t = [time.perf_counter()]
-                batch = rb.sample()
+                batch = next(batches)
                 t.append(time.perf_counter())
                 if compiled is None:
                     out = loss(batch)
@@ -176,6 +181,53 @@ def sb3_profile(rounds: int) -> dict[str, float] | None:
     }
 
 
+def overlap_profile(method: str, iterations: int) -> dict[str, float]:
+    """The default recipe as ``firl train`` resolves it for a long run (compile, fused Adam,
+    collection overlapped with the update): seconds per iteration, and of it the learner's
+    wait for the batch, medians over the iterations after the first."""
+    import tempfile
+
+    from firl_torchrl.recipes import compose, train
+    from firl_torchrl.recipes.train import resolve_speed
+
+    with tempfile.TemporaryDirectory() as d:
+        base = [f"method={method}", f"task={TASK}", f"run_dir={d}", "progress=false"]
+        full = resolve_speed(compose(base))
+        speed = [
+            f"compile={full.compile}",
+            f"optim.fused={full.optim.fused}",
+            f"collector.sync={full.collector.sync}",
+            f"collector.num_workers={full.collector.num_workers}",
+        ]
+        res = train(compose([*base, *speed, f"max_iterations={iterations + 1}"]))
+    rows = res.history[1:]
+    return {
+        "iteration": statistics.median(2048 / r["fps"] for r in rows),
+        "wait": statistics.median(2048 / r["fps_collect"] for r in rows),
+        "keys": " ".join(speed),
+    }
+
+
+def physics_floor(rounds: int) -> float:
+    """Seconds of ``mj_step`` alone for 2048 frames of the recipe's sims (8 SlopedHopper-12
+    ``MjData``, 256 env steps each of ``frame_skip`` substeps, zero controls), median."""
+    import mujoco
+
+    from firl_torchrl.envs.batched import SlopedGymBatchEnv
+
+    env = SlopedGymBatchEnv("Hopper", 12.0, num_envs=8, seed=0)
+    env.reset()
+    fs, times = env.rules.frame_skip, []
+    for _ in range(rounds):
+        t0 = time.perf_counter()
+        for _ in range(256):
+            for d in env.datas:
+                mujoco.mj_step(env.model, d, nstep=fs)
+        times.append(time.perf_counter() - t0)
+        env.reset()
+    return statistics.median(times)
+
+
 def _ms(x: float | None) -> str:
     return "" if x is None else f"{1e3 * x:.0f}"
 
@@ -183,17 +235,13 @@ def _ms(x: float | None) -> str:
 def main(rounds: int = 3) -> None:
     torch.set_num_threads(1)
     load0 = os.getloadavg()[0]
+    eager = ["compile=false", "optim.fused=false"]
+    fast = ["compile=true", "optim.fused=true"]
     arms = {
-        "ppo (recipe: functional=false)": ("ppo", []),
-        "ppo, functional=true (TorchRL default)": ("ppo", ["method.loss.functional=true"]),
-        "ppo + optim.fused": ("ppo", ["optim.fused=true"]),
-        "ppo, entropy_bonus=false (diagnostic)": ("ppo", ["method.loss.entropy_bonus=false"]),
-        "ppo + compile": ("ppo", ["compile=true"]),
-        "ppo + compile + optim.fused": ("ppo", ["compile=true", "optim.fused=true"]),
-        "firl (recipe)": ("firl", []),
-        "firl + optim.fused": ("firl", ["optim.fused=true"]),
-        "firl + compile": ("firl", ["compile=true"]),
-        "firl + compile + optim.fused": ("firl", ["compile=true", "optim.fused=true"]),
+        "ppo, eager, for-loop Adam (the exact path)": ("ppo", eager),
+        "ppo, compile + fused Adam (the fast path's update)": ("ppo", fast),
+        "firl, eager, for-loop Adam (the exact path)": ("firl", eager),
+        "firl, compile + fused Adam (the fast path's update)": ("firl", fast),
     }
     rows = {}
     for name, (method, overrides) in arms.items():
@@ -204,14 +252,20 @@ def main(rounds: int = 3) -> None:
     if sb3 is not None:
         rows["SB3 PPO"] = sb3
         print(f"SB3 PPO: {sb3['total']:.2f} s/iteration ({2048 / sb3['total']:.0f} frames/s)")
+    overlap = {m: overlap_profile(m, rounds) for m in ("ppo", "firl")}
+    for m, o in overlap.items():
+        print(f"{m} default (overlapped): {o}")
+    physics = physics_floor(rounds)
     load1 = os.getloadavg()[0]
 
     cols = ["collect", "physics", "advantage", *PHASES, "update", "total"]
     lines = [
-        "# Update profile: where one 2048-frame iteration goes (issue 11)",
+        "# Update profile: where one 2048-frame iteration goes",
         "",
         f"`python benchmarks/update_profile.py {rounds}`, {time.strftime('%Y-%m-%d')}, "
-        f"{TASK}, 8 envs, one torch thread, 10 epochs x 32 minibatches of 64; load average "
+        f"{TASK}, 8 envs, one torch thread, 10 epochs x 32 minibatches of 64 (drawn by "
+        "`train.epoch_minibatches`, as the loop does); collect-then-update, so that each "
+        "phase is timed on its own; load average "
         f"{load0:.2f} at the start, {load1:.2f} at the end. Milliseconds per iteration "
         f"(per-minibatch phases summed over the 320 minibatches, median of {rounds} passes); "
         "frames/s = 2048 / total.",
@@ -228,15 +282,45 @@ def main(rounds: int = 3) -> None:
             + f" | {2048 / r['total']:.0f} | {per_mb:.2f} | "
             + (f"{r['compile_s']:.0f} |" if "compile_s" in r else " |")
         )
+    lines += [
+        "",
+        "**The default recipes, overlapped** (`firl train method=<m> task=SlopedHopper-12` as "
+        "it resolves for its 1M frames, run for "
+        f"{rounds + 1} iterations; medians over the iterations after the first): ms per "
+        "iteration, and of it the learner's wait for the batch (the collection the update "
+        "did not hide).",
+        "",
+        "| recipe | speed keys | iteration | wait | frames/s |",
+        "|---|---|---:|---:|---:|",
+    ]
+    for m, o in overlap.items():
+        lines.append(
+            f"| {m} | {o['keys']} | {_ms(o['iteration'])} | {_ms(o['wait'])} | "
+            f"{2048 / o['iteration']:.0f} |"
+        )
+    lines += [
+        "",
+        "**The physical floor** of this machine: `mj_step` alone for 2048 frames (8 sims x 256 "
+        f"steps x frame_skip 4, zero controls): {_ms(physics)} ms. With the compiled loss's "
+        "forward + backward of the fast-path rows above (320 minibatches):",
+        "",
+        "| recipe | mj_step + forward + backward (ms) | frames/s, one core | "
+        "frames/s, two cores (max of physics, forward + backward) |",
+        "|---|---:|---:|---:|",
+    ]
+    for m in ("ppo", "firl"):
+        r = rows[f"{m}, compile + fused Adam (the fast path's update)"]
+        fb = r["forward"] + r["backward"]
+        lines.append(
+            f"| {m} | {_ms(physics + fb)} | {2048 / (physics + fb):.0f} | "
+            f"{2048 / max(physics, fb):.0f} |"
+        )
     if sb3 is not None:
         budget = sb3["total"] / 2
         lines += [
             "",
             f"**The goal's budget.** 2x SB3 means {1e3 * budget:.0f} ms per iteration, "
-            f"{2048 / budget:.0f} frames/s. The recipe's collection alone takes "
-            f"{_ms(rows['ppo (recipe: functional=false)']['collect'])} ms of it, and its "
-            f"update {1e3 * rows['ppo (recipe: functional=false)']['update'] / 320:.2f} ms "
-            f"per minibatch against SB3's {1e3 * sb3['update'] / 320:.2f} ms.",
+            f"{2048 / budget:.0f} frames/s.",
         ]
     text = "\n".join(lines) + "\n"
     print(text)
