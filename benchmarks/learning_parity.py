@@ -235,6 +235,20 @@ def run_sb3(frames: int, seed: int) -> dict[str, Any]:
     return {"episodes": episodes, "frames": int(model.num_timesteps)}
 
 
+def _speed_keys(frames: int) -> str:
+    """The speed keys ``ours`` runs with, as ``train`` resolves them for ``frames``."""
+    from firl_torchrl.recipes import compose
+    from firl_torchrl.recipes.train import resolve_speed
+
+    cfg = resolve_speed(
+        compose(["method=ppo", "task=SlopedHopper-12", f"collector.total_frames={frames}"])
+    )
+    return (
+        f"`compile={cfg.compile} optim.fused={cfg.optim.fused} "
+        f"collector.sync={cfg.collector.sync} collector.num_workers={cfg.collector.num_workers}`"
+    )
+
+
 def _worker(arm: str, frames: int, seed: int) -> dict[str, Any]:
     torch.set_num_threads(1)
     t0 = time.perf_counter()
@@ -431,7 +445,8 @@ critic, state-independent log-std starting at std 1, one torch thread.
   `("next", "done")` of each batch and sums each finished episode; the training graph is
   untouched. The recipe re-seeds and resets its envs every `checkpoint.every` = 10
   iterations (its resume design); the episodes cut there are dropped from the curve (and are
-  bootstrapped as truncations in training).
+  bootstrapped as truncations in training). The speed keys are the defaults, as the run
+  resolves them: {res.get("speed", "not recorded")}.
 * **sb3**: `PPO("MlpPolicy", make_vec_env("Hopper-v5", n_envs=1, seed=<s>), n_steps=2048,
   batch_size=64, n_epochs=10, learning_rate=3e-4, gamma=0.99, gae_lambda=0.95,
   clip_range=0.2)`, returns from SB3's `Monitor` through a callback.
@@ -447,6 +462,11 @@ observation and reward; the differences left are the arms' own (below).
 
 ## Known differences between the arms
 
+* Policy lag: with `collector.sync=false` (the default for this run length) ours collects
+  batch k with the weights before the update on batch k - 1 (a lag of one update, the
+  collection overlapped with the update; docs/recipes.md, "Speed"), with PPO's ratio against
+  the recorded behaviour log-probabilities; SB3 is on-policy. The loss is compiled and Adam
+  fused (equal to the eager for-loop path within float32 rounding).
 * Policy head: ours is a TanhNormal (the TorchRL PPO MuJoCo example's), SB3 a Gaussian whose
   samples are clipped to the action box.
 * Parallelism: ours collects 8 sims x 256 steps, SB3 1 env x 2048 steps (same frames per
@@ -497,6 +517,7 @@ def main() -> None:
         res = {"frames": frames, "frames_arg": args.frames, "seeds": args.seeds}
         res["workers"] = args.workers
         res.update(load_before=load_before, date=time.strftime("%Y-%m-%d"), check=check)
+        res["speed"] = _speed_keys(frames)
         runs: list[dict] = []
         with ProcessPoolExecutor(args.workers, mp_context=mp.get_context("spawn")) as pool:
             futures = [pool.submit(_worker, *job) for job in jobs]

@@ -213,8 +213,6 @@ def _measure(name: str, iterations: int) -> tuple[float, float, str, float]:
 def main(iterations: int = 3, rounds: int = 3) -> None:
     import importlib.util
     import multiprocessing as mp
-    import os
-    import statistics
     from concurrent.futures import ProcessPoolExecutor
 
     names = list(RECIPES)
@@ -230,7 +228,7 @@ def main(iterations: int = 3, rounds: int = 3) -> None:
     ctx = mp.get_context("spawn")
     for r in range(rounds):
         order = names if r % 2 == 0 else names[::-1]
-        loads.append(", ".join(f"{v:.2f}" for v in os.getloadavg()))
+        loads.append(_load())
         for name in order:
             with ProcessPoolExecutor(1, mp_context=ctx) as pool:
                 fps, wall, speed, peak = pool.submit(_measure, name, iterations).result()
@@ -243,14 +241,25 @@ def main(iterations: int = 3, rounds: int = 3) -> None:
             + ", ".join(f"{n} {runs[n][-1]:.0f}" for n in names),
             flush=True,
         )
-    loads.append(", ".join(f"{v:.2f}" for v in os.getloadavg()))
+        # the page after every round (a run cut short keeps its finished rounds)
+        _write(names, runs, walls, keys, rss, [*loads, _load()], iterations, r + 1)
+
+
+def _load() -> str:
+    import os
+
+    return ", ".join(f"{v:.2f}" for v in os.getloadavg())
+
+
+def _write(names, runs, walls, keys, rss, loads, iterations, rounds) -> None:
+    import statistics
+
     med = {n: statistics.median(v) for n, v in runs.items()}
     label = {
         "ppo": "ppo recipe, default (scalar critic, GAE, ClipPPOLoss, monitoring transforms)",
         "firl": "firl recipe, default (FinslerTransform + nested-CVaR critic + FiRLLoss)",
         "firl+2w": "firl recipe, default, collector.num_workers=2 (2 workers x 4 sims)",
-        "ppo-exact": "ppo recipe, exact path (the defaults before: eager, for-loop Adam, sync)",
-        "firl-exact": "firl recipe, exact path",
+        "firl-exact": "firl recipe, exact path (the defaults before: eager, for-loop Adam, sync)",
         "firl-cf-sync": "firl recipe, compile + fused Adam, collect-then-update",
         "sb3": "Stable-Baselines3 PPO (MlpPolicy, firl/SlopedHopper-12-v0, 1 env)",
     }

@@ -415,7 +415,8 @@ def resolve_speed(cfg: DictConfig, n_iters: int | None = None) -> DictConfig:
             try:
                 check_compile(OmegaConf.merge(cfg, {"compile": True}))
             except RecipeError as err:
-                print(f"compile=auto: the loss stays eager ({str(err).split('; ')[0]}).")
+                why = str(err).split("; ")[0].removeprefix("compile=true: ")
+                print(f"compile=auto: the loss stays eager ({why}; install one to compile it).")
                 comp = False
     cfg.collector.sync = bool(sync)
     cfg.collector.num_workers = workers
