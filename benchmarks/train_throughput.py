@@ -145,6 +145,18 @@ def firl_recipe(
         res = train(compose([*base, *speed, f"max_iterations={iterations + 1}"]))
     wall = time.perf_counter() - t0
     rows = res.history[1:]  # the first iteration is the warm-up
+    # the learner's wait for each batch (the whole collection when collect-then-update)
+    wait = [r["frames"] - p["frames"] for p, r in zip(res.history, rows)]
+    wait = [n / r["fps_collect"] for n, r in zip(wait, rows)]
+    step = [(r["frames"] - p["frames"]) / r["fps"] for p, r in zip(res.history, rows)]
+    cpu = [2048 / r["fps_cpu"] for r in rows if "fps_cpu" in r]
+    cpu_c = [2048 / r["fps_cpu_collect"] for r in rows if "fps_cpu_collect" in r]
+    print(
+        f"{method} {' '.join(overrides)}: s per iteration {[round(t, 3) for t in step]}, "
+        f"of it waiting for the batch {[round(t, 3) for t in wait]}; CPU s of the learner "
+        f"{[round(t, 3) for t in cpu]}, of the collection {[round(t, 3) for t in cpu_c]}",
+        flush=True,
+    )
     return statistics.median(r["fps"] for r in rows), wall, " ".join(speed)
 
 
@@ -177,9 +189,12 @@ def sb3_ppo(iterations: int) -> tuple[float, float, str]:
 
     starts: list[float] = []
 
+    cpu: list[float] = []
+
     class Clock(BaseCallback):
         def _on_rollout_start(self) -> None:
             starts.append(time.perf_counter())
+            cpu.append(time.process_time())
 
         def _on_step(self) -> bool:
             return True
@@ -189,6 +204,10 @@ def sb3_ppo(iterations: int) -> tuple[float, float, str]:
     model.learn(2048 * (iterations + 1), callback=Clock())
     end = time.perf_counter()
     times = [b - a for a, b in zip(starts, [*starts[1:], end])][1:]
+    cpu_t = [b - a for a, b in zip(cpu, [*cpu[1:], time.process_time()])][1:]
+    print(
+        f"sb3: s per iteration {[round(t, 3) for t in times]}; CPU s {[round(t, 3) for t in cpu_t]}"
+    )
     return statistics.median(2048 / t for t in times), end - t0, ""
 
 

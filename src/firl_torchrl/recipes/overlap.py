@@ -52,6 +52,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import signal
+import time
 import traceback
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -85,7 +86,8 @@ def _worker(
     """A collection worker: ``("collect", weights, env_seed, torch_seed)`` -> one batch.
 
     The first batch goes back as a shared-memory TensorDict; later batches are written into
-    it in place and announced with ``("ready", None)``. The worker exits when ``stop`` (an
+    it in place and announced with ``("ready", None, cpu)`` (``cpu``: the worker's CPU
+    seconds for the batch). The worker exits when ``stop`` (an
     ``Event``) is set, after the batch it is collecting (no message needed: a learner
     interrupted in the middle of a pipe transfer can still stop it).
     """
@@ -113,6 +115,7 @@ def _worker(
             if stop.is_set():
                 return
             _, weights, env_seed, torch_seed = conn.recv()
+            cpu = time.process_time()
             with torch.no_grad():
                 torch.nn.utils.vector_to_parameters(torch.from_numpy(weights), params)
             if env_seed is not None:
@@ -122,10 +125,10 @@ def _worker(
             data = next(stream)
             if buf is None:
                 buf = data.clone().share_memory_()
-                conn.send(("batch", buf))
+                conn.send(("batch", buf, time.process_time() - cpu))
             else:
                 buf.update_(data)
-                conn.send(("ready", None))
+                conn.send(("ready", None, time.process_time() - cpu))
     except (EOFError, BrokenPipeError):  # the learner went away
         pass
     except BaseException:
@@ -182,6 +185,7 @@ class OverlapCollector:
         self._bufs: list[TensorDictBase | None] = [None] * n
         self._pending: tuple[int, torch.Tensor] | None = None
         self._closed = False
+        self.last_cpu_s = 0.0
         for fn in env_fns:
             parent, child = ctx.Pipe()
             proc = ctx.Process(
@@ -247,16 +251,19 @@ class OverlapCollector:
         return msg
 
     def receive(self) -> TensorDictBase:
-        """The batch in flight (waits for it), as a TensorDict of the learner's own."""
+        """The batch in flight (waits for it), as a TensorDict of the learner's own;
+        ``last_cpu_s`` then holds the workers' CPU seconds for it (summed)."""
         if self._pending is None:
             raise RuntimeError("no batch in flight: send() a request first.")
-        parts = []
+        parts, cpu = [], 0.0
         for k in range(self.num_workers):
-            kind, buf = self._recv(k)
+            kind, buf, seconds = self._recv(k)
             if kind == "batch":
                 self._bufs[k] = buf
             parts.append(self._bufs[k].clone())
+            cpu += seconds
         self._pending = None
+        self.last_cpu_s = cpu
         return parts[0] if len(parts) == 1 else torch.cat(parts, 0)
 
     def shutdown(self) -> None:

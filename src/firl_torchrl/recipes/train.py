@@ -617,12 +617,13 @@ def train(cfg: DictConfig) -> TrainResult:
         else:
             stream = iter(collector)
         for it in range(start, n_iters):
-            t0 = time.perf_counter()
+            t0, cpu0 = time.perf_counter(), time.process_time()
             # --- collect (a segment boundary re-seeds and resets the envs) ----------
             if overlap:
                 # batch it (collected with the weights before the last update); the
                 # workers start on batch it + 1 with the current weights at once
                 data = collector.receive()
+                cpu_collect = collector.last_cpu_s
                 behaviour = {it: behaviour[it], it + 1: flat_parameters(actor)}
                 if it + 1 < n_iters:
                     boundary = (it + 1) % every == 0
@@ -635,6 +636,7 @@ def train(cfg: DictConfig) -> TrainResult:
                     collector.set_seed(segment_seed(it))
                     collector.reset()
                 data = next(stream)
+                cpu_collect = time.process_time() - cpu0
             frames += data.numel()
             for k, v in _episode_stats(data, fall_penalty).items():
                 window[k].extend(v.tolist())
@@ -676,6 +678,10 @@ def train(cfg: DictConfig) -> TrainResult:
                     "frames": frames,
                     "fps": fpb / dt,
                     "fps_collect": fpb / max(t_collect, 1e-9),
+                    # frames per CPU second: of the collection (the workers' CPU when
+                    # overlapped) and of this process in all (collection included when sync)
+                    "fps_cpu_collect": fpb / max(cpu_collect, 1e-9),
+                    "fps_cpu": fpb / max(time.process_time() - cpu0, 1e-9),
                     "train/reward": float(data["next", "reward"].mean()),
                 }
             )
