@@ -29,7 +29,8 @@ train`` resolves them for a long run (collection overlapped with the update,
 physical floor: ``mj_step`` alone for 2048 frames, plus the compiled loss's forward and
 backward.
 
-Writes docs/bench_update_profile.md. ``python benchmarks/update_profile.py [rounds]``.
+Writes docs/bench_update_profile.md. ``python benchmarks/update_profile.py [rounds]``;
+``python benchmarks/update_profile.py floor`` prints the floor in CPU seconds only.
 """
 
 from __future__ import annotations
@@ -228,6 +229,66 @@ def physics_floor(rounds: int) -> float:
     return statistics.median(times)
 
 
+def cpu_floor(rounds: int = 3) -> None:
+    """``python benchmarks/update_profile.py floor``: the physical floor in CPU seconds
+    (``time.process_time``, so that other jobs' load counts less than in wall time): ``mj_step``
+    alone for 2048 frames (:func:`physics_floor`'s loop) and the compiled loss's forward +
+    backward for 10 x 32 minibatches of 64, ppo and firl; prints frames/s on one core
+    (``2048 / (physics + forward + backward)``) and on two (``2048 / max(...)``)."""
+    import mujoco
+
+    from firl_torchrl.envs.batched import SlopedGymBatchEnv
+    from firl_torchrl.recipes import compose, graph
+    from firl_torchrl.recipes.train import (
+        build_modules,
+        compile_loss,
+        epoch_minibatches,
+        resolve_speed,
+    )
+
+    env = SlopedGymBatchEnv("Hopper", 12.0, num_envs=8, seed=0)
+    env.reset()
+    fs, times = env.rules.frame_skip, []
+    for _ in range(rounds):
+        t0 = time.process_time()
+        for _ in range(256):
+            for d in env.datas:
+                mujoco.mj_step(env.model, d, nstep=fs)
+        times.append(time.process_time() - t0)
+        env.reset()
+    physics = statistics.median(times)
+    print(f"mj_step, 2048 frames: {1e3 * physics:.0f} ms CPU", flush=True)
+    for method in ("ppo", "firl"):
+        over = [f"method={method}", f"task={TASK}", "collector.sync=true"]
+        cfg = resolve_speed(compose([*over, "compile=true", "optim.fused=true"]), n_iters=1)
+        actor, _, loss, adv = build_modules(cfg, 0)
+        collector = graph.make_collector(cfg, actor, 0)
+        data = next(iter(collector))
+        collector.shutdown()
+        tp = {"target_params": loss.target_critic_network_params}
+        with torch.no_grad():
+            adv(data, **(tp if getattr(loss, "delay_value", False) else {}))
+        fn = compile_loss(loss)
+        fn(next(epoch_minibatches(data, 64)))[1].backward()  # compile, untimed
+        spent = []
+        for _ in range(rounds):
+            acc = 0.0
+            for _ in range(10):
+                for batch in epoch_minibatches(data, 64):
+                    t0 = time.process_time()
+                    fn(batch)[1].backward()
+                    acc += time.process_time() - t0
+                    loss.zero_grad(set_to_none=True)
+            spent.append(acc)
+        fb = statistics.median(spent)
+        print(
+            f"{method}: forward+backward x320: {1e3 * fb:.0f} ms CPU; floor one core "
+            f"{2048 / (physics + fb):.0f} frames/s; two cores {2048 / max(physics, fb):.0f} "
+            "frames/s",
+            flush=True,
+        )
+
+
 def _ms(x: float | None) -> str:
     return "" if x is None else f"{1e3 * x:.0f}"
 
@@ -330,4 +391,8 @@ def main(rounds: int = 3) -> None:
 
 
 if __name__ == "__main__":
-    main(*(int(a) for a in sys.argv[1:2]))
+    if sys.argv[1:2] == ["floor"]:
+        torch.set_num_threads(1)
+        cpu_floor()
+    else:
+        main(*(int(a) for a in sys.argv[1:2]))
