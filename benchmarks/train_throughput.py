@@ -149,8 +149,8 @@ def firl_recipe(
     wait = [r["frames"] - p["frames"] for p, r in zip(res.history, rows)]
     wait = [n / r["fps_collect"] for n, r in zip(wait, rows)]
     step = [(r["frames"] - p["frames"]) / r["fps"] for p, r in zip(res.history, rows)]
-    cpu = [2048 / r["fps_cpu"] for r in rows if "fps_cpu" in r]
-    cpu_c = [2048 / r["fps_cpu_collect"] for r in rows if "fps_cpu_collect" in r]
+    cpu = [c["learner"] for c in res.cpu[1:]]
+    cpu_c = [c["collect"] for c in res.cpu[1:]]
     print(
         f"{method} {' '.join(overrides)}: s per iteration {[round(t, 3) for t in step]}, "
         f"of it waiting for the batch {[round(t, 3) for t in wait]}; CPU s of the learner "

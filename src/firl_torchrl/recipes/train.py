@@ -90,6 +90,9 @@ class TrainResult:
     history: list[dict[str, float]] = field(default_factory=list)
     #: the run stopped at Ctrl-C (after writing its checkpoint)
     interrupted: bool = False
+    #: per iteration, CPU seconds (not logged: timings): ``"learner"`` this process's,
+    #: ``"collect"`` the collection's (the workers' when overlapped)
+    cpu: list[dict[str, float]] = field(default_factory=list)
 
 
 def resolve_run_dir(cfg: DictConfig) -> Path:
@@ -618,6 +621,7 @@ def train(cfg: DictConfig) -> TrainResult:
     completed, failed, interrupted, done_frames = start, False, False, frames
     # overlapped collection: iteration -> the actor weights its batch is collected with
     behaviour: dict[int, torch.Tensor] = {}
+    cpu_rows: list[dict[str, float]] = []
     try:
         if overlap:  # the first request: on resume, the weights the checkpoint recorded
             first = None if ckpt is None else ckpt.get("behaviour_actor")
@@ -687,14 +691,11 @@ def train(cfg: DictConfig) -> TrainResult:
                     "frames": frames,
                     "fps": fpb / dt,
                     "fps_collect": fpb / max(t_collect, 1e-9),
-                    # frames per CPU second: of the collection (the workers' CPU when
-                    # overlapped) and of this process in all (collection included when sync)
-                    "fps_cpu_collect": fpb / max(cpu_collect, 1e-9),
-                    "fps_cpu": fpb / max(time.process_time() - cpu0, 1e-9),
                     "train/reward": float(data["next", "reward"].mean()),
                 }
             )
             row.update(_window_metrics(window))
+            cpu_rows.append({"learner": time.process_time() - cpu0, "collect": cpu_collect})
             history.append(row)
             if (it + 1) % log_every == 0:
                 for k, v in row.items():
@@ -725,5 +726,13 @@ def train(cfg: DictConfig) -> TrainResult:
         if hasattr(exp, "finish"):
             exp.finish()
     return TrainResult(
-        run_dir, completed, done_frames, actor, critic, loss_module, history, interrupted
+        run_dir,
+        completed,
+        done_frames,
+        actor,
+        critic,
+        loss_module,
+        history,
+        interrupted,
+        cpu=cpu_rows,
     )
