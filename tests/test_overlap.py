@@ -106,7 +106,8 @@ def test_sigint_writes_a_checkpoint_and_stops_the_worker(tmp_path):
     """Ctrl-C (SIGINT to the whole process group): the learner writes its checkpoint, the
     collector worker is shut down, the run resumes."""
     run = tmp_path / "run"
-    args = [*HOPPER, *OVERLAP, "checkpoint.every=1", "max_iterations=1000", f"run_dir={run}"]
+    args = [*HOPPER, *OVERLAP, "compile=false", "checkpoint.every=1", "max_iterations=1000"]
+    args.append(f"run_dir={run}")
     proc = subprocess.Popen(
         [sys.executable, "-m", "firl_torchrl.cli", "train", *args],
         stdout=subprocess.PIPE,
@@ -127,7 +128,9 @@ def test_sigint_writes_a_checkpoint_and_stops_the_worker(tmp_path):
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 0, out
+    from firl_torchrl.cli import EXIT_INTERRUPTED
+
+    assert proc.returncode == EXIT_INTERRUPTED, out
     assert "interrupted after" in out and f"resume={run}" in out
     assert not [w for w in workers if _alive(w)]
     from firl_torchrl.recipes import graph
