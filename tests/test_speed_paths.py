@@ -1,4 +1,4 @@
-"""Issue 11's speed paths give the plain path's results at a fixed seed.
+"""The speed paths give the plain path's results at a fixed seed.
 
 * ``method.loss.functional=false`` (TorchRL's ``ClipPPOLoss`` calls the actor and critic
   directly instead of swapping a parameter TensorDict into them at every call): the same
@@ -88,6 +88,21 @@ def test_compile_names_the_missing_compiler(tmp_path, monkeypatch):
     assert not (tmp_path / "nocxx").exists()  # rejected before the run folder is made
 
 
+def test_compile_auto_without_a_compiler_says_so_in_one_line_and_stays_eager(
+    tmp_path, monkeypatch, capsys
+):
+    from firl_torchrl.recipes.train import AUTO_MIN_ITERATIONS, resolve_speed
+
+    monkeypatch.setenv("PATH", str(tmp_path))  # no c++, g++ or clang++ here
+    monkeypatch.delenv("CXX", raising=False)
+    long = f"max_iterations={AUTO_MIN_ITERATIONS}"
+    cfg = resolve_speed(compose(["task=SlopedHopper-12", long]))
+    assert cfg.compile is False  # eager: the rest of the fast path stays
+    assert cfg.optim.fused is True and cfg.collector.sync is False
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("compile=auto") and "C++ compiler" in lines[0]
+
+
 def test_compile_where_dynamo_is_unsupported_is_a_clear_error(tmp_path, monkeypatch):
     import torch._dynamo
 
@@ -110,3 +125,37 @@ def test_the_actor_keeps_one_row_of_bounds_for_a_batched_env():
         if getattr(m, "distribution_kwargs", None)
     ]
     assert lows and all(low.shape == env.action_spec.shape[-1:] for low in lows)
+
+
+def test_epoch_minibatches_are_torchrls_replay_buffer_batches_rng_included():
+    """The loop's minibatcher = ``rb.empty(); rb.extend(data); rb.sample()`` x n/mb with
+    ``SamplerWithoutReplacement``: the same rows and the same global RNG stream, with the
+    loss's own draws (the Monte-Carlo entropy) between the samples."""
+    from tensordict import TensorDict
+    from torchrl.data import LazyTensorStorage, ReplayBuffer
+    from torchrl.data.replay_buffers import SamplerWithoutReplacement
+
+    from firl_torchrl.recipes.train import epoch_minibatches
+
+    data = TensorDict({"x": torch.randn(8, 32, 3), "i": torch.arange(256).view(8, 32)}, [8, 32])
+    rb = ReplayBuffer(
+        storage=LazyTensorStorage(256), sampler=SamplerWithoutReplacement(), batch_size=32
+    )
+
+    def torchrl_epoch():
+        rb.empty()
+        rb.extend(data.reshape(-1))
+        for _ in range(8):
+            yield rb.sample()
+
+    def run(epoch) -> list:
+        torch.manual_seed(0)
+        out = []
+        for _ in range(3):
+            for batch in epoch():
+                out += [batch["i"].clone(), batch["x"].clone(), torch.rand(2)]
+        return [*out, torch.rand(3)]
+
+    ours = run(lambda: epoch_minibatches(data, 32))
+    theirs = run(torchrl_epoch)
+    assert len(ours) == len(theirs) and all(torch.equal(a, b) for a, b in zip(ours, theirs))

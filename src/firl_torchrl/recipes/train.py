@@ -23,10 +23,12 @@ checkpoint (nothing is written on that path).
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 import time
 from collections import deque
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -42,6 +44,7 @@ from firl_torchrl.keys import EPISODE_FINSLER, EPISODE_PEAK_FORCE, TASK_FALL, TA
 from firl_torchrl.objectives.hooks import batch_hooks, run_batch_hooks
 from firl_torchrl.recipes import graph
 from firl_torchrl.recipes.config import RecipeError, to_yaml
+from firl_torchrl.recipes.overlap import flat_parameters
 from firl_torchrl.risk import cvar
 
 __all__ = [
@@ -50,7 +53,9 @@ __all__ = [
     "TrainResult",
     "build_modules",
     "check_config",
+    "auto_workers",
     "resolve_run_dir",
+    "resolve_speed",
     "train",
 ]
 
@@ -85,6 +90,9 @@ class TrainResult:
     history: list[dict[str, float]] = field(default_factory=list)
     #: the run stopped at Ctrl-C (after writing its checkpoint)
     interrupted: bool = False
+    #: per iteration, CPU seconds (not logged: timings): ``"learner"`` this process's,
+    #: ``"collect"`` the collection's (the workers' when overlapped)
+    cpu: list[dict[str, float]] = field(default_factory=list)
 
 
 def resolve_run_dir(cfg: DictConfig) -> Path:
@@ -221,19 +229,16 @@ def _load_resume_state(
     ckpt: dict[str, Any],
     loss_module: nn.Module,
     optim: torch.optim.Optimizer,
-    collector: Any,
     window: dict[str, deque],
 ) -> tuple[int, int, list[dict[str, float]]]:
     """Load a checkpoint into the modules, the optimiser, the episode window and the RNGs.
 
-    Returns ``(iteration, frames, history)`` of the checkpoint; the collector's policy gets
-    the restored weights.
+    Returns ``(iteration, frames, history)`` of the checkpoint.
     """
     loss_module.load_state_dict(ckpt["loss"])
     optim.load_state_dict(ckpt["optim"])
     for k, v in ckpt["window"].items():
         window[k].extend(v)
-    collector.update_policy_weights_()
     graph.set_rng_state(ckpt["rng"])
     return ckpt["iteration"], ckpt["frames"], list(ckpt["history"])
 
@@ -264,12 +269,46 @@ def _checked_total_loss(
     return total
 
 
+def epoch_minibatches(data: TensorDictBase, mini_batch_size: int) -> Iterator[TensorDictBase]:
+    """One epoch's minibatches of ``data`` (flattened), drawn as TorchRL's
+    ``ReplayBuffer(LazyTensorStorage, SamplerWithoutReplacement)`` draws them after
+    ``rb.empty(); rb.extend(data)``: the rows of ``torch.randperm(n)`` in order, ``n /
+    mini_batch_size`` batches of ``mini_batch_size``.
+
+    Bit-equal to the replay buffer, RNG included: its sampler draws the permutation at the
+    first ``sample()`` and a second one (which the next epoch's ``empty()`` discards) when the
+    last batch empties its list, i.e. right before the last batch is returned; this draws
+    both at the same points (``tests/test_speed_paths.py``). It gathers the shuffled rows
+    once and hands out views, instead of copying the batch into a storage and indexing it
+    per minibatch (~90 ms less per 2048-frame iteration of 32 x 10 minibatches on this CPU,
+    docs/bench_update_profile.md).
+
+    Examples:
+        >>> from tensordict import TensorDict
+        >>> _ = torch.manual_seed(0)
+        >>> td = TensorDict({"x": torch.arange(8)}, [8])
+        >>> [b["x"].tolist() for b in epoch_minibatches(td, 4)]
+        [[4, 0, 7, 3], [2, 5, 1, 6]]
+    """
+    flat = data.reshape(-1)
+    n = flat.shape[0]
+    if n % mini_batch_size:
+        raise ValueError(
+            f"{n} rows do not split into minibatches of mini_batch_size={mini_batch_size}."
+        )
+    shuffled = flat[torch.randperm(n)]
+    count = n // mini_batch_size
+    for i in range(count):
+        if i == count - 1:
+            torch.randperm(n)  # the sampler's refill when its list runs out
+        yield shuffled[i * mini_batch_size : (i + 1) * mini_batch_size]
+
+
 def _update_epoch(
     data: TensorDictBase,
-    rb: Any,
+    mini_batch_size: int,
     loss_module: nn.Module,
     optim: torch.optim.Optimizer,
-    minibatches: int,
     max_grad_norm: float,
     iteration: int,
     sums: dict[str, float],
@@ -281,10 +320,7 @@ def _update_epoch(
     ``loss_fn`` (:func:`loss_and_total` of ``loss_module`` by default, or its
     :func:`compile_loss`) computes each minibatch's loss output and total."""
     loss_fn = loss_fn or loss_and_total(loss_module)
-    rb.empty()
-    rb.extend(data.reshape(-1))
-    for _ in range(minibatches):
-        batch = rb.sample()
+    for batch in epoch_minibatches(data, mini_batch_size):
         out, total = loss_fn(batch)
         total = _checked_total_loss(out, iteration, total)
         total.backward()
@@ -299,6 +335,103 @@ def _update_epoch(
             sums[key] = sums.get(key, 0.0) + value
 
 
+#: ``auto`` takes the fast path for runs of at least this many iterations (compiling the
+#: loss takes ~20 s, a collector worker's start a few; both pay back within ~20 iterations
+#: of 2048 frames on this project's CPU, docs/bench_train_throughput.md)
+AUTO_MIN_ITERATIONS = 20
+
+
+def _cpu_count() -> int:
+    """The cores this process may run on (``sched_getaffinity``, else ``os.cpu_count()``)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def auto_workers(num_envs: int, cores: int, overlapped: bool) -> int:
+    """``collector.num_workers=auto``: the largest divisor of ``num_envs`` not above the
+    cores left for collection (``cores - 1`` when the learner runs beside the workers,
+    else ``cores``), at least 1.
+
+    Examples:
+        >>> auto_workers(8, 2, overlapped=True), auto_workers(8, 16, True), auto_workers(8, 4, False)
+        (1, 8, 4)
+    """
+    free = max(1, cores - 1 if overlapped else cores)
+    return max(d for d in range(1, num_envs + 1) if num_envs % d == 0 and d <= free)
+
+
+def _steps_mujoco(task_id: str) -> bool:
+    """Whether ``task_id``'s env steps MuJoCo (a family registered with ``kinematics=True``)."""
+    from firl_torchrl.envs.registry import _lookup
+
+    try:
+        return bool(_lookup(task_id)[0].kinematics)
+    except ValueError:
+        return False
+
+
+def _choice(cfg: DictConfig, key: str) -> bool | str:
+    value = OmegaConf.select(cfg, key)
+    if isinstance(value, bool) or value == "auto":
+        return value
+    raise RecipeError(f"{key}={value!r} must be true, false or auto; e.g. {key}=auto.")
+
+
+def resolve_speed(cfg: DictConfig, n_iters: int | None = None) -> DictConfig:
+    """A copy of ``cfg`` with the speed keys' ``auto`` replaced by what this run uses.
+
+    The fast path is ``compile=true``, ``optim.fused=true``, ``collector.sync=false``
+    (collection overlapped with the update, :mod:`firl_torchrl.recipes.overlap`); ``auto``
+    takes it for a MuJoCo task (the sloped gymnasium walkers, dm_control, Spot) trained for
+    at least :data:`AUTO_MIN_ITERATIONS` iterations, and the exact path (eager loss, Adam's
+    for-loop step, collect-then-update) otherwise, which keeps the published
+    ``DirectionalTerrain`` demo and the short test runs as they were. ``compile=auto`` where
+    torch.compile cannot run (no C++ compiler) prints one line and stays eager.
+    ``collector.num_workers=auto``: :func:`auto_workers` of the cores here. ``backend=ray``
+    keeps ``sync=true``.
+
+    Raises:
+        RecipeError: a speed key that is neither true, false nor auto, or
+            ``collector.sync=false`` with ``backend=ray``.
+    """
+    cfg = copy.deepcopy(cfg)
+    n_iters = _num_iterations(cfg) if n_iters is None else n_iters
+    fast = _steps_mujoco(str(cfg.task.id)) and n_iters >= AUTO_MIN_ITERATIONS
+    ray = cfg.collector.backend == "ray"
+    sync = _choice(cfg, "collector.sync")
+    if sync == "auto":
+        sync = ray or not fast
+    if not sync and ray:
+        raise RecipeError(
+            "collector.sync=false (overlapped collection) runs its own worker processes; "
+            "with collector.backend=ray set collector.sync=true."
+        )
+    workers = cfg.collector.num_workers
+    if workers == "auto":
+        if sync and cfg.collector.backend == "direct":
+            workers = 1
+        else:
+            workers = auto_workers(int(cfg.task.num_envs), _cpu_count(), overlapped=not sync)
+    fused = _choice(cfg, "optim.fused")
+    comp = _choice(cfg, "compile")
+    if comp == "auto":
+        comp = fast
+        if comp:
+            try:
+                check_compile(OmegaConf.merge(cfg, {"compile": True}))
+            except RecipeError as err:
+                why = str(err).split("; ")[0].removeprefix("compile=true: ")
+                print(f"compile=auto: the loss stays eager ({why}; install one to compile it).")
+                comp = False
+    cfg.collector.sync = bool(sync)
+    cfg.collector.num_workers = workers
+    cfg.optim.fused = fast if fused == "auto" else fused
+    cfg.compile = comp
+    return cfg
+
+
 def check_compile(cfg: DictConfig) -> bool:
     """``cfg.compile`` as a bool, after checking that ``torch.compile`` can run here.
 
@@ -310,7 +443,10 @@ def check_compile(cfg: DictConfig) -> bool:
 
     value = OmegaConf.select(cfg, "compile", default=False)
     if not isinstance(value, bool):
-        raise RecipeError(f"compile={value!r} must be true or false; e.g. compile=true.")
+        raise RecipeError(
+            f"compile={value!r} must be true or false here (auto is resolved by "
+            "resolve_speed); e.g. compile=true."
+        )
     if not value:
         return False
     import torch._dynamo
@@ -394,7 +530,9 @@ def train(cfg: DictConfig) -> TrainResult:
             folder whose checkpoint.pt is not a firl checkpoint.
     """
     check_config(cfg)
+    cfg = resolve_speed(cfg)
     use_compile = check_compile(cfg)
+    overlap = not cfg.collector.sync
     torch.set_num_threads(int(cfg.torch_threads))
     ckpt = None
     if cfg.resume:
@@ -404,7 +542,8 @@ def train(cfg: DictConfig) -> TrainResult:
         run_dir = resolve_run_dir(cfg)
 
     fpb, epochs = int(cfg.collector.frames_per_batch), int(cfg.ppo.epochs)
-    minibatches = fpb // int(cfg.ppo.mini_batch_size)
+    mbs = int(cfg.ppo.mini_batch_size)
+    minibatches = fpb // mbs
     every = int(cfg.checkpoint.every)
     n_iters = _num_iterations(cfg)
     seed = int(cfg.seed)
@@ -434,7 +573,6 @@ def train(cfg: DictConfig) -> TrainResult:
 
     # --- data: collector + replay buffer --------------------------------------------
     collector = graph.make_collector(cfg, actor, seed, total_frames=n_iters * fpb)
-    rb = graph.make_replay_buffer(cfg)
     logger = graph.make_logger(
         cfg, run_dir, resume_step=None if ckpt is None else int(ckpt["frames"])
     )
@@ -444,9 +582,14 @@ def train(cfg: DictConfig) -> TrainResult:
         k: deque(maxlen=WINDOW) for k in ("cost", "impact", "success", "fall")
     }
     if ckpt is not None:
-        start, frames, history = _load_resume_state(ckpt, loss_module, optim, collector, window)
+        start, frames, history = _load_resume_state(ckpt, loss_module, optim, window)
     else:
         graph.seed_everything(seed + 1)
+    if ckpt is not None and not overlap:  # the collector's policy gets the restored weights
+        collector.update_policy_weights_()
+
+    def segment_seed(i: int) -> int:
+        return seed + SEGMENT_SEED_STRIDE * (i // every)
 
     def state(iteration: int) -> dict[str, Any]:
         return {
@@ -460,6 +603,10 @@ def train(cfg: DictConfig) -> TrainResult:
             "window": {k: list(v) for k, v in window.items()},
             "history": history,
             "config": to_yaml(saved),
+            # overlapped collection: the actor weights batch `iteration` is collected with
+            # (those before the update on batch iteration - 1), so that resume continues
+            # exactly
+            "behaviour_actor": behaviour.get(iteration),
         }
 
     bar = tqdm(
@@ -471,17 +618,38 @@ def train(cfg: DictConfig) -> TrainResult:
         desc=f"{cfg.method.name} {cfg.task.id}",
         dynamic_ncols=True,
     )
-    stream = iter(collector)
     completed, failed, interrupted, done_frames = start, False, False, frames
+    # overlapped collection: iteration -> the actor weights its batch is collected with
+    behaviour: dict[int, torch.Tensor] = {}
+    cpu_rows: list[dict[str, float]] = []
     try:
+        if overlap:  # the first request: on resume, the weights the checkpoint recorded
+            first = None if ckpt is None else ckpt.get("behaviour_actor")
+            behaviour[start] = flat_parameters(actor) if first is None else first
+            collector.send(start, behaviour[start], segment_seed(start))
+        else:
+            stream = iter(collector)
         for it in range(start, n_iters):
-            t0 = time.perf_counter()
+            t0, cpu0 = time.perf_counter(), time.process_time()
             # --- collect (a segment boundary re-seeds and resets the envs) ----------
-            if (it % every == 0 or it == start) and hasattr(collector, "reset"):
-                # (RayCollector has no reset: Ray runs resume from fresh remote envs)
-                collector.set_seed(seed + SEGMENT_SEED_STRIDE * (it // every))
-                collector.reset()
-            data = next(stream)
+            if overlap:
+                # batch it (collected with the weights before the last update); the
+                # workers start on batch it + 1 with the current weights at once
+                data = collector.receive()
+                cpu_collect = collector.last_cpu_s
+                behaviour = {it: behaviour[it], it + 1: flat_parameters(actor)}
+                if it + 1 < n_iters:
+                    boundary = (it + 1) % every == 0
+                    collector.send(
+                        it + 1, behaviour[it + 1], segment_seed(it + 1) if boundary else None
+                    )
+            else:
+                if (it % every == 0 or it == start) and hasattr(collector, "reset"):
+                    # (RayCollector has no reset: Ray runs resume from fresh remote envs)
+                    collector.set_seed(segment_seed(it))
+                    collector.reset()
+                data = next(stream)
+                cpu_collect = time.process_time() - cpu0
             frames += data.numel()
             for k, v in _episode_stats(data, fall_penalty).items():
                 window[k].extend(v.tolist())
@@ -500,17 +668,17 @@ def train(cfg: DictConfig) -> TrainResult:
                 # --- update: the minibatches of clipped PPO --------------------------
                 _update_epoch(
                     data,
-                    rb,
+                    mbs,
                     loss_module,
                     optim,
-                    minibatches,
                     max_grad_norm,
                     it + 1,
                     sums,
                     target_updater,
                     loss_fn,
                 )
-            collector.update_policy_weights_()
+            if not overlap:
+                collector.update_policy_weights_()
 
             # --- log -----------------------------------------------------------------
             dt = time.perf_counter() - t0
@@ -527,6 +695,7 @@ def train(cfg: DictConfig) -> TrainResult:
                 }
             )
             row.update(_window_metrics(window))
+            cpu_rows.append({"learner": time.process_time() - cpu0, "collect": cpu_collect})
             history.append(row)
             if (it + 1) % log_every == 0:
                 for k, v in row.items():
@@ -557,5 +726,13 @@ def train(cfg: DictConfig) -> TrainResult:
         if hasattr(exp, "finish"):
             exp.finish()
     return TrainResult(
-        run_dir, completed, done_frames, actor, critic, loss_module, history, interrupted
+        run_dir,
+        completed,
+        done_frames,
+        actor,
+        critic,
+        loss_module,
+        history,
+        interrupted,
+        cpu=cpu_rows,
     )
