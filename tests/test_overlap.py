@@ -142,7 +142,9 @@ def test_sigint_writes_a_checkpoint_and_stops_the_worker(tmp_path):
 # ------------------------------------------------------------------------- auto
 def test_auto_takes_the_fast_path_for_long_mujoco_runs_only():
     long = f"max_iterations={AUTO_MIN_ITERATIONS}"
-    fast = resolve_speed(compose(["task=SlopedHopper-12", long]))
+    # collector.sync defaults to true (exact) until learning parity is measured with the lag
+    assert resolve_speed(compose(["task=SlopedHopper-12", long])).collector.sync is True
+    fast = resolve_speed(compose(["task=SlopedHopper-12", long, "collector.sync=auto"]))
     assert fast.collector.sync is False and fast.optim.fused is True
     assert fast.collector.num_workers >= 1
     for overrides in (
@@ -152,7 +154,9 @@ def test_auto_takes_the_fast_path_for_long_mujoco_runs_only():
         exact = resolve_speed(compose(overrides))
         assert exact.collector.sync is True and exact.compile is False
         assert exact.optim.fused is False and exact.collector.num_workers == 1
-    pinned = resolve_speed(compose(["task=SlopedHopper-12", long, "compile=false"]))
+    pinned = resolve_speed(
+        compose(["task=SlopedHopper-12", long, "compile=false", "collector.sync=auto"])
+    )
     assert pinned.compile is False and pinned.collector.sync is False
 
 
