@@ -13,7 +13,15 @@ from firl_torchrl.recipes import RecipeError, compose, train
 from firl_torchrl.recipes.compare import load_actor, summary_rows, to_markdown
 from firl_torchrl.recipes.config import CONF_DIR, group_options
 
-METHODS = ["ppo", "ppo_finsler", "riemannian_ppo", "dist_ppo", "cvar_ppo", "firl"]
+METHODS = [
+    "ppo",
+    "ppo_finsler",
+    "riemannian_ppo",
+    "dist_ppo",
+    "cvar_ppo",
+    "quasimetric_ppo",
+    "firl",
+]
 
 
 def test_recipe_groups_cover_every_method_and_task():

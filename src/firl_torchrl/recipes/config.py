@@ -231,6 +231,8 @@ class MethodConfig:
     finsler: Any = None
     episode_return: bool = False
     target_polyak: float = 0.995
+    #: ``method.critic=quasimetric``: the IQE critic's ``components``, ``dim_per_component``
+    quasimetric: dict[str, Any] = field(default_factory=dict)
     loss: Any = MISSING
     value: Any = MISSING
 

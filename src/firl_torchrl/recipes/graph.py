@@ -370,6 +370,17 @@ def nested_q_critic(env: EnvBase, cfg: DictConfig) -> TensorDictModule:
     )
 
 
+# quasimetric_ppo (its own block): the critic V(x) = b - d_IQE(phi(x), g)
+@register_critic("quasimetric", reads=("quasimetric",))
+def quasimetric_critic(env: EnvBase, cfg: DictConfig) -> TensorDictModule:
+    """The quasimetric critic (:func:`~firl_torchrl.modules.quasimetric.make_quasimetric_critic`;
+    ``method.quasimetric``: its ``components`` and ``dim_per_component``)."""
+    from firl_torchrl.modules.quasimetric import make_quasimetric_critic
+
+    kwargs = OmegaConf.to_container(cfg.method.quasimetric, resolve=True) or {}
+    return make_quasimetric_critic(in_features=_obs_dim(env), num_cells=list(cfg.hidden), **kwargs)
+
+
 def critic_spec(cfg: DictConfig) -> CriticSpec:
     """The :data:`CRITICS` entry ``method.critic`` names.
 

@@ -1,0 +1,22 @@
+# Quasi-metric PPO: TorchRL's ClipPPOLoss + GAE on the task reward, with the critic
+# V(x) = b - d_IQE(phi(x), g): minus an interval quasimetric embedding distance (Quasimetric RL,
+# Wang et al. 2023) from the state's latent to one learned goal latent (the tasks have no goal
+# input). firl_torchrl.modules.quasimetric.
+defaults:
+  - /loss@loss: ppo     # torchrl.trainers.algorithms.configs.PPOLossConfig
+  - /value@value: gae   # torchrl.trainers.algorithms.configs.GAEConfig
+  - _ppo_base           # the shared loss/value block
+  - _self_
+
+name: quasimetric_ppo
+critic: quasimetric
+quasimetric:
+  components: 16
+  dim_per_component: 8
+finsler: null
+loss:
+  loss_type: clip
+  functional: false
+  loss_critic_type: l2
+value:
+  lmbda: ${ppo.lmbda}
