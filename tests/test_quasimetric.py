@@ -15,6 +15,7 @@ from firl_torchrl.modules.quasimetric import (
     interval_union_length,
     iqe,
     iqe_maxmean,
+    iqe_mrn_distance,
     make_quasimetric_critic,
 )
 from firl_torchrl.recipes import compose, train
@@ -62,6 +63,10 @@ def test_iqe_satisfies_the_triangle_inequality_per_component_and_maxmean(seed):
     w = torch.rand((), generator=torch.Generator().manual_seed(seed), dtype=torch.float64)
     d = lambda a, b: iqe_maxmean(a, b, COMPONENTS, w)  # noqa: E731
     assert d(x, z) <= d(x, y) + d(y, z) + 1e-9
+    # the critic's distance: IQE on the first 8 reals + the symmetric part on the last 4
+    d = lambda a, b: iqe_mrn_distance(a, b, 2, 4, w)  # noqa: E731
+    assert d(x, z) <= d(x, y) + d(y, z) + 1e-9
+    assert float(d(x, x)) < 1e-5  # (the square root's floor: 1e-6)
 
 
 @SETTINGS
@@ -83,13 +88,14 @@ def test_iqe_is_asymmetric():
 @SETTINGS
 @given(st.integers(0, 2**31 - 1))
 def test_iqe_asymmetry_is_the_rule_on_random_latents(seed):
-    x, y, _ = _latents(seed)
-    # d(x, y) - d(y, x) is the signed, non-zero in general: it is zero only on a null set
-    fine = torch.randn(2, WIDTH, generator=torch.Generator().manual_seed(seed), dtype=torch.float64)
-    a, b = fine
-    assert not math.isclose(
-        float(iqe_maxmean(a, b, COMPONENTS)), float(iqe_maxmean(b, a, COMPONENTS)), abs_tol=1e-12
-    )
+    # d(x, y) = d(y, x) only on a null set of continuous latents
+    g = torch.Generator().manual_seed(seed)
+    a, b = torch.randn(2, WIDTH, generator=g, dtype=torch.float64)
+    for d in (
+        lambda u, v: iqe_maxmean(u, v, COMPONENTS),
+        lambda u, v: iqe_mrn_distance(u, v, 2, 4),
+    ):
+        assert not math.isclose(float(d(a, b)), float(d(b, a)), abs_tol=1e-12)
 
 
 def test_bad_arguments_name_the_parameter():
@@ -97,8 +103,10 @@ def test_bad_arguments_name_the_parameter():
         iqe(torch.zeros(12), torch.zeros(12), 5)
     with pytest.raises(ValueError, match="w must lie in"):
         iqe_maxmean(torch.zeros(4), torch.zeros(4), 2, w=1.5)
-    with pytest.raises(ValueError, match="dim_per_component"):
+    with pytest.raises(ValueError, match="dim_per_component=0"):
         make_quasimetric_critic(in_features=3, dim_per_component=0)
+    with pytest.raises(ValueError, match="sym_dim=12"):
+        iqe_mrn_distance(torch.zeros(12), torch.zeros(12), 3, 12)
 
 
 @pytest.mark.parametrize("batch", [(), (4,), (6, 4)])
@@ -112,7 +120,7 @@ def test_the_critic_writes_a_value_bounded_by_its_offset_with_gradients(batch):
     value = critic.module
     assert (v <= value.offset + 1e-7).all()  # V = b - d with d >= 0
     v.sum().backward()
-    assert value.goal.grad is not None and value.offset.grad is not None
+    assert value.goal.grad is not None and value.offset_raw.grad is not None
     assert value.encoder[0].weight.grad is not None
 
 
@@ -124,3 +132,25 @@ def test_the_recipe_trains_a_tiny_budget(tmp_path):
     row = res.history[-1]
     assert math.isfinite(row["train/loss_critic"]) and math.isfinite(row["train/loss_objective"])
     assert type(res.critic.module).__name__ == "QuasimetricValue"
+
+
+def test_the_critic_reaches_returns_of_a_hundred_within_a_few_ppo_iterations_of_updates():
+    # V <= b: b must climb to the task's returns at PPO's learning rate (offset_scale), and
+    # d must come back from 0 once b overshoots (the symmetric part keeps its gradient)
+    torch.manual_seed(0)
+    critic = make_quasimetric_critic(
+        in_features=3, num_cells=(16,), components=4, dim_per_component=2, sym_dim=4
+    )
+    opt = torch.optim.Adam(critic.parameters(), lr=3e-4, eps=1e-5)
+    td = TensorDict({"observation": torch.randn(64, 3)}, [64])
+    target = 100.0 + 10.0 * td["observation"][:, :1]
+    losses = []
+    for _ in range(1000):  # about 3 PPO iterations of 320 minibatch steps
+        loss = (critic(td.clone(False))["state_value"] - target).pow(2).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    assert losses[-1] < 0.02 * losses[0]  # from about 10,000 (V = 0) to below 200
+    assert float(critic.module.offset) > 90.0
+    assert float(critic.module.distance(td["observation"]).std()) > 0.1  # d varies again

@@ -9,7 +9,10 @@ The MuJoCo tasks here have no goal input (the goal is "distance along the slope"
 baseline is the goal-free variant: **one learned goal latent** ``g`` shared by all states and
 a learned value offset ``b``,
 
-.. math:: V(x) = b - d_\text{IQE}(\phi(x), g),
+.. math:: V(x) = b - d(\phi(x), g), \quad d = d_\text{IQE} + d_\text{sym},
+
+(``d_sym``: the Euclidean part of a metric residual network, MRN, on its own latent reals; it
+keeps the gradient alive where every IQE interval is empty),
 
 fitted by PPO's GAE regression like any scalar critic (:func:`make_quasimetric_critic`; the
 recipe ``method=quasimetric_ppo``). QRL's own objective (maximise ``d`` to sampled goals
@@ -18,12 +21,13 @@ under the local constraint ``d(x, x') <= c(x, x')``) needs goal states and is no
 The pure functions: :func:`interval_union_length` (the measure of a union of intervals,
 differentiable in the endpoints), :func:`iqe` (the per-component IQE distances) and
 :func:`iqe_maxmean` (the max-mean reduction of the components, a quasimetric for
-``w`` in ``[0, 1]``).
+``w`` in ``[0, 1]``) and :func:`iqe_mrn_distance` (IQE plus the symmetric part).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import torch
 from tensordict.nn import TensorDictModule
@@ -37,6 +41,7 @@ __all__ = [
     "interval_union_length",
     "iqe",
     "iqe_maxmean",
+    "iqe_mrn_distance",
     "make_quasimetric_critic",
 ]
 
@@ -137,38 +142,114 @@ def iqe_maxmean(
     return w * d.amax(-1) + (1 - w) * d.mean(-1)
 
 
-class QuasimetricValue(nn.Module):
-    r"""``V(x) = b - d_IQE(phi(x), g)``: a value bounded above by ``b`` (the goal's value).
+def iqe_mrn_distance(
+    x: torch.Tensor,
+    y: torch.Tensor,
+    components: int,
+    sym_dim: int,
+    w: torch.Tensor | float = 0.5,
+) -> torch.Tensor:
+    r"""``d(x, y) = d_IQE(x_a, y_a) + ||x_s - y_s||_2``: IQE plus a symmetric part.
 
-    ``phi`` is an MLP encoder, ``g`` a learned goal latent, ``b`` a learned offset and the
-    max-mean weight ``w = sigmoid(w_logit)``. ``d`` is :func:`iqe_maxmean`. Input
-    ``[..., obs]``, output ``[..., 1]``.
+    The latents' first ``n - sym_dim`` reals ``x_a`` go to :func:`iqe_maxmean`; the last
+    ``sym_dim`` reals ``x_s`` to the Euclidean distance, the symmetric component of the
+    metric residual network (MRN, Liu et al. 2022). A sum of quasimetrics is a quasimetric.
+    The Euclidean part keeps a gradient where every IQE interval is empty (``x_a >= y_a``),
+    which would otherwise stay at ``d = 0`` for good. ``sym_dim = 0``: IQE alone.
 
     Args:
-        encoder: ``[..., obs] -> [..., components * dim_per_component]``.
+        x, y: ``[..., n]`` latents (broadcastable).
+        components: the IQE groups of the first ``n - sym_dim`` reals.
+        sym_dim: reals of the symmetric part (``>= 0``).
+        w: the IQE max-mean weight.
+
+    Returns:
+        ``[...]`` the distance.
+
+    Examples:
+        >>> x, y = torch.tensor([0.0, 0.0, 0.0]), torch.tensor([1.0, 3.0, 4.0])
+        >>> iqe_mrn_distance(x, y, components=2, sym_dim=1)  # 2.5 + |0 - 4|
+        tensor(6.5000)
+    """
+    if not (isinstance(sym_dim, int) and 0 <= sym_dim < x.shape[-1]):
+        raise ValueError(
+            f"sym_dim must be an int in [0, {x.shape[-1]}) (the latent width), got "
+            f"sym_dim={sym_dim!r}."
+        )
+    if sym_dim == 0:
+        return iqe_maxmean(x, y, components, w)
+    x, y = torch.broadcast_tensors(x, y)
+    n = x.shape[-1] - sym_dim
+    sym = (x[..., n:] - y[..., n:]).pow(2).sum(-1).clamp_min(1e-12).sqrt()
+    return iqe_maxmean(x[..., :n], y[..., :n], components, w) + sym
+
+
+class QuasimetricValue(nn.Module):
+    r"""``V(x) = b - d(phi(x), g)``: a value bounded above by ``b`` (the goal's value).
+
+    ``phi`` is an MLP encoder, ``g`` a learned goal latent, ``d`` is
+    :func:`iqe_mrn_distance` (IQE with the max-mean weight ``w = sigmoid(w_logit)``, plus
+    a ``sym_dim``-real symmetric part), ``b = offset_scale * b_raw`` a learned offset.
+    Input ``[..., obs]``, output ``[..., 1]``.
+
+    ``V <= b`` everywhere, so ``b`` must reach the largest return. Adam moves a parameter by
+    about ``lr`` per step whatever its gradient's size: with ``lr = 3e-4`` an unscaled ``b``
+    would rise by about 5 in PPO's 15,000 updates of 100k MuJoCo frames, far below the
+    Hopper's returns of about 100; ``offset_scale`` (default 1000) lets it move 1000x faster.
+
+    Args:
+        encoder: ``[..., obs] -> [..., components * dim_per_component + sym_dim]``.
         components: IQE groups ``k``.
         dim_per_component: reals per group ``m``.
+        sym_dim: reals of the symmetric part (0: IQE alone).
+        offset_scale: the scale of ``b``'s parameter (``> 0``).
     """
 
-    def __init__(self, encoder: nn.Module, components: int, dim_per_component: int) -> None:
+    def __init__(
+        self,
+        encoder: nn.Module,
+        components: int,
+        dim_per_component: int,
+        sym_dim: int = 16,
+        offset_scale: float = 1000.0,
+    ) -> None:
         super().__init__()
-        for name, value in (("components", components), ("dim_per_component", dim_per_component)):
-            if not (isinstance(value, int) and value >= 1):
-                raise ValueError(f"{name} must be a positive int, got {name}={value!r}.")
+        _check_sizes(components, dim_per_component, sym_dim, offset_scale)
+        self.offset_scale = float(offset_scale)
         self.encoder = encoder
         self.components = components
-        self.goal = nn.Parameter(torch.zeros(components * dim_per_component))
-        self.offset = nn.Parameter(torch.zeros(1))
+        self.sym_dim = sym_dim
+        self.goal = nn.Parameter(torch.zeros(components * dim_per_component + sym_dim))
+        self.offset_raw = nn.Parameter(torch.zeros(1))
         self.w_logit = nn.Parameter(torch.zeros(()))
 
     def distance(self, obs: torch.Tensor) -> torch.Tensor:
         """``d(phi(obs), g)`` ``[..., 1]``."""
         z = self.encoder(obs)
         w = torch.sigmoid(self.w_logit)
-        return iqe_maxmean(z, self.goal, self.components, w).unsqueeze(-1)
+        return iqe_mrn_distance(z, self.goal, self.components, self.sym_dim, w).unsqueeze(-1)
+
+    @property
+    def offset(self) -> torch.Tensor:
+        """``b`` ``[1]``, the value at the goal (an upper bound of ``V``)."""
+        return self.offset_scale * self.offset_raw
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return self.offset - self.distance(obs)
+
+
+def _check_sizes(components: Any, dim_per_component: Any, sym_dim: Any, offset_scale: Any) -> None:
+    for name, value, low in (
+        ("components", components, 1),
+        ("dim_per_component", dim_per_component, 1),
+        ("sym_dim", sym_dim, 0),
+    ):
+        if not (isinstance(value, int) and value >= low):
+            raise ValueError(f"{name} must be an int >= {low}, got {name}={value!r}.")
+    if not (isinstance(offset_scale, (int, float)) and offset_scale > 0):
+        raise ValueError(
+            f"offset_scale must be a positive number, got offset_scale={offset_scale!r}."
+        )
 
 
 def make_quasimetric_critic(
@@ -179,6 +260,8 @@ def make_quasimetric_critic(
     num_cells: Sequence[int] = (64, 64),
     components: int = 16,
     dim_per_component: int = 8,
+    sym_dim: int = 16,
+    offset_scale: float = 1000.0,
     activation_class: type[nn.Module] | Callable = nn.Tanh,
     device: torch.device | str | None = None,
 ) -> TensorDictModule:
@@ -204,16 +287,15 @@ def make_quasimetric_critic(
     in_keys = [in_keys] if isinstance(in_keys, str) else list(in_keys)
     if not in_keys:
         raise ValueError("in_keys must name at least one observation key.")
-    for name, value in (("components", components), ("dim_per_component", dim_per_component)):
-        if not (isinstance(value, int) and value >= 1):
-            raise ValueError(f"{name} must be a positive int, got {name}={value!r}.")
+    _check_sizes(components, dim_per_component, sym_dim, offset_scale)
     encoder = MLP(
         in_features=in_features,
-        out_features=components * dim_per_component,
+        out_features=components * dim_per_component + sym_dim,
         num_cells=list(num_cells),
         activation_class=activation_class,
         device=device,
     )
     orthogonal_init_(encoder, gain=1.0, last_gain=0.01)
-    value = QuasimetricValue(encoder, components, dim_per_component).to(device)
+    value = QuasimetricValue(encoder, components, dim_per_component, sym_dim, offset_scale)
+    value = value.to(device)
     return TensorDictModule(value, in_keys=in_keys, out_keys=[out_key])

@@ -1,7 +1,6 @@
 # firl-torchrl training recipe: `firl train method=<m> task=<t> [key=value ...]`.
-# Groups: method (ppo, ppo_finsler, riemannian_ppo, dist_ppo, cvar_ppo, quasimetric_ppo,
-# firl), task (every
-# id of firl_torchrl.envs.list_tasks()), collector (single, multi, ray), logger (TorchRL's own
+# Groups: method (ppo, ppo_finsler, riemannian_ppo, dist_ppo, cvar_ppo, quasimetric_ppo, firl),
+# task (every id of firl_torchrl.envs.list_tasks()), collector (single, multi, ray), logger (TorchRL's own
 # ConfigStore nodes: csv = CSVLoggerConfig (default), wandb = WandbLoggerConfig, tensorboard).
 # The schema (every key and its type) is firl_torchrl.recipes.config.TrainConfig.
 defaults:
