@@ -1,0 +1,889 @@
+r"""The MuJoCo reproduction of the FiRL page's table: a resumable grid of task x method x seed.
+
+Usage::
+
+    python benchmarks/reproduce.py --grid hopper [--frames N] [--seeds 0,1,2] [--jobs J]
+                                   [--ray ADDRESS] [--episodes E]
+    python benchmarks/reproduce.py --grid hopper --list     # every run and its state
+    python benchmarks/reproduce.py --report                 # docs/results.md from the CSVs
+
+Grids (:data:`GRIDS`; ``--frames`` defaults to the page's 1M, the Spot ramp to 100k):
+
+* ``hopper``: SlopedHopper-12 x the page's seven methods (ppo, ppo_finsler, cvar_ppo,
+  dist_ppo, riemannian_ppo, quasimetric_ppo, firl) x seeds;
+* ``walker_cheetah``: SlopedWalker2d-5, SlopedHalfCheetah-5 x (ppo, ppo_finsler, firl);
+* ``slope``: SlopedHopper at 0, 3, 6, 9, 12 deg (``+task.env_kwargs.slope_deg``) x (ppo, firl);
+* ``noise``: SlopedHopper-12 with perception noise on the terrain normal, sigma 0, 2, 5 deg
+  (``+task.env_kwargs.normal_noise_deg``: :class:`~firl_torchrl.transforms.MujocoKinematics`
+  tilts the *reported* normal; the physics and the policy's observation do not see it, only
+  the Finsler cost does) x (ppo, firl);
+* ``spot``: SpotRamp x (ppo, firl) x seed 0.
+
+Each run is the recipe ``method=<m> task=<t> seed=<k> collector.total_frames=<N>`` trained by
+:func:`firl_torchrl.recipes.train` into ``benchmarks/results/<task>/<method>/seed<k>/`` and
+evaluated like ``firl compare`` (:func:`firl_torchrl.recipes.compare._evaluate`: deterministic
+policy, ``--episodes`` episodes, evaluation seed ``10_000 + k``, the task's Finsler weights
+and fall penalty for every method). A run folder holds
+
+* ``metrics.csv`` (one row: the evaluation metrics, the frames trained, the wall time),
+  written last: a run with it is finished and skipped by a rerun;
+* ``episodes.csv`` (per episode: success, fall, cost, energy, distance, impact, ...: what the
+  table's Wilson and bootstrap intervals pool) and ``history.csv`` (the training curve);
+* ``checkpoint.pt`` (git-ignored): a killed run resumes from it (``resume=<folder>``). The
+  resumed run is composed from the same overrides, not from paths stored in the checkpoint,
+  so a results folder copied to another machine or a fresh clone resumes there too.
+
+Runs go to a local process pool (``--jobs``, spawn; ``--jobs 1``: in this process) or, with
+``--ray ADDRESS`` (``auto``, ``ray://host:10001``, or ``local`` for a one-machine cluster), one
+Ray task per run (``num_cpus=1``); the run's CSVs come back to the driver and are written
+under its results folder (the checkpoint stays on the node that ran it).
+
+``--report`` reads every finished run and writes ``docs/results.md`` (per task: the
+``firl compare`` table with intervals, the page's numbers beside ours, the learning curves,
+Pareto and robustness figures, and the page's claims marked "reproduced", "not reproduced" or
+"not measured" by the rule written in the page).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
+REPORT = ROOT / "docs" / "results.md"
+IMG = ROOT / "docs" / "img"
+
+#: the FiRL page's seven MuJoCo methods, in its table order
+SEVEN = (
+    "ppo",
+    "cvar_ppo",
+    "dist_ppo",
+    "riemannian_ppo",
+    "quasimetric_ppo",
+    "ppo_finsler",
+    "firl",
+)
+#: the page's name of each method
+PAGE_NAMES = {
+    "ppo": "PPO",
+    "cvar_ppo": "CVaR-PPO",
+    "dist_ppo": "Distributional RL",
+    "riemannian_ppo": "Riemannian PPO",
+    "quasimetric_ppo": "Quasi-metric",
+    "ppo_finsler": "PPO+Finsler",
+    "firl": "FiRL",
+}
+#: the page's MuJoCo aggregate (SlopedHopper-12, Walker2d-5, HalfCheetah-5): success %,
+#: energy (normalised to PPO), CVaR_0.1 (the page's units)
+PAGE_MUJOCO = {
+    "ppo": (88.5, 1.00, 1.50),
+    "cvar_ppo": (92.3, 1.15, 1.20),
+    "dist_ppo": (90.1, 1.05, 1.35),
+    "riemannian_ppo": (91.0, 0.98, 1.40),
+    "quasimetric_ppo": (89.7, 1.10, 1.32),
+    "ppo_finsler": (94.6, 0.93, 1.25),
+    "firl": (97.4, 0.87, 0.80),
+}
+#: the page's Spot ramp (Isaac Sim): success %, energy per m (normalised), CVaR, fall %
+PAGE_SPOT_RAMP = {"ppo": (88, 1.00, 1.40, 12), "firl": (96, 0.95, 0.78, 5)}
+#: the page's success % of FiRL under noise on the terrain normal (sigma deg -> %)
+PAGE_NOISE = {0.0: 98.0, 2.0: 96.5, 5.0: 94.2}
+#: evaluation seed of training seed k: EVAL_SEED_OFFSET + k (firl compare's)
+FINISHED = "metrics.csv"
+#: per-episode columns written to episodes.csv
+EPISODE_COLUMNS = (
+    "success",
+    "fall",
+    "cost",
+    "energy",
+    "distance",
+    "peak_contact_force",
+    "finsler_cost",
+    "length",
+    "return",
+)
+#: evaluation metrics written to metrics.csv (means over the run's episodes; CVaR over them)
+METRIC_COLUMNS = (
+    "success_rate",
+    "fall_rate",
+    "energy",
+    "energy_per_metre",
+    "cvar_cost",
+    "cvar_impact",
+    "distance",
+    "return",
+)
+
+
+@dataclass(frozen=True)
+class Run:
+    """One (task, method, seed) of a grid.
+
+    ``label``: the results folder's task name (``SlopedHopper-12``, ``SlopedHopper-slope3``);
+    ``task``: the recipe (``task=<task>``); ``overrides``: the label's extra hydra overrides
+    (the slope, the noise); ``sweep``: ``{"slope_deg": 3.0}`` or ``{"normal_noise_deg": 2.0}``.
+    """
+
+    label: str
+    task: str
+    method: str
+    seed: int
+    overrides: tuple[str, ...] = ()
+    sweep: tuple[tuple[str, float], ...] = ()
+
+    def folder(self, root: Path) -> Path:
+        return Path(root) / self.label / self.method / f"seed{self.seed}"
+
+    @property
+    def name(self) -> str:
+        return f"{self.label}/{self.method}/seed{self.seed}"
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A grid: ``(label, task, overrides, sweep)`` cells x methods x seeds."""
+
+    cells: tuple[tuple[str, str, tuple[str, ...], tuple[tuple[str, float], ...]], ...]
+    methods: tuple[str, ...]
+    seeds: tuple[int, ...] = (0, 1, 2)
+    frames: int = 1_000_000
+
+    def runs(self, seeds: Sequence[int] | None = None) -> list[Run]:
+        """Seed-major order: every method's seed 0 before any seed 1 (a grid stopped early
+        has whole seeds of every method, not all seeds of the first methods)."""
+        out = []
+        for s in self.seeds if seeds is None else seeds:
+            for label, task, ov, sweep in self.cells:
+                for m in self.methods:
+                    out.append(Run(label, task, m, int(s), tuple(ov), tuple(sweep)))
+        return out
+
+
+def _cell(task: str) -> tuple:
+    return (task, task, (), ())
+
+
+GRIDS: dict[str, Grid] = {
+    "hopper": Grid((_cell("SlopedHopper-12"),), SEVEN),
+    "walker_cheetah": Grid(
+        (_cell("SlopedWalker2d-5"), _cell("SlopedHalfCheetah-5")), ("ppo", "ppo_finsler", "firl")
+    ),
+    "slope": Grid(
+        tuple(
+            (
+                f"SlopedHopper-slope{a}",
+                "SlopedHopper-12",
+                (f"+task.env_kwargs.slope_deg={float(a)}",),
+                (("slope_deg", float(a)),),
+            )
+            for a in (0, 3, 6, 9, 12)
+        ),
+        ("ppo", "firl"),
+    ),
+    "noise": Grid(
+        tuple(
+            (
+                f"SlopedHopper-12-noise{s}",
+                "SlopedHopper-12",
+                (f"+task.env_kwargs.normal_noise_deg={float(s)}",),
+                (("normal_noise_deg", float(s)),),
+            )
+            for s in (0, 2, 5)
+        ),
+        ("ppo", "firl"),
+    ),
+    "spot": Grid((_cell("SpotRamp"),), ("ppo", "firl"), seeds=(0,), frames=100_000),
+}
+
+
+# ------------------------------------------------------------------------- one run
+def _csv_text(rows: Sequence[dict[str, Any]]) -> str:
+    columns = list(dict.fromkeys(k for r in rows for k in r))
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow(r)
+    return buf.getvalue()
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    with os.fdopen(fd, "w", encoding="utf-8") as fh:
+        fh.write(text)
+    os.replace(tmp, path)
+
+
+def run_overrides(run: Run, folder: Path, frames: int, extra: Sequence[str] = ()) -> list[str]:
+    """The hydra overrides of ``run`` (``resume=<folder>`` when it holds a checkpoint)."""
+    from firl_torchrl.recipes.graph import CHECKPOINT
+
+    ov = [
+        f"method={run.method}",
+        f"task={run.task}",
+        f"seed={run.seed}",
+        f"run_dir={folder}",
+        "progress=false",
+        f"collector.total_frames={int(frames)}",
+        *run.overrides,
+        *extra,
+    ]
+    if (folder / CHECKPOINT).is_file():
+        ov.append(f"resume={folder}")
+    return ov
+
+
+def run_one(
+    run: Run, root: str, frames: int, episodes: int, extra: Sequence[str] = ()
+) -> dict[str, Any]:
+    """Train (or resume) and evaluate one run; write its CSVs; return them as text.
+
+    Returns ``{"name", "status": "skipped"|"done", "files": {file name: text}, "row"}``.
+    """
+    import torch
+
+    from firl_torchrl.recipes import compose, train
+    from firl_torchrl.recipes.compare import EVAL_SEED_OFFSET, _evaluate
+
+    folder = run.folder(Path(root))
+    if (folder / FINISHED).is_file():
+        return {"name": run.name, "status": "skipped", "files": {}, "row": None}
+    overrides = run_overrides(run, folder, frames, extra)
+    resumed = any(o.startswith("resume=") for o in overrides)
+    t0 = time.perf_counter()
+    cfg = compose(overrides)
+    result = train(cfg)
+    t_train = time.perf_counter() - t0
+    evaluation = _evaluate(result.actor, cfg, episodes, [EVAL_SEED_OFFSET + run.seed])
+    sub = evaluation["deterministic"]
+    eps = sub["episodes"][0]
+    ep_rows = []
+    for i in range(eps.batch_size[0]):
+        ep_rows.append(
+            {
+                k: (int(eps[k][i]) if eps[k].dtype == torch.bool else float(eps[k][i]))
+                for k in EPISODE_COLUMNS
+                if k in eps.keys()
+            }
+        )
+    hist_keys = [k for k in dict.fromkeys(k for h in result.history for k in h)]
+    hist_rows = [{k: h.get(k, "") for k in hist_keys} for h in result.history]
+    row: dict[str, Any] = {
+        "task": run.label,
+        "task_id": str(cfg.task.id),
+        "method": run.method,
+        "seed": run.seed,
+        "eval_seed": EVAL_SEED_OFFSET + run.seed,
+        **{k: v for k, v in run.sweep},
+        "frames": int(result.frames),
+        "iterations": int(result.iterations),
+        "episodes": int(eps.batch_size[0]),
+        **{k: float(sub[k][0]) for k in METRIC_COLUMNS if k in sub.keys()},
+        "resumed": int(resumed),
+        "wall_s_this_session": round(time.perf_counter() - t0, 1),
+        "train_s_this_session": round(t_train, 1),
+        "overrides": " ".join(o for o in overrides if not o.startswith(("run_dir=", "resume="))),
+    }
+    files = {
+        "episodes.csv": _csv_text(ep_rows),
+        "history.csv": _csv_text(hist_rows),
+        FINISHED: _csv_text([row]),  # last: its presence marks the run finished
+    }
+    for name, text in files.items():
+        _write_atomic(folder / name, text)
+    return {"name": run.name, "status": "done", "files": files, "row": row}
+
+
+def _line(res: dict[str, Any], done: int, total: int, t0: float) -> str:
+    head = f"[{done}/{total}, {time.perf_counter() - t0:.0f} s] {res['name']}"
+    if res["status"] == "skipped":
+        return f"{head}: finished before, skipped"
+    r = res["row"]
+    return (
+        f"{head}: {r['frames']} frames, success {r['success_rate']:.3f}, fall "
+        f"{r['fall_rate']:.3f}, CVaR_0.1 cost {r['cvar_cost']:.3f}, "
+        f"{r['wall_s_this_session']:.0f} s{' (resumed)' if r['resumed'] else ''}"
+    )
+
+
+def run_grid(
+    runs: Sequence[Run],
+    root: Path,
+    frames: int,
+    episodes: int,
+    jobs: int = 1,
+    ray_address: str | None = None,
+    extra: Sequence[str] = (),
+    log=print,
+) -> list[dict[str, Any]]:
+    """Run every unfinished run of ``runs`` (finished ones are skipped); see the module doc.
+
+    Every recipe is composed (so validated) before the first run starts.
+    """
+    from firl_torchrl.recipes import compose
+    from firl_torchrl.recipes.train import check_config
+
+    root = Path(root)
+    for r in {(r.task, r.method, r.overrides): r for r in runs}.values():
+        check_config(compose(run_overrides(r, root / "_probe", frames, extra)))
+    todo = [r for r in runs if not (r.folder(root) / FINISHED).is_file()]
+    skipped = len(runs) - len(todo)
+    if skipped:
+        log(f"{skipped} of {len(runs)} runs finished before: skipped")
+    t0, out = time.perf_counter(), []
+    args = [(r, str(root), int(frames), int(episodes), list(extra)) for r in todo]
+    if ray_address:
+        import ray
+
+        if not ray.is_initialized():
+            if ray_address == "local":
+                ray.init(include_dashboard=False)
+            else:
+                ray.init(address=ray_address)
+        remote = ray.remote(num_cpus=1)(run_one)
+        pending = {remote.remote(*a): a[0] for a in args}
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            pending.pop(ready[0])
+            res = ray.get(ready[0])
+            folder = next(r for r in todo if r.name == res["name"]).folder(root)
+            for name, text in res["files"].items():
+                if name != FINISHED:
+                    _write_atomic(folder / name, text)
+            if FINISHED in res["files"]:  # last, as in run_one
+                _write_atomic(folder / FINISHED, res["files"][FINISHED])
+            out.append(res)
+            log(_line(res, len(out), len(args), t0))
+    elif jobs > 1:
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn")) as pool:
+            futures = [pool.submit(run_one, *a) for a in args]
+            for fut in as_completed(futures):
+                out.append(fut.result())
+                log(_line(out[-1], len(out), len(args), t0))
+    else:
+        for a in args:
+            out.append(run_one(*a))
+            log(_line(out[-1], len(out), len(args), t0))
+    return out
+
+
+def run_state(run: Run, root: Path) -> str:
+    """``finished``, ``partial (<frames> frames)`` (a checkpoint to resume) or ``not started``."""
+    folder = run.folder(root)
+    if (folder / FINISHED).is_file():
+        return "finished"
+    ckpt = folder / "checkpoint.pt"
+    if ckpt.is_file():
+        import torch
+
+        try:
+            frames = torch.load(ckpt, map_location="cpu", weights_only=False)["frames"]
+            return f"partial ({int(frames):,} frames in its checkpoint)"
+        except Exception:
+            return "partial (unreadable checkpoint)"
+    return "not started"
+
+
+# ------------------------------------------------------------------------- report
+def _read_csv(path: Path) -> list[dict[str, Any]]:
+    with open(path, encoding="utf-8") as fh:
+        rows = list(csv.DictReader(fh))
+    out = []
+    for r in rows:
+        d: dict[str, Any] = {}
+        for k, v in r.items():
+            try:
+                d[k] = float(v) if v not in ("", None) else math.nan
+            except ValueError:
+                d[k] = v
+        out.append(d)
+    return out
+
+
+def load_results(root: Path) -> dict[str, list[dict[str, Any]]]:
+    """``{task label: [finished run records]}``; a record: ``metrics`` (the row),
+    ``episodes`` (a ``[1, E]`` TensorDict) and ``history`` (rows)."""
+    import torch
+    from tensordict import TensorDict
+
+    out: dict[str, list[dict[str, Any]]] = {}
+    for path in sorted(Path(root).glob(f"*/*/seed*/{FINISHED}")):
+        row = _read_csv(path)[0]
+        row["seed"] = int(row["seed"])
+        eps = _read_csv(path.parent / "episodes.csv")
+        td = TensorDict(
+            {
+                k: torch.tensor([[e[k] for e in eps]], dtype=torch.float64)
+                for k in EPISODE_COLUMNS
+                if eps and k in eps[0]
+            },
+            [1, len(eps)],
+        )
+        for k in ("success", "fall"):
+            td.set(k, td.get(k).bool())
+        hist_path = path.parent / "history.csv"
+        hist = _read_csv(hist_path) if hist_path.is_file() else []
+        out.setdefault(str(row["task"]), []).append(
+            {"metrics": row, "episodes": td, "history": hist}
+        )
+    return out
+
+
+def task_table(records: Sequence[dict[str, Any]], label: str, baseline: str = "ppo"):
+    """``(rows, per_seed)`` of ``firl compare``'s table (:func:`~firl_torchrl.recipes.compare.summary_rows`
+    with pooled intervals) from the finished runs of one task label."""
+    import torch
+    from tensordict import TensorDict
+
+    from firl_torchrl.evaluation import comparison_table
+    from firl_torchrl.evaluation.tables import METRICS
+    from firl_torchrl.recipes.compare import EVAL_SEED_OFFSET, pooled_intervals, summary_rows
+
+    order = [m for m in SEVEN if any(r["metrics"]["method"] == m for r in records)]
+    order += sorted({r["metrics"]["method"] for r in records} - set(order))
+    evals: dict[str, list] = {}
+    results = []
+    for r in records:
+        m = r["metrics"]
+        res = TensorDict(
+            {
+                "seed": torch.tensor([EVAL_SEED_OFFSET + int(m["seed"])]),
+                "deterministic": TensorDict({k: torch.tensor([float(m[k])]) for k in METRICS}, [1]),
+            },
+            [1],
+        )
+        res.set_non_tensor("task_id", label)
+        evals.setdefault(m["method"], []).append(res)
+        results.append(
+            {"method": m["method"], "eval": {("deterministic", "episodes"): r["episodes"]}}
+        )
+    # energy (norm.) needs the baseline's run on the same seed: seeds without it get NaN
+    base_seeds = {int(r["metrics"]["seed"]) for r in records if r["metrics"]["method"] == baseline}
+    per_seed = []
+    if baseline in evals:
+        paired = {
+            m: [e for e in v if int(e["seed"][0]) - EVAL_SEED_OFFSET in base_seeds]
+            for m, v in evals.items()
+        }
+        paired = {m: v for m, v in paired.items() if v}
+        per_seed = comparison_table(paired, baseline=baseline, per_seed=True)
+    done = {(row["method"], int(row["seed"])) for row in per_seed}
+    for m, v in evals.items():
+        for e in v:
+            s = int(e["seed"][0])
+            if (m, s) not in done:
+                per_seed.append(
+                    {
+                        "method": m,
+                        "task": label,
+                        "seed": s,
+                        "energy_norm": math.nan,
+                        "energy_per_metre_norm": math.nan,
+                        **{k: float(e["deterministic", k][0]) for k in METRICS},
+                    }
+                )
+    for row in per_seed:
+        row["seed"] = int(row["seed"]) - EVAL_SEED_OFFSET
+    distance = {
+        (r["metrics"]["method"], int(r["metrics"]["seed"])): float(r["metrics"]["distance"])
+        for r in records
+    }
+    for row in per_seed:
+        row["distance"] = distance.get((row["method"], row["seed"]), math.nan)
+    per_seed.sort(key=lambda r: (order.index(r["method"]), r["seed"]))
+    rows = summary_rows(per_seed, order, pooled_intervals(results, order))
+    for row in rows:
+        d = [p["distance"] for p in per_seed if p["method"] == row["method"]]
+        d = [x for x in d if not math.isnan(x)]
+        row["distance"] = sum(d) / len(d) if d else math.nan
+    return rows, per_seed
+
+
+def _fmt(x: float, digits: int = 3) -> str:
+    return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
+
+
+def _change(a: float, b: float) -> float:
+    """Relative change of ``a`` against ``b``."""
+    return a / b - 1.0 if b and not math.isnan(a) and not math.isnan(b) else math.nan
+
+
+def claims(tables: dict[str, tuple]) -> list[tuple[str, str, str]]:
+    """The page's claims with their verdicts: ``[(claim, verdict, the numbers)]``.
+
+    The rule: "reproduced" when the measured effect points the page's way, is at least half
+    the page's size, and the two methods' 95% intervals (pooled episodes; energy: the seeds'
+    min-max) do not overlap; "not reproduced" otherwise; "not measured" when a run it needs
+    is missing.
+    """
+    out = []
+    hop = tables.get("SlopedHopper-12")
+    rows = {r["method"]: r for r in hop[0]} if hop else {}
+    per_seed = hop[1] if hop else []
+    if "ppo" in rows and "firl" in rows:
+        p, f = rows["ppo"], rows["firl"]
+        dc = _change(f["cvar_cost_pooled"], p["cvar_cost_pooled"])
+        sep = f["cvar_cost_ci_high"] < p["cvar_cost_ci_low"]
+        ok = dc <= -0.35 / 2 and sep
+        out.append(
+            (
+                "SlopedHopper-12: CVaR_0.1 tail cost about -35% against PPO",
+                "reproduced" if ok else "not reproduced",
+                f"FiRL {_fmt(f['cvar_cost_pooled'])} [{_fmt(f['cvar_cost_ci_low'])}, "
+                f"{_fmt(f['cvar_cost_ci_high'])}] against PPO {_fmt(p['cvar_cost_pooled'])} "
+                f"[{_fmt(p['cvar_cost_ci_low'])}, {_fmt(p['cvar_cost_ci_high'])}]: "
+                f"{dc:+.0%} (the episode cost sum F dt + fall penalty; the page attributes "
+                "its tail to impact forces: CVaR_0.1 impact here "
+                f"{_fmt(f.get('cvar_impact', math.nan), 1)} against "
+                f"{_fmt(p.get('cvar_impact', math.nan), 1)}, "
+                f"{_change(f.get('cvar_impact', math.nan), p.get('cvar_impact', math.nan)):+.0%})",
+            )
+        )
+        en = [r["energy_norm"] for r in per_seed if r["method"] == "firl"]
+        en = [x for x in en if not math.isnan(x)]
+        de = f["energy_norm"] - 1.0
+        ok = bool(en) and de <= -0.15 / 2 and max(en) < 1.0
+        out.append(
+            (
+                "SlopedHopper-12: total energy about -15% against PPO",
+                "reproduced" if ok else "not reproduced",
+                f"FiRL's energy / PPO's (same seed) {_fmt(f['energy_norm'])} ± "
+                f"{_fmt(f['energy_norm_std'])} over {len(en)} seeds ({de:+.0%}; per seed "
+                f"{', '.join(_fmt(x) for x in en)})",
+            )
+        )
+        ps, fs = p["success_rate_pooled"], f["success_rate_pooled"]
+        near = abs(ps - 0.82) <= 0.10 and abs(fs - 0.98) <= 0.10
+        sep = f["success_rate_ci_low"] > p["success_rate_ci_high"]
+        out.append(
+            (
+                "SlopedHopper-12: PPO at about 82% success, FiRL at about 98%",
+                "reproduced" if near and sep else "not reproduced",
+                f"PPO {ps:.1%} [{p['success_rate_ci_low']:.1%}, {p['success_rate_ci_high']:.1%}], "
+                f"FiRL {fs:.1%} [{f['success_rate_ci_low']:.1%}, {f['success_rate_ci_high']:.1%}] "
+                "(reproduced: each within 10 points of the page and FiRL's interval above PPO's)",
+            )
+        )
+    else:
+        for c in (
+            "SlopedHopper-12: CVaR_0.1 tail cost about -35% against PPO",
+            "SlopedHopper-12: total energy about -15% against PPO",
+            "SlopedHopper-12: PPO at about 82% success, FiRL at about 98%",
+        ):
+            out.append((c, "not measured", "needs finished ppo and firl runs on SlopedHopper-12"))
+    if "ppo" in rows and "cvar_ppo" in rows:
+        p, c = rows["ppo"], rows["cvar_ppo"]
+        lower_risk = c["cvar_cost_ci_high"] < p["cvar_cost_ci_low"]
+        slower = c["distance"] < p["distance"]
+        out.append(
+            (
+                "CVaR-PPO is more conservative than PPO (less risk, less progress)",
+                "reproduced" if lower_risk and slower else "not reproduced",
+                f"CVaR_0.1 cost {_fmt(c['cvar_cost_pooled'])} [{_fmt(c['cvar_cost_ci_low'])}, "
+                f"{_fmt(c['cvar_cost_ci_high'])}] against PPO's {_fmt(p['cvar_cost_pooled'])} "
+                f"[{_fmt(p['cvar_cost_ci_low'])}, {_fmt(p['cvar_cost_ci_high'])}]; distance "
+                f"along the slope {_fmt(c['distance'], 2)} m against {_fmt(p['distance'], 2)} m "
+                f"(mean over seeds); success {c['success_rate_pooled']:.1%} against "
+                f"{p['success_rate_pooled']:.1%}",
+            )
+        )
+    else:
+        out.append(
+            (
+                "CVaR-PPO is more conservative than PPO (less risk, less progress)",
+                "not measured",
+                "needs finished ppo and cvar_ppo runs on SlopedHopper-12",
+            )
+        )
+    return out
+
+
+def _page_table(rows: Sequence[dict[str, Any]], label: str) -> str:
+    """Ours beside the page's numbers (the page gives MuJoCo aggregates, Spot ramp rows)."""
+    by = {r["method"]: r for r in rows}
+    ppo_cvar = by.get("ppo", {}).get("cvar_cost_pooled", math.nan)
+    if label == "SpotRamp":
+        lines = [
+            "| method | success here | page | energy/m (norm.) here | page | CVaR_0.1 / PPO's here | page | fall here | page |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        ]
+        ppo_epm = by.get("ppo", {}).get("energy_per_metre", math.nan)
+        for m, r in by.items():
+            pg = PAGE_SPOT_RAMP.get(m)
+            lines.append(
+                f"| {m} | {r['success_rate_pooled']:.1%} | {pg[0] if pg else '—'}% | "
+                f"{_fmt(r['energy_per_metre'] / ppo_epm if ppo_epm else math.nan, 2)} | "
+                f"{pg[1] if pg else '—'} | "
+                f"{_fmt(r['cvar_cost_pooled'] / ppo_cvar if ppo_cvar else math.nan, 2)} | "
+                f"{pg[2] / 1.40:.2f} | {r['fall_rate_pooled']:.1%} | {pg[3] if pg else '—'}% |"
+                if pg
+                else f"| {m} | {r['success_rate_pooled']:.1%} | — | — | — | — | — | — | — |"
+            )
+        return "\n".join(lines)
+    lines = [
+        "| method | success here | page | energy (norm.) here | page | CVaR_0.1 / PPO's here | page |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for m, r in by.items():
+        pg = PAGE_MUJOCO.get(m)
+        rel = r["cvar_cost_pooled"] / ppo_cvar if ppo_cvar else math.nan
+        lines.append(
+            f"| {m} | {r['success_rate_pooled']:.1%} | {f'{pg[0]}%' if pg else '—'} | "
+            f"{_fmt(r.get('energy_norm', math.nan), 2)} | {pg[1] if pg else '—'} | "
+            f"{_fmt(rel, 2)} | {f'{pg[2] / 1.50:.2f}' if pg else '—'} |"
+        )
+    return "\n".join(lines)
+
+
+def _budget(records: Sequence[dict[str, Any]]) -> str:
+    frames = sorted({int(r["metrics"]["frames"]) for r in records})
+    eps = sorted({int(r["metrics"]["episodes"]) for r in records})
+    return (
+        f"{' / '.join(f'{f:,}' for f in frames)} frames per run, "
+        f"{' / '.join(map(str, eps))} evaluation episodes per run"
+    )
+
+
+def _git_head() -> str:
+    try:
+        return subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
+        ).stdout.strip()
+    except OSError:
+        return "unknown"
+
+
+def report(
+    root: Path = RESULTS,
+    path: Path = REPORT,
+    img: Path = IMG,
+    grids: Iterable[str] = GRIDS,
+    figures: bool = True,
+) -> Path:
+    """Write ``docs/results.md`` from the finished runs under ``root`` (see the module doc)."""
+    from firl_torchrl import plots
+    from firl_torchrl.recipes.compare import to_markdown
+
+    data = load_results(root)
+    rel_img = os.path.relpath(img, path.parent)
+    tables = {label: task_table(recs, label) for label, recs in data.items()}
+    lines = [
+        "# The MuJoCo reproduction of the FiRL page's table",
+        "",
+        "Every number on this page is regenerated from the per-run CSVs under "
+        "`benchmarks/results/` by",
+        "",
+        "```bash",
+        "python benchmarks/reproduce.py --report",
+        "```",
+        "",
+        "and the runs themselves by `python benchmarks/reproduce.py --grid <grid> --frames <N>` "
+        "for the grids `hopper`, `walker_cheetah`, `slope`, `noise` and `spot` (resumable: a "
+        "finished run is skipped, a stopped one resumes from its checkpoint). Each run: the "
+        "recipe `method=<m> task=<t> seed=<k> collector.total_frames=<N>` (the MuJoCo PPO "
+        "defaults: 2,048 frames per batch, 10 epochs, minibatch 64), evaluated like "
+        "`firl compare`: the deterministic policy, evaluation seed 10,000 + k, the task's "
+        "Finsler weights and fall penalty for every method. "
+        f"Generated at commit `{_git_head()}` on this machine's CPU.",
+        "",
+        'The page\'s reference numbers (../shared/DESIGN.md, "Reference numbers") are MuJoCo '
+        "aggregates over SlopedHopper-12, Walker2d-5 and HalfCheetah-5 in units we do not have; "
+        "beside our per-task numbers we show them as given (success, energy normalised to PPO) "
+        "and the page's CVaR_0.1 divided by its PPO's (1.50), against ours divided by our PPO's.",
+        "",
+        "## The page's claims",
+        "",
+        "| claim | verdict | the numbers |",
+        "| --- | --- | --- |",
+    ]
+    for claim, verdict, nums in claims(tables):
+        lines.append(f"| {claim} | **{verdict}** | {nums} |")
+    lines += [
+        "",
+        'Rule: "reproduced" when the measured effect points the page\'s way, is at least half '
+        "the page's size, and the two methods' 95% intervals (pooled episodes; energy: every "
+        "seed's ratio) do not overlap; for the success claim, each rate within 10 points of "
+        "the page's and FiRL's interval above PPO's; \"not measured\" when a run is missing.",
+    ]
+    order = ["SlopedHopper-12", "SlopedWalker2d-5", "SlopedHalfCheetah-5", "SpotRamp"]
+    labels = [lb for lb in order if lb in data] + sorted(
+        lb for lb in data if lb not in order and "-slope" not in lb and "-noise" not in lb
+    )
+    for label in labels:
+        rows, per_seed = tables[label]
+        recs = data[label]
+        seeds = sorted({int(r["metrics"]["seed"]) for r in recs})
+        lines += ["", f"## {label}", "", f"Budget: {_budget(recs)}.", ""]
+        lines.append(to_markdown(rows, label, seeds, "ppo"))
+        lines += ["", "Beside the page:", "", _page_table(rows, label)]
+        lines += ["", _missing_line(label, recs, grids, root)]
+        if figures:
+            slug = label.replace("/", "_")
+            hist = {}
+            for r in recs:
+                if r["history"]:
+                    hist.setdefault(r["metrics"]["method"], []).append(r["history"])
+            order_m = [r["method"] for r in rows]
+            hist = {m: hist[m] for m in order_m if m in hist}
+            if hist:
+                f = plots.learning_curves(
+                    hist, img / f"results_{slug}_learning_curves.png", title=label
+                )
+                lines += ["", f"![learning curves]({rel_img}/{f.name})"]
+            if any(not math.isnan(r.get("energy_norm", math.nan)) for r in per_seed):
+                ps = [r for r in per_seed if not math.isnan(r["energy_norm"])]
+                f = plots.pareto(ps, img / f"results_{slug}_pareto.png", title=label, summary=rows)
+                lines += ["", f"![Pareto]({rel_img}/{f.name})"]
+    lines += _sweep_sections(data, tables, img, rel_img, figures)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+def _missing_line(label: str, recs, grids: Iterable[str], root: Path) -> str:
+    done = {(r["metrics"]["method"], int(r["metrics"]["seed"])) for r in recs}
+    missing = []
+    for g in grids:
+        for run in GRIDS[g].runs():
+            if run.label == label and (run.method, run.seed) not in done:
+                missing.append(f"{run.method}/seed{run.seed} ({run_state(run, root)})")
+    if not missing:
+        return "Every run of its grid finished."
+    return "Not yet finished (not in the table): " + ", ".join(missing) + "."
+
+
+def _sweep_sections(data, tables, img: Path, rel_img: str, figures: bool) -> list[str]:
+    from firl_torchrl import plots
+
+    lines = []
+    for key, title, prefix, unit in (
+        (
+            "slope_deg",
+            "Slope sweep (the page's robustness figure)",
+            "SlopedHopper-slope",
+            "slope (deg)",
+        ),
+        (
+            "normal_noise_deg",
+            "Perception noise on the terrain normal",
+            "SlopedHopper-12-noise",
+            "sigma (deg)",
+        ),
+    ):
+        labels = [lb for lb in data if lb.startswith(prefix)]
+        if not labels:
+            lines += ["", f"## {title}", "", "Not measured: no run of this grid finished."]
+            continue
+        rows = []
+        for lb in labels:
+            x = float(data[lb][0]["metrics"][key])
+            for r in tables[lb][0]:
+                rows.append({**r, key: x, "slope_deg": x})
+        rows.sort(key=lambda r: (r["method"], r[key]))
+        recs = [r for lb in labels for r in data[lb]]
+        lines += ["", f"## {title}", "", f"Budget: {_budget(recs)}.", ""]
+        head = f"| method | {unit} | seeds | success [95% CI] | fall [95% CI] | CVaR_0.1 cost [95% CI] |"
+        if key == "normal_noise_deg":
+            head += " page (FiRL success) |"
+        lines += [head, "|" + " --- |" * (head.count("|") - 1)]
+        for r in rows:
+            cell = (
+                f"| {r['method']} | {r[key]:g} | {r['seeds']} | "
+                f"{r['success_rate_pooled']:.3f} [{r['success_rate_ci_low']:.3f}, {r['success_rate_ci_high']:.3f}] | "
+                f"{r['fall_rate_pooled']:.3f} [{r['fall_rate_ci_low']:.3f}, {r['fall_rate_ci_high']:.3f}] | "
+                f"{r['cvar_cost_pooled']:.3f} [{r['cvar_cost_ci_low']:.3f}, {r['cvar_cost_ci_high']:.3f}] |"
+            )
+            if key == "normal_noise_deg":
+                pg = PAGE_NOISE.get(r[key]) if r["method"] == "firl" else None
+                cell += f" {f'{pg}%' if pg else '—'} |"
+            lines.append(cell)
+        if figures and key == "slope_deg":
+            fig_rows = [
+                {
+                    "method": r["method"],
+                    "slope_deg": r[key],
+                    "success_rate": r["success_rate"],
+                    "success_rate_std": r["success_rate_std"],
+                    "cvar_cost": r["cvar_cost"],
+                    "cvar_cost_std": r["cvar_cost_std"],
+                }
+                for r in rows
+            ]
+            f = plots.robustness(
+                fig_rows, img / "results_slope_robustness.png", title="SlopedHopper"
+            )
+            lines += ["", "Mean ± std over seeds:", "", f"![robustness]({rel_img}/{f.name})"]
+    return lines
+
+
+# ---------------------------------------------------------------------------- CLI
+def _seeds(text: str) -> list[int]:
+    try:
+        return [int(s) for s in text.split(",") if s.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--seeds must be comma-separated integers, e.g. 0,1,2; got {text!r}"
+        ) from None
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--grid", choices=sorted(GRIDS), help="the grid to run (or list)")
+    p.add_argument("--frames", type=int, help="frames per run (default: the grid's)")
+    p.add_argument("--seeds", type=_seeds, help="comma-separated seeds (default: the grid's)")
+    p.add_argument("--jobs", type=int, default=1, help="local processes (default 1)")
+    p.add_argument("--ray", metavar="ADDRESS", help="run on a Ray cluster: auto, ray://..., local")
+    p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per run")
+    p.add_argument("--out", type=Path, default=RESULTS, help="results root")
+    p.add_argument("--override", action="append", default=[], help="extra hydra override")
+    p.add_argument("--list", action="store_true", help="list the grid's runs and their state")
+    p.add_argument("--report", action="store_true", help="write docs/results.md from the CSVs")
+    p.add_argument("--report-path", type=Path, default=REPORT)
+    p.add_argument("--img", type=Path, default=IMG, help="the report's figure folder")
+    a = p.parse_args(argv)
+    if a.report:
+        print(report(a.out, a.report_path, a.img))
+        return 0
+    if not a.grid:
+        p.error("give --grid <name> (or --report)")
+    if a.jobs < 1 or a.episodes < 1 or (a.frames is not None and a.frames < 1):
+        p.error("--jobs, --episodes and --frames must be positive integers")
+    g = GRIDS[a.grid]
+    runs = g.runs(a.seeds)
+    frames = a.frames or g.frames
+    if a.list:
+        for r in runs:
+            print(f"{r.name}: {run_state(r, a.out)}")
+        return 0
+    print(f"grid {a.grid}: {len(runs)} runs at {frames:,} frames -> {a.out}", flush=True)
+    run_grid(
+        runs,
+        a.out,
+        frames,
+        a.episodes,
+        a.jobs,
+        a.ray,
+        a.override,
+        log=lambda s: print(s, flush=True),
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,134 @@
+"""benchmarks/reproduce.py: the resumable task x method x seed grid and its report."""
+
+from __future__ import annotations
+
+import importlib.util
+import shutil
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from conftest import SHORT, TINY
+
+ROOT = Path(__file__).resolve().parents[1]
+_spec = importlib.util.spec_from_file_location("reproduce", ROOT / "benchmarks" / "reproduce.py")
+rp = importlib.util.module_from_spec(_spec)
+sys.modules["reproduce"] = rp  # (dataclasses resolve the module by name)
+_spec.loader.exec_module(rp)
+
+#: 4 iterations of 64 frames, a checkpoint every 2: a run stopped after 2 resumes at 2
+EXTRA = [*TINY, SHORT, "checkpoint.every=2", "task.eval_num_envs=4"]
+FRAMES, EPISODES = 256, 4
+
+
+def _runs(*methods: str) -> list:
+    return [rp.Run("DirectionalTerrain", "DirectionalTerrain", m, 0) for m in methods]
+
+
+def test_every_grid_names_recipes_that_compose():
+    from firl_torchrl.recipes import compose
+
+    assert [r.method for r in rp.GRIDS["hopper"].runs([0])] == list(rp.SEVEN)
+    assert len(rp.GRIDS["hopper"].runs()) == 21
+    assert len(rp.GRIDS["walker_cheetah"].runs()) == 18
+    assert len(rp.GRIDS["slope"].runs()) == 30 and len(rp.GRIDS["noise"].runs()) == 18
+    assert len(rp.GRIDS["spot"].runs()) == 2
+    # every method once, and one cell of each sweep (their cells differ in a number; the
+    # other grids name plain task recipes, composed by tests/test_recipes.py)
+    runs = rp.GRIDS["hopper"].runs([0])
+    for name in ("slope", "noise"):
+        cells = {r.label: r for r in rp.GRIDS[name].runs([0]) if r.method == "firl"}
+        runs.append(list(cells.values())[-1])
+    for run in runs:
+        cfg = compose(rp.run_overrides(run, Path("/nonexistent"), 1000))
+        assert cfg.method.name == run.method and cfg.collector.total_frames == 1000
+        for key, value in run.sweep:
+            assert cfg.task.env_kwargs[key] == value
+    assert {r.sweep for r in rp.GRIDS["slope"].runs([0])} == {
+        (("slope_deg", float(a)),) for a in (0, 3, 6, 9, 12)
+    }
+
+
+def test_a_tiny_grid_runs_skips_finished_runs_and_resumes_a_stopped_one(tmp_path):
+    root = tmp_path / "results"
+    # a run stopped half way: 2 of its 4 iterations and a checkpoint, no metrics.csv
+    stopped = rp.Run("DirectionalTerrain", "DirectionalTerrain", "firl", 0)
+    folder = stopped.folder(root)
+    from firl_torchrl.recipes import compose, train
+
+    train(compose(rp.run_overrides(stopped, folder, FRAMES, [*EXTRA, "max_iterations=2"])))
+    ckpt = torch.load(folder / "checkpoint.pt", weights_only=False)
+    assert ckpt["iteration"] == 2 and not (folder / rp.FINISHED).exists()
+    # the results folder moves to another machine / a fresh clone: only relative layout kept
+    moved = tmp_path / "elsewhere" / "results"
+    shutil.copytree(root, moved)
+    shutil.rmtree(root)
+
+    lines: list[str] = []
+    out = rp.run_grid(_runs("ppo", "firl"), moved, FRAMES, EPISODES, extra=EXTRA, log=lines.append)
+    assert [r["status"] for r in out] == ["done", "done"]
+    rows = {r["row"]["method"]: r["row"] for r in out}
+    assert rows["ppo"]["resumed"] == 0 and rows["firl"]["resumed"] == 1
+    assert rows["firl"]["frames"] == FRAMES and rows["firl"]["iterations"] == 4
+    new = stopped.folder(moved)
+    hist = rp._read_csv(new / "history.csv")
+    assert [int(h["iteration"]) for h in hist] == [1, 2, 3, 4]  # the first 2 from the checkpoint
+    for name in ("metrics.csv", "episodes.csv", "history.csv"):
+        assert (new / name).stat().st_size > 0
+    assert len(rp._read_csv(new / "episodes.csv")) == EPISODES
+    assert any("(resumed)" in ln for ln in lines)
+
+    # a rerun trains nothing: both runs are finished
+    again = rp.run_grid(
+        _runs("ppo", "firl"), moved, FRAMES, EPISODES, extra=EXTRA, log=lines.append
+    )
+    assert [r["status"] for r in again] == []
+    assert lines[-1] == "2 of 2 runs finished before: skipped"
+
+    # the report reads them back: the compare table with intervals, verdicts, the missing runs
+    md = tmp_path / "results.md"
+    rp.report(moved, md, tmp_path / "img", grids=())
+    text = md.read_text()
+    assert "python benchmarks/reproduce.py --report" in text
+    assert "## DirectionalTerrain" in text and "| ppo | " in text and "| firl | " in text
+    assert "not measured" in text  # no SlopedHopper-12 runs here
+    assert (tmp_path / "img" / "results_DirectionalTerrain_pareto.png").is_file()
+
+
+def test_the_report_marks_the_page_claims_from_the_numbers():
+    def row(method, cvar, lo, hi, succ, slo, shi, energy, dist):
+        return {
+            "method": method,
+            "cvar_cost_pooled": cvar,
+            "cvar_cost_ci_low": lo,
+            "cvar_cost_ci_high": hi,
+            "success_rate_pooled": succ,
+            "success_rate_ci_low": slo,
+            "success_rate_ci_high": shi,
+            "energy_norm": energy,
+            "energy_norm_std": 0.01,
+            "distance": dist,
+        }
+
+    rows = [
+        row("ppo", 10.0, 9.0, 11.0, 0.82, 0.78, 0.85, 1.0, 5.0),
+        row("cvar_ppo", 8.0, 7.0, 8.5, 0.85, 0.8, 0.9, 1.1, 4.0),
+        row("firl", 6.0, 5.0, 6.5, 0.97, 0.95, 0.99, 0.85, 5.0),
+    ]
+    per_seed = [{"method": "firl", "energy_norm": e} for e in (0.84, 0.86, 0.85)]
+    verdicts = [v for _, v, _ in rp.claims({"SlopedHopper-12": (rows, per_seed)})]
+    assert verdicts == ["reproduced"] * 4
+    rows[2] = row("firl", 9.5, 8.5, 10.5, 0.83, 0.8, 0.86, 1.02, 5.0)
+    per_seed = [{"method": "firl", "energy_norm": e} for e in (0.99, 1.02, 1.05)]
+    verdicts = [v for _, v, _ in rp.claims({"SlopedHopper-12": (rows, per_seed)})]
+    assert verdicts == ["not reproduced"] * 3 + ["reproduced"]
+    assert [v for _, v, _ in rp.claims({})] == ["not measured"] * 4
+
+
+@pytest.mark.parametrize("argv", [["--grid", "nope"], ["--grid", "hopper", "--seeds", "a,b"]])
+def test_bad_cli_input_exits_2(argv, capsys):
+    with pytest.raises(SystemExit) as err:
+        rp.main(argv)
+    assert err.value.code == 2
