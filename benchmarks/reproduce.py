@@ -353,6 +353,11 @@ def run_grid(
                 ray.init(include_dashboard=False)
             else:
                 ray.init(address=ray_address)
+        module = sys.modules[run_one.__module__]
+        if module.__name__ != "__main__":  # (imported as a module: the workers may lack it)
+            from ray import cloudpickle
+
+            cloudpickle.register_pickle_by_value(module)
         remote = ray.remote(num_cpus=1)(run_one)
         pending = {remote.remote(*a): a[0] for a in args}
         while pending:

@@ -132,3 +132,23 @@ def test_bad_cli_input_exits_2(argv, capsys):
     with pytest.raises(SystemExit) as err:
         rp.main(argv)
     assert err.value.code == 2
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(
+    importlib.util.find_spec("ray") is None, reason="ray (extra 'distributed') missing"
+)
+def test_the_grid_on_a_local_ray_cluster_writes_the_runs_csvs_in_the_driver(tmp_path):
+    import ray
+
+    root = tmp_path / "results"
+    try:
+        out = rp.run_grid(
+            _runs("ppo", "firl"), root, 128, EPISODES, ray_address="local", extra=EXTRA
+        )
+    finally:
+        ray.shutdown()
+    assert sorted(r["status"] for r in out) == ["done", "done"]
+    for run in _runs("ppo", "firl"):
+        rows = rp._read_csv(run.folder(root) / rp.FINISHED)
+        assert rows[0]["frames"] == 128 and rows[0]["method"] == run.method
