@@ -153,7 +153,8 @@ class Run:
 
 @dataclass(frozen=True)
 class Grid:
-    """A grid: ``(label, task, overrides, sweep)`` cells x methods x seeds."""
+    """A grid: ``(label, task, overrides, sweep)`` cells x methods x seeds (``methods`` in
+    run order)."""
 
     cells: tuple[tuple[str, str, tuple[str, ...], tuple[tuple[str, float], ...]], ...]
     methods: tuple[str, ...]
@@ -171,12 +172,25 @@ class Grid:
         return out
 
 
+#: the hopper grid's run order: the methods the page's claims compare first (PPO, FiRL,
+#: CVaR-PPO), so that a grid stopped early has the claims' runs (the tables keep SEVEN's order)
+HOPPER_ORDER = (
+    "ppo",
+    "firl",
+    "cvar_ppo",
+    "ppo_finsler",
+    "dist_ppo",
+    "riemannian_ppo",
+    "quasimetric_ppo",
+)
+
+
 def _cell(task: str) -> tuple:
     return (task, task, (), ())
 
 
 GRIDS: dict[str, Grid] = {
-    "hopper": Grid((_cell("SlopedHopper-12"),), SEVEN),
+    "hopper": Grid((_cell("SlopedHopper-12"),), HOPPER_ORDER),
     "walker_cheetah": Grid(
         (_cell("SlopedWalker2d-5"), _cell("SlopedHalfCheetah-5")), ("ppo", "ppo_finsler", "firl")
     ),

@@ -30,7 +30,8 @@ def _runs(*methods: str) -> list:
 def test_every_grid_names_recipes_that_compose():
     from firl_torchrl.recipes import compose
 
-    assert [r.method for r in rp.GRIDS["hopper"].runs([0])] == list(rp.SEVEN)
+    hopper = [r.method for r in rp.GRIDS["hopper"].runs([0])]
+    assert sorted(hopper) == sorted(rp.SEVEN) and hopper[:3] == ["ppo", "firl", "cvar_ppo"]
     assert len(rp.GRIDS["hopper"].runs()) == 21
     assert len(rp.GRIDS["walker_cheetah"].runs()) == 18
     assert len(rp.GRIDS["slope"].runs()) == 30 and len(rp.GRIDS["noise"].runs()) == 18
