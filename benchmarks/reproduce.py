@@ -96,6 +96,8 @@ PAGE_MUJOCO = {
     "ppo_finsler": (94.6, 0.93, 1.25),
     "firl": (97.4, 0.87, 0.80),
 }
+#: the tasks the page gives numbers for (the MuJoCo aggregate's three, the Spot ramp)
+PAGE_TASKS = ("SlopedHopper-12", "SlopedWalker2d-5", "SlopedHalfCheetah-5", "SpotRamp")
 #: the page's Spot ramp (Isaac Sim): success %, energy per m (normalised), CVaR, fall %
 PAGE_SPOT_RAMP = {"ppo": (88, 1.00, 1.40, 12), "firl": (96, 0.95, 0.78, 5)}
 #: the page's success % of FiRL under noise on the terrain normal (sigma deg -> %)
@@ -648,7 +650,7 @@ def _page_table(rows: Sequence[dict[str, Any]], label: str) -> str:
             lines.append(
                 f"| {m} | {r['success_rate_pooled']:.1%} | {pg[0] if pg else '—'}% | "
                 f"{_fmt(r['energy_per_metre'] / ppo_epm if ppo_epm else math.nan, 2)} | "
-                f"{pg[1] if pg else '—'} | "
+                f"{pg[1]:.2f} | "
                 f"{_fmt(r['cvar_cost_pooled'] / ppo_cvar if ppo_cvar else math.nan, 2)} | "
                 f"{pg[2] / 1.40:.2f} | {r['fall_rate_pooled']:.1%} | {pg[3] if pg else '—'}% |"
                 if pg
@@ -664,10 +666,49 @@ def _page_table(rows: Sequence[dict[str, Any]], label: str) -> str:
         rel = r["cvar_cost_pooled"] / ppo_cvar if ppo_cvar else math.nan
         lines.append(
             f"| {m} | {r['success_rate_pooled']:.1%} | {f'{pg[0]}%' if pg else '—'} | "
-            f"{_fmt(r.get('energy_norm', math.nan), 2)} | {pg[1] if pg else '—'} | "
+            f"{_fmt(r.get('energy_norm', math.nan), 2)} | {f'{pg[1]:.2f}' if pg else '—'} | "
             f"{_fmt(rel, 2)} | {f'{pg[2] / 1.50:.2f}' if pg else '—'} |"
         )
     return "\n".join(lines)
+
+
+def _vs(r: dict[str, Any], p: dict[str, Any], key: str) -> str:
+    """``higher`` / ``lower`` when the two 95% intervals of ``key`` separate, else ``within
+    the intervals``."""
+    if r[f"{key}_ci_low"] > p[f"{key}_ci_high"]:
+        return "higher, the intervals separate"
+    if r[f"{key}_ci_high"] < p[f"{key}_ci_low"]:
+        return "lower, the intervals separate"
+    return "the intervals overlap"
+
+
+def reading(rows: Sequence[dict[str, Any]], label: str) -> str:
+    """One paragraph on the task, read from the numbers: every method against PPO."""
+    by = {r["method"]: r for r in rows}
+    p = by.get("ppo")
+    if p is None:
+        return "No finished PPO run on this task: nothing is compared."
+    seeds = sorted({int(r["seeds"]) for r in rows})
+    parts = [
+        f"PPO: success {p['success_rate_pooled']:.1%}, fall {p['fall_rate_pooled']:.1%}, "
+        f"CVaR_0.1 cost {p['cvar_cost_pooled']:.2f}."
+    ]
+    for m, r in by.items():
+        if m == "ppo":
+            continue
+        en = r.get("energy_norm", math.nan)
+        parts.append(
+            f"{m}: success {r['success_rate_pooled']:.1%} ({_vs(r, p, 'success_rate')}), "
+            f"CVaR_0.1 cost {_change(r['cvar_cost_pooled'], p['cvar_cost_pooled']):+.0%} "
+            f"({_vs(r, p, 'cvar_cost')}), energy "
+            + (f"{en - 1.0:+.0%}" if not math.isnan(en) else "n/a")
+            + " of PPO's."
+        )
+    caveat = (
+        f" Seeds per method: {', '.join(map(str, seeds))}; the intervals are over evaluation "
+        "episodes of the trained policies, not over training seeds."
+    )
+    return " ".join(parts) + caveat
 
 
 def _budget(records: Sequence[dict[str, Any]]) -> str:
@@ -749,8 +790,14 @@ def report(
         recs = data[label]
         seeds = sorted({int(r["metrics"]["seed"]) for r in recs})
         lines += ["", f"## {label}", "", f"Budget: {_budget(recs)}.", ""]
-        lines.append(to_markdown(rows, label, seeds, "ppo"))
-        lines += ["", "Beside the page:", "", _page_table(rows, label)]
+        table = to_markdown(rows, label, seeds, "ppo").replace(
+            "(comparison.csv: every column's mean ± std over seeds; runs.csv: per seed)",
+            f"(per run: benchmarks/results/{label}/<method>/seed<k>/metrics.csv)",
+        )
+        lines.append(table)
+        if label in PAGE_TASKS:
+            lines += ["", "Beside the page:", "", _page_table(rows, label)]
+        lines += ["", "Read from the numbers: " + reading(rows, label)]
         lines += ["", _missing_line(label, recs, grids, root)]
         if figures:
             slug = label.replace("/", "_")
