@@ -17,7 +17,9 @@ Grids (:data:`GRIDS`; ``--frames`` defaults to the page's 1M, the Spot ramp to 1
   (``+task.env_kwargs.normal_noise_deg``: :class:`~firl_torchrl.transforms.MujocoKinematics`
   tilts the *reported* normal; the physics and the policy's observation do not see it, only
   the Finsler cost does) x (ppo, firl);
-* ``spot``: SpotRamp x (ppo, firl) x seed 0.
+* ``spot``: SpotRamp x (ppo, firl) x seed 0;
+* ``smoke``: DirectionalTerrain x (ppo, firl) x seed 0 at 8,192 frames: the machinery in a
+  minute or two (give it ``--out`` elsewhere: it is not part of the page's table).
 
 Each run is the recipe ``method=<m> task=<t> seed=<k> collector.total_frames=<N>`` trained by
 :func:`firl_torchrl.recipes.train` into ``benchmarks/results/<task>/<method>/seed<k>/`` and
@@ -221,6 +223,8 @@ GRIDS: dict[str, Grid] = {
         ("ppo", "firl"),
     ),
     "spot": Grid((_cell("SpotRamp"),), ("ppo", "firl"), seeds=(0,), frames=100_000),
+    # the machinery on the seeds' terrain in a minute or two (not part of the page's table)
+    "smoke": Grid((_cell("DirectionalTerrain"),), ("ppo", "firl"), seeds=(0,), frames=8192),
 }
 
 
