@@ -409,7 +409,8 @@ def run_grid(
 
 
 def run_state(run: Run, root: Path) -> str:
-    """``finished``, ``partial (<frames> frames)`` (a checkpoint to resume) or ``not started``."""
+    """``finished``, ``partial (<frames> frames ...)`` (a checkpoint to resume) or ``not started
+    (no checkpoint yet)`` (a run in its first checkpoint interval reads so too)."""
     folder = run.folder(root)
     if (folder / FINISHED).is_file():
         return "finished"
@@ -422,7 +423,7 @@ def run_state(run: Run, root: Path) -> str:
             return f"partial ({int(frames):,} frames in its checkpoint)"
         except Exception:
             return "partial (unreadable checkpoint)"
-    return "not started"
+    return "not started (no checkpoint yet)"
 
 
 # ------------------------------------------------------------------------- report
@@ -716,10 +717,12 @@ def reading(rows: Sequence[dict[str, Any]], label: str) -> str:
 
 
 def _budget(records: Sequence[dict[str, Any]]) -> str:
+    spot = any(str(r["metrics"]["task_id"]).startswith("Spot") for r in records)
+    page = "the page: Isaac Sim, its budget not given" if spot else "the page: 1,000,000"
     frames = sorted({int(r["metrics"]["frames"]) for r in records})
     eps = sorted({int(r["metrics"]["episodes"]) for r in records})
     return (
-        f"{' / '.join(f'{f:,}' for f in frames)} frames per run, "
+        f"{' / '.join(f'{f:,}' for f in frames)} frames per run ({page}), "
         f"{' / '.join(map(str, eps))} evaluation episodes per run"
     )
 
@@ -821,6 +824,19 @@ def report(
                 f = plots.pareto(ps, img / f"results_{slug}_pareto.png", title=label, summary=rows)
                 lines += ["", f"![Pareto]({rel_img}/{f.name})"]
     lines += _sweep_sections(data, tables, img, rel_img, figures)
+    absent = []
+    for g in grids:
+        if g == "smoke":
+            continue
+        labels_g = list(dict.fromkeys(r.label for r in GRIDS[g].runs()))
+        empty = [lb for lb in labels_g if lb not in data]
+        if empty:
+            absent.append(
+                f"- `--grid {g}`: {', '.join(empty)} (no finished run; "
+                f"{len(GRIDS[g].runs())} runs in the grid)"
+            )
+    if absent:
+        lines += ["", "## Not measured yet", "", *absent]
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return path
