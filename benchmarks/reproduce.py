@@ -788,6 +788,16 @@ def report(
         "seed's ratio) do not overlap; for the success claim, each rate within 10 points of "
         "the page's and FiRL's interval above PPO's; \"not measured\" when a run is missing.",
     ]
+    hop = data.get("SlopedHopper-12", [])
+    short = sorted({int(r["metrics"]["frames"]) for r in hop if r["metrics"]["frames"] < 1e6})
+    if short:
+        lines += [
+            "",
+            f"The SlopedHopper-12 runs trained {', '.join(f'{f:,}' for f in short)} frames, "
+            "not the page's 1,000,000: a verdict here is about that budget, and \"not "
+            'reproduced" says that this budget does not show the claim, not that 1M frames '
+            "would not.",
+        ]
     order = ["SlopedHopper-12", "SlopedWalker2d-5", "SlopedHalfCheetah-5", "SpotRamp"]
     labels = [lb for lb in order if lb in data] + sorted(
         lb for lb in data if lb not in order and "-slope" not in lb and "-noise" not in lb
