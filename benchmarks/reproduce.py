@@ -555,7 +555,8 @@ def claims(tables: dict[str, tuple]) -> list[tuple[str, str, str]]:
 
     The rule: "reproduced" when the measured effect points the page's way, is at least half
     the page's size, and the two methods' 95% intervals (pooled episodes; energy: the seeds'
-    min-max) do not overlap; "not reproduced" otherwise; "not measured" when a run it needs
+    min-max) do not overlap (for cost and energy also: FiRL succeeds in at least half its
+    episodes and no less often than PPO); "not reproduced" otherwise; "not measured" when a run it needs
     is missing.
     """
     out = []
@@ -566,7 +567,22 @@ def claims(tables: dict[str, tuple]) -> list[tuple[str, str, str]]:
         p, f = rows["ppo"], rows["firl"]
         dc = _change(f["cvar_cost_pooled"], p["cvar_cost_pooled"])
         sep = f["cvar_cost_ci_high"] < p["cvar_cost_ci_low"]
-        ok = dc <= -0.35 / 2 and sep
+        # a lower cost from falling sooner is no reproduction: FiRL must also succeed in at
+        # least half of its episodes and no less often than PPO
+        works = f["success_rate_pooled"] >= max(0.5, p["success_rate_pooled"])
+        moves = (
+            f" FiRL travels {_fmt(f['distance'], 2)} m, PPO {_fmt(p['distance'], 2)} m (mean "
+            f"over seeds); success {f['success_rate_pooled']:.0%} and "
+            f"{p['success_rate_pooled']:.0%}"
+            + (
+                ""
+                if works
+                else ": FiRL succeeds in under half its episodes, so the lower "
+                "cost is not the page's effect"
+            )
+            + "."
+        )
+        ok = dc <= -0.35 / 2 and sep and works
         out.append(
             (
                 "SlopedHopper-12: CVaR_0.1 tail cost about -35% against PPO",
@@ -578,20 +594,21 @@ def claims(tables: dict[str, tuple]) -> list[tuple[str, str, str]]:
                 "its tail to impact forces: CVaR_0.1 impact here "
                 f"{_fmt(f.get('cvar_impact', math.nan), 1)} against "
                 f"{_fmt(p.get('cvar_impact', math.nan), 1)}, "
-                f"{_change(f.get('cvar_impact', math.nan), p.get('cvar_impact', math.nan)):+.0%})",
+                f"{_change(f.get('cvar_impact', math.nan), p.get('cvar_impact', math.nan)):+.0%})."
+                + moves,
             )
         )
         en = [r["energy_norm"] for r in per_seed if r["method"] == "firl"]
         en = [x for x in en if not math.isnan(x)]
         de = f["energy_norm"] - 1.0
-        ok = bool(en) and de <= -0.15 / 2 and max(en) < 1.0
+        ok = bool(en) and de <= -0.15 / 2 and max(en) < 1.0 and works
         out.append(
             (
                 "SlopedHopper-12: total energy about -15% against PPO",
                 "reproduced" if ok else "not reproduced",
                 f"FiRL's energy / PPO's (same seed) {_fmt(f['energy_norm'])} ± "
                 f"{_fmt(f['energy_norm_std'])} over {len(en)} seeds ({de:+.0%}; per seed "
-                f"{', '.join(_fmt(x) for x in en)})",
+                f"{', '.join(_fmt(x) for x in en)})." + moves,
             )
         )
         ps, fs = p["success_rate_pooled"], f["success_rate_pooled"]
@@ -615,7 +632,8 @@ def claims(tables: dict[str, tuple]) -> list[tuple[str, str, str]]:
             out.append((c, "not measured", "needs finished ppo and firl runs on SlopedHopper-12"))
     if "ppo" in rows and "cvar_ppo" in rows:
         p, c = rows["ppo"], rows["cvar_ppo"]
-        lower_risk = c["cvar_cost_ci_high"] < p["cvar_cost_ci_low"]
+        # a method that falls in most episodes reduces no risk (its lower cost: shorter falls)
+        lower_risk = c["cvar_cost_ci_high"] < p["cvar_cost_ci_low"] and c["fall_rate_pooled"] < 0.5
         slower = c["distance"] < p["distance"]
         out.append(
             (
@@ -626,7 +644,9 @@ def claims(tables: dict[str, tuple]) -> list[tuple[str, str, str]]:
                 f"[{_fmt(p['cvar_cost_ci_low'])}, {_fmt(p['cvar_cost_ci_high'])}]; distance "
                 f"along the slope {_fmt(c['distance'], 2)} m against {_fmt(p['distance'], 2)} m "
                 f"(mean over seeds); success {c['success_rate_pooled']:.1%} against "
-                f"{p['success_rate_pooled']:.1%}",
+                f"{p['success_rate_pooled']:.1%}; fall {c['fall_rate_pooled']:.0%} against "
+                f"{p['fall_rate_pooled']:.0%} (reproduced also needs CVaR-PPO to fall in under "
+                "half its episodes)",
             )
         )
     else:
@@ -785,7 +805,9 @@ def report(
         "",
         'Rule: "reproduced" when the measured effect points the page\'s way, is at least half '
         "the page's size, and the two methods' 95% intervals (pooled episodes; energy: every "
-        "seed's ratio) do not overlap; for the success claim, each rate within 10 points of "
+        "seed's ratio) do not overlap, and for cost and energy FiRL succeeds in at least half "
+        "its episodes and no less often than PPO (a lower cost from falling sooner is not the "
+        "page's effect); for the success claim, each rate within 10 points of "
         "the page's and FiRL's interval above PPO's; \"not measured\" when a run is missing.",
     ]
     hop = data.get("SlopedHopper-12", [])

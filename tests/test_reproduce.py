@@ -111,6 +111,7 @@ def test_the_report_marks_the_page_claims_from_the_numbers():
             "energy_norm": energy,
             "energy_norm_std": 0.01,
             "distance": dist,
+            "fall_rate_pooled": 1.0 - succ,
         }
 
     rows = [
