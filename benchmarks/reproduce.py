@@ -789,7 +789,7 @@ def report(
         "Finsler weights and fall penalty for every method. "
         f"Generated at commit `{_git_head()}` on this machine's CPU.",
         "",
-        'The page\'s reference numbers (../shared/DESIGN.md, "Reference numbers") are MuJoCo '
+        'The page\'s reference numbers ([reference.md](reference.md)) are MuJoCo '
         "aggregates over SlopedHopper-12, Walker2d-5 and HalfCheetah-5 in units we do not have; "
         "beside our per-task numbers we show them as given (success, energy normalised to PPO) "
         "and the page's CVaR_0.1 divided by its PPO's (1.50), against ours divided by our PPO's.",

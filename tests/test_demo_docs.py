@@ -27,11 +27,15 @@ def _table(text: str) -> list[list[str]]:
 def test_readme_table_parses_and_has_every_demo_method():
     rows = _table((ROOT / "README.md").read_text(encoding="utf-8"))
     head, rule, body = rows[0], rows[1], rows[2:]
-    assert head == ["method", *(label for label, _ in COLUMNS)]
+    metrics = [label for label, _ in COLUMNS]
+    assert head == ["method", *metrics, "reaches the goal", "slip-region paths"]
     assert all(set(c) <= set("-: ") for c in rule) and len(rule) == len(head)
     assert [r[0] for r in body] == list(demo.METHODS)
+    n = len(demo.SEEDS)
     for r in body:
-        assert len(r) == len(head) and all(CELL.match(c) for c in r[1:]), r
+        assert len(r) == len(head) and all(CELL.match(c) for c in r[1 : 1 + len(metrics)]), r
+        assert re.fullmatch(rf"\d of {n} seeds", r[-2]), r
+        assert re.fullmatch(rf"\d+ of {100 * n}", r[-1]), r
 
 
 def _fake_demo_output(out: Path, methods=demo.METHODS) -> None:
