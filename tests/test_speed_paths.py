@@ -96,7 +96,7 @@ def test_compile_auto_without_a_compiler_says_so_in_one_line_and_stays_eager(
     monkeypatch.setenv("PATH", str(tmp_path))  # no c++, g++ or clang++ here
     monkeypatch.delenv("CXX", raising=False)
     long = f"max_iterations={AUTO_MIN_ITERATIONS}"
-    cfg = resolve_speed(compose(["task=SlopedHopper-12", long]))
+    cfg = resolve_speed(compose(["task=SlopedHopper-12", long, "collector.sync=auto"]))
     assert cfg.compile is False  # eager: the rest of the fast path stays
     assert cfg.optim.fused is True and cfg.collector.sync is False
     lines = capsys.readouterr().out.strip().splitlines()

@@ -77,3 +77,9 @@ STATE_ACTION_MEAN = "state_action_mean"
 STATE_VALUE_QUANTILES = "state_value_quantiles"
 #: the distributional TD targets written by CVaRGAE ``[..., K]``
 VALUE_TARGET_QUANTILES = "value_target_quantiles"
+
+#: the risk-premium critic's termination-event head at (x, a)
+#: (:func:`firl_torchrl.modules.make_risk_premium_critic`, read by the premium objectives)
+PREMIUM_EVENT_LOGIT = ("premium", "event_logit")
+PREMIUM_Y_OTHER = ("premium", "y_other")
+PREMIUM_Y_EVENT = ("premium", "y_event")

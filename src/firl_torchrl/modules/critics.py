@@ -339,9 +339,7 @@ def make_nested_cvar_critic(
 
 # ------------------------------------------------------------------- risk-premium critic
 #: the event head's outputs at ``(x, a)`` (:class:`RiskPremiumCritic`)
-PREMIUM_EVENT_LOGIT = ("premium", "event_logit")
-PREMIUM_Y_OTHER = ("premium", "y_other")
-PREMIUM_Y_EVENT = ("premium", "y_event")
+from firl_torchrl.keys import PREMIUM_EVENT_LOGIT, PREMIUM_Y_EVENT, PREMIUM_Y_OTHER  # noqa: E402
 
 
 class RiskPremiumCritic(TensorDictModuleBase):

@@ -55,7 +55,7 @@ from torchrl.objectives.value.functional import (
 
 from firl_torchrl import keys as _keys
 from firl_torchrl._compat import make_target_param
-from firl_torchrl.modules.critics import PREMIUM_EVENT_LOGIT, PREMIUM_Y_EVENT, PREMIUM_Y_OTHER
+from firl_torchrl.keys import PREMIUM_EVENT_LOGIT, PREMIUM_Y_EVENT, PREMIUM_Y_OTHER
 from firl_torchrl.objectives.value import RiskValueEstimators, _next
 from firl_torchrl.risk.cvar import check_alpha
 from firl_torchrl.risk.premium import two_point_kappa
