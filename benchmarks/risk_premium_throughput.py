@@ -1,12 +1,12 @@
-"""Training frames/s of the risk-premium learner against ppo_finsler and firl (one-step).
+"""Training frames/s of FiRL (the risk-premium learner) against ppo_finsler and firl_nested.
 
-``python benchmarks/risk_premium_throughput.py [iterations] [rounds]`` on DirectionalTerrain:
-``method=ppo_finsler``, ``method=firl`` (the one-step nested estimator, the recipe default)
-and ``method=firl`` with its critic, loss and value estimator swapped for the risk-premium
-learner (:func:`premium_method`: ``critic=premium``, ``RiskPremiumLoss`` with a target
-critic, ``RiskPremiumGAE``). Each round runs each arm for ``iterations`` iterations of 2048
-frames, alternating the order; the fps of an arm is the median over its iterations after the
-first. Timings are only comparable as ratios within one run.
+``python benchmarks/risk_premium_throughput.py [iterations] [rounds]`` on DirectionalTerrain
+at the demo PRESET's batch shape (4096 frames from 128 robots, 4 epochs of 512):
+``method=ppo_finsler``, ``method=firl`` (the recipe default: ``RiskPremiumLoss``,
+``RiskPremiumGAE``, the premium critic) and ``method=firl_nested`` (the one-step nested
+learner). Each round runs each arm for ``iterations`` iterations, alternating the order; the
+fps of an arm is the median over its iterations after the first. Timings are only comparable
+as ratios within one run; run it through ``cpu-guard`` and write the load beside them.
 """
 
 from __future__ import annotations
@@ -16,56 +16,28 @@ import statistics
 import sys
 import tempfile
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from firl_torchrl.recipes.config import compose
+from firl_torchrl.recipes.demo import PRESET
 from firl_torchrl.recipes.train import train
 
 
-def premium_method(cfg: DictConfig, alpha: float = 0.1) -> DictConfig:
-    """``cfg`` (a composed ``method=firl`` recipe) with the risk-premium learner's nodes."""
-    OmegaConf.set_struct(cfg, False)
-    m, ppo = cfg.method, cfg.ppo
-    m.critic = "premium"
-    m.loss = OmegaConf.create(
-        {
-            "_target_": "firl_torchrl.objectives.RiskPremiumLoss",
-            "alpha": alpha,
-            "delay_value": True,
-            "clip_epsilon": ppo.clip_epsilon,
-            "entropy_coeff": ppo.entropy_coeff,
-            "critic_coeff": ppo.critic_coeff,
-            "normalize_advantage": ppo.normalize_advantage,
-            "loss_critic_type": "l2",
-        }
-    )
-    m.value = OmegaConf.create(
-        {
-            "_target_": "firl_torchrl.objectives.RiskPremiumGAE",
-            "gamma": ppo.gamma,
-            "lmbda": ppo.lmbda,
-            "alpha": alpha,
-        }
-    )
-    return cfg
-
-
 def _cfg(name: str, iterations: int, run_dir: str) -> DictConfig:
-    base = "ppo_finsler" if name == "ppo_finsler" else "firl"
-    cfg = compose(
+    return compose(
         [
-            f"method={base}",
+            f"method={name}",
             "task=DirectionalTerrain",
-            f"collector.total_frames={2048 * iterations}",
+            *[p for p in PRESET if not p.startswith("collector.total_frames")],
+            f"collector.total_frames={4096 * iterations}",
             "progress=false",
             f"run_dir={run_dir}/{name}",
         ]
     )
-    return premium_method(cfg) if name == "firl_premium" else cfg
 
 
 def main(iterations: int = 3, rounds: int = 2) -> None:
-    arms = ("ppo_finsler", "firl_premium", "firl")
+    arms = ("ppo_finsler", "firl", "firl_nested")
     fps = {a: [] for a in arms}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(rounds):

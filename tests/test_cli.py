@@ -131,7 +131,10 @@ def test_evaluate_a_missing_checkpoint_does_not_talk_about_resuming(tmp_path, ca
         (["methods=[ppo]", "seeds=[]"], "seeds=[] is empty"),
         (["methods=[ppo]", "seeds=[0]", "collector.total_frames=0"], "collector.total_frames=0"),
         (["methods=[firl]", "seeds=[0]", "method.loss.alpha=1.5"], "method.loss.alpha"),
-        (["methods=[firl]", "seeds=[0]", "method.num_quantiles=0"], "method.num_quantiles=0"),
+        (
+            ["methods=[firl_nested]", "seeds=[0]", "method.num_quantiles=0"],
+            "method.num_quantiles=0",
+        ),
     ],
 )
 def test_compare_bad_input_is_one_line_before_anything_is_written(
@@ -160,7 +163,8 @@ def test_train_bad_values_are_one_line_and_leave_no_run_folder(
     tmp_path, capsys, monkeypatch, override, needles
 ):
     monkeypatch.chdir(tmp_path)
-    assert main(["train", "method=firl", "max_iterations=1", *TINY, override]) == 2
+    method = "firl_nested" if "num_quantiles" in override else "firl"  # firl has no quantiles
+    assert main(["train", f"method={method}", "max_iterations=1", *TINY, override]) == 2
     err = _one_line_error(capsys)
     for needle in needles:
         assert needle in err, (needle, err)

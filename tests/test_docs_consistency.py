@@ -129,7 +129,8 @@ def test_the_firl_lines_the_docs_show_are_accepted(page, monkeypatch, tmp_path):
 def test_stated_recipe_numbers_are_the_recipes():
     conf = ROOT / "src" / "firl_torchrl" / "recipes" / "conf"
     k = {
-        m: OmegaConf.load(conf / "method" / f"{m}.yaml").num_quantiles for m in ("firl", "dist_ppo")
+        m: OmegaConf.load(conf / "method" / f"{m}.yaml").num_quantiles
+        for m in ("firl_nested", "dist_ppo")
     }
     recipes_md = (DOCS / "recipes.md").read_text(encoding="utf-8")
     said = re.search(r"set `num_quantiles: (\d+)`", recipes_md)

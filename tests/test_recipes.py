@@ -21,6 +21,7 @@ METHODS = [
     "cvar_ppo",
     "quasimetric_ppo",
     "firl",
+    "firl_nested",
 ]
 
 
@@ -56,13 +57,17 @@ def test_defaults_follow_the_torchrl_ppo_mujoco_recipe():
         0.95,
         0.2,
     )
-    assert (cfg.method.num_quantiles, cfg.method.loss.alpha, cfg.method.value.alpha) == (
-        16,
-        0.1,
-        0.1,
-    )
-    # firl and dist_ppo: the nested-CVaR critic and actor (issue 9), with an entropy floor
-    for name in ("firl", "dist_ppo"):
+    assert (cfg.method.loss.alpha, cfg.method.value.alpha) == (0.1, 0.1)
+    nested = compose(["method=firl_nested", "task=SlopedHopper-12"]).method
+    assert (nested.num_quantiles, nested.loss.alpha, nested.value.alpha) == (16, 0.1, 0.1)
+    # firl: the risk-premium learner (GAE on r + kappa, the event-head critic, a target critic)
+    firl = compose(["method=firl"]).method
+    assert (firl.critic, firl.loss.delay_value) == ("premium", True)
+    assert firl.loss._target_ == "firl_torchrl.objectives.RiskPremiumLoss"
+    assert firl.value._target_ == "firl_torchrl.objectives.RiskPremiumGAE"
+    assert firl.value.alpha == firl.loss.alpha == 0.1
+    # firl_nested and dist_ppo: the nested-CVaR critic and actor (issue 9), with an entropy floor
+    for name in ("firl_nested", "dist_ppo"):
         m = compose([f"method={name}"]).method
         assert (m.critic, m.loss.critic_target) == ("nested", "nested")
         assert m.value._target_ == "firl_torchrl.objectives.NestedCVaR"
@@ -110,14 +115,14 @@ def test_every_method_trains_from_the_same_graph(method, tmp_path):
     losses = {k: v for k, v in res.history[-1].items() if k.startswith("train/loss_")}
     assert {"train/loss_objective", "train/loss_critic"} <= set(losses)
     assert all(math.isfinite(v) for v in losses.values())
-    quantile = method in ("dist_ppo", "firl")
+    quantile = method in ("dist_ppo", "firl_nested")
     out = res.critic.out_keys[0]
     assert out == ("state_value_quantiles" if quantile else "state_value")
     if method == "cvar_ppo":
         assert "train/cppo_lagrange" in res.history[-1]
 
 
-@pytest.mark.parametrize("method", ["dist_ppo", "firl"])
+@pytest.mark.parametrize("method", ["dist_ppo", "firl_nested"])
 def test_the_documented_return_distribution_override_trains(method, tmp_path):
     # docs/recipes.md and method/dist_ppo.yaml: "one override away"; read from the yaml so
     # the comment cannot drift from what is tested
@@ -167,7 +172,7 @@ def test_training_env_meters_what_the_loop_and_the_loss_read():
 
 
 @pytest.mark.parametrize("task", ["DirectionalTerrain", "SlopedHopper-12"])
-@pytest.mark.parametrize("method", ["ppo", "firl", "firl+nested_q"])
+@pytest.mark.parametrize("method", ["ppo", "firl", "firl_nested", "firl_nested+nested_q"])
 def test_integration_losses_finite_and_checkpoint_loads(task, method, tmp_path):
     n_envs = 8 if task == "DirectionalTerrain" else 2
     method, _, critic = method.partition("+")

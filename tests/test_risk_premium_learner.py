@@ -348,3 +348,115 @@ def test_lattice_critic_and_deterministic_kappa_one_hot():
         w = run.counts.double() * det
         k_det = float((w * rep["kappa"].double()).sum() / w.sum())
         assert abs(k_det) < 0.01 * scale, (seed, k_det)
+
+
+# ------------------------------------------------------------------ the event head's options
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from firl_torchrl.modules import RandomFourierFeatures, TwoPartEventHead  # noqa: E402
+
+
+@settings(max_examples=60, deadline=None)
+@given(p=st.floats(1e-4, 0.5), w=st.floats(1.0, 200.0))
+def test_the_weighted_head_loss_is_minimised_at_the_calibrated_logit(p, w):
+    """Prior correction: E[loss] over e ~ Bernoulli(p) has its minimum at l = logit(p)
+    whatever the event weight w (the derivative vanishes there and is increasing)."""
+    zero = torch.zeros(1, dtype=torch.float64)
+
+    def expected(logit):
+        one, nil = torch.ones(1, dtype=torch.float64), zero
+        return p * premium_head_loss(logit, zero, zero, zero, one, w) + (1 - p) * premium_head_loss(
+            logit, zero, zero, zero, nil, w
+        )
+
+    star = torch.logit(torch.tensor([p], dtype=torch.float64))
+    for shift, sign in ((0.0, 0), (-0.5, -1), (0.5, 1)):
+        logit = (star + shift).requires_grad_()
+        (grad,) = torch.autograd.grad(expected(logit).sum(), logit)
+        if sign == 0:
+            assert abs(float(grad)) < 1e-9
+        else:
+            assert sign * float(grad) > 0
+
+
+def test_event_weight_one_is_plain_bce_and_bad_weights_name_the_fix():
+    g = torch.Generator().manual_seed(0)
+    logit, y, yo, ye = (torch.randn(6, 1, generator=g) for _ in range(4))
+    e = torch.tensor([[1.0], [0.0], [0.0], [1.0], [0.0], [0.0]])
+    torch.testing.assert_close(
+        premium_head_loss(logit, yo, ye, y, e, 1.0), premium_head_loss(logit, yo, ye, y, e)
+    )
+    actor = make_categorical_actor(2, in_features=3, num_cells=(8,))
+    critic = make_risk_premium_critic(in_features=3, num_actions=2, num_cells=(8,))
+    for bad in (0.5, float("inf"), float("nan")):
+        with pytest.raises(ValueError, match="event_weight must be a finite number >= 1"):
+            RiskPremiumLoss(actor, critic, event_weight=bad)
+
+
+def test_separate_event_head_with_fourier_features():
+    critic = make_risk_premium_critic(
+        in_features=3,
+        num_actions=2,
+        event_net="separate",
+        event_fourier_features=16,
+        event_fourier_scale=4.0,
+        event_activation="relu",
+        seed=3,
+    )
+    assert isinstance(critic.head_net, TwoPartEventHead)
+    rff = critic.head_net.classifier[0]
+    assert isinstance(rff, RandomFourierFeatures) and rff.B.shape == (3, 16)
+    # the frequencies are a buffer: saved, loaded, and drawn from the seed
+    again = make_risk_premium_critic(
+        in_features=3,
+        num_actions=2,
+        event_net="separate",
+        event_fourier_features=16,
+        event_fourier_scale=4.0,
+        event_activation="relu",
+        seed=3,
+    )
+    torch.testing.assert_close(again.head_net.classifier[0].B, rff.B)
+    assert "head_net.classifier.0.B" in critic.state_dict()
+    td = TensorDict({"observation": torch.randn(5, 3), "action": torch.arange(5) % 2}, [5])
+    out = critic.head(critic(td))
+    assert out["premium", "event_logit"].shape == (5, 1)
+    # the prior p = sigmoid(-5) at init, as for the shared head
+    torch.testing.assert_close(critic.head_net.classifier[1][-1].bias, torch.tensor([-5.0]))
+    # the classifier's weights are its own: its gradient does not reach the y regressor
+    loss = critic.head(td.clone())["premium", "event_logit"].sum()
+    loss.backward()
+    assert all(p.grad is None or not p.grad.any() for p in critic.head_net.regressor.parameters())
+    assert any(
+        p.grad.abs().sum() > 0
+        for p in critic.head_net.classifier.parameters()
+        if p.grad is not None
+    )
+    # a training step through the loss module
+    actor, _, _ = _modules()
+    lm = RiskPremiumLoss(actor, critic, alpha=0.1, event_weight=10.0)
+    lm.make_value_estimator(gamma=0.9, lmbda=0.8)
+    batch = _batch(fall_at=(1, 3))
+    with torch.no_grad():
+        actor(batch)
+    out = lm(batch)
+    assert torch.isfinite(out["loss_premium"])
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"event_net": "split"}, "event_net must be 'shared' or 'separate'"),
+        ({"event_fourier_features": 8}, "needs event_net='separate'"),
+        ({"event_net": "separate", "event_fourier_features": -1}, "event_fourier_features must"),
+        ({"event_net": "separate", "event_activation": "gelu"}, "event_activation must be one"),
+        (
+            {"event_net": "separate", "event_fourier_features": 4, "event_fourier_scale": 0.0},
+            "scale must be a positive number",
+        ),
+    ],
+)
+def test_bad_event_head_options_name_the_parameter(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        make_risk_premium_critic(in_features=3, num_actions=2, **kwargs)

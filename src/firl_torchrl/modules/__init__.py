@@ -12,7 +12,9 @@ from firl_torchrl.modules.critics import (
     STATE_VALUE_QUANTILES,
     VALUE_TARGET_QUANTILES,
     NestedCVaRQCritic,
+    RandomFourierFeatures,
     RiskPremiumCritic,
+    TwoPartEventHead,
     make_nested_cvar_critic,
     make_quantile_critic,
     make_risk_premium_critic,
@@ -22,7 +24,9 @@ from firl_torchrl.modules.critics import (
 
 __all__ = [
     "NestedCVaRQCritic",
+    "RandomFourierFeatures",
     "RiskPremiumCritic",
+    "TwoPartEventHead",
     "STATE_ACTION_MEAN",
     "STATE_VALUE",
     "STATE_VALUE_QUANTILES",

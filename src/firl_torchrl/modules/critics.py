@@ -34,7 +34,9 @@ __all__ = [
     "PREMIUM_EVENT_LOGIT",
     "PREMIUM_Y_EVENT",
     "PREMIUM_Y_OTHER",
+    "RandomFourierFeatures",
     "RiskPremiumCritic",
+    "TwoPartEventHead",
     "make_risk_premium_critic",
     "make_nested_cvar_critic",
     "make_quantile_critic",
@@ -448,6 +450,64 @@ class RiskPremiumCritic(TensorDictModuleBase):
         return tensordict
 
 
+class RandomFourierFeatures(nn.Module):
+    r"""Random Fourier features of the first ``in_features`` inputs, appended to the input.
+
+    .. math::
+
+        z \mapsto \big[\, z,\ \sin(z_{:d} B),\ \cos(z_{:d} B) \,\big],
+        \qquad B \in \mathbb R^{d \times m},\ B_{ij} \sim \mathcal N(0, s^2),
+
+    ``d = in_features``, ``m = num_features``, ``s = scale`` (per unit of the input). A
+    network on these features resolves details of size about ``1 / s`` that an MLP on ``z``
+    alone smooths over (the spectral bias; Tancik et al. 2020, "Fourier features let networks
+    learn high frequency functions"; Rahimi & Recht 2007). ``B`` is a fixed buffer drawn from
+    ``torch.Generator().manual_seed(seed)`` (saved in the ``state_dict``). Input ``[..., D]``
+    with ``D >= d``; output ``[..., D + 2 m]``.
+
+    Examples:
+        >>> import torch
+        >>> rff = RandomFourierFeatures(2, num_features=8, scale=4.0)
+        >>> rff(torch.zeros(5, 3)).shape
+        torch.Size([5, 19])
+    """
+
+    def __init__(self, in_features: int, num_features: int, scale: float, seed: int = 0) -> None:
+        super().__init__()
+        for name, v in (("in_features", in_features), ("num_features", num_features)):
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"{name} must be a positive int, got {name}={v!r}.")
+        if not (float(scale) > 0.0) or float(scale) == float("inf"):
+            raise ValueError(
+                f"scale must be a positive number (frequencies per unit of input), got scale={scale!r}."
+            )
+        g = torch.Generator().manual_seed(int(seed))
+        self.register_buffer("B", torch.randn(in_features, num_features, generator=g) * scale)
+        self.in_features, self.num_features, self.scale = in_features, num_features, float(scale)
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        proj = z[..., : self.in_features] @ self.B.to(z.dtype)
+        return torch.cat((z, torch.sin(proj), torch.cos(proj)), -1)
+
+
+class TwoPartEventHead(nn.Module):
+    """The event head as two networks: ``classifier(z) -> [..., 1]`` (the event logit) and
+    ``regressor(z) -> [..., 2]`` (``y_other``, ``y_event``); output ``[..., 3]`` in the
+    :class:`RiskPremiumCritic` head's order. Separate weights keep the rare event's
+    cross-entropy from sharing features with the least-squares fit of ``y`` (whose gradients
+    are orders of magnitude larger)."""
+
+    def __init__(self, classifier: nn.Module, regressor: nn.Module) -> None:
+        super().__init__()
+        self.classifier, self.regressor = classifier, regressor
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        return torch.cat((self.classifier(z), self.regressor(z)), -1)
+
+
+_ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU, "silu": nn.SiLU, "elu": nn.ELU}
+
+
 def make_risk_premium_critic(
     *,
     in_features: int,
@@ -461,6 +521,12 @@ def make_risk_premium_critic(
     activation_class: type[nn.Module] | Callable = nn.Tanh,
     last_layer_gain: float = 0.01,
     event_logit_init: float = -5.0,
+    event_net: str = "shared",
+    event_num_cells: Sequence[int] | None = None,
+    event_activation: str | None = None,
+    event_fourier_features: int = 0,
+    event_fourier_scale: float = 1.0,
+    seed: int = 0,
     device: torch.device | str | None = None,
 ) -> RiskPremiumCritic:
     """Build the :class:`RiskPremiumCritic`: a scalar ``V(x)`` and the event head at ``(x, a)``.
@@ -472,9 +538,20 @@ def make_risk_premium_critic(
     Keyword Args:
         in_features: observation width (the concatenated ``in_keys``).
         action_spec, num_actions, action_dim: the action the head reads (see above).
-        num_cells, activation_class, last_layer_gain, device: both MLPs (TorchRL's PPO
-            example initialisation).
+        num_cells, activation_class, last_layer_gain, device: ``V``'s MLP and the head's
+            (TorchRL's PPO example initialisation).
         event_logit_init: initial bias of the event logit (prior ``p = sigmoid(init)``).
+        event_net: ``"shared"`` (one MLP ``[obs, a] -> 3``) or ``"separate"`` (a
+            :class:`TwoPartEventHead`: the classifier of ``p(event | x, a)`` has its own
+            weights).
+        event_num_cells, event_activation: the separate classifier's hidden sizes (default
+            ``num_cells``) and activation (``"tanh"``, ``"relu"``, ``"silu"``, ``"elu"``;
+            default ``activation_class``).
+        event_fourier_features, event_fourier_scale: with ``m > 0`` features, the classifier
+            reads :class:`RandomFourierFeatures` of the observation (``m`` sin/cos pairs at
+            frequencies ``N(0, scale^2)`` per unit) besides ``[obs, a]``; needs
+            ``event_net="separate"``.
+        seed: seed of the Fourier frequencies.
 
     Examples:
         >>> import torch
@@ -512,11 +589,42 @@ def make_risk_premium_critic(
         raise ValueError(f"{name} must be a positive int, got {name}={width!r}.")
     if isinstance(in_features, bool) or not isinstance(in_features, int) or in_features < 1:
         raise ValueError(f"in_features must be a positive int, got in_features={in_features!r}.")
+    if event_net not in ("shared", "separate"):
+        raise ValueError(f"event_net must be 'shared' or 'separate', got event_net={event_net!r}.")
+    m = event_fourier_features
+    if isinstance(m, bool) or not isinstance(m, int) or m < 0:
+        raise ValueError(
+            f"event_fourier_features must be an int >= 0, got event_fourier_features={m!r}."
+        )
+    if m and event_net != "separate":
+        raise ValueError(
+            f"event_fourier_features={m} needs event_net='separate' (the Fourier features feed "
+            "the classifier only); set event_net='separate' or event_fourier_features=0."
+        )
+    if event_activation is not None and event_activation not in _ACTIVATIONS:
+        raise ValueError(
+            f"event_activation must be one of {sorted(_ACTIVATIONS)} or None, got "
+            f"event_activation={event_activation!r}."
+        )
     in_keys = [in_keys] if isinstance(in_keys, str) else list(in_keys)
     value_net = _mlp(in_features, 1, num_cells, activation_class, last_layer_gain, device)
-    head_net = _mlp(in_features + width, 3, num_cells, activation_class, last_layer_gain, device)
-    with torch.no_grad():
-        head_net[-1].bias[0] = float(event_logit_init)
+    if event_net == "shared":
+        head_net = _mlp(
+            in_features + width, 3, num_cells, activation_class, last_layer_gain, device
+        )
+        with torch.no_grad():
+            head_net[-1].bias[0] = float(event_logit_init)
+    else:
+        act = _ACTIVATIONS[event_activation] if event_activation else activation_class
+        cells = list(num_cells if event_num_cells is None else event_num_cells)
+        clf = _mlp(in_features + width + 2 * m, 1, cells, act, last_layer_gain, device)
+        with torch.no_grad():
+            clf[-1].bias[0] = float(event_logit_init)
+        if m:
+            rff = RandomFourierFeatures(in_features, m, event_fourier_scale, seed)
+            clf = nn.Sequential(rff.to(device), clf)
+        reg = _mlp(in_features + width, 2, num_cells, activation_class, last_layer_gain, device)
+        head_net = TwoPartEventHead(clf, reg)
     return RiskPremiumCritic(
         value_net,
         head_net,

@@ -38,6 +38,7 @@ mean, so the premium counts only the event's tail (``docs/risk.md``).
 
 from __future__ import annotations
 
+import math
 from contextlib import nullcontext
 from dataclasses import dataclass
 
@@ -373,20 +374,32 @@ def premium_head_loss(
     y_event: torch.Tensor,
     y: torch.Tensor,
     event: torch.Tensor,
+    event_weight: float = 1.0,
 ) -> torch.Tensor:
     r"""Per-sample loss of the event head, ``[..., 1]``:
 
     .. math::
 
-        \mathrm{BCE}(\ell, e) + \tfrac12 (1 - e)\,(\hat y_\mathrm{other} - y)^2
+        w\, e \,\mathrm{softplus}(-(\ell + \log w))
+        + (1 - e)\, \mathrm{softplus}(\ell + \log w)
+        + \tfrac12 (1 - e)\,(\hat y_\mathrm{other} - y)^2
         + \tfrac12\, e\, (\hat y_\mathrm{event} - y)^2 ,
 
     ``e`` the event flag, ``y`` the (detached) one-step target: the classifier of ``p(e | x,
-    a)`` and the least-squares conditional means of each branch.
+    a)`` and the least-squares conditional means of each branch. ``w = event_weight >= 1``
+    weights the rare events' cross-entropy by ``w`` with the prior corrected: the weighted
+    loss is minimised at ``sigmoid(l + log w) = w p / (w p + 1 - p)``, i.e. at
+    ``l = logit p``, so ``sigmoid(l)`` stays a calibrated probability (King & Zeng 2001's
+    prior correction of case-control sampling). ``w = 1`` is plain BCE.
     """
     e = event.to(logit.dtype)
     y = y.detach()
-    bce = torch.nn.functional.binary_cross_entropy_with_logits(logit, e, reduction="none")
+    w = float(event_weight)
+    if w == 1.0:
+        bce = torch.nn.functional.binary_cross_entropy_with_logits(logit, e, reduction="none")
+    else:
+        z = logit + math.log(w)
+        bce = w * e * torch.nn.functional.softplus(-z) + (1.0 - e) * torch.nn.functional.softplus(z)
     return bce + 0.5 * (1.0 - e) * (y_other - y).pow(2) + 0.5 * e * (y_event - y).pow(2)
 
 
@@ -410,6 +423,9 @@ class RiskPremiumLoss(ClipPPOLoss):
     Keyword Args:
         alpha: CVaR level in ``(0, 1]``. Defaults to ``0.1``.
         premium_coeff: weight of ``loss_premium``. Defaults to ``1.0``.
+        event_weight: weight ``w >= 1`` of the event samples in the head's cross-entropy,
+            prior-corrected so that ``p_hat`` stays calibrated (:func:`premium_head_loss`).
+            Defaults to ``1.0``.
         delay_value: keep a target critic (``target_critic_network_params``, moved by
             TorchRL's ``SoftUpdate``) for the head's bootstrap ``V'(x')``.
         loss_critic_type: ClipPPOLoss's (default ``"l2"``: least squares).
@@ -479,6 +495,7 @@ class RiskPremiumLoss(ClipPPOLoss):
         *,
         alpha: float = 0.1,
         premium_coeff: float = 1.0,
+        event_weight: float = 1.0,
         delay_value: bool = False,
         clip_epsilon: float = 0.2,
         entropy_bonus: bool = True,
@@ -524,6 +541,13 @@ class RiskPremiumLoss(ClipPPOLoss):
             **kwargs,
         )
         self.premium_coeff = coeff
+        w = float(event_weight)
+        if not (w >= 1.0) or w == float("inf"):
+            raise ValueError(
+                f"event_weight must be a finite number >= 1 (the weight of the rare event's "
+                f"cross-entropy; 1 is plain BCE), got event_weight={event_weight!r}."
+            )
+        self.event_weight = w
         self.delay_value = delay_value
         if delay_value:
             self.target_critic_network_params = TensorDictParams(
@@ -627,7 +651,7 @@ class RiskPremiumLoss(ClipPPOLoss):
         with ctx:
             out = self.critic_network.head(td)
         logit, y_other, y_event = (out.get(key) for key in (k.event_logit, k.y_other, k.y_event))
-        loss = premium_head_loss(logit, y_other, y_event, y, event)
+        loss = premium_head_loss(logit, y_other, y_event, y, event, self.event_weight)
         return self.premium_coeff * loss, torch.sigmoid(logit.detach()).mean()
 
     @dispatch

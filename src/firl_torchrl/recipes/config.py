@@ -22,7 +22,7 @@ Examples:
     >>> from firl_torchrl.recipes.config import compose
     >>> cfg = compose(["method=firl", "task=DirectionalTerrain"])
     >>> cfg.method.name, cfg.method.critic, cfg.method.loss.alpha, cfg.collector.frames_per_batch
-    ('firl', 'nested', 0.1, 2048)
+    ('firl', 'premium', 0.1, 2048)
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ import functools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Optional
 
 from omegaconf import MISSING, DictConfig, OmegaConf
 from omegaconf.errors import ValidationError
@@ -217,6 +217,7 @@ class RiskPremiumLossConfig(LossConfig):
     critic_network: Any = None
     alpha: float = 0.1
     premium_coeff: float = 1.0
+    event_weight: float = 1.0
     delay_value: bool = False
     clip_epsilon: float = 0.2
     entropy_bonus: bool = True
@@ -242,6 +243,25 @@ class RiskPremiumGAEConfig(LossConfig):
 
 
 # ---------------------------------------------------------------- training schema
+@dataclass
+class EventHeadConfig:
+    """The premium critic's termination-event head (``method.critic=premium``): the
+    ``event_<name>`` arguments of :func:`~firl_torchrl.modules.make_risk_premium_critic`.
+
+    ``net``: ``shared`` (one MLP for the event logit and both branch means) or ``separate``
+    (the classifier of ``p(event | x, a)`` has its own weights); ``num_cells`` /
+    ``activation``: the separate classifier's hidden sizes and activation (``null``: the
+    critic's); ``fourier_features`` / ``fourier_scale``: random Fourier features of the
+    observation for the classifier (0: none).
+    """
+
+    net: str = "shared"
+    num_cells: Optional[list[int]] = None  # noqa: UP045 (omegaconf reads Optional)
+    activation: Optional[str] = None  # noqa: UP045
+    fourier_features: int = 0
+    fourier_scale: float = 1.0
+
+
 @dataclass
 class MethodConfig:
     """One training method: reward shaping, critic kind, loss and value-estimator nodes.
@@ -269,6 +289,8 @@ class MethodConfig:
     target_polyak: float = 0.995
     #: ``method.critic=quasimetric``: the IQE critic's ``components``, ``dim_per_component``
     quasimetric: dict[str, Any] = field(default_factory=dict)
+    #: ``method.critic=premium``: the event head (:class:`EventHeadConfig`)
+    event_head: EventHeadConfig = field(default_factory=lambda: EventHeadConfig())
     loss: Any = MISSING
     value: Any = MISSING
 

@@ -372,14 +372,21 @@ def nested_q_critic(env: EnvBase, cfg: DictConfig) -> TensorDictModule:
     )
 
 
-@register_critic("premium")
+@register_critic("premium", reads=("event_head",))
 def premium_critic(env: EnvBase, cfg: DictConfig) -> TensorDictModule:
     """The risk-premium learner's critic: a scalar ``V(x)`` and the termination-event head at
-    ``(x, a)`` sized from the env's action spec (:func:`~firl_torchrl.modules.make_risk_premium_critic`)."""
+    ``(x, a)`` sized from the env's action spec (:func:`~firl_torchrl.modules.make_risk_premium_critic`;
+    ``method.event_head``: its ``event_<name>`` keyword arguments without the prefix, e.g.
+    ``{net: separate, fourier_features: 64, fourier_scale: 4}``; absent: the shared head)."""
     from firl_torchrl.modules import make_risk_premium_critic
 
+    head = OmegaConf.to_container(cfg.method.get("event_head") or {}, resolve=True)
     return make_risk_premium_critic(
-        in_features=_obs_dim(env), action_spec=env.action_spec, num_cells=list(cfg.hidden)
+        in_features=_obs_dim(env),
+        action_spec=env.action_spec,
+        num_cells=list(cfg.hidden),
+        seed=int(cfg.get("seed", 0)),
+        **{f"event_{k}": v for k, v in head.items()},
     )
 
 

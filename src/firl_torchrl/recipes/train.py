@@ -209,7 +209,7 @@ def build_modules(cfg: DictConfig, seed: int) -> tuple[nn.Module, nn.Module, nn.
         spec = graph.critic_spec(cfg)
         where = ", ".join(
             [f"method.critic={cfg.method.critic}"]
-            + [f"method.{key}={cfg.method[key]}" for key in spec.reads]
+            + [f"method.{key}={cfg.method.get(key)}" for key in spec.reads]
         )
         critic = graph.make_critic(probe, cfg)
         where = "method.loss"

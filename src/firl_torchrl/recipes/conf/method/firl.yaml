@@ -1,19 +1,21 @@
-# FiRL: reward = task_reward - cost_coef * F(x, v) (FinslerTransform), the nested-CVaR critic
-# (K tail atoms + V_alpha) and actor (NestedCVaR: one-step Rockafellar-Uryasev advantage),
-# FiRLLoss (clipped PPO + pinball/least-squares critic). No GAE lambda: it would mix the mean
-# of later steps back in (firl_torchrl.objectives.nested). The entropy bonus is the floor the
-# CVaR advantage needs (it counts the policy's own noise as risk).
+# FiRL, the risk-premium learner: reward = task_reward - cost_coef * F(x, v) (FinslerTransform);
+# nested CVaR_alpha as GAE(lambda) on r~ = r + kappa(x, a) (RiskPremiumGAE), where kappa <= 0 is
+# the closed-form CVaR premium of the termination-event head of the premium critic
+# (RiskPremiumCritic: V(x), p(fall | x, a), E[y | x, a, fall], E[y | x, a, no fall]);
+# RiskPremiumLoss (clipped PPO + V's least squares + the head's loss). docs/risk.md.
+# The one-step nested learner that was `firl` before is `method=firl_nested`.
 defaults:
-  - /loss@loss: firl          # firl_torchrl.recipes.config.FiRLLossConfig
-  - /value@value: nested_cvar # firl_torchrl.recipes.config.NestedCVaRConfig
+  - /loss@loss: risk_premium   # firl_torchrl.recipes.config.RiskPremiumLossConfig
+  - /value@value: premium_gae  # firl_torchrl.recipes.config.RiskPremiumGAEConfig
   - /transform@finsler: finsler
-  - _ppo_base                 # the shared loss/value block
+  - _ppo_base                  # the shared loss/value block
   - _self_
 
 name: firl
-critic: nested
-num_quantiles: 16
+critic: premium
+# the Polyak target critic behind the head's bootstrapped one-step targets
 target_polyak: 0.98
+
 finsler:
   w_energy: ${task.finsler.w_energy}
   w_drift: ${task.finsler.w_drift}
@@ -24,12 +26,9 @@ finsler:
   reward_coef: ${task.cost_coef}
 loss:
   alpha: 0.1
-  kappa: 0.0
-  critic_target: nested
-  entropy_coeff: 0.01
-  # a Polyak target critic for the bootstrap V_alpha(x'): without it the Rockafellar-Uryasev
-  # target (slope 1/alpha in V_alpha(x') where the VaR atom lags) diverged on
-  # DirectionalTerrain, the seeds' terrain (V_alpha -2 per iteration, docs/risk.md)
+  event_weight: 1.0
   delay_value: true
+  loss_critic_type: l2
 value:
   alpha: ${method.loss.alpha}
+  lmbda: ${ppo.lmbda}

@@ -1,0 +1,288 @@
+"""The risk-premium learner's event head against the exact fall probability, and its path.
+
+Trains ``method=firl`` on ``DirectionalTerrain-contour`` (the demo PRESET, ``--frames``
+frames) with one event-head variant, then
+
+* **probes the head against the truth at the visited pairs**: 128 robots x 200 steps of the
+  trained policy (stochastic, the training distribution, and deterministic), the head's
+  ``p_hat(fall | x_t, a_t)`` against the env's own law, ``slip_prob`` times the indicator that
+  the robot's next position ``x_{t+1}`` lies in the slip disc (the fall is drawn there);
+  reported: the mean ``p_hat`` on pairs whose truth is ``slip_prob`` (target: within 30% of
+  it), the share of pairs 1 m or more outside the disc with ``p_hat >= 0.001`` and their 99th
+  percentile (target: below 0.001), and the mean ``|kappa|`` on pairs whose truth is 0 against
+  the mean ``|r|`` per step (target: within 1%);
+* **evaluates** 300 deterministic episodes (evaluation seed ``10000 + seed``): success, fall.
+
+The disc's centre, radius and ``slip_prob`` are read from the env for the truth only; the
+learner never sees them. One JSON line per run (``--out``/``runs.jsonl``); ``--variant`` names
+an entry of :data:`VARIANTS` (overrides of the recipe).
+
+    python benchmarks/premium_head.py --variant separate --seed 0 [--alpha 0.1] [--frames 491520]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import torch
+from omegaconf import OmegaConf
+from tensordict import TensorDict
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from firl_torchrl.envs import make_env
+from firl_torchrl.recipes import graph
+from firl_torchrl.recipes.compare import evaluate_checkpoint
+from firl_torchrl.recipes.config import compose
+from firl_torchrl.recipes.demo import PRESET
+from firl_torchrl.recipes.train import build_modules, train
+
+ROOT = Path(__file__).resolve().parents[1]
+#: event-head variants: recipe overrides on top of ``method=firl``
+VARIANTS: dict[str, list[str]] = {
+    "landed": [],
+    "separate": ["method.event_head.net=separate"],
+    "separate_w10": ["method.event_head.net=separate", "method.loss.event_weight=10"],
+    "relu": ["method.event_head.net=separate", "method.event_head.activation=relu"],
+    "relu_w10": [
+        "method.event_head.net=separate",
+        "method.event_head.activation=relu",
+        "method.loss.event_weight=10",
+    ],
+    "rff4": [
+        "method.event_head.net=separate",
+        "method.event_head.fourier_features=64",
+        "method.event_head.fourier_scale=4.0",
+    ],
+    "rff4_w10": [
+        "method.event_head.net=separate",
+        "method.event_head.fourier_features=64",
+        "method.event_head.fourier_scale=4.0",
+        "method.loss.event_weight=10",
+    ],
+    "rff4_w30": [
+        "method.event_head.net=separate",
+        "method.event_head.fourier_features=64",
+        "method.event_head.fourier_scale=4.0",
+        "method.loss.event_weight=30",
+    ],
+    "rff4_w10_ent": [
+        "method.event_head.net=separate",
+        "method.event_head.fourier_features=64",
+        "method.event_head.fourier_scale=4.0",
+        "method.loss.event_weight=10",
+        "method.loss.entropy_coeff=0.01",
+    ],
+    "rff4_w10_ent03": [
+        "method.event_head.net=separate",
+        "method.event_head.fourier_features=64",
+        "method.event_head.fourier_scale=4.0",
+        "method.loss.event_weight=10",
+        "method.loss.entropy_coeff=0.03",
+    ],
+    "ppo_finsler": [],
+}
+
+
+class _OracleEvent(torch.nn.Module):
+    """Control, not a learner: the event logit from the env's own zone (``slip_prob`` where
+    the position one step ahead, ``x + v dt``, lies in the disc, else 1e-6), switched on after
+    ``after`` calls of the head (the learned head before then); ``y_other``, ``y_event`` are
+    learned."""
+
+    def __init__(self, learned, zone, after: int = 0):
+        super().__init__()
+        self.learned, self.zone, self.after = learned, zone, after
+        self.register_buffer("calls", torch.zeros((), dtype=torch.long))
+
+    def forward(self, z):
+        out = self.learned(z)
+        if torch.is_grad_enabled():  # the loss's calls (the estimator's run without gradients)
+            self.calls += 1
+        if int(self.calls) < self.after:
+            return out
+        cx, cy, r, ps, dt = self.zone
+        x, y = z[..., 0] + dt * z[..., 2], z[..., 1] + dt * z[..., 3]
+        p = torch.where(torch.hypot(x - cx, y - cy) < r, ps, 1e-6)
+        return torch.cat([torch.logit(torch.full_like(x, 1.0) * p)[..., None], out[..., 1:]], -1)
+
+
+#: the loss's head calls per iteration of the PRESET: 4 epochs x 8 minibatches
+_CALLS_PER_ITERATION = 32
+
+
+def _register_oracle(after_iterations: int) -> str:
+    from firl_torchrl.envs.directional import DirectionalTerrain
+    from firl_torchrl.modules import make_risk_premium_critic
+
+    name = f"oracle_after{after_iterations}"
+    if name in graph.CRITICS:
+        return name
+
+    @graph.register_critic(name)
+    def _build(env, cfg):
+        c = make_risk_premium_critic(
+            in_features=env.observation_spec["observation"].shape[-1],
+            action_spec=env.action_spec,
+            num_cells=list(cfg.hidden),
+        )
+        ref = env
+        while not isinstance(ref, DirectionalTerrain) and hasattr(ref, "base_env"):
+            ref = ref.base_env
+        zone = (*ref.slip_center, ref.slip_radius, ref.slip_prob, ref.dt)
+        c.head_net = _OracleEvent(c.head_net, zone, after_iterations * _CALLS_PER_ITERATION)
+        return c
+
+    return name
+
+
+def recipe(variant: str, seed: int, alpha: float, frames: int, task: str, run_dir: str):
+    method = "ppo_finsler" if variant == "ppo_finsler" else "firl"
+    overrides = [
+        f"method={method}",
+        f"task={task}",
+        f"seed={seed}",
+        "progress=false",
+        f"run_dir={run_dir}",
+        *[p for p in PRESET if not p.startswith("collector.total_frames")],
+        f"collector.total_frames={frames}",
+    ]
+    if variant.startswith("oracle_after"):
+        overrides += [f"method.critic={_register_oracle(int(variant[len('oracle_after') :]))}"]
+    elif method == "firl":
+        overrides += [*VARIANTS[variant]]
+    if method == "firl":
+        overrides += [f"method.loss.alpha={alpha}"]
+    return compose(overrides)
+
+
+@torch.no_grad()
+def probe(run_dir: str, seed: int, steps: int = 200, envs: int = 128) -> dict:
+    ck = graph.load_checkpoint(run_dir)
+    cfg = OmegaConf.create(ck["config"])
+    actor, critic, loss, est = build_modules(cfg, seed)
+    loss.load_state_dict(ck["loss"])
+    if not hasattr(critic, "head"):
+        return {}
+    env = make_env(
+        cfg.task.id,
+        num_envs=envs,
+        seed=20000 + seed,
+        **OmegaConf.to_container(cfg.task.env_kwargs, resolve=True),
+    )
+    base = env
+    while not hasattr(base, "slip_center") and hasattr(base, "base_env"):
+        base = base.base_env
+    cx, cy = (float(v) for v in base.slip_center)
+    r, ps = float(base.slip_radius), float(base.slip_prob)
+    out = {}
+    params = loss.critic_network_params
+    with params.to_module(loss.critic_network):
+        for mode, et in (("stoch", ExplorationType.RANDOM), ("det", ExplorationType.DETERMINISTIC)):
+            with set_exploration_type(et):
+                td = env.rollout(steps, actor, break_when_any_done=False)
+            td = td.reshape(-1)
+            pairs = TensorDict(
+                {"observation": td["observation"], "action": td["action"]}, td.batch_size
+            )
+            h = loss.critic_network.head(pairs.clone())
+            p_hat = torch.sigmoid(h.get(loss.critic_network.head_keys[0])).squeeze(-1)
+            kappa = est.premium(pairs.clone(), params=params).squeeze(-1)
+            nxt = td["next", "observation"][:, :2]
+            d = torch.hypot(nxt[:, 0] - cx, nxt[:, 1] - cy)
+            inside, far = d < r, d >= r + 1.0
+            rew = td["next", "reward"].abs().mean()
+            row = {
+                "pairs": int(td.numel()),
+                "inside_pairs": int(inside.sum()),
+                "p_inside_mean": float(p_hat[inside].mean()) if inside.any() else None,
+                "p_inside_ratio": float(p_hat[inside].mean() / ps) if inside.any() else None,
+                "far_frac_ge_1e-3": float((p_hat[far] >= 1e-3).float().mean()),
+                "far_p99": float(p_hat[far].quantile(0.99)),
+                "far_p_mean": float(p_hat[far].mean()),
+                "kappa_det_mean": float(kappa[~inside].abs().mean()),
+                "kappa_inside_mean": float(kappa[inside].mean()) if inside.any() else None,
+                "abs_reward_mean": float(rew),
+                "kappa_det_over_reward": float(kappa[~inside].abs().mean() / rew),
+            }
+            out[mode] = {k: (round(v, 6) if isinstance(v, float) else v) for k, v in row.items()}
+    env.close()
+    # the hazard itself, wherever the policy goes: a robot at (x, y) moving +x at 1.5 m/s
+    # with action (1, 0), on lines y = 0 (through the disc) and y = -2.0, -2.5 (1 m and more
+    # outside it)
+    rows = []
+    for yv in (0.0, -(r + 1.0), -(r + 1.5)):
+        xs = torch.linspace(cx - 3.0, cx + 3.0, 61)
+        n = len(xs)
+        gx, gy = (float(v) for v in base.goal)
+        obs = torch.stack(
+            [
+                xs,
+                torch.full((n,), yv),
+                torch.full((n,), 1.5),
+                torch.zeros(n),
+                gx - xs,
+                torch.full((n,), gy - yv),
+                torch.ones(n),
+                torch.zeros(n),
+            ],
+            -1,
+        )
+        pairs = TensorDict(
+            {"observation": obs, "action": torch.tensor([[1.0, 0.0]]).expand(n, 2)}, [n]
+        )
+        with params.to_module(loss.critic_network):
+            h = loss.critic_network.head(pairs)
+        p_hat = torch.sigmoid(h.get(loss.critic_network.head_keys[0])).squeeze(-1)
+        nx = xs + 1.5 * float(base.dt)
+        d = torch.hypot(nx - cx, torch.full_like(nx, yv) - cy)
+        rows.append((p_hat, d))
+    p0, d0 = rows[0]
+    far = torch.cat([p for p, d in rows[1:]])
+    out["line"] = {
+        "p_inside_ratio": round(float(p0[d0 < r].mean() / ps), 4),
+        "p_inside_min_ratio": round(float(p0[d0 < r].min() / ps), 4),
+        "far_max": round(float(far.max()), 6),
+    }
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument(
+        "--variant", required=True, help=f"one of {sorted(VARIANTS)} or oracle_after<N> (a control)"
+    )
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--alpha", type=float, default=0.1)
+    ap.add_argument("--frames", type=int, default=491520)
+    ap.add_argument("--task", default="DirectionalTerrain-contour")
+    ap.add_argument("--episodes", type=int, default=300)
+    ap.add_argument("--out", default=str(ROOT / "results" / "premium-head"))
+    a = ap.parse_args()
+    run_dir = f"{a.out}/{a.task}/{a.variant}-a{a.alpha}-f{a.frames}/seed{a.seed}"
+    t0 = time.time()
+    train(recipe(a.variant, a.seed, a.alpha, a.frames, a.task, run_dir))
+    train_s = time.time() - t0
+    res = evaluate_checkpoint(run_dir, episodes=a.episodes, seeds=(10000 + a.seed,))[
+        "deterministic"
+    ]
+    row = {
+        "variant": a.variant,
+        "task": a.task,
+        "alpha": a.alpha,
+        "frames": a.frames,
+        "seed": a.seed,
+        "train_s": round(train_s, 1),
+        **{k: round(float(res[k][0]), 4) for k in ("success_rate", "fall_rate", "cvar_cost")},
+        "probe": probe(run_dir, a.seed),
+    }
+    Path(a.out).mkdir(parents=True, exist_ok=True)
+    with open(Path(a.out) / "runs.jsonl", "a") as f:
+        f.write(json.dumps(row) + "\n")
+    print(json.dumps(row), flush=True)
+
+
+if __name__ == "__main__":
+    main()
