@@ -460,3 +460,89 @@ def test_separate_event_head_with_fourier_features():
 def test_bad_event_head_options_name_the_parameter(kwargs, match):
     with pytest.raises(ValueError, match=match):
         make_risk_premium_critic(in_features=3, num_actions=2, **kwargs)
+
+
+def test_event_memory_stores_batches_replays_them_and_is_saved():
+    from firl_torchrl.objectives import EventReplayHook
+    from firl_torchrl.objectives.hooks import batch_hooks, run_batch_hooks
+
+    actor, _, _ = _modules()
+    critic = make_risk_premium_critic(in_features=3, num_actions=2, num_cells=(8,))
+    loss = RiskPremiumLoss(actor, critic, alpha=0.1, event_replay=30, event_replay_batch=7)
+    loss.make_value_estimator(gamma=0.9, lmbda=0.8)
+    (hook,) = batch_hooks(loss)
+    assert isinstance(hook, EventReplayHook)
+    batch = _batch(fall_at=(1, 3))
+    with torch.no_grad():
+        actor(batch)
+        loss.value_estimator(batch)
+    assert run_batch_hooks((hook,), batch, 0) == {"event_memory": 12.0}
+    assert run_batch_hooks((hook,), batch, 1) == {}  # later epochs add nothing
+    for _ in range(3):  # capacity 30: the oldest go first
+        hook.on_batch(batch, 0)
+    assert len(loss.event_memory) == 30
+    stored = loss.event_memory[:]
+    # each stored pair is a pair of the batch with its own event flag
+    truth = {
+        tuple(o.tolist()): bool(e)
+        for o, e in zip(
+            batch["observation"].reshape(-1, 3), batch["next", "task", "fall"].reshape(-1)
+        )
+    }
+    assert stored["event"].shape == (30, 1) and stored["event"].any()
+    for o, e in zip(stored["observation"], stored["event"].reshape(-1)):
+        assert truth[tuple(o.tolist())] == bool(e)
+    out = loss(batch)
+    assert "loss_event_replay" in out.keys() and out["loss_event_replay"] > 0
+    out["loss_event_replay"].backward()
+    assert any(
+        p.grad is not None and p.grad.abs().sum() > 0
+        for p in loss.critic_network_params.values(True, True)
+    )
+    # the memory travels with the loss's state_dict (a resumed run keeps it)
+    fresh = RiskPremiumLoss(actor, critic, alpha=0.1, event_replay=30, event_replay_batch=7)
+    fresh.load_state_dict(loss.state_dict())
+    assert len(fresh.event_memory) == 30
+    torch.testing.assert_close(fresh.event_memory[:]["observation"], stored["observation"])
+    # no memory: no hook and no replay term
+    plain = RiskPremiumLoss(actor, critic, alpha=0.1)
+    assert batch_hooks(plain) == () and "loss_event_replay" not in plain.out_keys
+    with pytest.raises(RuntimeError, match="event_replay > 0"):
+        plain.remember_events(batch)
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ValueError, match="event_replay must be an int >= 0"):
+            RiskPremiumLoss(actor, critic, event_replay=bad)
+    with pytest.raises(ValueError, match="event_replay_batch must be an int >= 1"):
+        RiskPremiumLoss(actor, critic, event_replay=10, event_replay_batch=0)
+
+
+def test_firl_recipe_trains_with_an_event_memory_and_resumes_it(tmp_path):
+    from firl_torchrl.recipes import compose, graph, train
+
+    tiny = [
+        "task.num_envs=8",
+        "collector.frames_per_batch=64",
+        "ppo.mini_batch_size=32",
+        "ppo.epochs=2",
+        "hidden=[16,16]",
+        "progress=false",
+    ]
+    head = [
+        "method.event_head.net=separate",
+        "method.event_head.fourier_features=8",
+        "method.event_head.fourier_scale=4.0",
+        "method.loss.event_weight=30",
+        "method.loss.event_replay=1000",
+        "method.loss.event_replay_batch=16",
+    ]
+    cfg = compose(["method=firl", f"run_dir={tmp_path}", "max_iterations=2", *tiny, *head])
+    res = train(cfg)
+    row = res.history[-1]
+    assert row["train/event_memory"] == 128.0 and row["train/loss_event_replay"] > 0
+    # the checkpoint carries the memory: a loss rebuilt from it holds the 128 stored pairs
+    from firl_torchrl.recipes.train import build_modules
+
+    _, _, rebuilt, _ = build_modules(cfg, 0)
+    assert len(rebuilt.event_memory) == 0
+    rebuilt.load_state_dict(graph.load_checkpoint(tmp_path)["loss"])
+    assert len(rebuilt.event_memory) == 128

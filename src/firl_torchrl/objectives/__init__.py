@@ -12,7 +12,9 @@ from firl_torchrl.objectives.losses import FiRLLoss, QuantileCriticLoss
 from firl_torchrl.objectives.nested import NestedCVaR, nested_cvar_advantage
 from firl_torchrl.objectives.premium import (
     RiskPremiumGAE,
+    EventReplayHook,
     RiskPremiumLoss,
+    event_bce,
     premium_head_loss,
 )
 from firl_torchrl.objectives.value import CVaRGAE, RiskValueEstimators
@@ -26,10 +28,12 @@ __all__ = [
     "NestedCVaR",
     "QuantileCriticLoss",
     "RiskPremiumGAE",
+    "EventReplayHook",
     "RiskPremiumLoss",
     "RiskValueEstimators",
     "batch_hooks",
     "nested_cvar_advantage",
+    "event_bce",
     "premium_head_loss",
     "run_batch_hooks",
     "trajectory_returns",

@@ -64,8 +64,10 @@ from firl_torchrl.risk.premium import two_point_kappa
 __all__ = [
     "PREMIUM_KAPPA",
     "PREMIUM_TARGET",
+    "EventReplayHook",
     "RiskPremiumGAE",
     "RiskPremiumLoss",
+    "event_bce",
     "premium_head_loss",
 ]
 
@@ -368,6 +370,26 @@ class RiskPremiumGAE(ValueEstimatorBase):
         return out.get(self.tensor_keys.value_target)
 
 
+def event_bce(logit: torch.Tensor, event: torch.Tensor, event_weight: float = 1.0) -> torch.Tensor:
+    r"""Prior-corrected, event-weighted binary cross-entropy of an event logit, ``[...]``:
+
+    .. math::
+
+        w\, e \,\mathrm{softplus}(-(\ell + \log w)) + (1 - e)\, \mathrm{softplus}(\ell + \log w),
+
+    minimised (in expectation over ``e ~ Bernoulli(p)``) at ``l = logit p`` for every
+    ``w >= 1``: the weight speeds up learning from rare events and the shift ``log w`` keeps
+    ``sigmoid(l)`` calibrated (the prior correction of case-control sampling; King & Zeng
+    2001). ``w = 1`` is TorchRL's / PyTorch's plain BCE with logits.
+    """
+    e = event.to(logit.dtype)
+    w = float(event_weight)
+    if w == 1.0:
+        return torch.nn.functional.binary_cross_entropy_with_logits(logit, e, reduction="none")
+    z = logit + math.log(w)
+    return w * e * torch.nn.functional.softplus(-z) + (1.0 - e) * torch.nn.functional.softplus(z)
+
+
 def premium_head_loss(
     logit: torch.Tensor,
     y_other: torch.Tensor,
@@ -394,12 +416,7 @@ def premium_head_loss(
     """
     e = event.to(logit.dtype)
     y = y.detach()
-    w = float(event_weight)
-    if w == 1.0:
-        bce = torch.nn.functional.binary_cross_entropy_with_logits(logit, e, reduction="none")
-    else:
-        z = logit + math.log(w)
-        bce = w * e * torch.nn.functional.softplus(-z) + (1.0 - e) * torch.nn.functional.softplus(z)
+    bce = event_bce(logit, e, event_weight)
     return bce + 0.5 * (1.0 - e) * (y_other - y).pow(2) + 0.5 * e * (y_event - y).pow(2)
 
 
@@ -426,13 +443,23 @@ class RiskPremiumLoss(ClipPPOLoss):
         event_weight: weight ``w >= 1`` of the event samples in the head's cross-entropy,
             prior-corrected so that ``p_hat`` stays calibrated (:func:`premium_head_loss`).
             Defaults to ``1.0``.
+        event_replay: capacity (transitions) of the **event memory**, 0 for none. The
+            classifier's target ``p(event | x, a)`` is a property of the dynamics, not of the
+            policy, so past batches stay valid data for it: with a memory, :meth:`batch_hooks`
+            stores each new batch's ``(x, a, event)`` (a TorchRL ``ReplayBuffer`` on a
+            ``LazyTensorStorage``, oldest out first) and ``loss_event_replay`` adds the
+            cross-entropy of ``event_replay_batch`` pairs sampled from it at every minibatch.
+            The branch means ``y_*`` depend on ``V`` and learn from the current batch only.
+            The memory is part of ``state_dict`` (a resumed run continues with it).
+        event_replay_batch: pairs drawn from the memory per minibatch. Defaults to ``512``.
         delay_value: keep a target critic (``target_critic_network_params``, moved by
             TorchRL's ``SoftUpdate``) for the head's bootstrap ``V'(x')``.
         loss_critic_type: ClipPPOLoss's (default ``"l2"``: least squares).
         clip_epsilon, entropy_bonus, entropy_coeff, critic_coeff, normalize_advantage,
         separate_losses, reduction, device, ...: as in ClipPPOLoss.
 
-    Outputs: ``loss_objective``, ``loss_critic``, ``loss_entropy``, ``loss_premium``;
+    Outputs: ``loss_objective``, ``loss_critic``, ``loss_entropy``, ``loss_premium`` (and
+    ``loss_event_replay`` with an event memory);
     diagnostics ``clip_fraction``, ``kl_approx``, ``entropy``, ``ESS``, ``max_ratio``,
     ``mean_ratio``, ``explained_variance``, ``kappa`` (batch mean), ``event_prob`` (mean
     ``p_hat``).
@@ -496,6 +523,8 @@ class RiskPremiumLoss(ClipPPOLoss):
         alpha: float = 0.1,
         premium_coeff: float = 1.0,
         event_weight: float = 1.0,
+        event_replay: int = 0,
+        event_replay_batch: int = 512,
         delay_value: bool = False,
         clip_epsilon: float = 0.2,
         entropy_bonus: bool = True,
@@ -548,6 +577,24 @@ class RiskPremiumLoss(ClipPPOLoss):
                 f"cross-entropy; 1 is plain BCE), got event_weight={event_weight!r}."
             )
         self.event_weight = w
+        for name, v in (("event_replay", event_replay), ("event_replay_batch", event_replay_batch)):
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, int)
+                or v < (0 if name == "event_replay" else 1)
+            ):
+                raise ValueError(
+                    f"{name} must be an int >= {0 if name == 'event_replay' else 1}, got "
+                    f"{name}={v!r} (event_replay: the memory's capacity in transitions, 0 = off)."
+                )
+        self.event_replay, self.event_replay_batch = event_replay, event_replay_batch
+        self.event_memory = None
+        if event_replay:
+            from torchrl.data import LazyTensorStorage, ReplayBuffer
+
+            self.event_memory = ReplayBuffer(
+                storage=LazyTensorStorage(event_replay), batch_size=event_replay_batch
+            )
         self.delay_value = delay_value
         if delay_value:
             self.target_critic_network_params = TensorDictParams(
@@ -576,6 +623,8 @@ class RiskPremiumLoss(ClipPPOLoss):
             keys.extend(
                 ["loss_critic", "explained_variance", "loss_premium", "kappa", "event_prob"]
             )
+            if self.event_memory is not None:
+                keys.append("loss_event_replay")
             keys.extend(["ESS", "kl_approx", "max_ratio", "mean_ratio"])
             self._out_keys = keys
         return self._out_keys
@@ -627,6 +676,60 @@ class RiskPremiumLoss(ClipPPOLoss):
             **hp,
         )
 
+    def batch_hooks(self) -> tuple:
+        """The per-batch step for a training loop: an :class:`EventReplayHook` when the loss
+        keeps an event memory (``event_replay > 0``), else none."""
+        return (EventReplayHook(self),) if self.event_memory is not None else ()
+
+    def _memory_keys(self) -> list:
+        return list(self.critic_network.in_keys)
+
+    @torch.no_grad()
+    def remember_events(self, tensordict: TensorDictBase) -> int:
+        """Add the ``(x, a, event)`` pairs of a ``[*B]`` batch to the event memory; returns
+        its size. (The event flag is stored at the root as ``"event"``.)"""
+        if self.event_memory is None:
+            raise RuntimeError(
+                "remember_events needs an event memory: build the loss with event_replay > 0."
+            )
+        k = self.tensor_keys
+        event = tensordict.get(_next(k.event), None)
+        if event is None:
+            raise KeyError(
+                f"remember_events needs the event flag {_next(k.event)!r} in the batch "
+                "(set_keys(event='terminated') for an env without a fall flag)."
+            )
+        flat = tensordict.select(*self._memory_keys()).reshape(-1).detach().clone()
+        flat.set("event", event.reshape(flat.batch_size + event.shape[tensordict.batch_dims :]))
+        self.event_memory.extend(flat.to("cpu"))
+        return len(self.event_memory)
+
+    def loss_event_replay(self) -> torch.Tensor:
+        """``premium_coeff`` times the mean :func:`event_bce` of ``event_replay_batch`` pairs
+        drawn from the event memory (0 while it is empty)."""
+        if self.event_memory is None or len(self.event_memory) == 0:
+            return torch.zeros(())
+        sample = self.event_memory.sample()
+        ctx = (
+            self.critic_network_params.to_module(self.critic_network, preserve_module_state=False)
+            if self.functional
+            else nullcontext()
+        )
+        with ctx:
+            out = self.critic_network.head(sample.select(*self._memory_keys()))
+        logit = out.get(self.tensor_keys.event_logit)
+        loss = event_bce(logit, sample.get("event").view_as(logit), self.event_weight)
+        return self.premium_coeff * loss.mean()
+
+    def get_extra_state(self):
+        if self.event_memory is None:
+            return {}
+        return {"event_memory": self.event_memory.state_dict()}
+
+    def set_extra_state(self, state) -> None:
+        if self.event_memory is not None and state and "event_memory" in state:
+            self.event_memory.load_state_dict(state["event_memory"])
+
     def loss_premium(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
         """``premium_coeff`` times :func:`premium_head_loss` ``[..., 1]``, and the mean
         ``p_hat`` (detached)."""
@@ -668,6 +771,47 @@ class RiskPremiumLoss(ClipPPOLoss):
         loss, p_mean = self.loss_premium(tensordict)
         td_out.set("loss_premium", self._reduce_loss(loss, tensordict).squeeze(-1))
         td_out.set("event_prob", p_mean)
+        if self.event_memory is not None:
+            td_out.set("loss_event_replay", self.loss_event_replay())
         kappa = tensordict.get(k.kappa, None)
         td_out.set("kappa", kappa.detach().mean() if kappa is not None else torch.zeros(()))
         return td_out
+
+
+class EventReplayHook:
+    """Stores each new batch in a :class:`RiskPremiumLoss`'s event memory, as a
+    :class:`~firl_torchrl.objectives.hooks.BatchHook`: ``on_batch(data, epoch)`` calls
+    :meth:`RiskPremiumLoss.remember_events` in the first epoch of a batch and reports the
+    memory's size as ``event_memory``; later epochs do nothing.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from firl_torchrl.modules import make_categorical_actor, make_risk_premium_critic
+        >>> from firl_torchrl.objectives import RiskPremiumLoss
+        >>> actor = make_categorical_actor(2, in_features=3)
+        >>> critic = make_risk_premium_critic(in_features=3, num_actions=2)
+        >>> loss = RiskPremiumLoss(actor, critic, event_replay=100, event_replay_batch=8)
+        >>> (hook,) = loss.batch_hooks()
+        >>> td = TensorDict(
+        ...     {
+        ...         "observation": torch.randn(4, 5, 3),
+        ...         "action": torch.randint(2, (4, 5)),
+        ...         "next": {"task": {"fall": torch.zeros(4, 5, 1, dtype=torch.bool)}},
+        ...     },
+        ...     [4, 5],
+        ... )
+        >>> hook.on_batch(td, epoch=0), hook.on_batch(td, epoch=1)
+        ({'event_memory': 20.0}, {})
+    """
+
+    def __init__(self, loss: RiskPremiumLoss) -> None:
+        self.loss = loss
+
+    def on_batch(self, data: TensorDictBase, epoch: int) -> dict[str, float]:
+        if epoch != 0:
+            return {}
+        return {"event_memory": float(self.loss.remember_events(data))}
+
+    def __repr__(self) -> str:
+        return f"EventReplayHook(capacity={self.loss.event_replay})"

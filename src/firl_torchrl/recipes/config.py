@@ -218,6 +218,8 @@ class RiskPremiumLossConfig(LossConfig):
     alpha: float = 0.1
     premium_coeff: float = 1.0
     event_weight: float = 1.0
+    event_replay: int = 0
+    event_replay_batch: int = 512
     delay_value: bool = False
     clip_epsilon: float = 0.2
     entropy_bonus: bool = True
