@@ -11,8 +11,8 @@ from firl_torchrl.objectives.hooks import BatchHook, batch_hooks, run_batch_hook
 from firl_torchrl.objectives.losses import FiRLLoss, QuantileCriticLoss
 from firl_torchrl.objectives.nested import NestedCVaR, nested_cvar_advantage
 from firl_torchrl.objectives.premium import (
-    RiskPremiumGAE,
     EventReplayHook,
+    RiskPremiumGAE,
     RiskPremiumLoss,
     event_bce,
     premium_head_loss,
