@@ -40,69 +40,38 @@ from firl_torchrl.recipes.demo import PRESET
 from firl_torchrl.recipes.train import build_modules, train
 
 ROOT = Path(__file__).resolve().parents[1]
-#: event-head variants: recipe overrides on top of ``method=firl``
+
+
+def _v(net="separate", fourier=64, weight=10.0, entropy=0.03, activation=None, memory=0):
+    """The complete overrides of one variant (every option set, whatever the recipe's default)."""
+    return [
+        f"method.event_head.net={net}",
+        f"method.event_head.fourier_features={fourier}",
+        "method.event_head.fourier_scale=4.0",
+        f"method.event_head.activation={activation or 'null'}",
+        f"method.loss.event_weight={weight}",
+        f"method.loss.entropy_coeff={entropy}",
+        f"method.loss.event_replay={memory}",
+    ]
+
+
+#: event-head variants: recipe overrides on top of ``method=firl`` (``firl``: the recipe as
+#: shipped, i.e. ``rff4_w10_ent03``; ``landed``: the learner of 2026-12-18, one MLP for the
+#: event logit and both branch means, plain BCE, no entropy bonus)
 VARIANTS: dict[str, list[str]] = {
-    "landed": [],
-    "separate": ["method.event_head.net=separate"],
-    "separate_w10": ["method.event_head.net=separate", "method.loss.event_weight=10"],
-    "relu": ["method.event_head.net=separate", "method.event_head.activation=relu"],
-    "relu_w10": [
-        "method.event_head.net=separate",
-        "method.event_head.activation=relu",
-        "method.loss.event_weight=10",
-    ],
-    "rff4": [
-        "method.event_head.net=separate",
-        "method.event_head.fourier_features=64",
-        "method.event_head.fourier_scale=4.0",
-    ],
-    "rff4_w10": [
-        "method.event_head.net=separate",
-        "method.event_head.fourier_features=64",
-        "method.event_head.fourier_scale=4.0",
-        "method.loss.event_weight=10",
-    ],
-    "rff4_w30": [
-        "method.event_head.net=separate",
-        "method.event_head.fourier_features=64",
-        "method.event_head.fourier_scale=4.0",
-        "method.loss.event_weight=30",
-    ],
-    "rff4_w100": [
-        "method.event_head.net=separate",
-        "method.event_head.fourier_features=64",
-        "method.event_head.fourier_scale=4.0",
-        "method.loss.event_weight=100",
-    ],
-    "rff4_w10_ent": [
-        "method.event_head.net=separate",
-        "method.event_head.fourier_features=64",
-        "method.event_head.fourier_scale=4.0",
-        "method.loss.event_weight=10",
-        "method.loss.entropy_coeff=0.01",
-    ],
-    "rff4_w10_ent03": [
-        "method.event_head.net=separate",
-        "method.event_head.fourier_features=64",
-        "method.event_head.fourier_scale=4.0",
-        "method.loss.event_weight=10",
-        "method.loss.entropy_coeff=0.03",
-    ],
-    "rff4_w30_mem": [
-        "method.event_head.net=separate",
-        "method.event_head.fourier_features=64",
-        "method.event_head.fourier_scale=4.0",
-        "method.loss.event_weight=30",
-        "method.loss.event_replay=131072",
-    ],
-    "rff4_w10_mem_ent03": [
-        "method.event_head.net=separate",
-        "method.event_head.fourier_features=64",
-        "method.event_head.fourier_scale=4.0",
-        "method.loss.event_weight=10",
-        "method.loss.event_replay=131072",
-        "method.loss.entropy_coeff=0.03",
-    ],
+    "firl": [],
+    "landed": _v("shared", 0, 1.0, 0.0),
+    "separate": _v(fourier=0, weight=1.0, entropy=0.0),
+    "separate_w10": _v(fourier=0, entropy=0.0),
+    "relu_w10": _v(fourier=0, entropy=0.0, activation="relu"),
+    "rff4": _v(weight=1.0, entropy=0.0),
+    "rff4_w10": _v(entropy=0.0),
+    "rff4_w30": _v(weight=30.0, entropy=0.0),
+    "rff4_w100": _v(weight=100.0, entropy=0.0),
+    "rff4_w10_ent": _v(entropy=0.01),
+    "rff4_w10_ent03": _v(),
+    "rff4_w30_mem": _v(weight=30.0, entropy=0.0, memory=131072),
+    "rff4_w10_mem_ent03": _v(memory=131072),
     "ppo_finsler": [],
 }
 
@@ -171,7 +140,9 @@ def recipe(variant: str, seed: int, alpha: float, frames: int, task: str, run_di
         f"collector.total_frames={frames}",
     ]
     if variant.startswith("oracle_after"):
-        overrides += [f"method.critic={_register_oracle(int(variant[len('oracle_after') :]))}"]
+        # a control on the landed learner: its event logit replaced by the env's zone
+        after = int(variant[len("oracle_after") :])
+        overrides += [*VARIANTS["landed"], f"method.critic={_register_oracle(after)}"]
     elif method == "firl":
         overrides += [*VARIANTS[variant]]
     if method == "firl":
@@ -270,18 +241,45 @@ def probe(run_dir: str, seed: int, steps: int = 200, envs: int = 128) -> dict:
     return out
 
 
+def table(runs: Path) -> str:
+    """The markdown table of every run in ``runs`` (one line per run, in file order)."""
+    head = (
+        "| variant | alpha | seed | fall | success | p_hat inside / slip_prob | share >= 1e-3, 1 m+ out "
+        "| mean abs kappa on p = 0 pairs / mean abs r | kappa inside | inside pairs (det.) | train s |"
+    )
+    lines = [head, "|" + "---|" * 11]
+    for line in runs.read_text().splitlines():
+        r = json.loads(line)
+        p = r["probe"].get("stoch") or {}
+        det = r["probe"].get("det") or {}
+
+        def f(v, fmt):
+            return "-" if v is None else format(v, fmt)
+
+        lines.append(
+            f"| {r['variant']} | {r['alpha']:g} | {r['seed']} | {r['fall_rate']:.3f} | "
+            f"{r['success_rate']:.3f} | {f(p.get('p_inside_ratio'), '.2f')} | "
+            f"{f(p.get('far_frac_ge_1e-3'), '.4f')} | {f(p.get('kappa_det_over_reward'), '.4f')} | "
+            f"{f(p.get('kappa_inside_mean'), '.3f')} | {det.get('inside_pairs', '-')} | "
+            f"{r['train_s']:.0f} |"
+        )
+    return "\n".join(lines)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument(
-        "--variant", required=True, help=f"one of {sorted(VARIANTS)} or oracle_after<N> (a control)"
-    )
+    ap.add_argument("--variant", help=f"one of {sorted(VARIANTS)} or oracle_after<N> (a control)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--alpha", type=float, default=0.1)
     ap.add_argument("--frames", type=int, default=491520)
     ap.add_argument("--task", default="DirectionalTerrain-contour")
     ap.add_argument("--episodes", type=int, default=300)
     ap.add_argument("--out", default=str(ROOT / "results" / "premium-head"))
+    ap.add_argument("--table", action="store_true", help="print the table of --out's runs and stop")
     a = ap.parse_args()
+    if a.table:
+        print(table(Path(a.out) / "runs.jsonl"))
+        return
     run_dir = f"{a.out}/{a.task}/{a.variant}-a{a.alpha}-f{a.frames}/seed{a.seed}"
     t0 = time.time()
     train(recipe(a.variant, a.seed, a.alpha, a.frames, a.task, run_dir))

@@ -24,9 +24,20 @@ finsler:
   lam: ${task.finsler.lam}
   grade_gain: ${oc.select:task.finsler.grade_gain,0.0}
   reward_coef: ${task.cost_coef}
+# the event head (docs/risk.md, "The event head against the exact fall law"): its own classifier
+# on [obs, a] plus 64 random Fourier features of the observation at 4 per unit, which resolve
+# a 1 m hazard that an MLP on raw positions blurs
+event_head:
+  net: separate
+  fourier_features: 64
+  fourier_scale: 4.0
 loss:
   alpha: 0.1
-  event_weight: 1.0
+  # the rare event's cross-entropy weighted 10x, prior-corrected (p_hat stays calibrated)
+  event_weight: 10.0
+  # the policy must still explore when the head has learnt the hazard (a correct premium that
+  # arrives after the policy has settled on a path does not move it: docs/risk.md)
+  entropy_coeff: 0.03
   delay_value: true
   loss_critic_type: l2
 value:
