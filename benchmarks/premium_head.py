@@ -241,8 +241,9 @@ def probe(run_dir: str, seed: int, steps: int = 200, envs: int = 128) -> dict:
     return out
 
 
-def table(runs: Path) -> str:
-    """The markdown table of every run in ``runs`` (one line per run, in file order)."""
+def table(runs: Path, variants: set[str] | None = None) -> str:
+    """The markdown table of the runs in ``runs`` (one line per run, in file order; only
+    ``variants`` when given)."""
     head = (
         "| variant | alpha | seed | fall | success | p_hat inside / slip_prob | share >= 1e-3, 1 m+ out "
         "| mean abs kappa on p = 0 pairs / mean abs r | kappa inside | inside pairs (det.) | train s |"
@@ -250,6 +251,8 @@ def table(runs: Path) -> str:
     lines = [head, "|" + "---|" * 11]
     for line in runs.read_text().splitlines():
         r = json.loads(line)
+        if variants and r["variant"] not in variants:
+            continue
         p = r["probe"].get("stoch") or {}
         det = r["probe"].get("det") or {}
 
@@ -275,10 +278,15 @@ def main() -> None:
     ap.add_argument("--task", default="DirectionalTerrain-contour")
     ap.add_argument("--episodes", type=int, default=300)
     ap.add_argument("--out", default=str(ROOT / "results" / "premium-head"))
-    ap.add_argument("--table", action="store_true", help="print the table of --out's runs and stop")
+    ap.add_argument(
+        "--table",
+        nargs="?",
+        const="",
+        help="print the table of --out's runs (comma-separated variants: only those) and stop",
+    )
     a = ap.parse_args()
-    if a.table:
-        print(table(Path(a.out) / "runs.jsonl"))
+    if a.table is not None:
+        print(table(Path(a.out) / "runs.jsonl", set(filter(None, a.table.split(",")))))
         return
     run_dir = f"{a.out}/{a.task}/{a.variant}-a{a.alpha}-f{a.frames}/seed{a.seed}"
     t0 = time.time()

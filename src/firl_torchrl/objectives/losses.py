@@ -431,6 +431,9 @@ class QuantileCriticLoss(_CVaRLevel, LossModule):
 class FiRLLoss(_CVaRLevel, ClipPPOLoss):
     r"""FiRL-AC: clipped PPO on the CVaR advantage, a quantile critic, and an entropy bonus.
 
+    The loss of the recipes' ``method=firl_nested`` and ``method=dist_ppo`` (``method=firl`` is
+    :class:`~firl_torchrl.objectives.RiskPremiumLoss`).
+
     * actor: TorchRL's :class:`~torchrl.objectives.ClipPPOLoss` objective (this class
       subclasses it, so clipping, ``normalize_advantage``, composite actions,
       ``entropy_coeff`` maps, ``delay_actor`` ... behave as there) on the advantage of the

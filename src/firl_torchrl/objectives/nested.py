@@ -1,4 +1,8 @@
-r"""NestedCVaR: the value estimator of the nested (time-consistent) CVaR actor-critic.
+r"""NestedCVaR: the value estimator of the one-step nested (time-consistent) CVaR actor-critic.
+
+The recipes' ``method=firl_nested`` and ``method=dist_ppo`` train with it (with
+:class:`~firl_torchrl.objectives.FiRLLoss`); ``method=firl`` is the risk-premium learner of
+:mod:`firl_torchrl.objectives.premium`.
 
 The nested CVaR of DESIGN.md, in reward form (the worst tail of a return is its lower tail):
 

@@ -1,4 +1,6 @@
-r"""The risk-premium learner: nested CVaR as GAE on ``r~ = r + kappa(x, a)``.
+r"""The risk-premium learner (FiRL, the recipes' ``method=firl``): nested CVaR as GAE on
+``r~ = r + kappa(x, a)``. (The one-step nested learner, ``method=firl_nested``, is
+:mod:`firl_torchrl.objectives.nested`.)
 
 **The identity.** For each pair, ``CVaR_alpha[y | x, a] = E[y | x, a] + kappa(x, a)`` with
 ``kappa <= 0`` and ``y = r + gamma (1 - terminated) V(x')``. So the nested value of a policy
