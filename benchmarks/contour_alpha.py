@@ -82,7 +82,7 @@ def _stats(rows: list[dict], key: str) -> tuple[float, float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", default=str(ROOT / "results" / "premium-head" / "runs.jsonl"))
+    ap.add_argument("--runs", default=str(ROOT / "docs" / "premium_head_runs.jsonl"))
     ap.add_argument("--variant", default="firl")
     a = ap.parse_args()
     torch.set_num_threads(1)
@@ -157,7 +157,7 @@ def main() -> None:
             f"{e['path']}\nmargin {e['margin']:.2f}",
             (e["alpha"], e["p_fall"]),
             fontsize=7,
-            xytext=(3, 6),
+            xytext=(-62, -22) if e["alpha"] == 0.75 else (3, 6),
             textcoords="offset points",
         )
     axes[0].legend(fontsize=7)

@@ -157,8 +157,8 @@ PREVIOUS = (
     "| ppo_finsler | 4 of 10 (3, 4, 6, 8) | 0.83-0.92 |\n"
     "| cvar_ppo | not measured | |\n"
     "| dist_ppo | 1 of 10 (7; 4 and 6 under 0.10) | 0.82-0.93 |\n"
-    "| firl | 9 of 10 (only seed 0 moves) | |\n"
-    "| firl, alpha = 1 | 10 of 10 | |"
+    "| firl (the one-step learner, now firl_nested) | 9 of 10 (only seed 0 moves) | |\n"
+    "| firl_nested, alpha = 1 | 10 of 10 | |"
 )
 
 
