@@ -225,11 +225,71 @@ def load_resume_config(run_dir: str, overrides: Sequence[str]):
     OmegaConf.set_struct(cfg, True)
     for ov in overrides:
         key, _, value = ov.partition("=")
+        if _same_resume_group(cfg, run_dir, key, value):
+            continue  # the run's own method / task named again: nothing changes
         if OmegaConf.select(cfg, key, default="__missing__") == "__missing__":
             raise RecipeError(f"unknown override {key!r} for the resumed run {run_dir!r}.")
         OmegaConf.update(cfg, key, OmegaConf.create({"v": value})["v"], merge=False)
     cfg.resume = str(run_dir)
     return cfg
+
+
+#: the recipe groups a resumed run keeps (its checkpoint holds that method's modules on that
+#: task's specs): ``key -> where the run's choice is recorded in its config``
+RESUME_FIXED = {
+    "method": "method.name",
+    "task": "task.id",
+    "collector": None,
+    "logger": None,
+}
+
+
+def _same_resume_group(cfg: Any, run_dir: str, key: str, value: str) -> bool:
+    """``resume=<run> method=<m>`` (or ``task=``, ``collector=``, ``logger=``): a resumed run
+    keeps its method, task, collector and logger; naming the run's own choice again is
+    accepted (``True``: skip that override), another one is a one-line error that says how to
+    get what was meant; ``False`` for any other key."""
+    from omegaconf import OmegaConf
+
+    from firl_torchrl.recipes.config import RecipeError
+
+    group = key.lstrip("+~")
+    if group not in RESUME_FIXED:
+        return False
+    recorded = RESUME_FIXED[group]
+    own = None if recorded is None else OmegaConf.select(cfg, recorded)
+    if own is not None and str(own) == value:
+        return True
+    what = f" {own!r}" if own is not None else ""
+    raise RecipeError(
+        f"resume={run_dir} continues the run with its own {group}{what}; {group}={value} "
+        f"would need a new run: drop resume= (firl train {group}={value} ...), or drop "
+        f"{group}= to continue this one (its keys, e.g. {group}.<key>=..., can be changed)."
+    )
+
+
+def finished_notice(cfg: Any) -> str | None:
+    """One line when ``resume=`` names a run whose checkpoint already holds its whole budget
+    (nothing would be trained): what it did and how to extend it; ``None`` otherwise."""
+    from firl_torchrl.recipes.graph import load_resume_checkpoint
+    from firl_torchrl.recipes.train import _num_iterations
+
+    if not cfg.get("resume"):
+        return None
+    ckpt = load_resume_checkpoint(cfg.resume)
+    done, n_iters = int(ckpt["iteration"]), _num_iterations(cfg)
+    if done < n_iters:
+        return None
+    total, fpb = int(cfg.collector.total_frames), int(cfg.collector.frames_per_batch)
+    capped = cfg.get("max_iterations") is not None and int(cfg.max_iterations) * fpb < total
+    more = (
+        f"max_iterations={done + 10}" if capped else f"collector.total_frames={(done + 10) * fpb}"
+    )
+    return (
+        f"resume={cfg.resume}: the run is already finished ({done} iterations, "
+        f"{int(ckpt['frames'])} frames); nothing to train. To train it further, raise "
+        f"{more.split('=')[0]}, e.g. firl train resume={cfg.resume} {more}."
+    )
 
 
 def budget_notice(cfg: Any) -> str | None:
@@ -271,6 +331,10 @@ def cmd_train(args: Sequence[str], imports: Sequence[str] = ()) -> int:
         cfg = compose(rest)
         cfg.imports = _task_imports(cfg.task.id, [*cfg.get("imports", []), *imports])
     _notify(budget_notice(cfg))
+    finished = finished_notice(cfg)
+    if finished:
+        print(finished)
+        return 0
     result = train(cfg)
     last = result.history[-1] if result.history else {}
     print(

@@ -53,6 +53,8 @@ __all__ = [
     "TrainResult",
     "build_modules",
     "check_config",
+    "check_device",
+    "check_logger",
     "auto_workers",
     "resolve_run_dir",
     "resolve_speed",
@@ -145,7 +147,8 @@ def check_config(cfg: DictConfig) -> None:
     Counts (:data:`POSITIVE_KEYS`, ``max_iterations``) must be positive integers,
     ``frames_per_batch`` a multiple of ``mini_batch_size``, and every CVaR level
     ``method.loss.alpha`` / ``method.value.alpha`` in ``(0, 1]``
-    (:func:`firl_torchrl.risk.check_alpha`).
+    (:func:`firl_torchrl.risk.check_alpha`), the device one this torch has
+    (:func:`check_device`) and the logger's optional package installed (:func:`check_logger`).
 
     Raises:
         RecipeError: one line naming the key, the value and the fix.
@@ -174,6 +177,81 @@ def check_config(cfg: DictConfig) -> None:
                 check_alpha(sub.alpha, name=f"method.{node}.alpha")
             except ValueError as err:
                 raise RecipeError(str(err)) from None
+    check_device(cfg)
+    check_logger(cfg)
+
+
+#: the optional package each TorchRL logger node imports when it is built:
+#: ``logger=<name> -> (module, pip package)``
+LOGGER_DEPENDENCIES = {
+    "tensorboard": ("tensorboard", "tensorboard"),
+    "wandb": ("wandb", "wandb"),
+}
+
+
+def _importable(module: str) -> bool:
+    """Whether ``module`` can be imported here (found on the path; nothing is imported)."""
+    import importlib.util
+
+    try:
+        return importlib.util.find_spec(module) is not None
+    except (ImportError, ValueError):
+        return False
+
+
+def check_logger(cfg: DictConfig) -> None:
+    """The logger's optional package is installed (``logger=tensorboard`` needs tensorboard,
+    ``logger=wandb`` wandb), checked before anything is built or written.
+
+    Raises:
+        RecipeError: one line naming the logger, the missing package and the fix.
+    """
+    target = str(OmegaConf.select(cfg, "logger._target_", default="") or "").lower()
+    for name, (module, package) in LOGGER_DEPENDENCIES.items():
+        if name in target and not _importable(module):
+            raise RecipeError(
+                f"logger={name} needs the package {package!r}, which is not installed here; "
+                f"pip install {package}, or use logger=csv (the default)."
+            )
+
+
+def check_device(cfg: DictConfig) -> None:
+    """``device`` names a device this torch build has (``cpu``, ``cuda``, ``cuda:<i>``,
+    ``mps``), checked before anything is built or written.
+
+    Raises:
+        RecipeError: an unknown device string, or a CUDA / MPS device this torch build or
+            machine does not have (one line with the fix).
+    """
+    value = str(cfg.device)
+    try:
+        device = torch.device(value)
+    except (RuntimeError, ValueError):
+        raise RecipeError(
+            f"device={value!r} is not a torch device; e.g. device=cpu or device=cuda."
+        ) from None
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            why = (
+                "this torch build has no CUDA support"
+                if torch.version.cuda is None
+                else "no CUDA GPU is visible here"
+            )
+            raise RecipeError(
+                f"device={value}: {why} (torch {torch.__version__}); use device=cpu, or "
+                "install a CUDA build of torch on a machine with a GPU."
+            )
+        count = torch.cuda.device_count()
+        if device.index is not None and device.index >= count:
+            raise RecipeError(
+                f"device={value}: only {count} CUDA device(s) here (cuda:0 to cuda:{count - 1})."
+            )
+    elif device.type == "mps":
+        mps = getattr(torch.backends, "mps", None)
+        if mps is None or not mps.is_available():
+            raise RecipeError(f"device={value}: MPS is not available here; use device=cpu.")
+    elif device.type != "cpu":
+        raise RecipeError(f"device={value}: the recipes run on cpu, cuda or mps; e.g. device=cpu.")
 
 
 def _cause(err: BaseException) -> str:

@@ -1,0 +1,118 @@
+"""Issue 28: every path a user takes ends in a result or a one-line error (exit 2).
+
+The rows of the issue's table, each as the command a user types (``firl_torchrl.cli.main``).
+"""
+
+from __future__ import annotations
+
+import importlib
+
+import pytest
+import torch
+
+from conftest import SHORT, TINY
+from firl_torchrl.cli import main
+
+train_module = importlib.import_module("firl_torchrl.recipes.train")
+
+
+def _one_line_error(capsys) -> str:
+    err = capsys.readouterr().err.strip()
+    assert err and "\n" not in err and "Traceback" not in err, err
+    return err
+
+
+@pytest.fixture(scope="module")
+def ppo_run(tmp_path_factory):
+    """A tiny finished ppo run (1 iteration of 64 frames, capped by max_iterations)."""
+    run = tmp_path_factory.mktemp("paths") / "run"
+    assert main(["train", "method=ppo", f"run_dir={run}", "max_iterations=1", *TINY, SHORT]) == 0
+    return run
+
+
+# ----------------------------------------------------------------------- high rows
+@pytest.mark.parametrize(
+    "override, needles",
+    [
+        ("method=firl", ["method 'ppo'", "method=firl", "drop resume="]),
+        ("task=SlopedWalker2d-5", ["task 'DirectionalTerrain'", "task=SlopedWalker2d-5"]),
+        ("logger=tensorboard", ["own logger", "logger=tensorboard"]),
+        ("collector=multi", ["own collector", "collector=multi"]),
+    ],
+)
+def test_resume_with_another_method_or_task_is_one_line_exit_2(ppo_run, capsys, override, needles):
+    before = sorted(p.name for p in ppo_run.iterdir())
+    assert main(["train", f"resume={ppo_run}", override, "max_iterations=2"]) == 2
+    err = _one_line_error(capsys)
+    for needle in needles:
+        assert needle in err, (needle, err)
+    assert sorted(p.name for p in ppo_run.iterdir()) == before
+    assert torch.load(ppo_run / "checkpoint.pt", weights_only=False)["iteration"] == 1
+
+
+def test_resume_naming_the_runs_own_method_and_task_continues_it(tmp_path, capsys):
+    run = tmp_path / "run"
+    assert main(["train", "method=ppo", f"run_dir={run}", "max_iterations=1", *TINY, SHORT]) == 0
+    capsys.readouterr()
+    args = ["train", f"resume={run}", "method=ppo", "task=DirectionalTerrain", "max_iterations=2"]
+    assert main(args) == 0
+    assert "iterations: 2" in capsys.readouterr().out
+
+
+def test_resume_of_a_finished_run_says_so_and_how_to_extend_it(ppo_run, capsys):
+    assert main(["train", f"resume={ppo_run}"]) == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    assert len(out) == 1 and "already finished (1 iterations, 64 frames)" in out[0], out
+    assert f"resume={ppo_run} max_iterations=11" in out[0]
+
+
+@pytest.mark.parametrize("logger, package", [("tensorboard", "tensorboard"), ("wandb", "wandb")])
+def test_a_logger_without_its_package_is_one_line_before_anything_is_written(
+    tmp_path, capsys, monkeypatch, logger, package
+):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(train_module, "_importable", lambda module: module != package)
+    run = tmp_path / "run"
+    assert main(["train", f"logger={logger}", f"run_dir={run}", "max_iterations=1", *TINY]) == 2
+    err = _one_line_error(capsys)
+    assert f"logger={logger}" in err and f"pip install {package}" in err and "logger=csv" in err
+    assert list(tmp_path.iterdir()) == []  # no run folder, not even config.yaml
+
+
+def test_tensorboard_check_matches_this_machine(tmp_path, capsys, monkeypatch):
+    """Without the monkeypatch: the check agrees with whether tensorboard imports here."""
+    monkeypatch.chdir(tmp_path)
+    if train_module._importable("tensorboard"):
+        pytest.skip("tensorboard is installed here")
+    assert main(["train", "logger=tensorboard", "max_iterations=1", *TINY]) == 2
+    assert "pip install tensorboard" in _one_line_error(capsys)
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    "device, needles",
+    [
+        ("cuda", ["device=cuda", "device=cpu"]),
+        ("cuda:1", ["device=cuda:1", "device=cpu"]),
+        ("gpu", ["device='gpu'", "not a torch device"]),
+    ],
+)
+def test_a_device_this_torch_lacks_is_one_line_before_anything_is_written(
+    tmp_path, capsys, monkeypatch, device, needles
+):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert main(["train", f"device={device}", "max_iterations=1", *TINY]) == 2
+    err = _one_line_error(capsys)
+    for needle in needles:
+        assert needle in err, (needle, err)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_device_index_past_the_gpus_is_one_line(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: 1)
+    assert main(["train", "device=cuda:2", "max_iterations=1", *TINY]) == 2
+    assert "only 1 CUDA device(s)" in _one_line_error(capsys)
+    assert list(tmp_path.iterdir()) == []
