@@ -53,6 +53,22 @@ def test_learning_curve_bands_are_labelled(tmp_path, figures):
     assert "band: min/max over seeds" in texts and "ppo (mean of 2 seeds)" in texts
 
 
+def test_learning_curves_without_an_ended_episode_say_so_in_each_panel(tmp_path, figures):
+    """The quickstart's short runs end no training episode: each panel carries a note (issue 28),
+    not two blank axes; one seed is "1 seed"."""
+    runs = {"ppo": [[{"frames": 4096, "train/reward": 0.1}, {"frames": 8192}]], "firl": [[]]}
+    plots.learning_curves(runs, tmp_path / "l.png")
+    for ax in figures[-1].axes:
+        notes = [t.get_text() for t in ax.texts]
+        assert any("no training episode ended" in t and "8,192 frames" in t for t in notes), notes
+        assert ax.get_legend() is None
+    run = [{"frames": 64 * i, "train/success_rate": 0.1 * i} for i in range(1, 4)]
+    plots.learning_curves({"ppo": [run]}, tmp_path / "one.png")
+    assert not figures[-1].axes[0].texts  # a drawn curve needs no note
+    texts = [t.get_text() for t in figures[-1].axes[0].get_legend().get_texts()]
+    assert "ppo (1 seed)" in texts
+
+
 def test_pareto_names_the_markers_and_the_energy_baseline(tmp_path, figures):
     rows = [
         {"method": "ppo", "energy_norm": 1.0, "cvar_cost": 3.0},

@@ -258,6 +258,13 @@ def pareto(
     return _save(fig, path)
 
 
+#: the note a learning-curve panel shows when no training episode ended in any run
+NO_EPISODE_NOTE = (
+    "no training episode ended\nin {frames} frames per run,\nso there is no curve to draw\n"
+    "(episodes outlast the short run;\nthe evaluation table still holds)"
+)
+
+
 def learning_curves(
     histories: Mapping[str, Sequence[Sequence[Mapping[str, float]]]],
     path: str | Path,
@@ -265,14 +272,28 @@ def learning_curves(
 ) -> Path:
     """Training success rate and CVaR_0.1 episode cost against frames, per method.
 
-    Line: the mean over seeds; band: the min/max over seeds (both in the legend).
+    Line: the mean over seeds; band: the min/max over seeds (both in the legend). A panel
+    with nothing to draw (no training episode ended within the runs, e.g. a short run on a
+    long-horizon task) says so in the panel instead of staying blank.
+
+    Examples:
+        >>> import tempfile, os
+        >>> runs = {"ppo": [[{"frames": 64, "train/reward": 0.1}]]}  # no episode ended
+        >>> p = learning_curves(runs, os.path.join(tempfile.mkdtemp(), "c.png"))
+        >>> p.stat().st_size > 0
+        True
     """
     colors = _colors(list(histories))
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
+    trained = max(
+        (h.get("frames", 0) for runs in histories.values() for run in runs for h in run),
+        default=0,
+    )
     for ax, key, label in (
         (axes[0], "train/success_rate", "success rate (last 200 episodes)"),
         (axes[1], "train/episode_cost_cvar0.1", "CVaR$_{0.1}$ episode cost"),
     ):
+        drawn = False
         for m, runs in histories.items():
             curves = [[(h["frames"], h[key]) for h in run if key in h] for run in runs]
             curves = [c for c in curves if c]
@@ -282,9 +303,23 @@ def learning_curves(
             xs = [curves[0][i][0] for i in range(n)]
             vals = [[c[i][1] for c in curves] for i in range(n)]
             mean = [sum(v) / len(v) for v in vals]
-            ax.plot(xs, mean, color=colors[m], label=f"{m} (mean of {len(curves)} seeds)")
+            seeds = f"{len(curves)} seed" if len(curves) == 1 else f"mean of {len(curves)} seeds"
+            ax.plot(xs, mean, color=colors[m], label=f"{m} ({seeds})")
             ax.fill_between(
                 xs, [min(v) for v in vals], [max(v) for v in vals], color=colors[m], alpha=0.15
+            )
+            drawn = True
+        if not drawn:
+            ax.text(
+                0.5,
+                0.5,
+                NO_EPISODE_NOTE.format(frames=f"{int(trained):,}"),
+                ha="center",
+                va="center",
+                fontsize=8,
+                color="dimgray",
+                transform=ax.transAxes,
+                wrap=True,
             )
         ax.set_xlabel("frames")
         ax.set_ylabel(label)
@@ -292,9 +327,10 @@ def learning_curves(
     from matplotlib.patches import Patch
 
     handles, labels = axes[0].get_legend_handles_labels()
-    handles.append(Patch(color="gray", alpha=0.15))
-    labels.append("band: min/max over seeds")
-    axes[0].legend(handles, labels, fontsize=7)
+    if handles:
+        handles.append(Patch(color="gray", alpha=0.15))
+        labels.append("band: min/max over seeds")
+        axes[0].legend(handles, labels, fontsize=7)
     fig.suptitle(title)
     return _save(fig, path)
 
