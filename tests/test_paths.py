@@ -116,3 +116,30 @@ def test_a_device_index_past_the_gpus_is_one_line(tmp_path, capsys, monkeypatch)
     assert main(["train", "device=cuda:2", "max_iterations=1", *TINY]) == 2
     assert "only 1 CUDA device(s)" in _one_line_error(capsys)
     assert list(tmp_path.iterdir()) == []
+
+
+# ----------------------------------------------------------------------- medium rows
+def test_evaluate_defaults_to_the_seeds_compare_evaluates_on(tmp_path, capsys, monkeypatch):
+    """``firl evaluate`` of a compare run prints the CVaR of its row in runs.csv (both on seed
+    10000 + training seed); ``seeds=`` still chooses others; ``--help`` says so."""
+    import csv
+
+    monkeypatch.chdir(tmp_path)
+    out = tmp_path / "cmp"
+    args = ["compare", "methods=[ppo]", "seeds=[3]", "episodes=8", f"out={out}"]
+    assert main([*args, "max_iterations=1", *TINY, SHORT]) == 0
+    capsys.readouterr()
+    row = next(csv.DictReader(open(out / "runs.csv")))
+    assert int(row["seed"]) == 3
+    assert main(["evaluate", f"checkpoint={out / 'runs' / 'ppo-seed3'}", "episodes=8"]) == 0
+    printed = capsys.readouterr().out
+    assert "evaluation seeds: [10003]" in printed
+    cvar = float(printed.split("CVaR_0.1 cost")[1].split()[0])
+    assert cvar == pytest.approx(float(row["cvar_cost"]), abs=1e-3)
+    assert (
+        main(["evaluate", f"checkpoint={out / 'runs' / 'ppo-seed3'}", "episodes=8", "seeds=[0]"])
+        == 0
+    )
+    assert "evaluation seeds" not in capsys.readouterr().out
+    assert main(["evaluate", "--help"]) == 0
+    assert "10000 + the run's training seed" in capsys.readouterr().out

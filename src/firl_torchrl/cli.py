@@ -358,7 +358,7 @@ def cmd_evaluate(args: Sequence[str], imports: Sequence[str] = ()) -> int:
             f"unknown arguments {rest}; valid: {', '.join(own)} (see `firl evaluate --help`)."
         )
     episodes = positive_int("episodes", mine.get("episodes", 100), raw.get("episodes"))
-    seeds = int_list("seeds", mine.get("seeds", [0]), raw.get("seeds"))
+    seeds = int_list("seeds", mine["seeds"], raw.get("seeds")) if "seeds" in mine else None
     deterministic = parse_deterministic(mine.get("deterministic", True), raw.get("deterministic"))
     import_modules(_recorded_imports(raw["checkpoint"]))
     from firl_torchrl.recipes.compare import evaluate_checkpoint
@@ -366,6 +366,12 @@ def cmd_evaluate(args: Sequence[str], imports: Sequence[str] = ()) -> int:
     res = evaluate_checkpoint(
         raw["checkpoint"], episodes=episodes, seeds=seeds, deterministic=deterministic
     )
+    if seeds is None:
+        used = [int(s) for s in res["seed"].reshape(-1).tolist()]
+        print(
+            f"evaluation seeds: {used} (10000 + the run's training seed, as firl compare; "
+            "seeds=[...] to choose)"
+        )
     for mode in ("deterministic", "stochastic"):
         if mode in res.keys():
             sub = res[mode]
@@ -485,7 +491,10 @@ COMMANDS: dict[str, Command] = {
         {
             "checkpoint": ("(required)", "a run folder or its checkpoint.pt"),
             "episodes": ("100", "episodes per seed (>= 1)"),
-            "seeds": ("[0]", "evaluation seeds, e.g. [0,1,2]"),
+            "seeds": (
+                "[10000+seed]",
+                "evaluation seeds; default: 10000 + the run's training seed, as compare",
+            ),
             "deterministic": (
                 "true",
                 "true: the mean action; false: sampled actions; both: one result each",

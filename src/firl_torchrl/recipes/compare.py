@@ -47,6 +47,7 @@ from tqdm.auto import tqdm
 __all__ = [
     "CompareResult",
     "EVAL_SEED_OFFSET",
+    "default_eval_seeds",
     "compare",
     "evaluate_checkpoint",
     "classify_paths",
@@ -137,13 +138,24 @@ def _evaluate(actor, cfg, episodes: int, seeds: Sequence[int], deterministic: bo
     )
 
 
+def default_eval_seeds(cfg) -> list[int]:
+    """The evaluation seeds of a run trained with ``cfg``: ``[EVAL_SEED_OFFSET + cfg.seed]``,
+    the seeds :func:`compare` evaluates it on (so ``firl evaluate`` of a compare run
+    reproduces its row of the table)."""
+    return [EVAL_SEED_OFFSET + int(cfg.seed)]
+
+
 def evaluate_checkpoint(
     checkpoint: str | Path,
     episodes: int = 100,
-    seeds: Sequence[int] = (0,),
+    seeds: Sequence[int] | None = None,
     deterministic: bool | str = True,
 ):
     """``firl evaluate``: the :func:`~firl_torchrl.evaluation.evaluate` result of a saved run.
+
+    ``seeds``: the evaluation seeds; ``None`` (the default) evaluates on
+    :func:`default_eval_seeds`, ``10000 + the run's training seed``, as :func:`compare` does,
+    so the same checkpoint gives the numbers of the comparison table.
 
     Raises:
         FileNotFoundError: ``checkpoint`` does not exist or its folder holds no checkpoint.
@@ -158,6 +170,7 @@ def evaluate_checkpoint(
     except (FileNotFoundError, RecipeError) as err:
         raise type(err)(f"checkpoint={checkpoint}: {err}") from None
     actor, cfg = load_actor(checkpoint)
+    seeds = default_eval_seeds(cfg) if seeds is None else list(seeds)
     return _evaluate(actor, cfg, episodes, seeds, deterministic)
 
 
