@@ -143,3 +143,18 @@ def test_evaluate_defaults_to_the_seeds_compare_evaluates_on(tmp_path, capsys, m
     assert "evaluation seeds" not in capsys.readouterr().out
     assert main(["evaluate", "--help"]) == 0
     assert "10000 + the run's training seed" in capsys.readouterr().out
+
+
+def test_a_method_key_on_the_default_method_names_the_methods_that_have_it(capsys, tmp_path):
+    """``method.loss.alpha=2`` on the default ppo: the line says which methods have alpha, and
+    lists the valid keys without the building-block ones (``_target_``, ``_partial_``)."""
+    assert main(["train", "method.loss.alpha=0.2"]) == 2
+    err = _one_line_error(capsys)
+    assert "method=ppo (the default) has no method.loss.alpha" in err, err
+    methods = err.split("the methods that have it: ")[1].split(" (")[0].split(", ")
+    assert {"firl", "cvar_ppo", "dist_ppo"} <= set(methods) and "ppo" not in methods
+    assert "firl train method=firl method.loss.alpha=..." in err
+    shown = err.split("valid keys there: ")[1]
+    assert "'_target_'" not in shown and "'_partial_'" not in shown and "'clip_epsilon'" in shown
+    assert main(["train", "method.num_quantile=3"]) == 2  # a typo: the close match
+    assert "Did you mean 'method.num_quantiles'?" in _one_line_error(capsys)

@@ -463,6 +463,40 @@ def _valid_keys(cfg: DictConfig, dotted: str) -> tuple[str, list[str]]:
     ) else []
 
 
+def _unknown_key_message(
+    base: DictConfig, key: str, rest: Sequence[str], config_name: str, hydra_compose: Any
+) -> str:
+    """One line for an override of a key the composed recipe lacks: the level, a close match,
+    the methods that do have a ``method.*`` key (``method.loss.alpha`` on the default ppo),
+    and the valid keys there (building-block keys ``_target_``, ``_partial_`` left out)."""
+    level, valid = _valid_keys(base, key)
+    name = key.split(".")[-1]
+    shown = [k for k in valid if not str(k).startswith("_")]
+    close = difflib.get_close_matches(name, shown, n=1)
+    hint = f" Did you mean {'.'.join([*key.split('.')[:-1], close[0]])!r}?" if close else ""
+    if key.startswith("method.") and not close:
+        current = OmegaConf.select(base, "method.name")
+        chosen = [o.partition("=")[2] for o in rest if o.partition("=")[0] == "method"]
+        others = []
+        for m in group_options("method"):
+            if m == current:
+                continue
+            cfg = hydra_compose(
+                config_name,
+                overrides=[o for o in rest if o.partition("=")[0] != "method"] + [f"method={m}"],
+            )
+            if OmegaConf.select(cfg, key, default="__missing__") != "__missing__":
+                others.append(m)
+        if others:
+            example = "firl" if "firl" in others else others[0]
+            which = f"method={current}" + ("" if chosen else " (the default)")
+            hint = (
+                f" {which} has no {key}; the methods that have it: {', '.join(others)} "
+                f"(e.g. firl train method={example} {key}=...)."
+            )
+    return f"unknown override {key!r}: no such key under {level}.{hint} valid keys there: {shown}"
+
+
 def _check_group_choices(overrides: Sequence[str]) -> None:
     for ov in overrides:
         key, sep, value = ov.partition("=")
@@ -531,11 +565,10 @@ def compose(overrides: Sequence[str] = (), config_name: str = "config") -> DictC
             for ov in overrides:
                 key = ov.partition("=")[0]
                 if f"'{key}'" in msg and not key.startswith("+"):
-                    base = hydra_compose(config_name, overrides=[o for o in overrides if o != ov])
-                    level, valid = _valid_keys(base, key)
+                    rest = [o for o in overrides if o != ov]
+                    base = hydra_compose(config_name, overrides=rest)
                     raise RecipeError(
-                        f"unknown override {key!r}: no such key under {level}; valid keys "
-                        f"there: {valid}"
+                        _unknown_key_message(base, key, rest, config_name, hydra_compose)
                     ) from None
             raise RecipeError(msg) from None
     _check_task(cfg)
