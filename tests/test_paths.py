@@ -158,3 +158,38 @@ def test_a_method_key_on_the_default_method_names_the_methods_that_have_it(capsy
     assert "'_target_'" not in shown and "'_partial_'" not in shown and "'clip_epsilon'" in shown
     assert main(["train", "method.num_quantile=3"]) == 2  # a typo: the close match
     assert "Did you mean 'method.num_quantiles'?" in _one_line_error(capsys)
+
+
+def test_firl_loss_under_dynamo_calls_no_lru_cache_wrapped_function(recwarn):
+    """The nested critic's tail levels: traced without dynamo's lru_cache warning (losses.py),
+    and equal to the eager (cached) levels."""
+    import warnings
+
+    from firl_torchrl.modules import make_categorical_actor, make_nested_cvar_critic
+    from firl_torchrl.objectives import FiRLLoss
+    from firl_torchrl.objectives.losses import _tail_levels
+
+    loss = FiRLLoss(
+        make_categorical_actor(2, in_features=3), make_nested_cvar_critic(8, in_features=3)
+    )
+    atoms = torch.zeros(4, 8)
+    torch._dynamo.reset()
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        traced = torch.compile(loss._nested_levels, backend="eager", fullgraph=True)(atoms)
+    messages = [str(w.message) for w in recwarn]
+    assert not [m for m in messages if "lru_cache" in m], messages
+    torch.testing.assert_close(traced, _tail_levels(8, 0.1, "lower", atoms.dtype, atoms.device))
+
+
+def test_a_compiled_run_says_so_before_the_compile_starts(tmp_path, capsys, monkeypatch):
+    """compile=true with the bar on: one note line before training (the compile itself is
+    stubbed here: its cost is what the note is about)."""
+    monkeypatch.setattr(train_module, "check_compile", lambda cfg: bool(cfg.compile))
+    monkeypatch.setattr(train_module, "compile_loss", train_module.loss_and_total)
+    args = ["train", "max_iterations=1", *TINY]
+    assert main([*args, "compile=true", "progress=true", f"run_dir={tmp_path / 'c'}"]) == 0
+    err = capsys.readouterr().err
+    assert err.splitlines()[0].startswith("note: compile=true: torch.compile of the ppo loss")
+    assert main([*args, "compile=false", "progress=true", f"run_dir={tmp_path / 'e'}"]) == 0
+    assert "torch.compile" not in capsys.readouterr().err  # eager: no note

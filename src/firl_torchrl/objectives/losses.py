@@ -182,7 +182,8 @@ class _CVaRLevel:
 
     def _nested_levels(self, atoms: torch.Tensor) -> torch.Tensor:
         if self._quantile_levels is None:
-            return _tail_levels(atoms.shape[-1], self._alpha, self.tail, atoms.dtype, atoms.device)
+            levels = _tail_levels.__wrapped__ if torch.compiler.is_compiling() else _tail_levels
+            return levels(atoms.shape[-1], self._alpha, self.tail, atoms.dtype, atoms.device)
         if self._quantile_levels.numel() != atoms.shape[-1]:
             raise ValueError(
                 f"quantile_levels has {self._quantile_levels.numel()} levels but the critic "

@@ -26,6 +26,7 @@ from __future__ import annotations
 import copy
 import math
 import os
+import sys
 import time
 from collections import deque
 from collections.abc import Iterator
@@ -545,6 +546,13 @@ def check_compile(cfg: DictConfig) -> bool:
     return True
 
 
+#: the line ``train`` prints (with the bar on) before a run whose loss is compiled starts
+COMPILE_NOTE = (
+    "note: compile=true: torch.compile of the {method} loss runs at the first update, about "
+    "20-40 s on CPU before the first iteration ends (compile=false skips it)."
+)
+
+
 def loss_and_total(loss_module: nn.Module) -> Any:
     """One minibatch's loss, eager: ``batch -> (loss output, sum of its loss_* entries)``."""
 
@@ -634,6 +642,8 @@ def train(cfg: DictConfig) -> TrainResult:
     # --- modules, loss, optimiser (seeded) ------------------------------------------
     actor, critic, loss_module, advantage = build_modules(cfg, seed)
     hooks = batch_hooks(loss_module)
+    if use_compile and cfg.progress:  # the first update compiles for tens of seconds
+        print(COMPILE_NOTE.format(method=cfg.method.name), file=sys.stderr, flush=True)
     loss_fn = compile_loss(loss_module) if use_compile else loss_and_total(loss_module)
     optim = graph.make_optimizer(cfg, loss_module)
     target_updater = graph.make_target_updater(cfg, loss_module)
