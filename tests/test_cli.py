@@ -271,10 +271,12 @@ def test_every_command_has_help_with_its_keys(capsys):
                 assert f"  {key}" in out, (name, key)
     assert main(["train", "--help"]) == 0
     out = capsys.readouterr().out  # the recipe's keys with their defaults, from the schema
-    for line in ("collector.total_frames=1000000", "ppo.epochs=10", "seed=0", "method.name=ppo"):
+    for line in ("collector.total_frames=1000000", "ppo.epochs=10", "seed=0", "method=ppo"):
         assert line in out, line
     assert main(["train", "method=firl", "--help"]) == 0  # the keys of the recipe asked for
     assert "method.name=firl" in capsys.readouterr().out
+    assert main(["train", "--help", "--all"]) == 0  # every key of the composed recipe
+    assert "method.name=ppo" in capsys.readouterr().out
     assert main(["help", "evaluate"]) == 0
     assert "deterministic=" in capsys.readouterr().out
 

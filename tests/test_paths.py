@@ -193,3 +193,75 @@ def test_a_compiled_run_says_so_before_the_compile_starts(tmp_path, capsys, monk
     assert err.splitlines()[0].startswith("note: compile=true: torch.compile of the ppo loss")
     assert main([*args, "compile=false", "progress=true", f"run_dir={tmp_path / 'e'}"]) == 0
     assert "torch.compile" not in capsys.readouterr().err  # eager: no note
+
+
+def _help_keys(text: str) -> dict[str, str]:
+    """``key -> default`` of the lines under "keys (" in a short help."""
+    body = text.split("keys (key=default")[1].split("\n\n")[0].splitlines()[1:]
+    out = {}
+    for line in body:
+        left, meaning = line.strip().split(None, 1)
+        assert meaning.strip(), line  # every key has its one line of text
+        key, _, default = left.partition("=")
+        out[key] = default
+    return out
+
+
+def test_train_help_is_short_fast_and_true_to_the_recipe():
+    """``firl train --help``: the keys a user sets, one line each with text, in under 2 s and
+    without importing torch; each default is the composed recipe's (for the default recipe
+    and for task=SlopedHopper-12); ``method=firl`` adds firl's own keys; ``--all`` is the
+    full list."""
+    import subprocess
+    import sys
+    import time
+
+    from omegaconf import OmegaConf
+
+    from firl_torchrl.cli import _SCHEMA_DEFAULTS, LOGGER_CHOICES, TRAIN_KEYS, _shown_value
+    from firl_torchrl.recipes import compose
+    from firl_torchrl.recipes.config import LOGGERS, TrainConfig
+
+    assert tuple(LOGGER_CHOICES) == tuple(LOGGERS)
+    schema = OmegaConf.structured(TrainConfig)
+    for key, value in _SCHEMA_DEFAULTS.items():  # the fallbacks are the schema's defaults
+        assert (
+            OmegaConf.to_container(OmegaConf.create({"v": OmegaConf.select(schema, key)}))["v"]
+            == value
+        ), key
+    code = (
+        "import sys; from firl_torchrl.cli import main; rc = main(sys.argv[1:]); "
+        "heavy = sorted(m for m in ('torch', 'torchrl', 'hydra') if m in sys.modules); "
+        "print('HEAVY', heavy); sys.exit(rc)"
+    )
+    for overrides in ([], ["task=SlopedHopper-12"]):
+        t0 = time.perf_counter()
+        done = subprocess.run(
+            [sys.executable, "-c", code, "train", *overrides, "--help"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        wall = time.perf_counter() - t0
+        assert done.returncode == 0, done.stderr
+        assert "HEAVY []" in done.stdout and wall < 2.0, (wall, done.stdout[-200:])
+        lines = done.stdout.splitlines()
+        assert len(lines) < 60, len(lines)
+        shown = _help_keys(done.stdout)
+        assert list(shown) == list(TRAIN_KEYS)
+        cfg = OmegaConf.to_container(compose(overrides), resolve=True)
+        for key, default in shown.items():
+            value = cfg
+            for part in key.split("."):
+                value = value[part]
+            assert default == _shown_value(value), (overrides, key, default, value)
+    done = subprocess.run(
+        [sys.executable, "-c", code, "train", "method=firl", "--help"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert "method=firl's own keys" in done.stdout and "method.loss.alpha=" in done.stdout
+    own = done.stdout.split("method=firl's own keys")[1].splitlines()[1:]
+    assert own and all(len(line.split(None, 1)) == 2 for line in own), own
+    assert "${" not in done.stdout

@@ -11,7 +11,8 @@
     firl sweep-slope methods=[ppo,firl] slopes=[0,3,6,9,12] seeds=[0] [overrides]
     firl list
 
-Overrides are hydra's ``key=value`` (``firl train --help`` lists every key with its default);
+Overrides are hydra's ``key=value`` (``firl train --help`` lists the keys a user sets, one line
+each, ``method=<m> --help`` adds the method's own, ``--help --all`` every key with its default);
 a misspelt method, task or key, or a bad value, fails before anything is built with one line
 naming it, and exit status 2. ``--import MODULE`` imports a module that adds tasks with
 :func:`firl_torchrl.envs.register_task` (installed packages can instead declare an entry point
@@ -26,6 +27,7 @@ from __future__ import annotations
 import importlib
 import os
 import sys
+import textwrap
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -548,6 +550,7 @@ def usage() -> str:
         "  --import MODULE  import MODULE first (a module that calls register_task); the run",
         "                   records it, so a later evaluate or resume= imports it again",
         "  -h, --help       this message; `firl <command> --help` lists a command's keys",
+        "                   (`--help --all`: every recipe key)",
         "",
         "examples:",
         "  firl train method=firl collector.total_frames=20480   # 10 batches (the default: 1M frames)",
@@ -604,9 +607,206 @@ def _recipe_keys(overrides: Sequence[str]) -> list[str]:
     return lines
 
 
-def command_help(name: str, overrides: Sequence[str] = ()) -> str:
+# ------------------------------------------------------------------------- short help
+#: the recipes' YAML (read as text for the short help: no hydra, no torch)
+CONF_DIR = Path(__file__).resolve().parent / "recipes" / "conf"
+#: the logger choices (TorchRL's ConfigStore nodes; firl_torchrl.recipes.config.LOGGERS)
+LOGGER_CHOICES = ("csv", "wandb", "tensorboard")
+
+#: the keys a user sets, in the order ``firl train --help`` shows them: ``key -> meaning``
+#: (the defaults are read from the recipe YAML; ``--all`` lists every key of the schema)
+TRAIN_KEYS: dict[str, str] = {
+    "seed": "training seed: env resets, network initialisation, action sampling",
+    "collector.total_frames": "training budget in env frames (rounded up to whole batches)",
+    "max_iterations": "stop after this many iterations (null: the budget decides)",
+    "collector.frames_per_batch": "frames per iteration, task.num_envs x steps per env",
+    "task.num_envs": "envs stepped together as one batched env",
+    "task.gamma": "discount per env step of every method (ppo.gamma follows it)",
+    "task.cost_coef": "Finsler shaping: reward = task reward - cost_coef x F",
+    "task.env_kwargs": "the task's make_env overrides: +task.env_kwargs.horizon=100 adds one",
+    "ppo.epochs": "passes over each batch",
+    "ppo.mini_batch_size": "frames per gradient step (divides collector.frames_per_batch)",
+    "ppo.lmbda": "GAE lambda",
+    "ppo.clip_epsilon": "PPO clip range of the probability ratio",
+    "ppo.entropy_coeff": "entropy bonus (a method may set its own: method.loss.entropy_coeff)",
+    "optim.lr": "Adam learning rate",
+    "optim.anneal_lr": "decay the learning rate linearly to 0 over the run",
+    "hidden": "hidden layer widths of the actor and critic MLPs",
+    "device": "cpu, cuda or mps (checked before anything is built)",
+    "torch_threads": "torch threads of the learner",
+    "compile": "torch.compile the loss: true, false or auto (MuJoCo runs of >= 20 iterations)",
+    "collector.sync": "true: collect, then update (exact); false: overlapped; auto",
+    "collector.num_workers": "worker processes of the overlapped collection (auto: the cores)",
+    "checkpoint.every": "iterations between checkpoints (resume= continues from the last)",
+    "run_dir": "the run folder (null: <runs_root>/<method>-<task>-seed<seed>-<time>)",
+    "runs_root": "where run folders are made",
+    "progress": "the progress bar",
+}
+#: the schema's defaults of the keys the YAML does not set (TrainConfig's)
+_SCHEMA_DEFAULTS = {
+    "max_iterations": None,
+    "hidden": [64, 64],
+    "run_dir": None,
+    "runs_root": "runs",
+    "progress": True,
+    "optim.anneal_lr": False,
+    "task.num_envs": 64,
+    "task.gamma": 0.99,
+    "task.cost_coef": 0.02,
+    "task.env_kwargs": {},
+    "collector.frames_per_batch": 2048,
+    "collector.total_frames": 1_000_000,
+    "collector.num_workers": 1,
+    "collector.sync": "auto",
+}
+#: one line per method key the method recipes set (``method.<key>``)
+METHOD_KEY_TEXT: dict[str, str] = {
+    "name": "the method's name (set by method=<m>)",
+    "critic": "the critic: scalar, nested, nested_q, quantile or quasimetric",
+    "num_quantiles": "atoms of the distributional critic",
+    "target_polyak": "Polyak factor of the target critic (with method.loss.delay_value)",
+    "episode_return": "the training env also sums the episode return (CPPO's constraint)",
+    "finsler": "the Finsler shaping of the reward (null: task reward only)",
+    "finsler.w_drift": "weight of the uphill drift term of F",
+    "finsler.w_friction": "weight of the lateral friction term of F",
+    "loss.alpha": "CVaR level in (0, 1]: the worst alpha fraction of outcomes",
+    "loss.kappa": "quantile-Huber threshold of the critic (0: the pinball loss)",
+    "loss.critic_target": "nested (one-step CVaR targets) or return (the return distribution)",
+    "loss.entropy_coeff": "entropy bonus of this method (instead of ppo.entropy_coeff)",
+    "loss.delay_value": "bootstrap from a Polyak target critic (method.target_polyak)",
+    "loss.loss_type": "TorchRL's PPO loss variant (clip)",
+    "loss.functional": "TorchRL's functional call of the networks (false: direct, faster)",
+    "loss.loss_critic_type": "critic regression loss (l2, smooth_l1)",
+    "loss.threshold": "CPPO: lower bound on CVaR_alpha of the episode return",
+    "loss.premium_coeff": "weight of the risk premium kappa(x, a) in the shaped reward",
+    "quasimetric.components": "IQE critic: components",
+    "quasimetric.dim_per_component": "IQE critic: dimensions per component",
+    "quasimetric.sym_dim": "IQE critic: symmetric embedding dimensions",
+    "quasimetric.offset_scale": "IQE critic: scale of the goal offset",
+}
+
+
+def _yaml(path: Path) -> dict:
+    import yaml
+
+    return yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+
+
+def _choices(group: str) -> list[str]:
+    if group == "logger":
+        return list(LOGGER_CHOICES)
+    root = CONF_DIR / group
+    names = (p.relative_to(root).with_suffix("") for p in root.rglob("*.yaml"))
+    return sorted(str(n) for n in names if not any(part.startswith("_") for part in n.parts))
+
+
+def _group_choice(overrides: Sequence[str], group: str, default: str) -> str:
+    for ov in overrides:
+        key, _, value = ov.partition("=")
+        if key == group:
+            return value
+    return default
+
+
+def _dig(node: Any, dotted: str) -> Any:
+    for part in dotted.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return KeyError
+        node = node[part]
+    return node
+
+
+def _shown_value(value: Any) -> str:
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, (list, dict)):
+        import json
+
+        return json.dumps(value, separators=(",", ":")).replace('"', "")
+    return str(value)
+
+
+def short_recipe_keys(overrides: Sequence[str] = (), train: bool = True) -> list[str]:
+    """The short ``firl train --help``: the groups and the keys a user sets, each on one line
+    with its default and meaning (the recipe YAML read as text: no hydra, torch or TorchRL
+    import), then the method's own keys when ``method=<m>`` is given."""
+    root = _yaml(CONF_DIR / "config.yaml")
+    defaults = {}
+    for entry in root.get("defaults", []):
+        if isinstance(entry, dict):
+            defaults.update(entry)
+    chosen = {g: _group_choice(overrides, g, str(defaults.get(g, ""))) for g in _GROUP_NAMES}
+    sections = {"task": chosen["task"], "collector": chosen["collector"]}
+    loaded = {}
+    for group, choice in sections.items():
+        path = CONF_DIR / group / f"{choice}.yaml"
+        loaded[group] = _yaml(path) if path.is_file() else {}
+    lines = ["recipe groups (group=<name>):"]
+    for g in _GROUP_NAMES if train else _GROUP_NAMES[1:]:  # compare: methods= picks them
+        extra = ["(or any id of `firl list` as task.id=<id>)"] if g == "task" else []
+        text = textwrap.wrap(" ".join([", ".join(_choices(g)), *extra]), 64)
+        lines.append(_key_line(f"{g}={chosen[g]}", text[0]))
+        lines += [" " * 36 + more for more in text[1:]]
+    lines += ["", "keys (key=default  meaning; `firl train --help --all`: every key):"]
+    for key, meaning in TRAIN_KEYS.items():
+        section, _, rest = key.partition(".")
+        value = _dig(loaded[section], rest) if section in loaded else KeyError
+        if value is KeyError:
+            value = _dig(root, key)
+        if value is KeyError:
+            value = _SCHEMA_DEFAULTS.get(key)
+        lines.append(_key_line(f"{key}={_shown_value(value)}", meaning))
+    method = _group_choice(overrides, "method", "")
+    if not train:
+        pass
+    elif method:
+        lines += [""] + method_keys(method)
+    else:
+        lines += ["", "a method's own keys: firl train method=<m> --help"]
+    return lines
+
+
+def _key_line(left: str, meaning: str, width: int = 36) -> str:
+    if len(left) + 2 > width:
+        return f"  {left}  {meaning}"
+    return f"  {left:<{width - 2}}{meaning}"
+
+
+def method_keys(method: str) -> list[str]:
+    """``firl train method=<m> --help``: the keys recipes/method/<m>.yaml sets, one line each
+    (keys that follow another key, ``${...}``, are left out: set the key they follow)."""
+    path = CONF_DIR / "method" / f"{method}.yaml"
+    if not path.is_file():
+        return [f"method={method}: no such method; methods: {', '.join(_choices('method'))}"]
+    node = _yaml(path)
+    lines = [f"method={method}'s own keys (recipes/method/{method}.yaml):"]
+    for key, value in _flat(node):
+        if key == "defaults" or (isinstance(value, str) and value.startswith("${")):
+            continue
+        text = METHOD_KEY_TEXT.get(key, f"see recipes/method/{method}.yaml")
+        lines.append(_key_line(f"method.{key}={_shown_value(value)}", text, width=40))
+    return lines
+
+
+def _flat(node: dict, prefix: str = "") -> list[tuple[str, Any]]:
+    out = []
+    for key, value in node.items():
+        if isinstance(value, dict) and value:
+            out += _flat(value, f"{prefix}{key}.")
+        else:
+            out.append((f"{prefix}{key}", value))
+    return out
+
+
+_GROUP_NAMES = ("method", "task", "collector", "logger")
+
+
+def command_help(name: str, overrides: Sequence[str] = (), full: bool = False) -> str:
     """``firl <command> --help``: usage, the command's own keys, and the recipe's keys when it
-    takes overrides (composed with ``overrides``, e.g. ``firl train method=firl --help``)."""
+    takes overrides: the keys a user sets, one line each (``method=<m>``: that method's own
+    keys too), or with ``full`` (``--all``) every key of the composed recipe."""
     cmd = COMMANDS[name]
     lines = [f"usage: {u}" for u in cmd.usage] + ["", cmd.summary + "."]
     if cmd.keys:
@@ -622,7 +822,8 @@ def command_help(name: str, overrides: Sequence[str] = ()) -> str:
                 "",
                 "every run of it takes the firl train keys below (methods= picks the method)",
             ]
-        lines += [""] + _recipe_keys(overrides)
+        short = short_recipe_keys(overrides, train=name == "train")
+        lines += [""] + (_recipe_keys(overrides) if full else short)
     return "\n".join(lines)
 
 
@@ -671,8 +872,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
         args = argv[1:]
         if any(a in ("-h", "--help") for a in args):
-            import_modules(imports)
-            print(command_help(name, [a for a in args if "=" in a and cmd.overrides]))
+            full = "--all" in args
+            if full:
+                import_modules(imports)
+            given = [a for a in args if "=" in a and cmd.overrides]
+            print(command_help(name, given, full=full))
             return 0
         import_modules(imports)
         if imports:  # compare's worker processes (spawn) load them too (envs.registry)
