@@ -11,6 +11,7 @@ import re
 from pathlib import Path
 
 import pytest
+import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 PAGES = sorted(
@@ -65,5 +66,9 @@ def test_page_snippets_run(page):
         assert said, "README: the finsler_cost line lost its shape comment"
         if said.group(1).isdigit():  # a literal length must be the one a rollout gives
             assert int(said.group(1)) == shape[0], (said.group(0), shape)
+        # the env feeds a float32 policy: DoubleToFloat is in the snippet (issue 28)
+        td = namespace["td"]
+        assert td["observation"].dtype == torch.float32, td["observation"].dtype
+        assert "actor" in namespace and td["action"].dtype == torch.float32
     if skipped:
         pytest.skip(f"{page}: ran the other blocks; skipped {'; '.join(skipped)}")
