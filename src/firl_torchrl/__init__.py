@@ -52,3 +52,8 @@ def __getattr__(name: str) -> Any:
     if name in _LAZY_SUBMODULES:
         return importlib.import_module(f"firl_torchrl.{name}")
     raise AttributeError(f"module 'firl_torchrl' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    # the lazy names too (``dir(firl)``, tab completion), without loading them
+    return sorted({"__version__", *__all__})
