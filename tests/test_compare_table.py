@@ -34,7 +34,7 @@ def test_a_seed_reaches_the_goal_from_REACH_MIN_on():
     head, _, ppo, firl = [ln for ln in md.splitlines() if ln.startswith("|")]
     assert head.endswith("| reaches the goal | slip-region paths |")
     assert ppo.endswith("| 2 of 3 seeds | 175 of 300 |")
-    assert firl.endswith("| 0 of 1 seeds | 0 of 100 |")
+    assert firl.endswith("| 0 of 1 seed | 0 of 100 |")
     assert "at least 5% of their episodes" in md
 
 
@@ -52,3 +52,24 @@ def test_classify_paths_the_lattice_way():
     still = torch.zeros(50, 3)
     counts = classify_paths([straight, curve, still], P)
     assert counts == {"paths": 3, "slip_paths": 1, "goal_paths": 2}
+
+
+def test_one_seed_and_undefined_cells_read_as_words():
+    """Issue 28: one seed is "seed 0" / "1 seed", a column no seed defines is "n/a" with a
+    note (not "nan ± nan"), and the energy columns name their unit."""
+    rows = summary_rows(
+        [
+            {
+                "method": "ppo",
+                "success_rate": 0.0,
+                "energy_norm": 1.0,
+                "energy_per_metre": float("nan"),
+            }
+        ],
+        ["ppo"],
+    )
+    md = to_markdown(rows, "T", seeds=[0], baseline="ppo")
+    assert "over seed 0" in md and "seeds 0" not in md
+    (line,) = [ln for ln in md.splitlines() if ln.startswith("| ppo")]
+    assert "nan" not in line and "| n/a |" in line and line.endswith("| 0 of 1 seed |")
+    assert "n/a: undefined on every seed" in md and "in joules" in md

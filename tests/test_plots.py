@@ -171,3 +171,9 @@ def test_trajectories_over_a_terrain_draw_the_exact_optima_beneath_the_paths(tmp
     (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
     assert x0 <= layout.x_range[0] and x1 >= layout.x_range[1] and y0 <= 0 and y1 >= 10.5
     assert "exact optima" in ax.get_title()
+
+
+def test_one_seed_is_named_in_the_singular(tmp_path, figures):
+    plots.trajectories({"ppo": {0: [_path(8.0, 1.0)]}}, tmp_path / "t.png", task="T")
+    title = figures[-1].axes[0].get_title()
+    assert "seed 0" in title and "seeds 0" not in title, title

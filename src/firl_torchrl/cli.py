@@ -379,7 +379,7 @@ def cmd_evaluate(args: Sequence[str], imports: Sequence[str] = ()) -> int:
             sub = res[mode]
             print(
                 f"{mode}: success {sub['success_rate'].mean():.3f}  fall {sub['fall_rate'].mean():.3f}  "
-                f"energy {sub['energy'].mean():.3f}  CVaR_0.1 cost {sub['cvar_cost'].mean():.3f}  "
+                f"energy {sub['energy'].mean():.3f} J  CVaR_0.1 cost {sub['cvar_cost'].mean():.3f}  "
                 f"CVaR_0.1 impact {sub['cvar_impact'].mean():.3f}"
             )
     return 0

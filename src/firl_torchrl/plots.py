@@ -444,7 +444,9 @@ def trajectories(
         pad_y = 0.05 * (max(ys) - min(ys)) or 0.5
         ax.set_xlim(min(xs) - pad_x, max(xs) + pad_x)
         ax.set_ylim(min(ys) - pad_y, max(ys) + pad_y)
-    which = f"seeds {', '.join(map(str, seeds))}" if seeds else "all runs"
+    which = (
+        f"seed{'s' if len(seeds) > 1 else ''} {', '.join(map(str, seeds))}" if seeds else "all runs"
+    )
     ax.grid(alpha=0.3)
     if terrain is not None:
         what = " and the exact optima (dashed)" if exact else ""

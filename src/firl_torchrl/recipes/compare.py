@@ -407,15 +407,27 @@ def _cell(row: Mapping[str, Any], key: str) -> str:
         return (
             f"{row[f'{key}_pooled']:.3f} [{row[f'{key}_ci_low']:.3f}, {row[f'{key}_ci_high']:.3f}]"
         )
-    cell = f"{row.get(key, math.nan):.3f} ± {row.get(f'{key}_std', math.nan):.3f}"
+    mean = row.get(key, math.nan)
+    if math.isnan(mean):  # undefined on every seed (energy/m without forward progress)
+        return UNDEFINED
+    cell = f"{mean:.3f} ± {row.get(f'{key}_std', math.nan):.3f}"
     n, seeds = row.get(f"{key}_n"), row.get("seeds")
     if n is not None and seeds is not None and 0 < n < seeds:  # NaN seeds left out: say so
-        cell += f" ({n} of {seeds} seeds)"
+        cell += f" ({n} of {_seeds(seeds)})"
     return cell
 
 
+#: a mean ± std cell that no seed defines (energy/m of runs that made no forward progress)
+UNDEFINED = "n/a"
+
+
+def _seeds(n: int) -> str:
+    """``"1 seed"``, ``"3 seeds"``."""
+    return f"{n} seed" if n == 1 else f"{n} seeds"
+
+
 def _caption(rows: Sequence[Mapping[str, Any]], task: str, seeds: Sequence[int] | None) -> str:
-    over = f"seeds {', '.join(map(str, seeds))}" if seeds else "seeds"
+    over = f"seed{'s' if len(seeds) > 1 else ''} {', '.join(map(str, seeds))}" if seeds else "seeds"
     pooled = [k for k in POOLED if any(f"{k}_pooled" in r for r in rows)]
     if not pooled:
         return f"**{task}** (mean ± std over {over})"
@@ -473,12 +485,21 @@ def to_markdown(
         cells = [_cell(r, key) for _, key in COLUMNS]
         if reach:
             cells.append(
-                f"{r['seeds_reaching']} of {r['seeds']} seeds" if "seeds_reaching" in r else "-"
+                f"{r['seeds_reaching']} of {_seeds(r['seeds'])}" if "seeds_reaching" in r else "-"
             )
         if slip:
             cells.append(f"{r['slip_paths']} of {r['paths']}" if "slip_paths" in r else "-")
         lines.append(f"| {r['method']} | " + " | ".join(cells) + " |")
     notes = []
+    if any(UNDEFINED in line.split(" | ") for line in lines[4:]):
+        notes.append(
+            f"{UNDEFINED}: undefined on every seed (energy/m: no forward progress along the "
+            "slope, so no energy per metre)."
+        )
+    notes.append(
+        "energy: the actuators' work per episode, the sum of |force x velocity| x dt, in "
+        "joules; energy/m: joules per metre travelled along the slope."
+    )
     if baseline:
         notes.append(
             f"energy (norm.): the energy divided by {baseline}'s on the same task and seed."
