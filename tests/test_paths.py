@@ -265,3 +265,37 @@ def test_train_help_is_short_fast_and_true_to_the_recipe():
     own = done.stdout.split("method=firl's own keys")[1].splitlines()[1:]
     assert own and all(len(line.split(None, 1)) == 2 for line in own), own
     assert "${" not in done.stdout
+
+
+# ----------------------------------------------------------------------- low rows
+def test_the_rounding_note_does_not_precede_an_unrelated_error(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    args = ["compare", "methods=[ppo,nope]", "seeds=[0]", "collector.total_frames=100"]
+    assert main(args) == 2
+    err = _one_line_error(capsys)  # the error alone: no "note: ... total_frames" line first
+    assert "unknown method 'nope'" in err and "note" not in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_the_interrupt_message_is_on_its_own_line(tmp_path, monkeypatch):
+    """Ctrl-C with the bar on: the bar is closed (its line ended) before the message."""
+    import contextlib
+    import io
+
+    calls = []
+    real = train_module._update_epoch
+
+    def interrupt_in_iteration_2(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(train_module, "_update_epoch", interrupt_in_iteration_2)
+    both = io.StringIO()
+    args = ["train", f"run_dir={tmp_path / 'run'}", *TINY, SHORT, "progress=true"]
+    with contextlib.redirect_stdout(both), contextlib.redirect_stderr(both):
+        assert main([*args, "collector.total_frames=320"]) == 130
+    text = both.getvalue()
+    at = text.index("interrupted after 1 iterations")
+    assert at > 0 and text[at - 1] == "\n", repr(text[max(0, at - 80) : at + 40])

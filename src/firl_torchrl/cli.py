@@ -416,7 +416,9 @@ def _compare_notice(a: dict[str, Any], rest: Sequence[str]) -> None:
         return  # compare() says that methods=[] is empty
     from firl_torchrl.recipes import compose
 
-    _notify(budget_notice(compose([f"method={a['methods'][0]}", f"task={a['task']}", *rest])))
+    # every method's recipe first: a bad one is its one-line error, with no note before it
+    cfgs = [compose([f"method={m}", f"task={a['task']}", *rest]) for m in a["methods"]]
+    _notify(budget_notice(cfgs[0]))
 
 
 def _with_imports(task: str, rest: list[str], imports: Sequence[str]) -> list[str]:

@@ -801,6 +801,7 @@ def train(cfg: DictConfig) -> TrainResult:
                 graph.save_checkpoint(run_dir / graph.CHECKPOINT, state(it + 1))
     except KeyboardInterrupt:
         interrupted = True
+        bar.close()  # the message on its own line, not on the bar's
         print(f"interrupted after {completed} iterations; resume with resume={run_dir}")
     except NonFiniteLossError:
         failed = True  # the run folder keeps its last good checkpoint
