@@ -98,6 +98,11 @@ PAGE_MUJOCO = {
     "ppo_finsler": (94.6, 0.93, 1.25),
     "firl": (97.4, 0.87, 0.80),
 }
+#: the success claim, with the page's MuJoCo aggregate success of PPO and FiRL (docs/reference.md)
+SUCCESS_CLAIM = (
+    f"SlopedHopper-12: PPO at about {PAGE_MUJOCO['ppo'][0]}% success, FiRL at about "
+    f"{PAGE_MUJOCO['firl'][0]}% (the page's MuJoCo aggregate, docs/reference.md)"
+)
 #: the tasks the page gives numbers for (the MuJoCo aggregate's three, the Spot ramp)
 PAGE_TASKS = ("SlopedHopper-12", "SlopedWalker2d-5", "SlopedHalfCheetah-5", "SpotRamp")
 #: the page's Spot ramp (Isaac Sim): success %, energy per m (normalised), CVaR, fall %
@@ -607,27 +612,29 @@ def claims(tables: dict[str, tuple]) -> list[tuple[str, str, str]]:
                 "SlopedHopper-12: total energy about -15% against PPO",
                 "reproduced" if ok else "not reproduced",
                 f"FiRL's energy / PPO's (same seed) {_fmt(f['energy_norm'])} ± "
-                f"{_fmt(f['energy_norm_std'])} over {len(en)} seeds ({de:+.0%}; per seed "
+                f"{_fmt(f['energy_norm_std'])} over {len(en)} seed{'s' * (len(en) != 1)} "
+                f"({de:+.0%}; per seed "
                 f"{', '.join(_fmt(x) for x in en)})." + moves,
             )
         )
         ps, fs = p["success_rate_pooled"], f["success_rate_pooled"]
-        near = abs(ps - 0.82) <= 0.10 and abs(fs - 0.98) <= 0.10
+        page_p, page_f = PAGE_MUJOCO["ppo"][0] / 100, PAGE_MUJOCO["firl"][0] / 100
+        near = abs(ps - page_p) <= 0.10 and abs(fs - page_f) <= 0.10
         sep = f["success_rate_ci_low"] > p["success_rate_ci_high"]
         out.append(
             (
-                "SlopedHopper-12: PPO at about 82% success, FiRL at about 98%",
+                SUCCESS_CLAIM,
                 "reproduced" if near and sep else "not reproduced",
                 f"PPO {ps:.1%} [{p['success_rate_ci_low']:.1%}, {p['success_rate_ci_high']:.1%}], "
                 f"FiRL {fs:.1%} [{f['success_rate_ci_low']:.1%}, {f['success_rate_ci_high']:.1%}] "
-                "(reproduced: each within 10 points of the page and FiRL's interval above PPO's)",
+                "(the criterion: each within 10 points of the page and FiRL's interval above PPO's)",
             )
         )
     else:
         for c in (
             "SlopedHopper-12: CVaR_0.1 tail cost about -35% against PPO",
             "SlopedHopper-12: total energy about -15% against PPO",
-            "SlopedHopper-12: PPO at about 82% success, FiRL at about 98%",
+            SUCCESS_CLAIM,
         ):
             out.append((c, "not measured", "needs finished ppo and firl runs on SlopedHopper-12"))
     if "ppo" in rows and "cvar_ppo" in rows:
@@ -789,7 +796,7 @@ def report(
         "Finsler weights and fall penalty for every method. "
         f"Generated at commit `{_git_head()}` on this machine's CPU.",
         "",
-        'The page\'s reference numbers ([reference.md](reference.md)) are MuJoCo '
+        "The page's reference numbers ([reference.md](reference.md)) are MuJoCo "
         "aggregates over SlopedHopper-12, Walker2d-5 and HalfCheetah-5 in units we do not have; "
         "beside our per-task numbers we show them as given (success, energy normalised to PPO) "
         "and the page's CVaR_0.1 divided by its PPO's (1.50), against ours divided by our PPO's.",

@@ -127,6 +127,11 @@ def test_the_report_marks_the_page_claims_from_the_numbers():
     verdicts = [v for _, v, _ in rp.claims({"SlopedHopper-12": (rows, per_seed)})]
     assert verdicts == ["not reproduced"] * 3 + ["reproduced"]
     assert [v for _, v, _ in rp.claims({})] == ["not measured"] * 4
+    # the success claim quotes docs/reference.md's aggregate (it said 82% / 98%), in the singular
+    # for one seed
+    assert "88.5% success" in rp.SUCCESS_CLAIM and "97.4%" in rp.SUCCESS_CLAIM
+    one = rp.claims({"SlopedHopper-12": (rows, per_seed[:1])})
+    assert "over 1 seed (" in one[1][2], one[1][2]
 
 
 @pytest.mark.parametrize("argv", [["--grid", "nope"], ["--grid", "hopper", "--seeds", "a,b"]])
