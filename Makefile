@@ -21,7 +21,8 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP)
 
-# the main job: `firl compare` on DirectionalTerrain, ppo / ppo_finsler / cvar_ppo / dist_ppo / firl x 3 seeds
+# the main job: `firl compare` on DirectionalTerrain, ppo / ppo_finsler / cvar_ppo / dist_ppo / firl x 5 seeds
+# (recipes/demo.py: METHODS, SEEDS)
 # (it writes only under results/demo; it never modifies a tracked file)
 demo: $(STAMP)
 	$(BIN)/python -m firl_torchrl.recipes.demo

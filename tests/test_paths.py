@@ -299,3 +299,38 @@ def test_the_interrupt_message_is_on_its_own_line(tmp_path, monkeypatch):
     text = both.getvalue()
     at = text.index("interrupted after 1 iterations")
     assert at > 0 and text[at - 1] == "\n", repr(text[max(0, at - 80) : at + 40])
+
+
+def test_the_docs_error_examples_are_what_the_command_prints(tmp_path, capsys, monkeypatch):
+    """docs/cli.md's ``$ firl ...`` examples print exactly the line shown (its method list had
+    lost quasimetric_ppo)."""
+    import re
+    import shlex
+    from pathlib import Path
+
+    monkeypatch.chdir(tmp_path)
+    text = (Path(__file__).resolve().parents[1] / "docs" / "cli.md").read_text(encoding="utf-8")
+    pairs = re.findall(r"^\$ (firl [^\n]*)\n([^\n$`][^\n]*)$", text, re.MULTILINE)
+    assert len(pairs) >= 3, pairs
+    for command, shown in pairs:
+        assert main(shlex.split(command)[1:]) == 2, command
+        assert _one_line_error(capsys) == shown, command
+
+
+def test_the_layer_map_and_the_makefile_match_the_code():
+    """docs/architecture.md names every module of these packages; the Makefile's demo comment
+    says the demo's seed count."""
+    from pathlib import Path
+
+    from firl_torchrl.recipes import demo
+
+    root = Path(__file__).resolve().parents[1]
+    arch = (root / "docs" / "architecture.md").read_text(encoding="utf-8")
+    for package in ("objectives", "risk", "recipes", "modules", "transforms", "geometry"):
+        line = next(ln for ln in arch.splitlines() if f"{package}/{{" in ln)
+        named = set(line.split("{")[1].split("}")[0].split(","))
+        files = {p.stem for p in (root / "src" / "firl_torchrl" / package).glob("*.py")}
+        missing = {f for f in files - named - {"__init__"} if f"{package}/{f}.py" not in arch}
+        assert not missing, (package, sorted(missing))
+    make = (root / "Makefile").read_text(encoding="utf-8")
+    assert f"x {len(demo.SEEDS)} seeds" in make
