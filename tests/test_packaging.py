@@ -39,3 +39,9 @@ def test_wheel_ships_task_data_and_recipes(tmp_path):
     assert any(n.endswith("entry_points.txt") for n in names)
     entry = next(n for n in names if n.endswith("entry_points.txt"))
     assert "firl = firl_torchrl.cli:main" in zipfile.ZipFile(wheel).read(entry).decode()
+    # the licence (pyproject: MIT) and the PEP 561 marker travel with the wheel
+    assert "firl_torchrl/py.typed" in names
+    (lic,) = [n for n in names if n.endswith(".dist-info/licenses/LICENSE")]
+    assert "MIT License" in zipfile.ZipFile(wheel).read(lic).decode()
+    meta = next(n for n in names if n.endswith(".dist-info/METADATA"))
+    assert "License-Expression: MIT" in zipfile.ZipFile(wheel).read(meta).decode()
