@@ -705,7 +705,10 @@ def _train_chain(alpha, seed=0, iters=50, epochs=4, batch=128, lmbda=0.5):
     gen = torch.Generator().manual_seed(seed)
     actor = make_categorical_actor(2, in_features=3, num_cells=())
     critic = make_quantile_critic(20, in_features=3, num_cells=(32,))
-    loss = FiRLLoss(actor, critic, alpha=alpha, entropy_coeff=0.0, critic_target="return")
+    # kappa=1 (Huber): the return critic this chain was measured with (the default is now 0)
+    loss = FiRLLoss(
+        actor, critic, alpha=alpha, entropy_coeff=0.0, critic_target="return", kappa=1.0
+    )
     loss.make_value_estimator(gamma=0.99, lmbda=lmbda)
     opt = torch.optim.Adam(loss.parameters(), lr=0.03)
     for _ in range(iters):

@@ -334,3 +334,16 @@ def test_the_layer_map_and_the_makefile_match_the_code():
         assert not missing, (package, sorted(missing))
     make = (root / "Makefile").read_text(encoding="utf-8")
     assert f"x {len(demo.SEEDS)} seeds" in make
+
+
+def test_the_losses_default_to_the_pinball_critic_the_recipes_use():
+    """``FiRLLoss(kappa=...)`` defaulted to 1.0 (Huber), what docs/risk.md calls a measured
+    pitfall of the nested target; the library default is now the recipes' 0."""
+    from firl_torchrl.modules import make_categorical_actor, make_nested_cvar_critic
+    from firl_torchrl.objectives import FiRLLoss, QuantileCriticLoss
+    from firl_torchrl.recipes.config import FiRLLossConfig, QuantileCriticLossConfig
+
+    critic = make_nested_cvar_critic(4, in_features=3)
+    assert FiRLLoss(make_categorical_actor(2, in_features=3), critic).kappa == 0.0
+    assert QuantileCriticLoss(critic).kappa == 0.0
+    assert FiRLLossConfig().kappa == 0.0 and QuantileCriticLossConfig().kappa == 0.0

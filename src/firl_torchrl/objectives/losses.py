@@ -262,7 +262,9 @@ class QuantileCriticLoss(_CVaRLevel, LossModule):
         quantile_levels: explicit tail levels ``[K]`` for the nested critic (default
             ``tail_quantile_levels(K, alpha)``); they must fit ``alpha``.
         tail: ``"lower"`` (returns, default) or ``"upper"`` (costs).
-        kappa: Huber threshold, ``0`` for the pinball loss. Defaults to ``1.0``.
+        kappa: Huber threshold, ``0`` for the pinball loss. Defaults to ``0.0``: the Huber
+            loss (``1``) biases the tail atoms of a point mass, which the nested target
+            amplifies (docs/risk.md); the recipes use ``0`` too.
         quantile_reduction: ``"sum"`` (default) or ``"mean"`` over predicted atoms.
         delay_value: keep a target copy of the critic in ``target_critic_network_params``
             for TorchRL's :class:`~torchrl.objectives.SoftUpdate` /
@@ -328,7 +330,7 @@ class QuantileCriticLoss(_CVaRLevel, LossModule):
         *,
         alpha: float = 0.1,
         tail: Tail = "lower",
-        kappa: float = 1.0,
+        kappa: float = 0.0,
         quantile_reduction: Literal["sum", "mean"] = "sum",
         critic_target: CriticTarget = "nested",
         quantile_levels: torch.Tensor | None = None,
@@ -461,7 +463,8 @@ class FiRLLoss(_CVaRLevel, ClipPPOLoss):
         critic_target: ``"nested"`` (default) or ``"return"``, see above.
         quantile_levels: explicit tail levels of the nested critic (must fit ``alpha``).
         tail: ``"lower"`` (default; the critic models returns) or ``"upper"``.
-        kappa: quantile-Huber threshold (``0``: pinball). Defaults to ``1.0``.
+        kappa: quantile-Huber threshold (``0``: pinball). Defaults to ``0.0`` (the
+            recipes' value; ``1`` biases a point mass's tail atoms, docs/risk.md).
         quantile_reduction: ``"sum"`` (default) or ``"mean"`` over predicted atoms.
         delay_value: keep a target critic (``target_critic_network_params``) for
             ``SoftUpdate``/``HardUpdate``; CVaRGAE then bootstraps ``Z(x')`` from it.
@@ -526,7 +529,7 @@ class FiRLLoss(_CVaRLevel, ClipPPOLoss):
         *,
         alpha: float = 0.1,
         tail: Tail = "lower",
-        kappa: float = 1.0,
+        kappa: float = 0.0,
         quantile_reduction: Literal["sum", "mean"] = "sum",
         critic_target: CriticTarget = "nested",
         quantile_levels: torch.Tensor | None = None,

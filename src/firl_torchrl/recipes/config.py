@@ -123,7 +123,7 @@ class FiRLLossConfig(LossConfig):
     critic_network: Any = None
     alpha: float = 0.1
     tail: str = "lower"
-    kappa: float = 1.0
+    kappa: float = 0.0
     quantile_reduction: str = "sum"
     critic_target: str = "nested"
     delay_value: bool = False
@@ -142,7 +142,7 @@ class QuantileCriticLossConfig(LossConfig):
     critic_network: Any = None
     alpha: float = 0.1
     tail: str = "lower"
-    kappa: float = 1.0
+    kappa: float = 0.0
     quantile_reduction: str = "sum"
     critic_target: str = "nested"
     _target_: str = "firl_torchrl.objectives.QuantileCriticLoss"
