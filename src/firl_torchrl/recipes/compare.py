@@ -470,7 +470,8 @@ def to_markdown(
         ...        "success_rate_ci_low": 0.9064, "success_rate_ci_high": 0.9259,
         ...        "energy_norm": 1.0, "energy_norm_std": 0.0}
         >>> md = to_markdown([row], "T", seeds=[0, 1, 2])
-        >>> md.splitlines()[-1].split(" | ")[1:4:2]  # success, energy (norm.)
+        >>> row = next(ln for ln in md.splitlines() if ln.startswith("| ppo"))
+        >>> row.split(" | ")[1:4:2]  # success, energy (norm.)
         ['0.917 [0.906, 0.926]', '1.000 ± 0.000']
         >>> md.splitlines()[0][:74]
         '**T**: success: rate over the 3,000 episodes of seeds 0, 1, 2 pooled, [Wil'
