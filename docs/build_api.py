@@ -1,0 +1,48 @@
+"""Build the API reference (HTML) from the docstrings with pdoc: ``make docs``.
+
+    python docs/build_api.py [OUTPUT_DIR]     # default: build/api (git-ignored)
+
+Open ``OUTPUT_DIR/index.html``. pdoc imports the package and documents what each module's
+``__all__`` exports (Google-style docstrings); TorchRL's base classes appear as inherited
+members. The package loads its names lazily, so they are resolved here first.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import warnings
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # dm_control picks its GL backend at import
+os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
+
+#: the annotations of TorchRL's own base classes that pdoc cannot resolve (not ours)
+_UPSTREAM = ("BaseCollector", "_AcceptedKeys")
+
+
+def build(output: str | os.PathLike = "build/api") -> Path:
+    """Write the HTML reference of ``firl_torchrl`` under ``output``; returns its index."""
+    import pdoc
+    import pdoc.render
+
+    import firl_torchrl
+
+    for name in firl_torchrl.__all__:  # the lazy names (pdoc reads the module's __dict__)
+        setattr(firl_torchrl, name, getattr(firl_torchrl, name))
+    pdoc.render.configure(
+        docformat="google",
+        footer_text=f"firl-torchrl {firl_torchrl.__version__}",
+        show_source=False,
+        math=True,  # the docstrings' .. math:: blocks (KaTeX, loaded by the browser)
+    )
+    out = Path(output)
+    with warnings.catch_warnings():
+        for name in _UPSTREAM:
+            warnings.filterwarnings("ignore", message=f".*Import of {name} failed.*")
+        pdoc.pdoc("firl_torchrl", output_directory=out)
+    return out / "index.html"
+
+
+if __name__ == "__main__":
+    print(f"API reference: {build(*sys.argv[1:2])}")
