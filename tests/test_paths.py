@@ -347,3 +347,30 @@ def test_the_losses_default_to_the_pinball_critic_the_recipes_use():
     assert FiRLLoss(make_categorical_actor(2, in_features=3), critic).kappa == 0.0
     assert QuantileCriticLoss(critic).kappa == 0.0
     assert FiRLLossConfig().kappa == 0.0 and QuantileCriticLossConfig().kappa == 0.0
+
+
+@pytest.mark.parametrize(
+    "override, needles",
+    [
+        ("collector.num_workers=abc", ["collector.num_workers='abc'", "or auto"]),
+        ("collector.num_workers=0", ["collector.num_workers=0", "positive integer"]),
+        ("task.num_envs=0", ["task.num_envs=0", ">= 1"]),
+        ("optim.lr=-1", ["optim.lr=-1.0", "> 0", "optim.lr=3e-4"]),
+        ("task.gamma=1.5", ["task.gamma=1.5", "in (0, 1]"]),
+        ("ppo.lmbda=2", ["ppo.lmbda=2.0", "in [0, 1]"]),
+        ("optim.weight_decay=-1", ["optim.weight_decay=-1.0", ">= 0"]),
+    ],
+)
+def test_bad_numbers_beyond_the_table_are_one_line_before_anything_is_written(
+    tmp_path, capsys, monkeypatch, override, needles
+):
+    """Inputs the issue's table did not list (its acceptance run tries others): they used to
+    end in a traceback (optim.lr=-1, collector.num_workers=abc) or leave a run folder with
+    only config.yaml (collector.num_workers=0 with collector.sync=false)."""
+    monkeypatch.chdir(tmp_path)
+    args = ["train", "collector.sync=false", "max_iterations=1", *TINY, override]
+    assert main(args) == 2
+    err = _one_line_error(capsys)
+    for needle in needles:
+        assert needle in err, (needle, err)
+    assert list(tmp_path.iterdir()) == []

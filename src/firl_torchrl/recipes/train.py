@@ -139,7 +139,19 @@ POSITIVE_KEYS = (
     "checkpoint.every",
     "log_every",
     "torch_threads",
+    "task.num_envs",
 )
+#: config keys that are numbers in a range: ``key -> (low, high, low inclusive, example)``
+RANGE_KEYS = {
+    "optim.lr": (0.0, math.inf, False, "3e-4"),
+    "optim.eps": (0.0, math.inf, False, "1e-5"),
+    "optim.max_grad_norm": (0.0, math.inf, False, "0.5"),
+    "optim.weight_decay": (0.0, math.inf, True, "0"),
+    "task.gamma": (0.0, 1.0, False, "0.99"),
+    "ppo.gamma": (0.0, 1.0, False, "0.99"),
+    "ppo.lmbda": (0.0, 1.0, True, "0.95"),
+    "ppo.clip_epsilon": (0.0, math.inf, False, "0.2"),
+}
 
 
 def check_config(cfg: DictConfig) -> None:
@@ -165,6 +177,31 @@ def check_config(cfg: DictConfig) -> None:
         if not (count.is_integer() and count >= 1):
             raise RecipeError(
                 f"{key}={value!r} must be a positive integer (>= 1); set {key}=1 or more."
+            )
+    for key, (low, high, closed, example) in RANGE_KEYS.items():
+        value = OmegaConf.select(cfg, key)
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            number = math.nan
+        above = number >= low if closed else number > low
+        if not (above and number <= high and math.isfinite(number)):
+            where = (
+                f"in {'[' if closed else '('}{low:g}, {high:g}]"
+                if high < math.inf
+                else (f">= {low:g}" if closed else f"> {low:g}")
+            )
+            raise RecipeError(f"{key}={value!r} must be {where}, e.g. {key}={example}.")
+    workers = OmegaConf.select(cfg, "collector.num_workers")
+    if workers != "auto":
+        try:
+            count = float(workers)
+        except (TypeError, ValueError):
+            count = math.nan
+        if not (count.is_integer() and count >= 1):
+            raise RecipeError(
+                f"collector.num_workers={workers!r} must be a positive integer or auto, e.g. "
+                "collector.num_workers=auto."
             )
     fpb, mbs = int(cfg.collector.frames_per_batch), int(cfg.ppo.mini_batch_size)
     if fpb % mbs:
