@@ -374,3 +374,29 @@ def test_bad_numbers_beyond_the_table_are_one_line_before_anything_is_written(
     for needle in needles:
         assert needle in err, (needle, err)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_make_env_key_without_plus_says_how_to_add_it(capsys):
+    assert main(["train", "task.env_kwargs.slope_deg=3"]) == 2
+    err = _one_line_error(capsys)
+    assert "+task.env_kwargs.slope_deg=..." in err and "'slope_deg'" in err, err
+
+
+@pytest.mark.parametrize("key, value", [("run_dir", "/dev/null/run"), ("runs_root", "/dev/null/x")])
+def test_an_unwritable_run_folder_is_one_line(capsys, key, value):
+    assert main(["train", f"{key}={value}", "max_iterations=1", *TINY]) == 2
+    err = _one_line_error(capsys)
+    assert f"{key}={value}: cannot create the run folder" in err and "Not a directory" in err
+
+
+def test_help_for_an_unknown_task_says_so():
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, "-m", "firl_torchrl.cli", "train", "task=Nope", "--help"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == 0 and "note: task=Nope is not a task recipe here" in done.stdout

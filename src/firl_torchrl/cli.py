@@ -745,7 +745,14 @@ def short_recipe_keys(overrides: Sequence[str] = (), train: bool = True) -> list
     for group, choice in sections.items():
         path = CONF_DIR / group / f"{choice}.yaml"
         loaded[group] = _yaml(path) if path.is_file() else {}
-    lines = ["recipe groups (group=<name>):"]
+    lines = []
+    for g in _GROUP_NAMES:
+        if chosen[g] not in _choices(g):
+            lines.append(
+                f"note: {g}={chosen[g]} is not a {g} recipe here (the keys below are the "
+                f"defaults'); `firl list` names the choices."
+            )
+    lines += ["recipe groups (group=<name>):"]
     for g in _GROUP_NAMES if train else _GROUP_NAMES[1:]:  # compare: methods= picks them
         extra = ["(or any id of `firl list` as task.id=<id>)"] if g == "task" else []
         text = textwrap.wrap(" ".join([", ".join(_choices(g)), *extra]), 64)

@@ -471,6 +471,18 @@ def _unknown_key_message(
     and the valid keys there (building-block keys ``_target_``, ``_partial_`` left out)."""
     level, valid = _valid_keys(base, key)
     name = key.split(".")[-1]
+    if level == "task.env_kwargs":  # a dict of make_env overrides: + adds one
+        from firl_torchrl.envs import task_info
+
+        task = OmegaConf.select(base, "task.id")
+        try:
+            known = f"; {task}'s make_env overrides: {task_info(task)['overrides']}"
+        except ValueError:
+            known = ""
+        return (
+            f"unknown override {key!r}: task.env_kwargs holds only the overrides given (now "
+            f"{valid}); add one with +{key}=...{known}"
+        )
     shown = [k for k in valid if not str(k).startswith("_")]
     close = difflib.get_close_matches(name, shown, n=1)
     hint = f" Did you mean {'.'.join([*key.split('.')[:-1], close[0]])!r}?" if close else ""

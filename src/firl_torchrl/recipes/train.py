@@ -690,7 +690,14 @@ def train(cfg: DictConfig) -> TrainResult:
         else {"target_params": loss_module.target_critic_network_params}
     )
 
-    run_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        key = "run_dir" if cfg.run_dir or cfg.resume else "runs_root"
+        raise RecipeError(
+            f"{key}={cfg.run_dir or cfg.resume or cfg.runs_root}: cannot create the run folder "
+            f"{str(run_dir)!r} ({err.strerror or err}); choose a writable folder."
+        ) from None
     saved = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
     saved.resume = None
     saved.run_dir = str(run_dir)
