@@ -400,3 +400,13 @@ def test_help_for_an_unknown_task_says_so():
         timeout=60,
     )
     assert done.returncode == 0 and "note: task=Nope is not a task recipe here" in done.stdout
+
+
+def test_the_full_help_cuts_no_section_text_mid_sentence(capsys):
+    assert main(["train", "--help", "--all"]) == 0
+    sections = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("  [")]
+    assert len(sections) >= 6
+    for line in sections:
+        text = line.split("]", 1)[1].strip()
+        assert not text or text.endswith("."), line  # a whole sentence, or none
+        assert "``" not in text and ":func:" not in text, line

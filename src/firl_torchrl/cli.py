@@ -574,6 +574,22 @@ def _flatten(node: dict, prefix: str = "") -> list[tuple[str, Any]]:
     return out
 
 
+def _first_sentence(doc: str) -> str:
+    """A docstring's first sentence on one line, without reST markup (never cut mid-sentence).
+
+    Examples:
+        >>> _first_sentence("TorchRL collection: ``Collector`` (``num_workers=1``). More.")
+        'TorchRL collection: Collector (num_workers=1).'
+    """
+    import re
+
+    text = " ".join(doc.split())
+    text = re.sub(r":\w+:`~?([^`]+)`", lambda m: m.group(1).split(".")[-1], text)
+    text = text.replace("``", "")
+    end = re.search(r"\.(\s|$)", text)
+    return text[: end.start() + 1] if end else text
+
+
 def _recipe_keys(overrides: Sequence[str]) -> list[str]:
     """Every key of the composed recipe (``overrides`` applied) with its default, by section."""
     from omegaconf import OmegaConf
@@ -599,8 +615,8 @@ def _recipe_keys(overrides: Sequence[str]) -> list[str]:
         section = key.split(".")[0]
         if section != last and "." in key:
             doc = getattr(sections.get(section, None), "default_factory", None)
-            doc = (getattr(doc, "__doc__", "") or "").strip().splitlines()
-            lines.append(f"  [{section}]" + (f"  {doc[0]}" if doc else ""))
+            doc = _first_sentence(getattr(doc, "__doc__", "") or "")
+            lines.append(f"  [{section}]" + (f"  {doc}" if doc else ""))
             last = section
         elif "." not in key:
             last = None
