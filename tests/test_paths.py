@@ -410,3 +410,13 @@ def test_the_full_help_cuts_no_section_text_mid_sentence(capsys):
         text = line.split("]", 1)[1].strip()
         assert not text or text.endswith("."), line  # a whole sentence, or none
         assert "``" not in text and ":func:" not in text, line
+
+
+@pytest.mark.parametrize("override", ["+foo=1", "+ppo.foo=1", "+method.foo=1", "+task.foo=1"])
+def test_an_added_key_that_nothing_reads_is_one_line(tmp_path, capsys, monkeypatch, override):
+    """``+ppo.foo=1`` used to train and ignore it; + still adds make_env overrides."""
+    monkeypatch.chdir(tmp_path)
+    assert main(["train", override, "max_iterations=1", *TINY]) == 2
+    err = _one_line_error(capsys)
+    assert "nothing reads" in err and "task.env_kwargs" in err
+    assert list(tmp_path.iterdir()) == []

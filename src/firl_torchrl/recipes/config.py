@@ -509,6 +509,41 @@ def _unknown_key_message(
     return f"unknown override {key!r}: no such key under {level}.{hint} valid keys there: {shown}"
 
 
+#: the nodes under which ``+key=value`` may add a key: free-form dicts that are read as a
+#: whole (make_env's overrides, the Ray options, the IQE critic's) and the instantiated nodes,
+#: whose target gets the key as an argument (a wrong one is the node's one-line error)
+FREE_FORM = (
+    "task.env_kwargs",
+    "task.finsler",
+    "collector.backend_options",
+    "method.quasimetric",
+    "method.finsler",
+    "method.loss",
+    "method.value",
+)
+
+
+def _check_added_keys(overrides: Sequence[str]) -> None:
+    """``+key=value`` outside :data:`FREE_FORM` adds a key that nothing reads (the training
+    would silently ignore it): a one-line error instead."""
+    for ov in overrides:
+        key, sep, _ = ov.partition("=")
+        if not sep or not key.startswith("+"):
+            continue
+        dotted = key.lstrip("+")
+        parent = dotted.rpartition(".")[0]
+        if any(parent == node or parent.startswith(node + ".") for node in FREE_FORM):
+            continue
+        schema = OmegaConf.structured(TrainConfig)
+        if OmegaConf.select(schema, dotted, default="__absent__") != "__absent__":
+            continue  # an existing key: hydra's own error says that + cannot add it
+        plain = f" (to set an existing key, drop the +: {dotted}=...)"
+        raise RecipeError(
+            f"{key}: + adds a key, and nothing reads {dotted!r}{plain}; + adds keys only under "
+            f"{', '.join(FREE_FORM)}."
+        )
+
+
 def _check_group_choices(overrides: Sequence[str]) -> None:
     for ov in overrides:
         key, sep, value = ov.partition("=")
@@ -559,6 +594,7 @@ def compose(overrides: Sequence[str] = (), config_name: str = "config") -> DictC
 
     overrides = list(overrides)
     _check_group_choices(overrides)
+    _check_added_keys(overrides)
     register_configs()
     with initialize_config_dir(str(CONF_DIR), version_base=None):
         try:
