@@ -420,3 +420,33 @@ def test_an_added_key_that_nothing_reads_is_one_line(tmp_path, capsys, monkeypat
     err = _one_line_error(capsys)
     assert "nothing reads" in err and "task.env_kwargs" in err
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize(
+    "overrides, needles",
+    [
+        (["collector=ray"], ["collector.backend=ray needs ray", "collector=single"]),
+        (["collector.backend=nope"], ["collector.backend='nope'", "direct, process, ray"]),
+    ],
+)
+def test_the_collector_backend_is_checked_before_anything_is_written(
+    tmp_path, capsys, monkeypatch, overrides, needles
+):
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(train_module, "_importable", lambda module: module != "ray")
+    assert main(["train", *overrides, "max_iterations=1", *TINY]) == 2
+    err = _one_line_error(capsys)
+    for needle in needles:
+        assert needle in err, (needle, err)
+    assert list(tmp_path.iterdir()) == []  # it used to leave a run folder with config.yaml
+
+
+def test_a_task_without_its_optional_package_is_one_line(tmp_path, capsys, monkeypatch):
+    from firl_torchrl.envs import spot
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(spot, "spot_model_dir", lambda: None)
+    assert main(["train", "task=SpotRamp", "max_iterations=1", *TINY]) == 2
+    err = _one_line_error(capsys)
+    assert "task.id=SpotRamp" in err and "quadruped" in err, err
+    assert list(tmp_path.iterdir()) == []

@@ -53,6 +53,7 @@ __all__ = [
     "SEGMENT_SEED_STRIDE",
     "TrainResult",
     "build_modules",
+    "check_backend",
     "check_config",
     "check_device",
     "check_logger",
@@ -161,7 +162,8 @@ def check_config(cfg: DictConfig) -> None:
     ``frames_per_batch`` a multiple of ``mini_batch_size``, and every CVaR level
     ``method.loss.alpha`` / ``method.value.alpha`` in ``(0, 1]``
     (:func:`firl_torchrl.risk.check_alpha`), the device one this torch has
-    (:func:`check_device`) and the logger's optional package installed (:func:`check_logger`).
+    (:func:`check_device`), the logger's and the collector backend's optional packages
+    installed (:func:`check_logger`, :func:`check_backend`).
 
     Raises:
         RecipeError: one line naming the key, the value and the fix.
@@ -217,6 +219,31 @@ def check_config(cfg: DictConfig) -> None:
                 raise RecipeError(str(err)) from None
     check_device(cfg)
     check_logger(cfg)
+    check_backend(cfg)
+
+
+#: ``collector.backend`` values (:func:`~firl_torchrl.recipes.graph.make_collector`)
+BACKENDS = ("direct", "process", "ray")
+
+
+def check_backend(cfg: DictConfig) -> None:
+    """``collector.backend`` is one of :data:`BACKENDS`, and ``ray`` is installed for
+    ``backend=ray``, checked before anything is built or written.
+
+    Raises:
+        RecipeError: one line naming the value and the fix.
+    """
+    backend = OmegaConf.select(cfg, "collector.backend")
+    if backend not in BACKENDS:
+        raise RecipeError(
+            f"collector.backend={backend!r} must be one of {', '.join(BACKENDS)}; e.g. "
+            "collector.backend=direct."
+        )
+    if backend == "ray" and not _importable("ray"):
+        raise RecipeError(
+            "collector.backend=ray needs ray, which is not installed here: pip install "
+            "'firl-torchrl[distributed]', or use collector=single."
+        )
 
 
 #: the optional package each TorchRL logger node imports when it is built:
@@ -318,7 +345,10 @@ def build_modules(cfg: DictConfig, seed: int) -> tuple[nn.Module, nn.Module, nn.
     from hydra.errors import InstantiationException
 
     graph.seed_everything(seed)
-    probe = graph.make_env_factory(cfg, seed)()
+    try:
+        probe = graph.make_env_factory(cfg, seed)()
+    except ImportError as err:  # a task whose optional package is missing (Spot: quadruped)
+        raise RecipeError(f"task.id={cfg.task.id}: {_cause(err)}") from None
     where = f"hidden={list(cfg.hidden)}"
     try:
         actor = graph.make_actor(probe, list(cfg.hidden))
