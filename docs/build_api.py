@@ -36,12 +36,32 @@ def build(output: str | os.PathLike = "build/api") -> Path:
         show_source=False,
         math=True,  # the docstrings' .. math:: blocks (KaTeX, loaded by the browser)
     )
+    _strip_role_tildes(pdoc)
     out = Path(output)
     with warnings.catch_warnings():
         for name in _UPSTREAM:
             warnings.filterwarnings("ignore", message=f".*Import of {name} failed.*")
         pdoc.pdoc("firl_torchrl", output_directory=out)
     return out / "index.html"
+
+
+def _strip_role_tildes(pdoc) -> None:
+    """Sphinx's ``:class:`~pkg.mod.Name``` (show the last part) would print its ``~``: drop it
+    before pdoc converts the docstring (pdoc's ``docstrings.convert``; skipped if it moves)."""
+    import functools
+    import re
+
+    convert = getattr(getattr(pdoc, "docstrings", None), "convert", None)
+    if convert is None or getattr(convert, "_firl", False):
+        return
+    role = re.compile(r"(:\w+:`)~")
+
+    @functools.lru_cache
+    def without_tildes(docstring, docformat, source_file):
+        return convert(role.sub(r"\1", docstring), docformat, source_file)
+
+    without_tildes._firl = True
+    pdoc.docstrings.convert = without_tildes
 
 
 if __name__ == "__main__":

@@ -36,6 +36,7 @@ def test_the_api_reference_builds_and_documents_the_public_names(tmp_path):
         assert f"firl_torchrl/{page}.html" in pages, sorted(pages)
     top = (api / "firl_torchrl.html").read_text(encoding="utf-8")
     assert "FinslerTransform" in top and "MujocoKinematics" in top
+    assert "~firl_torchrl" not in top and "~torchrl" not in top  # Sphinx's ~ is dropped
     objectives = (api / "firl_torchrl" / "objectives.html").read_text(encoding="utf-8")
     for name in ("FiRLLoss", "QuantileCriticLoss", "CVaRGAE", "NestedCVaR", "CVaRPPOLoss"):
         assert f'id="{name}"' in objectives, name
