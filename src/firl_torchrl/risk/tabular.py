@@ -100,9 +100,9 @@ class CVaRBellmanOperator:
         gamma: discount in ``[0, 1)``.
         alpha: CVaR level in ``(0, 1]``; ``1`` is the expected-value (risk-neutral) operator,
             small ``alpha`` is risk averse.
-        dtype: floating dtype of the computation (default ``torch.float64``: with ``gamma =
-            0.95`` values reach ``max c / (1 - gamma)``, where float32's spacing is already
-            ~2e-6, too coarse for a 1e-6 Bellman residual).
+        dtype: floating dtype of the computation (default ``torch.float64``: with
+            ``gamma = 0.95`` values reach ``max c / (1 - gamma)``, where float32's spacing is
+            already ~2e-6, too coarse for a 1e-6 Bellman residual).
 
     Attributes:
         next_states, probs: the sparse kernel, ``[S, A, B]``.
