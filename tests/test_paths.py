@@ -36,7 +36,7 @@ def ppo_run(tmp_path_factory):
     [
         ("method=firl", ["method 'ppo'", "method=firl", "drop resume="]),
         ("task=SlopedWalker2d-5", ["task 'DirectionalTerrain'", "task=SlopedWalker2d-5"]),
-        ("logger=tensorboard", ["own logger", "logger=tensorboard"]),
+        ("logger=tensorboard", ["own logger 'csv'", "logger=tensorboard"]),
         ("collector=multi", ["own collector", "collector=multi"]),
     ],
 )
@@ -54,7 +54,8 @@ def test_resume_naming_the_runs_own_method_and_task_continues_it(tmp_path, capsy
     run = tmp_path / "run"
     assert main(["train", "method=ppo", f"run_dir={run}", "max_iterations=1", *TINY, SHORT]) == 0
     capsys.readouterr()
-    args = ["train", f"resume={run}", "method=ppo", "task=DirectionalTerrain", "max_iterations=2"]
+    args = ["train", f"resume={run}", "method=ppo", "task=DirectionalTerrain", "logger=csv"]
+    args.append("max_iterations=2")
     assert main(args) == 0
     assert "iterations: 2" in capsys.readouterr().out
 

@@ -262,6 +262,12 @@ def _same_resume_group(cfg: Any, run_dir: str, key: str, value: str) -> bool:
     own = None if recorded is None else OmegaConf.select(cfg, recorded)
     if own is not None and str(own) == value:
         return True
+    if group == "logger":  # the run's logger node, by its TorchRL class
+        target = str(OmegaConf.select(cfg, "logger._target_", default="") or "")
+        names = {"csv": "CSVLogger", "wandb": "WandbLogger", "tensorboard": "TensorboardLogger"}
+        own = next((n for n, cls in names.items() if target.endswith(cls)), None)
+        if own == value:
+            return True
     what = f" {own!r}" if own is not None else ""
     raise RecipeError(
         f"resume={run_dir} continues the run with its own {group}{what}; {group}={value} "
