@@ -451,3 +451,19 @@ def test_a_task_without_its_optional_package_is_one_line(tmp_path, capsys, monke
     err = _one_line_error(capsys)
     assert "task.id=SpotRamp" in err and "quadruped" in err, err
     assert list(tmp_path.iterdir()) == []
+
+
+def test_dir_of_the_package_lists_its_lazy_names_without_loading_them():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, firl_torchrl as f; names = dir(f); "
+        "print(sorted(names)); print('torch' in sys.modules)"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    names, loaded = done.stdout.splitlines()
+    for name in ("FinslerTransform", "MujocoKinematics", "objectives", "risk", "__version__"):
+        assert repr(name) in names, names
+    assert "'importlib'" not in names and "'annotations'" not in names and "'Any'" not in names
+    assert loaded == "False"  # dir() loads nothing
