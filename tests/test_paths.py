@@ -467,3 +467,30 @@ def test_dir_of_the_package_lists_its_lazy_names_without_loading_them():
         assert repr(name) in names, names
     assert "'importlib'" not in names and "'annotations'" not in names and "'Any'" not in names
     assert loaded == "False"  # dir() loads nothing
+
+
+@pytest.mark.parametrize("command", ["compare", "sweep-slope"])
+def test_an_unwritable_out_folder_is_one_line_before_any_training(capsys, monkeypatch, command):
+    import firl_torchrl.recipes.compare as compare_module
+
+    def no_training(*args, **kwargs):
+        raise AssertionError("the out= folder must be checked before training")
+
+    monkeypatch.setattr(compare_module, "run_one", no_training)
+    args = [command, "methods=[ppo]", "seeds=[0]", "out=/dev/null/x", "max_iterations=1", *TINY]
+    assert main(args) == 2
+    assert "out=/dev/null/x: cannot create the output folder" in _one_line_error(capsys)
+
+
+def test_a_python_warning_in_a_command_is_one_line(capsys):
+    import warnings
+
+    import firl_torchrl.cli as cli
+
+    saved = warnings.formatwarning
+    try:
+        cli._one_line_warnings(lambda: "compare")
+        text = warnings.formatwarning("methods repeat\n a name", UserWarning, "x.py", 3)
+    finally:
+        warnings.formatwarning = saved
+    assert text == "firl compare: warning: methods repeat a name\n"

@@ -876,18 +876,41 @@ def _global_options(argv: list[str]) -> tuple[list[str], list[str]]:
     return imports, rest
 
 
+def _one_line_warnings(command: Callable[[], str]) -> None:
+    """Python warnings printed by the command as one line each (``firl <command>: warning:
+    ...``), not the file, line and source line the default format adds."""
+    import warnings
+
+    def formatwarning(message, category, filename, lineno, line=None) -> str:
+        name = command()
+        return f"firl{' ' + name if name else ''}: warning: {' '.join(str(message).split())}\n"
+
+    warnings.formatwarning = formatwarning
+
+
 def _one_line(err: BaseException) -> str:
     return " ".join(str(err).split())
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``firl`` console script (exit 0, 2 for a usage error, 130 on Ctrl-C)."""
+    import warnings
+
+    saved = warnings.formatwarning  # one-line warnings while the command runs (then restored)
+    try:
+        return _main(argv)
+    finally:
+        warnings.formatwarning = saved
+
+
+def _main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     # TorchRL logs INFO lines (in colour) from inside the run, e.g. when the replay buffer's
     # storage is first filled, which land inside the progress bar: its own knob, read at its
     # import (and inherited by compare's worker processes); set it yourself to see them
     os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
     name = ""
+    _one_line_warnings(lambda: name)
     try:
         imports, argv = _global_options(argv)
         if argv[:1] == ["help"] and len(argv) > 1:

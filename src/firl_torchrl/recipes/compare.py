@@ -584,6 +584,25 @@ def task_terrain(cfg) -> Any:
     return terrain if isinstance(terrain, TerrainLayout) else None
 
 
+def make_out_dir(path: str | Path) -> Path:
+    """``out=``'s folder, made before anything is trained.
+
+    Raises:
+        RecipeError: it cannot be made (one line naming ``out=`` and the reason).
+    """
+    from firl_torchrl.recipes.config import RecipeError
+
+    out = Path(path)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise RecipeError(
+            f"out={path}: cannot create the output folder ({err.strerror or err}); choose a "
+            "writable folder."
+        ) from None
+    return out
+
+
 def compare(
     task: str = "DirectionalTerrain",
     methods: Sequence[str] = ("ppo", "ppo_finsler", "dist_ppo", "firl"),
@@ -631,8 +650,7 @@ def compare(
         check_config(cfg)
         build_modules(cfg, seeds[0])
         critic[m] = cfg.method.critic
-    out = Path(out_dir or f"results/compare-{task.replace('/', '_')}")
-    out.mkdir(parents=True, exist_ok=True)
+    out = make_out_dir(out_dir or f"results/compare-{task.replace('/', '_')}")
     jobs_args = [(task, m, s, list(overrides), str(out), episodes) for m in methods for s in seeds]
     results: list[dict | None] = [None] * len(jobs_args)
     bar = tqdm(

@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
-from firl_torchrl.recipes.compare import CompareResult, _write_csv, compare
+from firl_torchrl.recipes.compare import CompareResult, _write_csv, compare, make_out_dir
 
 __all__ = ["sweep_slope"]
 
@@ -29,7 +29,7 @@ def sweep_slope(
     """Train + evaluate ``methods x seeds`` at every slope; one row per (method, slope)."""
     from firl_torchrl import plots
 
-    out = Path(out_dir or f"results/sweep-slope-{task.replace('/', '_')}")
+    out = make_out_dir(out_dir or f"results/sweep-slope-{task.replace('/', '_')}")
     rows, per_seed = [], []
     for a in slopes:
         res = compare(
