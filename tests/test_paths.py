@@ -38,6 +38,9 @@ def ppo_run(tmp_path_factory):
         ("task=SlopedWalker2d-5", ["task 'DirectionalTerrain'", "task=SlopedWalker2d-5"]),
         ("logger=tensorboard", ["own logger 'csv'", "logger=tensorboard"]),
         ("collector=multi", ["own collector", "collector=multi"]),
+        ("task.id=SlopedHopper-7.5", ["own task.id 'DirectionalTerrain'"]),
+        ("hidden=[8]", ["own hidden [16, 16]", "hidden=[8]"]),
+        ("method.critic=nested", ["own method.critic 'scalar'"]),
     ],
 )
 def test_resume_with_another_method_or_task_is_one_line_exit_2(ppo_run, capsys, override, needles):
@@ -55,6 +58,7 @@ def test_resume_naming_the_runs_own_method_and_task_continues_it(tmp_path, capsy
     assert main(["train", "method=ppo", f"run_dir={run}", "max_iterations=1", *TINY, SHORT]) == 0
     capsys.readouterr()
     args = ["train", f"resume={run}", "method=ppo", "task=DirectionalTerrain", "logger=csv"]
+    args.append("hidden=[16,16]")  # the run's own network: nothing changes
     args.append("max_iterations=2")
     assert main(args) == 0
     assert "iterations: 2" in capsys.readouterr().out

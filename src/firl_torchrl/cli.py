@@ -243,6 +243,12 @@ RESUME_FIXED = {
     "task": "task.id",
     "collector": None,
     "logger": None,
+    # keys that change the checkpoint's modules or specs (their state would not load)
+    "method.name": "method.name",
+    "method.critic": "method.critic",
+    "method.num_quantiles": "method.num_quantiles",
+    "task.id": "task.id",
+    "hidden": "hidden",
 }
 
 
@@ -260,8 +266,10 @@ def _same_resume_group(cfg: Any, run_dir: str, key: str, value: str) -> bool:
         return False
     recorded = RESUME_FIXED[group]
     own = None if recorded is None else OmegaConf.select(cfg, recorded)
-    if own is not None and str(own) == value:
-        return True
+    if own is not None:
+        own = OmegaConf.to_container(own) if OmegaConf.is_config(own) else own
+        if str(own) == value or own == _parse_value(group, value):
+            return True
     if group == "logger":  # the run's logger node, by its TorchRL class
         target = str(OmegaConf.select(cfg, "logger._target_", default="") or "")
         names = {"csv": "CSVLogger", "wandb": "WandbLogger", "tensorboard": "TensorboardLogger"}
@@ -269,10 +277,11 @@ def _same_resume_group(cfg: Any, run_dir: str, key: str, value: str) -> bool:
         if own == value:
             return True
     what = f" {own!r}" if own is not None else ""
+    keys = f" (its keys, e.g. {group}.<key>=..., can be changed)" if group in _GROUP_NAMES else ""
     raise RecipeError(
         f"resume={run_dir} continues the run with its own {group}{what}; {group}={value} "
         f"would need a new run: drop resume= (firl train {group}={value} ...), or drop "
-        f"{group}= to continue this one (its keys, e.g. {group}.<key>=..., can be changed)."
+        f"{group}= to continue this one{keys}."
     )
 
 
