@@ -123,7 +123,7 @@ class FiRLLossConfig(LossConfig):
     critic_network: Any = None
     alpha: float = 0.1
     tail: str = "lower"
-    kappa: float = 1.0
+    kappa: float = 0.0
     quantile_reduction: str = "sum"
     critic_target: str = "nested"
     delay_value: bool = False
@@ -142,7 +142,7 @@ class QuantileCriticLossConfig(LossConfig):
     critic_network: Any = None
     alpha: float = 0.1
     tail: str = "lower"
-    kappa: float = 1.0
+    kappa: float = 0.0
     quantile_reduction: str = "sum"
     critic_target: str = "nested"
     _target_: str = "firl_torchrl.objectives.QuantileCriticLoss"
@@ -487,6 +487,87 @@ def _valid_keys(cfg: DictConfig, dotted: str) -> tuple[str, list[str]]:
     ) else []
 
 
+def _unknown_key_message(
+    base: DictConfig, key: str, rest: Sequence[str], config_name: str, hydra_compose: Any
+) -> str:
+    """One line for an override of a key the composed recipe lacks: the level, a close match,
+    the methods that do have a ``method.*`` key (``method.loss.alpha`` on the default ppo),
+    and the valid keys there (building-block keys ``_target_``, ``_partial_`` left out)."""
+    level, valid = _valid_keys(base, key)
+    name = key.split(".")[-1]
+    if level == "task.env_kwargs":  # a dict of make_env overrides: + adds one
+        from firl_torchrl.envs import task_info
+
+        task = OmegaConf.select(base, "task.id")
+        try:
+            known = f"; {task}'s make_env overrides: {task_info(task)['overrides']}"
+        except ValueError:
+            known = ""
+        return (
+            f"unknown override {key!r}: task.env_kwargs holds only the overrides given (now "
+            f"{valid}); add one with +{key}=...{known}"
+        )
+    shown = [k for k in valid if not str(k).startswith("_")]
+    close = difflib.get_close_matches(name, shown, n=1)
+    hint = f" Did you mean {'.'.join([*key.split('.')[:-1], close[0]])!r}?" if close else ""
+    if key.startswith("method.") and not close:
+        current = OmegaConf.select(base, "method.name")
+        chosen = [o.partition("=")[2] for o in rest if o.partition("=")[0] == "method"]
+        others = []
+        for m in group_options("method"):
+            if m == current:
+                continue
+            cfg = hydra_compose(
+                config_name,
+                overrides=[o for o in rest if o.partition("=")[0] != "method"] + [f"method={m}"],
+            )
+            if OmegaConf.select(cfg, key, default="__missing__") != "__missing__":
+                others.append(m)
+        if others:
+            example = "firl" if "firl" in others else others[0]
+            which = f"method={current}" + ("" if chosen else " (the default)")
+            hint = (
+                f" {which} has no {key}; the methods that have it: {', '.join(others)} "
+                f"(e.g. firl train method={example} {key}=...)."
+            )
+    return f"unknown override {key!r}: no such key under {level}.{hint} valid keys there: {shown}"
+
+
+#: the nodes under which ``+key=value`` may add a key: free-form dicts that are read as a
+#: whole (make_env's overrides, the Ray options, the IQE critic's) and the instantiated nodes,
+#: whose target gets the key as an argument (a wrong one is the node's one-line error)
+FREE_FORM = (
+    "task.env_kwargs",
+    "task.finsler",
+    "collector.backend_options",
+    "method.quasimetric",
+    "method.finsler",
+    "method.loss",
+    "method.value",
+)
+
+
+def _check_added_keys(overrides: Sequence[str]) -> None:
+    """``+key=value`` outside :data:`FREE_FORM` adds a key that nothing reads (the training
+    would silently ignore it): a one-line error instead."""
+    for ov in overrides:
+        key, sep, _ = ov.partition("=")
+        if not sep or not key.startswith("+"):
+            continue
+        dotted = key.lstrip("+")
+        parent = dotted.rpartition(".")[0]
+        if any(parent == node or parent.startswith(node + ".") for node in FREE_FORM):
+            continue
+        schema = OmegaConf.structured(TrainConfig)
+        if OmegaConf.select(schema, dotted, default="__absent__") != "__absent__":
+            continue  # an existing key: hydra's own error says that + cannot add it
+        plain = f" (to set an existing key, drop the +: {dotted}=...)"
+        raise RecipeError(
+            f"{key}: + adds a key, and nothing reads {dotted!r}{plain}; + adds keys only under "
+            f"{', '.join(FREE_FORM)}."
+        )
+
+
 def _check_group_choices(overrides: Sequence[str]) -> None:
     for ov in overrides:
         key, sep, value = ov.partition("=")
@@ -537,6 +618,7 @@ def compose(overrides: Sequence[str] = (), config_name: str = "config") -> DictC
 
     overrides = list(overrides)
     _check_group_choices(overrides)
+    _check_added_keys(overrides)
     register_configs()
     with initialize_config_dir(str(CONF_DIR), version_base=None):
         try:
@@ -555,11 +637,10 @@ def compose(overrides: Sequence[str] = (), config_name: str = "config") -> DictC
             for ov in overrides:
                 key = ov.partition("=")[0]
                 if f"'{key}'" in msg and not key.startswith("+"):
-                    base = hydra_compose(config_name, overrides=[o for o in overrides if o != ov])
-                    level, valid = _valid_keys(base, key)
+                    rest = [o for o in overrides if o != ov]
+                    base = hydra_compose(config_name, overrides=rest)
                     raise RecipeError(
-                        f"unknown override {key!r}: no such key under {level}; valid keys "
-                        f"there: {valid}"
+                        _unknown_key_message(base, key, rest, config_name, hydra_compose)
                     ) from None
             raise RecipeError(msg) from None
     _check_task(cfg)
