@@ -1,4 +1,5 @@
-"""FiRL's loss in a plain TorchRL training loop (no recipes, no hydra).
+"""The one-step nested learner's loss (``method=firl_nested``) in a plain TorchRL training loop
+(no recipes, no hydra).
 
 The pieces a TorchRL user already knows: an env, a ``Collector``, a ``ProbabilisticActor``
 and a critic, a ``LossModule`` with its value estimator, and Adam. firl-torchrl supplies the
@@ -6,7 +7,8 @@ risk-sensitive ones: the nested-CVaR critic (``K`` tail atoms and ``V_alpha``), 
 ``NestedCVaR`` (the one-step CVaR advantage) and ``FiRLLoss`` (clipped PPO on that advantage,
 the quantile regression of the critic). The env is ``DirectionalTerrain``, a torch-batched
 point robot on a slope whose reward already carries the task; the Finsler cost could shape it
-(``FinslerTransform(reward_coef=...)``), as in ``own_env_finsler.py``.
+(``FinslerTransform(reward_coef=...)``), as in ``own_env_finsler.py``. ``method=firl`` is the
+risk-premium learner (``RiskPremiumLoss``, ``RiskPremiumGAE``, the premium critic: docs/risk.md).
 
 Run: ``python examples/own_loss_loop.py`` (about 10 s on one CPU core).
 """
