@@ -53,6 +53,26 @@ def test_resume_with_another_method_or_task_is_one_line_exit_2(ppo_run, capsys, 
     assert torch.load(ppo_run / "checkpoint.pt", weights_only=False)["iteration"] == 1
 
 
+def test_resume_of_a_firl_run_keeps_the_keys_that_shape_its_event_head(tmp_path, capsys):
+    """firl (the risk-premium learner): another event head or event memory is one line, exit 2,
+    and the checkpoint is untouched; the run's own value continues it."""
+    run = tmp_path / "run"
+    assert main(["train", "method=firl", f"run_dir={run}", "max_iterations=1", *TINY, SHORT]) == 0
+    capsys.readouterr()
+    for override, own in [
+        ("method.event_head.net=shared", "own method.event_head.net 'separate'"),
+        ("method.event_head.fourier_features=8", "own method.event_head.fourier_features 64"),
+        ("method.loss.event_replay=100", "own method.loss.event_replay 0"),
+    ]:
+        assert main(["train", f"resume={run}", override, "max_iterations=2"]) == 2
+        err = _one_line_error(capsys)
+        assert own in err and f"drop resume= (firl train {override} ...)" in err, err
+        assert torch.load(run / "checkpoint.pt", weights_only=False)["iteration"] == 1
+    args = ["train", f"resume={run}", "method=firl", "method.event_head.net=separate"]
+    assert main([*args, "max_iterations=2"]) == 0
+    assert "iterations: 2" in capsys.readouterr().out
+
+
 def test_resume_naming_the_runs_own_method_and_task_continues_it(tmp_path, capsys):
     run = tmp_path / "run"
     assert main(["train", "method=ppo", f"run_dir={run}", "max_iterations=1", *TINY, SHORT]) == 0
@@ -270,6 +290,38 @@ def test_train_help_is_short_fast_and_true_to_the_recipe():
     own = done.stdout.split("method=firl's own keys")[1].splitlines()[1:]
     assert own and all(len(line.split(None, 1)) == 2 for line in own), own
     assert "${" not in done.stdout
+
+
+def test_each_methods_own_keys_have_their_meaning_and_firls_are_the_event_heads():
+    """``firl train method=<m> --help``: every key a method recipe sets has its own line of text
+    (METHOD_KEY_TEXT, not the see-the-recipe fallback); firl (the risk-premium learner) lists
+    its premium critic and event head, firl_nested (the one-step nested learner) its atoms,
+    kappa and critic target."""
+    from firl_torchrl.cli import _choices, method_keys
+
+    for method in _choices("method"):
+        lines = method_keys(method)
+        assert lines[0] == f"method={method}'s own keys (recipes/method/{method}.yaml):", lines
+        assert not [ln for ln in lines[1:] if "see recipes/method" in ln], (method, lines)
+    firl = "\n".join(method_keys("firl"))
+    for needle in (
+        "method.critic=premium",
+        "method.event_head.net=separate",
+        "method.event_head.fourier_features=64",
+        "method.loss.event_weight=10.0",
+        "method.loss.entropy_coeff=0.03",
+    ):
+        assert needle in firl, (needle, firl)
+    assert "num_quantiles" not in firl and "kappa" not in firl and "critic_target" not in firl
+    nested = "\n".join(method_keys("firl_nested"))
+    for needle in (
+        "method.critic=nested",
+        "method.num_quantiles=16",
+        "method.loss.kappa=0.0",
+        "method.loss.critic_target=nested",
+    ):
+        assert needle in nested, (needle, nested)
+    assert "event_head" not in nested
 
 
 # ----------------------------------------------------------------------- low rows
