@@ -47,6 +47,7 @@ from tqdm.auto import tqdm
 __all__ = [
     "CompareResult",
     "EVAL_SEED_OFFSET",
+    "default_eval_seeds",
     "compare",
     "evaluate_checkpoint",
     "classify_paths",
@@ -137,13 +138,24 @@ def _evaluate(actor, cfg, episodes: int, seeds: Sequence[int], deterministic: bo
     )
 
 
+def default_eval_seeds(cfg) -> list[int]:
+    """The evaluation seeds of a run trained with ``cfg``: ``[EVAL_SEED_OFFSET + cfg.seed]``,
+    the seeds :func:`compare` evaluates it on (so ``firl evaluate`` of a compare run
+    reproduces its row of the table)."""
+    return [EVAL_SEED_OFFSET + int(cfg.seed)]
+
+
 def evaluate_checkpoint(
     checkpoint: str | Path,
     episodes: int = 100,
-    seeds: Sequence[int] = (0,),
+    seeds: Sequence[int] | None = None,
     deterministic: bool | str = True,
 ):
     """``firl evaluate``: the :func:`~firl_torchrl.evaluation.evaluate` result of a saved run.
+
+    ``seeds``: the evaluation seeds; ``None`` (the default) evaluates on
+    :func:`default_eval_seeds`, ``10000 + the run's training seed``, as :func:`compare` does,
+    so the same checkpoint gives the numbers of the comparison table.
 
     Raises:
         FileNotFoundError: ``checkpoint`` does not exist or its folder holds no checkpoint.
@@ -158,6 +170,7 @@ def evaluate_checkpoint(
     except (FileNotFoundError, RecipeError) as err:
         raise type(err)(f"checkpoint={checkpoint}: {err}") from None
     actor, cfg = load_actor(checkpoint)
+    seeds = default_eval_seeds(cfg) if seeds is None else list(seeds)
     return _evaluate(actor, cfg, episodes, seeds, deterministic)
 
 
@@ -394,15 +407,27 @@ def _cell(row: Mapping[str, Any], key: str) -> str:
         return (
             f"{row[f'{key}_pooled']:.3f} [{row[f'{key}_ci_low']:.3f}, {row[f'{key}_ci_high']:.3f}]"
         )
-    cell = f"{row.get(key, math.nan):.3f} ± {row.get(f'{key}_std', math.nan):.3f}"
+    mean = row.get(key, math.nan)
+    if math.isnan(mean):  # undefined on every seed (energy/m without forward progress)
+        return UNDEFINED
+    cell = f"{mean:.3f} ± {row.get(f'{key}_std', math.nan):.3f}"
     n, seeds = row.get(f"{key}_n"), row.get("seeds")
     if n is not None and seeds is not None and 0 < n < seeds:  # NaN seeds left out: say so
-        cell += f" ({n} of {seeds} seeds)"
+        cell += f" ({n} of {_seeds(seeds)})"
     return cell
 
 
+#: a mean ± std cell that no seed defines (energy/m of runs that made no forward progress)
+UNDEFINED = "n/a"
+
+
+def _seeds(n: int) -> str:
+    """``"1 seed"``, ``"3 seeds"``."""
+    return f"{n} seed" if n == 1 else f"{n} seeds"
+
+
 def _caption(rows: Sequence[Mapping[str, Any]], task: str, seeds: Sequence[int] | None) -> str:
-    over = f"seeds {', '.join(map(str, seeds))}" if seeds else "seeds"
+    over = f"seed{'s' if len(seeds) > 1 else ''} {', '.join(map(str, seeds))}" if seeds else "seeds"
     pooled = [k for k in POOLED if any(f"{k}_pooled" in r for r in rows)]
     if not pooled:
         return f"**{task}** (mean ± std over {over})"
@@ -445,7 +470,8 @@ def to_markdown(
         ...        "success_rate_ci_low": 0.9064, "success_rate_ci_high": 0.9259,
         ...        "energy_norm": 1.0, "energy_norm_std": 0.0}
         >>> md = to_markdown([row], "T", seeds=[0, 1, 2])
-        >>> md.splitlines()[-1].split(" | ")[1:4:2]  # success, energy (norm.)
+        >>> row = next(ln for ln in md.splitlines() if ln.startswith("| ppo"))
+        >>> row.split(" | ")[1:4:2]  # success, energy (norm.)
         ['0.917 [0.906, 0.926]', '1.000 ± 0.000']
         >>> md.splitlines()[0][:74]
         '**T**: success: rate over the 3,000 episodes of seeds 0, 1, 2 pooled, [Wil'
@@ -460,12 +486,21 @@ def to_markdown(
         cells = [_cell(r, key) for _, key in COLUMNS]
         if reach:
             cells.append(
-                f"{r['seeds_reaching']} of {r['seeds']} seeds" if "seeds_reaching" in r else "-"
+                f"{r['seeds_reaching']} of {_seeds(r['seeds'])}" if "seeds_reaching" in r else "-"
             )
         if slip:
             cells.append(f"{r['slip_paths']} of {r['paths']}" if "slip_paths" in r else "-")
         lines.append(f"| {r['method']} | " + " | ".join(cells) + " |")
     notes = []
+    if any(UNDEFINED in line.split(" | ") for line in lines[4:]):
+        notes.append(
+            f"{UNDEFINED}: undefined on every seed (energy/m: no forward progress along the "
+            "slope, so no energy per metre)."
+        )
+    notes.append(
+        "energy: the actuators' work per episode, the sum of |force x velocity| x dt, in "
+        "joules; energy/m: joules per metre travelled along the slope."
+    )
     if baseline:
         notes.append(
             f"energy (norm.): the energy divided by {baseline}'s on the same task and seed."
@@ -549,6 +584,25 @@ def task_terrain(cfg) -> Any:
     return terrain if isinstance(terrain, TerrainLayout) else None
 
 
+def make_out_dir(path: str | Path) -> Path:
+    """``out=``'s folder, made before anything is trained.
+
+    Raises:
+        RecipeError: it cannot be made (one line naming ``out=`` and the reason).
+    """
+    from firl_torchrl.recipes.config import RecipeError
+
+    out = Path(path)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise RecipeError(
+            f"out={path}: cannot create the output folder ({err.strerror or err}); choose a "
+            "writable folder."
+        ) from None
+    return out
+
+
 def compare(
     task: str = "DirectionalTerrain",
     methods: Sequence[str] = ("ppo", "ppo_finsler", "dist_ppo", "firl"),
@@ -596,8 +650,7 @@ def compare(
         check_config(cfg)
         build_modules(cfg, seeds[0])
         critic[m] = cfg.method.critic
-    out = Path(out_dir or f"results/compare-{task.replace('/', '_')}")
-    out.mkdir(parents=True, exist_ok=True)
+    out = make_out_dir(out_dir or f"results/compare-{task.replace('/', '_')}")
     jobs_args = [(task, m, s, list(overrides), str(out), episodes) for m in methods for s in seeds]
     results: list[dict | None] = [None] * len(jobs_args)
     bar = tqdm(

@@ -26,6 +26,7 @@ from __future__ import annotations
 import copy
 import math
 import os
+import sys
 import time
 from collections import deque
 from collections.abc import Iterator
@@ -52,7 +53,10 @@ __all__ = [
     "SEGMENT_SEED_STRIDE",
     "TrainResult",
     "build_modules",
+    "check_backend",
     "check_config",
+    "check_device",
+    "check_logger",
     "auto_workers",
     "resolve_run_dir",
     "resolve_speed",
@@ -136,7 +140,19 @@ POSITIVE_KEYS = (
     "checkpoint.every",
     "log_every",
     "torch_threads",
+    "task.num_envs",
 )
+#: config keys that are numbers in a range: ``key -> (low, high, low inclusive, example)``
+RANGE_KEYS = {
+    "optim.lr": (0.0, math.inf, False, "3e-4"),
+    "optim.eps": (0.0, math.inf, False, "1e-5"),
+    "optim.max_grad_norm": (0.0, math.inf, False, "0.5"),
+    "optim.weight_decay": (0.0, math.inf, True, "0"),
+    "task.gamma": (0.0, 1.0, False, "0.99"),
+    "ppo.gamma": (0.0, 1.0, False, "0.99"),
+    "ppo.lmbda": (0.0, 1.0, True, "0.95"),
+    "ppo.clip_epsilon": (0.0, math.inf, False, "0.2"),
+}
 
 
 def check_config(cfg: DictConfig) -> None:
@@ -145,7 +161,9 @@ def check_config(cfg: DictConfig) -> None:
     Counts (:data:`POSITIVE_KEYS`, ``max_iterations``) must be positive integers,
     ``frames_per_batch`` a multiple of ``mini_batch_size``, and every CVaR level
     ``method.loss.alpha`` / ``method.value.alpha`` in ``(0, 1]``
-    (:func:`firl_torchrl.risk.check_alpha`).
+    (:func:`firl_torchrl.risk.check_alpha`), the device one this torch has
+    (:func:`check_device`), the logger's and the collector backend's optional packages
+    installed (:func:`check_logger`, :func:`check_backend`).
 
     Raises:
         RecipeError: one line naming the key, the value and the fix.
@@ -162,6 +180,31 @@ def check_config(cfg: DictConfig) -> None:
             raise RecipeError(
                 f"{key}={value!r} must be a positive integer (>= 1); set {key}=1 or more."
             )
+    for key, (low, high, closed, example) in RANGE_KEYS.items():
+        value = OmegaConf.select(cfg, key)
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            number = math.nan
+        above = number >= low if closed else number > low
+        if not (above and number <= high and math.isfinite(number)):
+            where = (
+                f"in {'[' if closed else '('}{low:g}, {high:g}]"
+                if high < math.inf
+                else (f">= {low:g}" if closed else f"> {low:g}")
+            )
+            raise RecipeError(f"{key}={value!r} must be {where}, e.g. {key}={example}.")
+    workers = OmegaConf.select(cfg, "collector.num_workers")
+    if workers != "auto":
+        try:
+            count = float(workers)
+        except (TypeError, ValueError):
+            count = math.nan
+        if not (count.is_integer() and count >= 1):
+            raise RecipeError(
+                f"collector.num_workers={workers!r} must be a positive integer or auto, e.g. "
+                "collector.num_workers=auto."
+            )
     fpb, mbs = int(cfg.collector.frames_per_batch), int(cfg.ppo.mini_batch_size)
     if fpb % mbs:
         raise RecipeError(
@@ -174,6 +217,106 @@ def check_config(cfg: DictConfig) -> None:
                 check_alpha(sub.alpha, name=f"method.{node}.alpha")
             except ValueError as err:
                 raise RecipeError(str(err)) from None
+    check_device(cfg)
+    check_logger(cfg)
+    check_backend(cfg)
+
+
+#: ``collector.backend`` values (:func:`~firl_torchrl.recipes.graph.make_collector`)
+BACKENDS = ("direct", "process", "ray")
+
+
+def check_backend(cfg: DictConfig) -> None:
+    """``collector.backend`` is one of :data:`BACKENDS`, and ``ray`` is installed for
+    ``backend=ray``, checked before anything is built or written.
+
+    Raises:
+        RecipeError: one line naming the value and the fix.
+    """
+    backend = OmegaConf.select(cfg, "collector.backend")
+    if backend not in BACKENDS:
+        raise RecipeError(
+            f"collector.backend={backend!r} must be one of {', '.join(BACKENDS)}; e.g. "
+            "collector.backend=direct."
+        )
+    if backend == "ray" and not _importable("ray"):
+        raise RecipeError(
+            "collector.backend=ray needs ray, which is not installed here: pip install "
+            "'firl-torchrl[distributed]', or use collector=single."
+        )
+
+
+#: the optional package each TorchRL logger node imports when it is built:
+#: ``logger=<name> -> (module, pip package)``
+LOGGER_DEPENDENCIES = {
+    "tensorboard": ("tensorboard", "tensorboard"),
+    "wandb": ("wandb", "wandb"),
+}
+
+
+def _importable(module: str) -> bool:
+    """Whether ``module`` can be imported here (found on the path; nothing is imported)."""
+    import importlib.util
+
+    try:
+        return importlib.util.find_spec(module) is not None
+    except (ImportError, ValueError):
+        return False
+
+
+def check_logger(cfg: DictConfig) -> None:
+    """The logger's optional package is installed (``logger=tensorboard`` needs tensorboard,
+    ``logger=wandb`` wandb), checked before anything is built or written.
+
+    Raises:
+        RecipeError: one line naming the logger, the missing package and the fix.
+    """
+    target = str(OmegaConf.select(cfg, "logger._target_", default="") or "").lower()
+    for name, (module, package) in LOGGER_DEPENDENCIES.items():
+        if name in target and not _importable(module):
+            raise RecipeError(
+                f"logger={name} needs the package {package!r}, which is not installed here; "
+                f"pip install {package}, or use logger=csv (the default)."
+            )
+
+
+def check_device(cfg: DictConfig) -> None:
+    """``device`` names a device this torch build has (``cpu``, ``cuda``, ``cuda:<i>``,
+    ``mps``), checked before anything is built or written.
+
+    Raises:
+        RecipeError: an unknown device string, or a CUDA / MPS device this torch build or
+            machine does not have (one line with the fix).
+    """
+    value = str(cfg.device)
+    try:
+        device = torch.device(value)
+    except (RuntimeError, ValueError):
+        raise RecipeError(
+            f"device={value!r} is not a torch device; e.g. device=cpu or device=cuda."
+        ) from None
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            why = (
+                "this torch build has no CUDA support"
+                if torch.version.cuda is None
+                else "no CUDA GPU is visible here"
+            )
+            raise RecipeError(
+                f"device={value}: {why} (torch {torch.__version__}); use device=cpu, or "
+                "install a CUDA build of torch on a machine with a GPU."
+            )
+        count = torch.cuda.device_count()
+        if device.index is not None and device.index >= count:
+            raise RecipeError(
+                f"device={value}: only {count} CUDA device(s) here (cuda:0 to cuda:{count - 1})."
+            )
+    elif device.type == "mps":
+        mps = getattr(torch.backends, "mps", None)
+        if mps is None or not mps.is_available():
+            raise RecipeError(f"device={value}: MPS is not available here; use device=cpu.")
+    elif device.type != "cpu":
+        raise RecipeError(f"device={value}: the recipes run on cpu, cuda or mps; e.g. device=cpu.")
 
 
 def _cause(err: BaseException) -> str:
@@ -202,7 +345,10 @@ def build_modules(cfg: DictConfig, seed: int) -> tuple[nn.Module, nn.Module, nn.
     from hydra.errors import InstantiationException
 
     graph.seed_everything(seed)
-    probe = graph.make_env_factory(cfg, seed)()
+    try:
+        probe = graph.make_env_factory(cfg, seed)()
+    except ImportError as err:  # a task whose optional package is missing (Spot: quadruped)
+        raise RecipeError(f"task.id={cfg.task.id}: {_cause(err)}") from None
     where = f"hidden={list(cfg.hidden)}"
     try:
         actor = graph.make_actor(probe, list(cfg.hidden))
@@ -467,6 +613,13 @@ def check_compile(cfg: DictConfig) -> bool:
     return True
 
 
+#: the line ``train`` prints (with the bar on) before a run whose loss is compiled starts
+COMPILE_NOTE = (
+    "note: compile=true: torch.compile of the {method} loss runs at the first update, about "
+    "20-40 s on CPU before the first iteration ends (compile=false skips it)."
+)
+
+
 def loss_and_total(loss_module: nn.Module) -> Any:
     """One minibatch's loss, eager: ``batch -> (loss output, sum of its loss_* entries)``."""
 
@@ -556,6 +709,8 @@ def train(cfg: DictConfig) -> TrainResult:
     # --- modules, loss, optimiser (seeded) ------------------------------------------
     actor, critic, loss_module, advantage = build_modules(cfg, seed)
     hooks = batch_hooks(loss_module)
+    if use_compile and cfg.progress:  # the first update compiles for tens of seconds
+        print(COMPILE_NOTE.format(method=cfg.method.name), file=sys.stderr, flush=True)
     loss_fn = compile_loss(loss_module) if use_compile else loss_and_total(loss_module)
     optim = graph.make_optimizer(cfg, loss_module)
     target_updater = graph.make_target_updater(cfg, loss_module)
@@ -565,7 +720,14 @@ def train(cfg: DictConfig) -> TrainResult:
         else {"target_params": loss_module.target_critic_network_params}
     )
 
-    run_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        key = "run_dir" if cfg.run_dir or cfg.resume else "runs_root"
+        raise RecipeError(
+            f"{key}={cfg.run_dir or cfg.resume or cfg.runs_root}: cannot create the run folder "
+            f"{str(run_dir)!r} ({err.strerror or err}); choose a writable folder."
+        ) from None
     saved = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
     saved.resume = None
     saved.run_dir = str(run_dir)
@@ -713,6 +875,7 @@ def train(cfg: DictConfig) -> TrainResult:
                 graph.save_checkpoint(run_dir / graph.CHECKPOINT, state(it + 1))
     except KeyboardInterrupt:
         interrupted = True
+        bar.close()  # the message on its own line, not on the bar's
         print(f"interrupted after {completed} iterations; resume with resume={run_dir}")
     except NonFiniteLossError:
         failed = True  # the run folder keeps its last good checkpoint
