@@ -49,9 +49,15 @@ HPARAMS = dict(
     n_steps=FPB, batch_size=64, n_epochs=10, learning_rate=3e-4, gamma=0.99, gae_lambda=0.95
 )
 ARMS = {
-    "ours": "firl_torchrl ppo recipe (SlopedHopper-0, 8 batched sims)",
+    "ours": "firl_torchrl ppo recipe, collector.sync=true (SlopedHopper-0, 8 batched sims)",
+    "ours_lag": "firl_torchrl ppo recipe, collector.sync=false (overlapped, one-update lag)",
     "sb3": "Stable-Baselines3 PPO (MlpPolicy, gymnasium Hopper-v5, 1 env)",
 }
+#: the recipe overrides of each of our arms: ``ours`` collects then updates (on-policy),
+#: ``ours_lag`` overlaps collection with the update (collector.sync=false, what
+#: collector.sync=auto resolves to on a MuJoCo run of at least AUTO_MIN_ITERATIONS iterations)
+ARM_OVERRIDES = {"ours": ["collector.sync=true"], "ours_lag": ["collector.sync=false"]}
+COLORS = {"ours": "tab:blue", "ours_lag": "tab:green", "sb3": "tab:orange"}
 
 
 # --------------------------------------------------------------------------- env check
@@ -180,7 +186,7 @@ class _RecordingCollector:
         self._frames += data.numel()
 
 
-def run_ours(frames: int, seed: int) -> dict[str, Any]:
+def run_ours(frames: int, seed: int, overrides: tuple[str, ...] = ()) -> dict[str, Any]:
     from firl_torchrl.recipes import compose, graph, train
 
     episodes: list = []
@@ -202,6 +208,7 @@ def run_ours(frames: int, seed: int) -> dict[str, Any]:
                     f"seed={seed}",
                     f"run_dir={d}",
                     "progress=false",
+                    *overrides,
                 ]
             )
             assert cfg.method.finsler is None and cfg.ppo.epochs == 10
@@ -235,13 +242,21 @@ def run_sb3(frames: int, seed: int) -> dict[str, Any]:
     return {"episodes": episodes, "frames": int(model.num_timesteps)}
 
 
-def _speed_keys(frames: int) -> str:
-    """The speed keys ``ours`` runs with, as ``train`` resolves them for ``frames``."""
+def _speed_keys(frames: int, overrides: tuple[str, ...] = ()) -> str:
+    """The speed keys an arm of ours runs with, as ``train`` resolves them for ``frames``."""
     from firl_torchrl.recipes import compose
     from firl_torchrl.recipes.train import resolve_speed
 
     cfg = resolve_speed(
-        compose(["method=ppo", "task=SlopedHopper-12", f"collector.total_frames={frames}"])
+        compose(
+            [
+                "method=ppo",
+                "task=SlopedHopper-12",
+                f"collector.frames_per_batch={FPB}",
+                f"collector.total_frames={frames}",
+                *overrides,
+            ]
+        )
     )
     return (
         f"`compile={cfg.compile} optim.fused={cfg.optim.fused} "
@@ -249,11 +264,21 @@ def _speed_keys(frames: int) -> str:
     )
 
 
+def _load() -> str:
+    return ", ".join(f"{v:.2f}" for v in os.getloadavg())
+
+
 def _worker(arm: str, frames: int, seed: int) -> dict[str, Any]:
     torch.set_num_threads(1)
+    load_before = _load()
     t0 = time.perf_counter()
-    out = (run_ours if arm == "ours" else run_sb3)(frames, seed)
+    if arm == "sb3":
+        out = run_sb3(frames, seed)
+    else:
+        out = run_ours(frames, seed, tuple(ARM_OVERRIDES[arm]))
+        out["speed"] = _speed_keys(frames, tuple(ARM_OVERRIDES[arm]))
     out.update(arm=arm, seed=seed, wall_s=time.perf_counter() - t0)
+    out.update(load_before=load_before, load_after=_load(), date=time.strftime("%Y-%m-%d %H:%M"))
     print(
         f"{arm} seed {seed}: {out['frames']} frames, {len(out['episodes'])} episodes, "
         f"{out['wall_s']:.0f} s",
@@ -307,7 +332,7 @@ def draw(runs: list[dict], frames: int, path: Path) -> None:
     grid = np.arange(FPB, frames + 1, FPB, dtype=float)
     window = max(FPB, min(5 * FPB, frames / 10))
     fig, ax = plt.subplots(figsize=(7, 4.2))
-    for arm, color in (("ours", "tab:blue"), ("sb3", "tab:orange")):
+    for arm, color in COLORS.items():
         rows = [r for r in runs if r["arm"] == arm]
         if not rows:
             continue
@@ -489,13 +514,72 @@ observation and reward; the differences left are the arms' own (below).
     return text
 
 
+def _run_path(raw_dir: Path, arm: str, seed: int, frames: int) -> Path:
+    return raw_dir / f"{arm}_seed{seed}_{frames}.json"
+
+
+def collect(args: argparse.Namespace, frames: int) -> dict[str, Any]:
+    """Run the (arm, seed) jobs not yet in ``--raw-dir``, one JSON file per finished run.
+
+    A killed invocation restarts from the finished runs: each run's episodes are written to
+    ``<raw-dir>/<arm>_seed<s>_<frames>.json`` when it ends, and a run whose file exists is
+    not run again. Returns the page's input, every requested run found in ``--raw-dir``.
+    """
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    args.raw_dir.mkdir(parents=True, exist_ok=True)
+    meta_path = args.raw_dir / f"meta_{frames}.json"
+    if meta_path.exists():
+        meta = json.loads(meta_path.read_text())
+    else:
+        check = check_stock_hopper()
+        print("env check:", check, flush=True)
+        meta = {"check": check, "speed": {a: _speed_keys(frames, tuple(o))
+                                          for a, o in ARM_OVERRIDES.items()}}  # fmt: skip
+        meta_path.write_text(json.dumps(meta))
+    # seed-major order, so that an interrupted invocation leaves whole seeds of every arm
+    jobs = [(a, frames, s) for s in args.seeds for a in args.arms]
+    todo = [j for j in jobs if not _run_path(args.raw_dir, j[0], j[2], frames).exists()]
+    print(f"{len(jobs) - len(todo)} of {len(jobs)} runs finished in {args.raw_dir}", flush=True)
+    t0 = time.perf_counter()
+    if todo:
+        with ProcessPoolExecutor(args.workers, mp_context=mp.get_context("spawn")) as pool:
+            futures = [pool.submit(_worker, *job) for job in todo]
+            for fut in as_completed(futures):
+                run = fut.result()
+                path = _run_path(args.raw_dir, run["arm"], run["seed"], frames)
+                tmp = path.with_suffix(".tmp")
+                tmp.write_text(json.dumps(run))
+                tmp.replace(path)
+    runs = [
+        json.loads(_run_path(args.raw_dir, a, s, frames).read_text())
+        for a, _, s in jobs
+        if _run_path(args.raw_dir, a, s, frames).exists()
+    ]
+    loads = sorted((r["date"], r["load_before"], r["load_after"]) for r in runs)
+    res = {"frames": frames, "frames_arg": args.frames, "seeds": args.seeds, "runs": runs}
+    res.update(workers=args.workers, check=meta["check"], speed=meta["speed"])
+    res.update(date=loads[-1][0][:10] if loads else time.strftime("%Y-%m-%d"))
+    res["load_before"] = loads[0][1] if loads else _load()
+    res["load_after"] = loads[-1][2] if loads else _load()
+    res["wall_s"] = sum(r["wall_s"] for r in runs)
+    res["invocation_wall_s"] = time.perf_counter() - t0
+    return res
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--frames", type=int, default=300_000)
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     p.add_argument("--arms", nargs="+", default=list(ARMS), choices=list(ARMS))
-    p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--raw", type=Path, default=Path(tempfile.gettempdir()) / "learning_parity.json")
+    p.add_argument(
+        "--workers", type=int, default=1, help="runs at a time (the lag arm uses 2 cores)"
+    )
+    p.add_argument("--raw-dir", type=Path, default=ROOT / "results" / "learning_parity",
+                   help="one JSON file per finished run; a rerun skips the finished ones")  # fmt: skip
+    p.add_argument("--raw", type=Path, default=Path(tempfile.gettempdir()) / "learning_parity.json",
+                   help="all runs in one file (written after collection; --from-raw reads it)")  # fmt: skip
     p.add_argument("--from-raw", action="store_true", help="redraw the page from --raw")
     p.add_argument("--note", default="", help="a sentence added to the page's first paragraph")
     p.add_argument("--page", type=Path, default=ROOT / "docs" / "bench_learning_parity.md")
@@ -505,29 +589,9 @@ def main() -> None:
     if args.from_raw:
         res = json.loads(args.raw.read_text())
     else:
-        import multiprocessing as mp
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-
-        frames = max(1, args.frames // FPB) * FPB
-        check = check_stock_hopper()
-        print("env check:", check, flush=True)
-        load_before = ", ".join(f"{v:.2f}" for v in os.getloadavg())
-        t0 = time.perf_counter()
-        jobs = [(a, frames, s) for s in args.seeds for a in args.arms]
-        res = {"frames": frames, "frames_arg": args.frames, "seeds": args.seeds}
-        res["workers"] = args.workers
-        res.update(load_before=load_before, date=time.strftime("%Y-%m-%d"), check=check)
-        res["speed"] = _speed_keys(frames)
-        runs: list[dict] = []
-        with ProcessPoolExecutor(args.workers, mp_context=mp.get_context("spawn")) as pool:
-            futures = [pool.submit(_worker, *job) for job in jobs]
-            for fut in as_completed(futures):
-                runs.append(fut.result())
-                # written after every run, so that a cut-short run can be drawn (--from-raw)
-                res.update(runs=runs, wall_s=time.perf_counter() - t0)
-                res["load_after"] = ", ".join(f"{v:.2f}" for v in os.getloadavg())
-                args.raw.write_text(json.dumps(res))
-        print(f"raw episodes: {args.raw}")
+        res = collect(args, max(1, args.frames // FPB) * FPB)
+        args.raw.write_text(json.dumps(res))
+        print(f"raw episodes: {args.raw_dir} (all runs: {args.raw})")
     draw(res["runs"], res["frames"], args.figure)
     print(write_page(res, args.page, args.note))
 
