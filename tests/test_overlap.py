@@ -7,6 +7,7 @@ The overlapped loop trains, checkpoints and resumes exactly, and stops cleanly o
 
 from __future__ import annotations
 
+import importlib
 import os
 import signal
 import subprocess
@@ -101,8 +102,57 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
-# long (outside CI): on an idle machine (clean clone, 2026-12-18) the run ended its 1000
-# iterations with exit 0 instead of 130 after the SIGINT; it passed under load. Open.
+@pytest.fixture
+def sigint_raises():
+    """SIGINT -> KeyboardInterrupt in this process, whatever it inherited (a pytest started
+    as a `cmd &` job of a non-interactive shell ignores SIGINT), restored afterwards."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
+@pytest.mark.parametrize("sync", ["true", "false"])
+def test_sigint_inside_the_loss_stops_at_an_iteration_boundary(tmp_path, monkeypatch, sync,
+                                                              sigint_raises):  # fmt: skip
+    """A Ctrl-C that lands inside the critic's forward (inside the loss's TensorDict
+    ``to_module`` block, where a raised KeyboardInterrupt turns into tensordict's "Converting a
+    tensordict to boolean" RuntimeError) stops the run after the iteration in hand, with the
+    checkpoint of the iterations it completed."""
+    from firl_torchrl.recipes import graph
+
+    train_mod = importlib.import_module("firl_torchrl.recipes.train")
+
+    build = train_mod.build_modules
+    calls = {"n": 0}
+
+    def built(cfg, seed):
+        actor, critic, loss, advantage = build(cfg, seed)
+
+        def ctrl_c(module, args, out):
+            if torch.is_grad_enabled() and not calls["n"]:  # the first loss (not the GAE)
+                calls["n"] += 1
+                os.kill(os.getpid(), signal.SIGINT)
+
+        critic.register_forward_hook(ctrl_c)
+        return actor, critic, loss, advantage
+
+    monkeypatch.setattr(train_mod, "build_modules", built)
+    res = _run(tmp_path, "run", f"collector.sync={sync}", "collector.num_workers=1",
+               "compile=false", "max_iterations=50")  # fmt: skip
+    assert res.interrupted and res.iterations == 1
+    assert graph.load_checkpoint(tmp_path / "run")["iteration"] == 1
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+
+
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+# long (outside CI). It once ended its 1000 iterations with exit 0 instead of 130 after the
+# SIGINT (idle machine, clean clone, 2026-12-18): that pytest ran as a `cmd &` job of a
+# non-interactive shell, which starts with SIGINT ignored; the CLI inherited SIG_IGN, Python
+# then installs no KeyboardInterrupt handler and the SIGINT was lost (reproduced 2026-12-23).
+# The child now starts with SIGINT at its default, as a terminal's foreground job has it.
 @pytest.mark.long
 @pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="reads /proc")
 def test_sigint_writes_a_checkpoint_and_stops_the_worker(tmp_path):
@@ -117,6 +167,7 @@ def test_sigint_writes_a_checkpoint_and_stops_the_worker(tmp_path):
         stderr=subprocess.STDOUT,
         text=True,
         start_new_session=True,  # its own process group, as a terminal's job
+        preexec_fn=_default_sigint,  # not an inherited SIG_IGN (see above)
     )
     try:
         deadline = time.monotonic() + 300

@@ -32,8 +32,8 @@ index of its first sim (so sim ``i`` of the whole batch gets ``s + i``, as in on
 collector) and resets before collecting.
 
 SIGINT: the workers ignore it (a terminal's Ctrl-C reaches the whole process group); the
-learner catches it, writes its checkpoint and shuts the workers down
-(:meth:`OverlapCollector.shutdown`).
+learner stops at its next iteration boundary (:mod:`firl_torchrl.recipes.train`, "Ctrl-C"),
+writes its checkpoint and shuts the workers down (:meth:`OverlapCollector.shutdown`).
 
 Examples:
     >>> import torch

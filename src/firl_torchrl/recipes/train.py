@@ -16,6 +16,20 @@ middle of a segment resumes with a fresh reset there: correct, but not bit-ident
 run that was not stopped.) The cost of the boundary resets is one truncated episode per env
 per segment (bootstrapped by GAE like any truncation).
 
+Ctrl-C (SIGINT). The loop stops at the next iteration boundary (right after the batch in
+hand is collected, or after the update on it), never inside a minibatch step: the first
+SIGINT only sets a flag (:class:`_DeferredInterrupt`), the loop raises ``KeyboardInterrupt``
+at its next check, writes the checkpoint of the iterations it completed and returns with
+``interrupted=True`` (``firl train`` then exits 130). A second SIGINT raises at once. Why
+deferred: a ``KeyboardInterrupt`` raised inside a TensorDict ``with params.to_module(...)``
+block (TorchRL's losses and value estimators run their networks in one) is turned into
+``RuntimeError: Converting a tensordict to boolean value`` by tensordict 0.15's
+``__exit__`` (it returns the restored TensorDict, which Python then tests for truth), so a
+Ctrl-C that landed inside the loss ended the run with a traceback and exit 1. A process
+that inherited SIGINT as ignored (a ``cmd &`` job of a non-interactive shell: the shell sets
+SIG_IGN, and Python then installs no KeyboardInterrupt handler) keeps ignoring it, as every
+Python program does: such a run stops on SIGTERM, not SIGINT.
+
 A loss entry ``loss_*`` that turns non-finite raises :class:`NonFiniteLossError` naming the
 iteration and the key, before the optimiser step; the run folder keeps its last good
 checkpoint (nothing is written on that path).
@@ -26,6 +40,8 @@ from __future__ import annotations
 import copy
 import math
 import os
+import signal
+import threading
 import time
 from collections import deque
 from collections.abc import Iterator
@@ -335,6 +351,54 @@ def _update_epoch(
             sums[key] = sums.get(key, 0.0) + value
 
 
+class _DeferredInterrupt:
+    """SIGINT during the training loop: the first one sets :attr:`requested`, which
+    :meth:`check` (called at the loop's safe points) turns into ``KeyboardInterrupt``; a
+    second one raises at once. Installed only in the main thread and only where SIGINT is
+    not ignored (an inherited ``SIG_IGN`` is kept); the previous handler is restored on exit.
+
+    Examples:
+        >>> stop = _DeferredInterrupt()
+        >>> stop._handle(signal.SIGINT, None)  # what the first Ctrl-C does
+        >>> stop.requested
+        True
+        >>> try:
+        ...     stop.check()
+        ... except KeyboardInterrupt:
+        ...     print("stopped at the safe point")
+        stopped at the safe point
+    """
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous: Any = None
+        self._installed = False
+
+    def __enter__(self) -> _DeferredInterrupt:
+        if threading.current_thread() is threading.main_thread():
+            previous = signal.getsignal(signal.SIGINT)
+            if previous not in (signal.SIG_IGN, None):  # None: a handler set outside Python
+                self._previous = previous
+                signal.signal(signal.SIGINT, self._handle)
+                self._installed = True
+        return self
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def check(self) -> None:
+        """Raise ``KeyboardInterrupt`` if a SIGINT came since :meth:`__enter__`."""
+        if self.requested:
+            raise KeyboardInterrupt
+
+    def __exit__(self, *exc: Any) -> None:
+        if self._installed:
+            signal.signal(signal.SIGINT, self._previous)
+            self._installed = False
+
+
 #: ``auto`` takes the fast path for runs of at least this many iterations (compiling the
 #: loss takes ~20 s, a collector worker's start a few; both pay back within ~20 iterations
 #: of 2048 frames on this project's CPU, docs/bench_train_throughput.md)
@@ -622,6 +686,7 @@ def train(cfg: DictConfig) -> TrainResult:
     # overlapped collection: iteration -> the actor weights its batch is collected with
     behaviour: dict[int, torch.Tensor] = {}
     cpu_rows: list[dict[str, float]] = []
+    stop = _DeferredInterrupt().__enter__()  # left in the finally below
     try:
         if overlap:  # the first request: on resume, the weights the checkpoint recorded
             first = None if ckpt is None else ckpt.get("behaviour_actor")
@@ -630,6 +695,7 @@ def train(cfg: DictConfig) -> TrainResult:
         else:
             stream = iter(collector)
         for it in range(start, n_iters):
+            stop.check()  # Ctrl-C: stop here, after `completed` whole iterations
             t0, cpu0 = time.perf_counter(), time.process_time()
             # --- collect (a segment boundary re-seeds and resets the envs) ----------
             if overlap:
@@ -650,6 +716,7 @@ def train(cfg: DictConfig) -> TrainResult:
                     collector.reset()
                 data = next(stream)
                 cpu_collect = time.process_time() - cpu0
+            stop.check()  # (the weights are still those after `completed` iterations)
             frames += data.numel()
             for k, v in _episode_stats(data, fall_penalty).items():
                 window[k].extend(v.tolist())
@@ -719,9 +786,12 @@ def train(cfg: DictConfig) -> TrainResult:
         raise
     finally:
         bar.close()
-        if not failed:
-            graph.save_checkpoint(run_dir / graph.CHECKPOINT, state(completed))
-        collector.shutdown()
+        try:
+            if not failed:
+                graph.save_checkpoint(run_dir / graph.CHECKPOINT, state(completed))
+        finally:
+            stop.__exit__()
+            collector.shutdown()
         exp = getattr(logger, "experiment", None)
         if hasattr(exp, "finish"):
             exp.finish()
