@@ -372,6 +372,69 @@ def _fmt_check(chk: dict[str, Any]) -> str:
     )
 
 
+#: short names of the arms in the page's prose
+SHORT = {"ours": "ours (sync)", "ours_lag": "ours (overlapped)", "sb3": "SB3"}
+
+
+def verdict(finals: dict[str, dict[int, float]]) -> tuple[str, bool | None]:
+    """Issue 30's rule: the overlapped arm's final return (mean over seeds) lies within SB3's
+    seed spread (the min..max of SB3's per-seed final returns). Returns the sentence and
+    whether it holds (``None``: an arm has no finished run)."""
+    lag = [x for x in finals.get("ours_lag", {}).values() if math.isfinite(x)]
+    sb3 = [x for x in finals.get("sb3", {}).values() if math.isfinite(x)]
+    if not lag or not sb3:
+        return (
+            "The rule cannot be applied yet: the overlapped arm or SB3 has no finished run.",
+            None,
+        )
+    m, lo, hi = statistics.mean(lag), min(sb3), max(sb3)
+    seeds = f"{len(lag)} overlapped and {len(sb3)} SB3 seeds"
+    if lo <= m <= hi:
+        return (
+            f"**Within SB3's seed spread**: the overlapped arm's mean final return {m:.0f} lies "
+            f"in SB3's per-seed range {lo:.0f}..{hi:.0f} ({seeds}).",
+            True,
+        )
+    gap = m - lo if m < lo else m - hi
+    side = "below" if m < lo else "above"
+    return (
+        f"**Outside SB3's seed spread**: the overlapped arm's mean final return {m:.0f} lies "
+        f"{abs(gap):.0f} ({abs(gap) / statistics.mean(sb3):.0%} of SB3's mean) {side} SB3's "
+        f"per-seed range {lo:.0f}..{hi:.0f} ({seeds}).",
+        False,
+    )
+
+
+def _tail(runs: list[dict], arm: str) -> tuple[float, float]:
+    """The episodes of an arm's last 10% of frames: mean length, return per step."""
+    eps = [e for r in runs if r["arm"] == arm for e in r["episodes"] if e[0] > 0.9 * r["frames"]]
+    steps = sum(e[2] for e in eps)
+    return steps / max(len(eps), 1), sum(e[1] for e in eps) / max(steps, 1)
+
+
+def _reading(runs: list[dict], finals: dict, arm: str, seeds: list[int]) -> str:
+    mine = [x for x in finals[arm].values() if math.isfinite(x)]
+    sb3 = [x for x in finals["sb3"].values() if math.isfinite(x)]
+    if not mine or not sb3:
+        return f"{SHORT[arm]}: no finished run of it or of SB3; no comparison."
+    ratio = statistics.mean(mine) / statistics.mean(sb3)
+    overlap = min(mine) <= max(sb3) and min(sb3) <= max(mine)
+    t_mine, t_sb3 = _tail(runs, arm), _tail(runs, "sb3")
+    corr = [final_return_length_corrected(r["episodes"], r["frames"])
+            for r in sorted(runs, key=lambda r: r["seed"]) if r["arm"] == arm]  # fmt: skip
+    return (
+        f"**{SHORT[arm]}** / SB3, final return (means over seeds): {ratio:.2f}; the per-seed "
+        f"ranges {'overlap' if overlap else 'do not overlap'} ({len(mine)} and {len(sb3)} "
+        f"seeds). In the last 10% of frames its episodes last {t_mine[0]:.0f} steps on average "
+        f"(SB3 {t_sb3[0]:.0f}) at {t_mine[1]:.2f} reward per step (SB3 {t_sb3[1]:.2f}). "
+        f"Weighting each of its episodes of length L by {SEGMENT_STEPS} / ({SEGMENT_STEPS} - L"
+        f" + 1) (the recorder drops the episodes cut by the recipe's segment resets, which "
+        f"under-counts long ones) gives {statistics.mean(corr):.0f} (per seed "
+        + ", ".join(f"{c:.0f}" for c in corr)
+        + f"), ratio {statistics.mean(corr) / statistics.mean(sb3):.2f}."
+    )
+
+
 def write_page(res: dict[str, Any], path: Path, note: str = "") -> str:
     runs, frames, seeds = res["runs"], res["frames"], res["seeds"]
     note = f" {note}" if note else ""
@@ -379,63 +442,42 @@ def write_page(res: dict[str, Any], path: Path, note: str = "") -> str:
               for a in ARMS}  # fmt: skip
     rows = []
     for s in seeds:
-        cells = [f"{finals[a].get(s, math.nan):.0f}" for a in ARMS]
+        cells = [f"{finals[a][s]:.0f}" if s in finals[a] else "not run" for a in ARMS]
         rows.append(f"| {s} | " + " | ".join(cells) + " |")
-    agg = []
+    agg, spread = [], []
     for a in ARMS:
         v = [x for x in finals[a].values() if math.isfinite(x)]
         sd = statistics.stdev(v) if len(v) > 1 else 0.0
         agg.append(f"{statistics.mean(v):.0f} ± {sd:.0f}" if v else "n/a")
+        spread.append(f"{min(v):.0f}..{max(v):.0f}" if v else "n/a")
     rows.append("| mean ± std | " + " | ".join(agg) + " |")
+    rows.append("| min..max | " + " | ".join(spread) + " |")
     walls = {a: [r["wall_s"] for r in runs if r["arm"] == a] for a in ARMS}
-    wall = ", ".join(
-        f"{a} {statistics.mean(w):.0f} s per run ({min(w):.0f}-{max(w):.0f})"
+    wall = "; ".join(
+        f"{SHORT[a]} {statistics.mean(w) / 60:.1f} min per run ({min(w) / 60:.1f}-{max(w) / 60:.1f})"
         for a, w in walls.items()
         if w
     )
+    loads = "; ".join(
+        f"{SHORT[r['arm']]} seed {r['seed']} ({r.get('date', '?')} UTC start): "
+        f"{r.get('load_before', '?')} -> {r.get('load_after', '?')}"
+        for r in sorted(runs, key=lambda r: r.get("date", ""))
+    )
     n_eps = {a: sum(len(r["episodes"]) for r in runs if r["arm"] == a) for a in ARMS}
     seed_args = " ".join(str(s) for s in seeds)
-    tail = {}  # the episodes of the last 10%: mean length, return per step
-    for arm in ARMS:
-        eps = [
-            e for r in runs if r["arm"] == arm for e in r["episodes"] if e[0] > 0.9 * r["frames"]
-        ]
-        steps = sum(e[2] for e in eps)
-        tail[arm] = (steps / max(len(eps), 1), sum(e[1] for e in eps) / max(steps, 1))
-    means = {a: [x for x in finals[a].values() if math.isfinite(x)] for a in ARMS}
-    if means["ours"] and means["sb3"]:
-        ratio = statistics.mean(means["ours"]) / statistics.mean(means["sb3"])
-        overlap = min(means["ours"]) <= max(means["sb3"]) and min(means["sb3"]) <= max(
-            means["ours"]
-        )
-        reading = (
-            f"Final return, ours / SB3 (means over seeds): {ratio:.2f}; the per-seed ranges "
-            f"{'overlap' if overlap else 'do not overlap'} ({len(seeds)} seeds each). In the "
-            f"last 10% of frames the episodes last {tail['ours'][0]:.0f} steps on average in "
-            f"ours and {tail['sb3'][0]:.0f} in SB3, at {tail['ours'][1]:.2f} vs "
-            f"{tail['sb3'][1]:.2f} reward per step: a gap in return is a gap in how long the "
-            "hopper stays healthy, not in how fast it moves while it does."
-        )
-        corr = [final_return_length_corrected(r["episodes"], r["frames"])
-                for r in sorted(runs, key=lambda r: r["seed"]) if r["arm"] == "ours"]  # fmt: skip
-        reading += (
-            f" The recorder drops ours' episodes cut by the recipe's segment resets (every "
-            f"{SEGMENT_STEPS} steps per env), which under-counts long episodes; weighting each "
-            f"episode of length L by {SEGMENT_STEPS} / ({SEGMENT_STEPS} - L + 1) gives ours "
-            f"{statistics.mean(corr):.0f} (per seed "
-            + ", ".join(f"{c:.0f}" for c in corr)
-            + f"), ratio {statistics.mean(corr) / statistics.mean(means['sb3']):.2f} (the curves "
-            "carry the same bias)."
-        )
-    else:
-        reading = "One arm has no finished run; no comparison."
-    text = f"""# Learning parity: the `ppo` recipe vs Stable-Baselines3 PPO on Hopper-v5
+    done = ", ".join(f"{SHORT[a]} {len(finals[a])} of {len(seeds)}" for a in ARMS)
+    rule, _ = verdict(finals)
+    readings = "\n\n".join(_reading(runs, finals, a, seeds) for a in ("ours_lag", "ours"))
+    speed = res.get("speed", {})
+    speed = speed if isinstance(speed, dict) else {"ours": speed}
+    text = f"""# Learning parity: the `ppo` recipe (sync and overlapped) vs Stable-Baselines3 PPO on Hopper-v5
 
 `python benchmarks/learning_parity.py --frames {res.get("frames_arg", frames)} --seeds {seed_args}`
-({res["date"]}): {len(seeds)} seeds x {frames:,} frames per arm ({frames // FPB} batches of {FPB}), {res["workers"]} runs at a time (a pool of
-{res["workers"]} spawned worker processes, one torch thread each, CPU, 2 shared cores).{note} Wall time {res["wall_s"] / 60:.1f} min
-in all; {wall}. Load average (1, 5, 15 min) {res["load_before"]} before,
-{res["load_after"]} after.
+({res["date"]}): {len(seeds)} seeds x {frames:,} frames per arm ({frames // FPB} batches of {FPB}),
+runs finished: {done}. One run at a time (`--workers {res["workers"]}`: the overlapped arm uses
+both cores), one torch thread each, CPU, on 2 cores shared with other work, under `nice -n 19`.{note}
+Wall time per run, **under that load and not a speed measurement**: {wall}. Load average
+(1, 5, 15 min) at each run's start -> end: {loads}.
 
 ![learning curves](img/learning_parity.png)
 
@@ -443,14 +485,18 @@ Final return: the mean undiscounted return (Hopper-v5's own reward) of the episo
 ended in the last 10% of each run's frames.
 
 | seed | {" | ".join(ARMS[a] for a in ARMS)} |
-| --- | ---: | ---: |
+| --- | ---: | ---: | ---: |
 {chr(10).join(rows)}
 
-Episodes finished in all: ours {n_eps["ours"]}, SB3 {n_eps["sb3"]}. The curve at frame `g`
-is the mean return of the episodes that ended in the window before `g` (the y label gives
-its width); the line is the mean over seeds, the band their min and max.
+Episodes finished in all: {", ".join(f"{SHORT[a]} {n_eps[a]}" for a in ARMS)}. The curve at
+frame `g` is the mean return of the episodes that ended in the window before `g` (the y label
+gives its width); the line is the mean over seeds, the band their min and max.
 
-{reading}
+**The default (issue 30's rule)**: if the overlapped arm's final return lies within SB3's seed
+spread, `collector.sync=auto` (the overlapped fast path on long MuJoCo runs) becomes the
+default for the MuJoCo tasks. {rule}
+
+{readings}
 
 ## Setup
 
@@ -460,21 +506,31 @@ no entropy bonus, gradient norm clip 0.5, advantage normalisation per minibatch,
 (no annealing), no observation or reward normalisation, separate 64x64 tanh MLPs for actor and
 critic, state-independent log-std starting at std 1, one torch thread.
 
-* **ours**: `firl_torchrl.recipes.train` with `method=ppo task=SlopedHopper-12
-  task.id=SlopedHopper-0 collector.total_frames={frames} seed=<s>`: the recipe's Hopper task
-  node (the `ppo` method does no Finsler shaping and no fall penalty; the monitoring
-  transforms only add keys) on the registry's `SlopedHopper-0`, 8 batched sims x 256 steps
-  per batch. The recipe logs no episode return for `ppo` (`train/reward` is the mean
-  per-step reward of a batch), so the script wraps the recipe's collector
-  (`graph.make_collector`) with a recorder that reads `("next", "reward")` and
+* **ours (sync)** and **ours (overlapped)**: `firl_torchrl.recipes.train` with `method=ppo
+  task=SlopedHopper-12 task.id=SlopedHopper-0 collector.total_frames={frames} seed=<s>` and
+  `collector.sync=true` (collect, then update: on-policy) or `collector.sync=false` (what
+  `collector.sync=auto` resolves to on a MuJoCo run of at least 20 iterations: the next
+  batch is collected in a worker process with the weights before the update on the current
+  one, a policy lag of one update; PPO's ratio is against the recorded behaviour
+  log-probabilities). The speed keys as the runs resolve them: sync
+  {speed.get("ours", "not recorded")}, overlapped {speed.get("ours_lag", "not recorded")}
+  (the compiled loss and fused Adam equal the eager for-loop path within float32 rounding).
+  The recipe's Hopper task node (the `ppo` method does no Finsler shaping and no fall
+  penalty; the monitoring transforms only add keys) on the registry's `SlopedHopper-0`, 8
+  batched sims x 256 steps per batch. The recipe logs no episode return for `ppo`
+  (`train/reward` is the mean per-step reward of a batch), so the script wraps the recipe's
+  collector (`graph.make_collector`) with a recorder that reads `("next", "reward")` and
   `("next", "done")` of each batch and sums each finished episode; the training graph is
   untouched. The recipe re-seeds and resets its envs every `checkpoint.every` = 10
   iterations (its resume design); the episodes cut there are dropped from the curve (and are
-  bootstrapped as truncations in training). The speed keys are the defaults, as the run
-  resolves them: {res.get("speed", "not recorded")}.
+  bootstrapped as truncations in training).
 * **sb3**: `PPO("MlpPolicy", make_vec_env("Hopper-v5", n_envs=1, seed=<s>), n_steps=2048,
   batch_size=64, n_epochs=10, learning_rate=3e-4, gamma=0.99, gae_lambda=0.95,
   clip_range=0.2)`, returns from SB3's `Monitor` through a callback.
+
+Each finished run is one JSON file in `--raw-dir` (default `results/learning_parity/`,
+`<arm>_seed<s>_<frames>.json`, with its wall time and load average); a rerun of the command
+skips the finished runs, so a killed invocation resumes run by run.
 
 **Why `SlopedHopper-0`.** The recipe trains on a registry task; `SlopedHopper-<deg>` at 0
 degrees is the flat stock scene built from gymnasium's own `hopper.xml` and stepped by the
@@ -487,11 +543,8 @@ observation and reward; the differences left are the arms' own (below).
 
 ## Known differences between the arms
 
-* Policy lag: with `collector.sync=false` (the default for this run length) ours collects
-  batch k with the weights before the update on batch k - 1 (a lag of one update, the
-  collection overlapped with the update; docs/recipes.md, "Speed"), with PPO's ratio against
-  the recorded behaviour log-probabilities; SB3 is on-policy. The loss is compiled and Adam
-  fused (equal to the eager for-loop path within float32 rounding).
+* Policy lag: ours (overlapped) collects batch k with the weights before the update on batch
+  k - 1 (docs/recipes.md, "Speed"); ours (sync) and SB3 are on-policy.
 * Policy head: ours is a TanhNormal (the TorchRL PPO MuJoCo example's), SB3 a Gaussian whose
   samples are clipped to the action box.
 * Parallelism: ours collects 8 sims x 256 steps, SB3 1 env x 2048 steps (same frames per
