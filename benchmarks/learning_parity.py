@@ -459,7 +459,7 @@ def write_page(res: dict[str, Any], path: Path, note: str = "") -> str:
         if w
     )
     loads = "; ".join(
-        f"{SHORT[r['arm']]} seed {r['seed']} ({r.get('date', '?')} UTC start): "
+        f"{SHORT[r['arm']]} seed {r['seed']} ({r.get('date', '?')} UTC end): "
         f"{r.get('load_before', '?')} -> {r.get('load_after', '?')}"
         for r in sorted(runs, key=lambda r: r.get("date", ""))
     )
@@ -477,7 +477,7 @@ def write_page(res: dict[str, Any], path: Path, note: str = "") -> str:
 runs finished: {done}. One run at a time (`--workers {res["workers"]}`: the overlapped arm uses
 both cores), one torch thread each, CPU, on 2 cores shared with other work, under `nice -n 19`.{note}
 Wall time per run, **under that load and not a speed measurement**: {wall}. Load average
-(1, 5, 15 min) at each run's start -> end: {loads}.
+(1, 5, 15 min) at each run's start -> end (and the time it ended): {loads}.
 
 ![learning curves](img/learning_parity.png)
 

@@ -196,8 +196,9 @@ def test_sigint_writes_a_checkpoint_and_stops_the_worker(tmp_path):
 # ------------------------------------------------------------------------- auto
 def test_auto_takes_the_fast_path_for_long_mujoco_runs_only():
     long = f"max_iterations={AUTO_MIN_ITERATIONS}"
-    # collector.sync defaults to true (exact) until learning parity is measured with the lag
-    assert resolve_speed(compose(["task=SlopedHopper-12", long])).collector.sync is True
+    # collector.sync defaults to auto (learning parity with the lag, 2026-12-23)
+    default = resolve_speed(compose(["task=SlopedHopper-12", long]))
+    assert default.collector.sync is False and default.optim.fused is True
     fast = resolve_speed(compose(["task=SlopedHopper-12", long, "collector.sync=auto"]))
     assert fast.collector.sync is False and fast.optim.fused is True
     assert fast.collector.num_workers >= 1
