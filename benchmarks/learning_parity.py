@@ -1,6 +1,6 @@
 """Learning parity: the project's ``ppo`` recipe against Stable-Baselines3 PPO on Hopper-v5.
 
-Two arms, the same hyperparameters (the TorchRL / SB3 MuJoCo PPO defaults: 2048 frames per
+Three arms, the same hyperparameters (the TorchRL / SB3 MuJoCo PPO defaults: 2048 frames per
 batch, 10 epochs of minibatch 64, lr 3e-4, gamma 0.99, GAE lambda 0.95, clip 0.2, no entropy
 bonus), the same env reward (gymnasium Hopper-v5's own, undiscounted), one torch thread:
 
@@ -11,7 +11,10 @@ bonus), the same env reward (gymnasium Hopper-v5's own, undiscounted), one torch
   ``("next", "reward")`` / ``("next", "done")`` and sums the rewards of every finished
   episode (the recipe logs no episode return for ``ppo``). Partial episodes cut by the
   recipe's segment resets (``collector.reset()`` every ``checkpoint.every`` iterations) are
-  dropped.
+  dropped. ``collector.sync=true``: collect, then update (on-policy).
+* ``ours_lag``: the same with ``collector.sync=false`` (what ``collector.sync=auto`` resolves
+  to on a MuJoCo run of at least 20 iterations): the next batch is collected in a worker
+  process while the learner updates, a policy lag of one update.
 * ``sb3``: ``stable_baselines3.PPO("MlpPolicy")`` on ``gymnasium.make("Hopper-v5")`` (one env,
   ``make_vec_env`` adds ``Monitor``; the returns are Monitor's, read by a callback).
 
@@ -19,10 +22,13 @@ Before training, :func:`check_stock_hopper` checks that ``SlopedHopper-0`` is gy
 Hopper-v5: the compiled model arrays, the reset rule, and observation / reward / termination
 along random-action episodes started from the same gymnasium reset states.
 
-The runs share a pool of ``--workers`` spawned worker processes (2 by default); the episodes
-of each run go to ``--raw`` (JSON) and the page is drawn from them (``--from-raw`` redraws
-the page without training). Writes docs/img/learning_parity.png and
-docs/bench_learning_parity.md.
+The runs go to a pool of ``--workers`` spawned worker processes (1 by default: the
+``ours_lag`` arm uses both cores of this project's machine). Each finished run is written to
+``--raw-dir`` (``benchmarks/results/learning_parity/<arm>_seed<s>_<frames>.json``: its
+episodes, wall time and load average) and a rerun skips the runs found there, so a killed
+invocation resumes run by run; the page is drawn from every requested run found there (all
+runs also go to ``--raw``; ``--from-raw`` redraws from that file). Writes
+docs/img/learning_parity.png and docs/bench_learning_parity.md.
 
 ``python benchmarks/learning_parity.py --frames 300000 --seeds 0 1 2``
 """
@@ -435,6 +441,26 @@ def _reading(runs: list[dict], finals: dict, arm: str, seeds: list[int]) -> str:
     )
 
 
+def along_the_way(runs: list[dict], frames: int) -> str:
+    """The curve (mean over seeds, and min..max) of each arm at 1/3 and 2/3 of the run."""
+    window = max(FPB, min(5 * FPB, frames / 10))
+    points = [FPB * round(frames * k / 3 / FPB) for k in (1, 2)]
+    grid = np.array(points, dtype=float)
+    parts = []
+    for arm in ARMS:
+        rows = [r for r in runs if r["arm"] == arm]
+        if not rows:
+            continue
+        c = np.stack([curve(r["episodes"], grid, window) for r in rows])
+        cells = [f"{np.nanmean(c[:, k]):.0f} ({np.nanmin(c[:, k]):.0f}..{np.nanmax(c[:, k]):.0f})"
+                 for k in range(len(points))]  # fmt: skip
+        parts.append(f"{SHORT[arm]} " + " and ".join(cells))
+    return (
+        f"Along the way (the curve at {points[0]:,} and {points[1]:,} frames, mean over seeds "
+        "and min..max): " + "; ".join(parts) + "."
+    )
+
+
 def write_page(res: dict[str, Any], path: Path, note: str = "") -> str:
     runs, frames, seeds = res["runs"], res["frames"], res["seeds"]
     note = f" {note}" if note else ""
@@ -498,6 +524,8 @@ default for the MuJoCo tasks. {rule}
 
 {readings}
 
+{along_the_way(runs, frames)}
+
 ## Setup
 
 Shared hyperparameters (TorchRL's and SB3's MuJoCo PPO defaults): {FPB} frames per batch,
@@ -528,7 +556,7 @@ critic, state-independent log-std starting at std 1, one torch thread.
   batch_size=64, n_epochs=10, learning_rate=3e-4, gamma=0.99, gae_lambda=0.95,
   clip_range=0.2)`, returns from SB3's `Monitor` through a callback.
 
-Each finished run is one JSON file in `--raw-dir` (default `results/learning_parity/`,
+Each finished run is one JSON file in `--raw-dir` (default `benchmarks/results/learning_parity/`, committed;
 `<arm>_seed<s>_<frames>.json`, with its wall time and load average); a rerun of the command
 skips the finished runs, so a killed invocation resumes run by run.
 
@@ -629,7 +657,7 @@ def main() -> None:
     p.add_argument(
         "--workers", type=int, default=1, help="runs at a time (the lag arm uses 2 cores)"
     )
-    p.add_argument("--raw-dir", type=Path, default=ROOT / "results" / "learning_parity",
+    p.add_argument("--raw-dir", type=Path, default=ROOT / "benchmarks" / "results" / "learning_parity",
                    help="one JSON file per finished run; a rerun skips the finished ones")  # fmt: skip
     p.add_argument("--raw", type=Path, default=Path(tempfile.gettempdir()) / "learning_parity.json",
                    help="all runs in one file (written after collection; --from-raw reads it)")  # fmt: skip
