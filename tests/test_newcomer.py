@@ -99,7 +99,7 @@ def test_a_task_from_a_module_trains_evaluates_and_resumes_with_the_firl_command
 
     done = _firl(["evaluate", f"checkpoint={run}", "episodes=4"], lib, tmp_path)
     assert done.returncode == 0, done.stderr[-2000:]
-    assert done.stdout.startswith("deterministic: success")
+    assert done.stdout.splitlines()[-1].startswith("deterministic: success")
     done = _firl(["train", f"resume={run}", "max_iterations=3"], lib, tmp_path)
     assert done.returncode == 0, done.stderr[-2000:]
     assert "iterations: 3  frames: 192" in done.stdout

@@ -590,13 +590,9 @@ class RiskPremiumLoss(ClipPPOLoss):
                     f"{name}={v!r} (event_replay: the memory's capacity in transitions, 0 = off)."
                 )
         self.event_replay, self.event_replay_batch = event_replay, event_replay_batch
-        self.event_memory = None
-        if event_replay:
-            from torchrl.data import LazyTensorStorage, ReplayBuffer
-
-            self.event_memory = ReplayBuffer(
-                storage=LazyTensorStorage(event_replay), batch_size=event_replay_batch
-            )
+        self._event_memory = (
+            _EventMemory(event_replay, event_replay_batch) if event_replay else None
+        )
         self.delay_value = delay_value
         if delay_value:
             self.target_critic_network_params = TensorDictParams(
@@ -723,14 +719,10 @@ class RiskPremiumLoss(ClipPPOLoss):
         loss = event_bce(logit, sample.get("event").view_as(logit), self.event_weight)
         return self.premium_coeff * loss.mean()
 
-    def get_extra_state(self):
-        if self.event_memory is None:
-            return {}
-        return {"event_memory": self.event_memory.state_dict()}
-
-    def set_extra_state(self, state) -> None:
-        if self.event_memory is not None and state and "event_memory" in state:
-            self.event_memory.load_state_dict(state["event_memory"])
+    @property
+    def event_memory(self):
+        """The event memory (a TorchRL ``ReplayBuffer``), or ``None`` without one."""
+        return None if self._event_memory is None else self._event_memory.buffer
 
     def loss_premium(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
         """``premium_coeff`` times :func:`premium_head_loss` ``[..., 1]``, and the mean
@@ -778,6 +770,24 @@ class RiskPremiumLoss(ClipPPOLoss):
         kappa = tensordict.get(k.kappa, None)
         td_out.set("kappa", kappa.detach().mean() if kappa is not None else torch.zeros(()))
         return td_out
+
+
+class _EventMemory(torch.nn.Module):
+    """Holds the loss's event memory so that it travels in ``state_dict`` (as this child's
+    ``_extra_state``) only when there is one."""
+
+    def __init__(self, capacity: int, batch_size: int) -> None:
+        super().__init__()
+        from torchrl.data import LazyTensorStorage, ReplayBuffer
+
+        self.buffer = ReplayBuffer(storage=LazyTensorStorage(capacity), batch_size=batch_size)
+
+    def get_extra_state(self):
+        return {"buffer": self.buffer.state_dict()}
+
+    def set_extra_state(self, state) -> None:
+        if state and "buffer" in state:
+            self.buffer.load_state_dict(state["buffer"])
 
 
 class EventReplayHook:
