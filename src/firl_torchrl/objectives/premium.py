@@ -697,7 +697,8 @@ class RiskPremiumLoss(ClipPPOLoss):
                 f"remember_events needs the event flag {_next(k.event)!r} in the batch "
                 "(set_keys(event='terminated') for an env without a fall flag)."
             )
-        flat = tensordict.select(*self._memory_keys()).reshape(-1).detach().clone()
+        # (the storage copies what it is given)
+        flat = tensordict.select(*self._memory_keys()).reshape(-1)
         flat.set("event", event.reshape(flat.batch_size + event.shape[tensordict.batch_dims :]))
         self.event_memory.extend(flat.to("cpu"))
         return len(self.event_memory)
@@ -708,16 +709,19 @@ class RiskPremiumLoss(ClipPPOLoss):
         if self.event_memory is None or len(self.event_memory) == 0:
             return torch.zeros(())
         sample = self.event_memory.sample()
-        ctx = (
-            self.critic_network_params.to_module(self.critic_network, preserve_module_state=False)
-            if self.functional
-            else nullcontext()
-        )
-        with ctx:
+        with self._critic_params():
             out = self.critic_network.head(sample.select(*self._memory_keys()))
         logit = out.get(self.tensor_keys.event_logit)
         loss = event_bce(logit, sample.get("event").view_as(logit), self.event_weight)
         return self.premium_coeff * loss.mean()
+
+    def _critic_params(self):
+        """The context in which ``critic_network`` runs with the loss's (functional) parameters."""
+        if not self.functional:
+            return nullcontext()
+        return self.critic_network_params.to_module(
+            self.critic_network, preserve_module_state=False
+        )
 
     @property
     def event_memory(self):
@@ -740,12 +744,7 @@ class RiskPremiumLoss(ClipPPOLoss):
         td = tensordict.select(*self.critic_network.in_keys, strict=False)
         if self.separate_losses:
             td = td.detach()
-        ctx = (
-            self.critic_network_params.to_module(self.critic_network, preserve_module_state=False)
-            if self.functional
-            else nullcontext()
-        )
-        with ctx:
+        with self._critic_params():
             out = self.critic_network.head(td)
         logit, y_other, y_event = (out.get(key) for key in (k.event_logit, k.y_other, k.y_event))
         loss = premium_head_loss(logit, y_other, y_event, y, event, self.event_weight)
