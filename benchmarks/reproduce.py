@@ -23,14 +23,17 @@ Grids (:data:`GRIDS`; ``--frames`` defaults to the page's 1M, the Spot ramp to 1
 
 Each run is the recipe ``method=<m> task=<t> seed=<k> collector.total_frames=<N>`` trained by
 :func:`firl_torchrl.recipes.train` into ``benchmarks/results/<task>/<method>/seed<k>/`` and
-evaluated like ``firl compare`` (:func:`firl_torchrl.recipes.compare._evaluate`: deterministic
-policy, ``--episodes`` episodes, evaluation seed ``10_000 + k``, the task's Finsler weights
-and fall penalty for every method). A run folder holds
+evaluated like ``firl compare`` (:func:`firl_torchrl.recipes.compare._evaluate`: ``--episodes``
+episodes, evaluation seed ``10_000 + k``, the task's Finsler weights and fall penalty for every
+method), with both the deterministic and the stochastic policy on the same seeds; the tables
+compare the deterministic one with the page (:data:`STOCHASTIC`). A run folder holds
 
 * ``metrics.csv`` (one row: the evaluation metrics, the frames trained, the wall time),
   written last: a run with it is finished and skipped by a rerun;
-* ``episodes.csv`` (per episode: success, fall, cost, energy, distance, impact, ...: what the
-  table's Wilson and bootstrap intervals pool) and ``history.csv`` (the training curve);
+* ``episodes.csv`` (per episode of the deterministic policy: success, fall, cost, energy,
+  distance, impact, ...: what the table's Wilson and bootstrap intervals pool),
+  ``episodes_stochastic.csv`` (the same for the stochastic policy) and ``history.csv`` (the
+  training curve);
 * ``checkpoint.pt`` (git-ignored): a killed run resumes from it (``resume=<folder>``). The
   resumed run is composed from the same overrides, not from paths stored in the checkpoint,
   so a results folder copied to another machine or a fresh clone resumes there too.
@@ -123,6 +126,12 @@ EPISODE_COLUMNS = (
     "length",
     "return",
 )
+#: the prefix of the stochastic policy's metrics in metrics.csv (``stochastic_success_rate``, ...)
+#: Every run is evaluated with both policies on the same seeds: the deterministic one (the mean
+#: action) is the one the tables compare with the page's numbers (decided 2026-12-23 from the
+#: ppo pilot alone, before any FiRL grid number existed: docs/notes/2026-12-23_mujoco-pilot.md);
+#: the stochastic one (sampled actions, as in training) is reported beside it.
+STOCHASTIC = "stochastic_"
 #: evaluation metrics written to metrics.csv (means over the run's episodes; CVaR over them)
 METRIC_COLUMNS = (
     "success_rate",
@@ -292,18 +301,23 @@ def run_one(
     cfg = compose(overrides)
     result = train(cfg)
     t_train = time.perf_counter() - t0
-    evaluation = _evaluate(result.actor, cfg, episodes, [EVAL_SEED_OFFSET + run.seed])
-    sub = evaluation["deterministic"]
+    evaluation = _evaluate(
+        result.actor, cfg, episodes, [EVAL_SEED_OFFSET + run.seed], deterministic="both"
+    )
+    sub, stoch = evaluation["deterministic"], evaluation["stochastic"]
     eps = sub["episodes"][0]
-    ep_rows = []
-    for i in range(eps.batch_size[0]):
-        ep_rows.append(
+
+    def episode_rows(eps) -> list[dict[str, Any]]:
+        return [
             {
                 k: (int(eps[k][i]) if eps[k].dtype == torch.bool else float(eps[k][i]))
                 for k in EPISODE_COLUMNS
                 if k in eps.keys()
             }
-        )
+            for i in range(eps.batch_size[0])
+        ]
+
+    ep_rows = episode_rows(eps)
     hist_keys = [k for k in dict.fromkeys(k for h in result.history for k in h)]
     hist_rows = [{k: h.get(k, "") for k in hist_keys} for h in result.history]
     row: dict[str, Any] = {
@@ -317,6 +331,7 @@ def run_one(
         "iterations": int(result.iterations),
         "episodes": int(eps.batch_size[0]),
         **{k: float(sub[k][0]) for k in METRIC_COLUMNS if k in sub.keys()},
+        **{f"{STOCHASTIC}{k}": float(stoch[k][0]) for k in METRIC_COLUMNS if k in stoch.keys()},
         "resumed": int(resumed),
         "wall_s_this_session": round(time.perf_counter() - t0, 1),
         "train_s_this_session": round(t_train, 1),
@@ -324,6 +339,7 @@ def run_one(
     }
     files = {
         "episodes.csv": _csv_text(ep_rows),
+        "episodes_stochastic.csv": _csv_text(episode_rows(stoch["episodes"][0])),
         "history.csv": _csv_text(hist_rows),
         FINISHED: _csv_text([row]),  # last: its presence marks the run finished
     }
@@ -364,6 +380,19 @@ def run_grid(
     root = Path(root)
     for r in {(r.task, r.method, r.overrides): r for r in runs}.values():
         check_config(compose(run_overrides(r, root / "_probe", frames, extra)))
+    short = [
+        (r.name, f)
+        for r in runs
+        if (r.folder(root) / FINISHED).is_file()
+        and (f := int(float(_read_csv(r.folder(root) / FINISHED)[0]["frames"]))) < frames
+    ]
+    if short:
+        name, f = short[0]
+        raise ValueError(
+            f"{name} finished at {f:,} frames, but frames={frames:,}: {len(short)} finished "
+            f"run(s) of a smaller budget would be skipped as if they were this grid's. Move "
+            f"them out of {root} (or pass --frames {f})."
+        )
     todo = [r for r in runs if not (r.folder(root) / FINISHED).is_file()]
     skipped = len(runs) - len(todo)
     if skipped:

@@ -76,9 +76,14 @@ def test_a_tiny_grid_runs_skips_finished_runs_and_resumes_a_stopped_one(tmp_path
     new = stopped.folder(moved)
     hist = rp._read_csv(new / "history.csv")
     assert [int(h["iteration"]) for h in hist] == [1, 2, 3, 4]  # the first 2 from the checkpoint
-    for name in ("metrics.csv", "episodes.csv", "history.csv"):
+    for name in ("metrics.csv", "episodes.csv", "episodes_stochastic.csv", "history.csv"):
         assert (new / name).stat().st_size > 0
     assert len(rp._read_csv(new / "episodes.csv")) == EPISODES
+    # both policies evaluated on the same seeds: the stochastic one's metrics beside
+    assert len(rp._read_csv(new / "episodes_stochastic.csv")) == EPISODES
+    for r in rows.values():
+        for k in ("success_rate", "fall_rate", "cvar_cost"):
+            assert 0 <= r[rp.STOCHASTIC + k] < float("inf") and 0 <= r[k] < float("inf")
     assert any("(resumed)" in ln for ln in lines)
 
     # a rerun trains nothing: both runs are finished
@@ -87,6 +92,9 @@ def test_a_tiny_grid_runs_skips_finished_runs_and_resumes_a_stopped_one(tmp_path
     )
     assert [r["status"] for r in again] == []
     assert lines[-1] == "2 of 2 runs finished before: skipped"
+    # a grid of a larger budget refuses to skip them as its own
+    with pytest.raises(ValueError, match=r"finished at 256 frames, but frames=512"):
+        rp.run_grid(_runs("ppo", "firl"), moved, 2 * FRAMES, EPISODES, extra=EXTRA)
 
     # the report reads them back: the compare table with intervals, verdicts, the missing runs
     md = tmp_path / "results.md"
