@@ -72,6 +72,8 @@ VARIANTS: dict[str, list[str]] = {
     "rff4_w10_ent03": _v(),
     "rff4_w30_mem": _v(weight=30.0, entropy=0.0, memory=131072),
     "rff4_w10_mem_ent03": _v(memory=131072),
+    "rff4_w10_ent05": _v(entropy=0.05),
+    "rff4_w30_ent03": _v(weight=30.0),
     "ppo_finsler": [],
 }
 
