@@ -5,6 +5,7 @@ Usage::
     python benchmarks/reproduce.py --grid hopper [--frames N] [--seeds 0,1,2] [--jobs J]
                                    [--ray ADDRESS] [--episodes E]
     python benchmarks/reproduce.py --grid hopper --list     # every run and its state
+    python benchmarks/reproduce.py --robustness             # the hopper runs on other slopes
     python benchmarks/reproduce.py --report                 # docs/results.md from the CSVs
 
 Grids (:data:`GRIDS`; ``--frames`` defaults to the page's 1M, the Spot ramp to 100k):
@@ -52,6 +53,7 @@ Pareto and robustness figures, and the page's claims marked "reproduced", "not r
 from __future__ import annotations
 
 import argparse
+import copy
 import csv
 import io
 import math
@@ -458,6 +460,160 @@ def run_state(run: Run, root: Path) -> str:
         except Exception:
             return "partial (unreadable checkpoint)"
     return "not started (no checkpoint yet)"
+
+
+# ------------------------------------------------------------------------- robustness
+#: evaluation-only robustness of the policies trained on SlopedHopper-12 (no training): the
+#: slopes they are evaluated on (noise 0) and the noise levels on the terrain normal (at the
+#: training slope). The noise (``normal_noise_deg``, :class:`~firl_torchrl.transforms.MujocoKinematics`)
+#: tilts the normal that the Finsler cost reads; the physics and the policy's observation do
+#: not see it, so only the cost columns can move with it (success and fall cannot).
+ROBUST_TASK = "SlopedHopper-12"
+#: the slope ROBUST_TASK trains on (its id's; its recipe sets no ``slope_deg``)
+ROBUST_TRAIN_SLOPE = 12.0
+ROBUST_SLOPES = (0.0, 3.0, 6.0, 9.0, 12.0)
+ROBUST_NOISE = (2.0, 5.0)
+#: the per-run file of the robustness pass (one row per slope x noise x policy)
+ROBUST_FILE = "robustness.csv"
+
+
+def robustness_one(folder: Path, episodes: int, seed: int) -> list[dict[str, Any]]:
+    """Evaluate the checkpoint in ``folder`` at every :data:`ROBUST_SLOPES` (noise 0) and every
+    :data:`ROBUST_NOISE` (the training slope), both policies, ``episodes`` episodes on the
+    run's evaluation seed; write ``folder/robustness.csv`` and return its rows."""
+    from omegaconf import OmegaConf
+
+    from firl_torchrl.recipes.compare import EVAL_SEED_OFFSET, _evaluate, load_actor
+
+    actor, cfg = load_actor(folder)
+    train_slope = float(cfg.task.env_kwargs.get("slope_deg", ROBUST_TRAIN_SLOPE))
+    points = [(a, 0.0) for a in ROBUST_SLOPES] + [(train_slope, n) for n in ROBUST_NOISE]
+    rows = []
+    for slope, noise in points:
+        c = copy.deepcopy(cfg)
+        OmegaConf.set_struct(c, False)
+        c.task.env_kwargs.slope_deg = float(slope)
+        if noise or "normal_noise_deg" in c.task.env_kwargs:
+            c.task.env_kwargs.normal_noise_deg = float(noise)
+        ev = _evaluate(actor, c, episodes, [EVAL_SEED_OFFSET + seed], deterministic="both")
+        for policy in ("deterministic", "stochastic"):
+            sub = ev[policy]
+            rows.append(
+                {
+                    "method": str(cfg.method.name) if "name" in cfg.method else folder.parent.name,
+                    "seed": seed,
+                    "slope_deg": float(slope),
+                    "normal_noise_deg": float(noise),
+                    "policy": policy,
+                    "episodes": int(sub["episodes"][0].batch_size[0]),
+                    **{k: float(sub[k][0]) for k in METRIC_COLUMNS if k in sub.keys()},
+                }
+            )
+    _write_atomic(folder / ROBUST_FILE, _csv_text(rows))
+    return rows
+
+
+def run_robustness(root: Path, episodes: int, log=print) -> int:
+    """:func:`robustness_one` for every finished ``SlopedHopper-12`` run under ``root`` that has
+    its checkpoint and no ``robustness.csv`` yet (resumable); returns the number evaluated."""
+    done = 0
+    for metrics in sorted((Path(root) / ROBUST_TASK).glob(f"*/seed*/{FINISHED}")):
+        folder = metrics.parent
+        if (folder / ROBUST_FILE).is_file():
+            continue
+        if not (folder / "checkpoint.pt").is_file():
+            log(f"{folder}: no checkpoint.pt (trained elsewhere?): skipped")
+            continue
+        t0 = time.perf_counter()
+        rows = robustness_one(folder, episodes, int(folder.name.removeprefix("seed")))
+        det = [r for r in rows if r["policy"] == "deterministic" and r["normal_noise_deg"] == 0]
+        log(
+            f"{folder.relative_to(root)}: success by slope "
+            + ", ".join(f"{r['slope_deg']:g}: {r['success_rate']:.2f}" for r in det)
+            + f" (deterministic), {time.perf_counter() - t0:.0f} s"
+        )
+        done += 1
+    return done
+
+
+def load_robustness(root: Path) -> list[dict[str, Any]]:
+    """Every ``robustness.csv`` row under ``root/SlopedHopper-12``."""
+    rows = []
+    for path in sorted((Path(root) / ROBUST_TASK).glob(f"*/seed*/{ROBUST_FILE}")):
+        rows += _read_csv(path)
+    return rows
+
+
+def robustness_section(rows: Sequence[dict[str, Any]], img: Path, rel_img: str, figures: bool):
+    """The report's evaluation-only robustness table (mean over seeds, ± std) and figure."""
+    import statistics
+
+    lines = ["", "## Robustness of the 12-deg policies (evaluation only)", ""]
+    if not rows:
+        return lines + [
+            "Not measured: `python benchmarks/reproduce.py --robustness` evaluates every "
+            "finished SlopedHopper-12 run (its checkpoint) on other slopes and noise levels."
+        ]
+    lines += [
+        "The policies trained on SlopedHopper-12, evaluated without further training on "
+        "slopes 0-12 deg and with noise on the terrain normal that the Finsler cost reads "
+        "(the physics and the observation do not see it: success and fall cannot move with "
+        "it, only the cost). Each cell: mean ± std over the training seeds of the per-run "
+        "rate (episodes per run in the file); det. = deterministic policy (the one compared "
+        "with the page), stoch. = sampled actions.",
+        "",
+        "| method | slope (deg) | noise (deg) | seeds | success det. | fall det. | CVaR_0.1 cost det. "
+        "| success stoch. | fall stoch. |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    groups: dict[tuple, dict[str, list]] = {}
+    for r in rows:
+        key = (r["method"], float(r["slope_deg"]), float(r["normal_noise_deg"]))
+        groups.setdefault(key, {}).setdefault(r["policy"], []).append(r)
+
+    def ms(rs, k):
+        v = [float(r[k]) for r in rs]
+        sd = statistics.stdev(v) if len(v) > 1 else 0.0
+        return statistics.fmean(v), sd
+
+    order = {m: i for i, m in enumerate(SEVEN)}
+    fig_rows = []
+    for (m, a, n), by in sorted(
+        groups.items(), key=lambda kv: (order.get(kv[0][0], 99), kv[0][1:])
+    ):
+        det, sto = by.get("deterministic", []), by.get("stochastic", [])
+        cells = [
+            f"{x:.3f} ± {sd:.3f}"
+            for x, sd in (ms(det, "success_rate"), ms(det, "fall_rate"), ms(det, "cvar_cost"))
+        ]
+        cells += (
+            [f"{x:.3f} ± {sd:.3f}" for x, sd in (ms(sto, "success_rate"), ms(sto, "fall_rate"))]
+            if sto
+            else ["—", "—"]
+        )
+        lines.append(f"| {m} | {a:g} | {n:g} | {len(det)} | " + " | ".join(cells) + " |")
+        if n == 0.0 and det:
+            (sr, srs), (cv, cvs) = ms(det, "success_rate"), ms(det, "cvar_cost")
+            fig_rows.append(
+                {
+                    "method": m,
+                    "slope_deg": a,
+                    "success_rate": sr,
+                    "success_rate_std": srs,
+                    "cvar_cost": cv,
+                    "cvar_cost_std": cvs,
+                }
+            )
+    if figures and fig_rows:
+        from firl_torchrl import plots
+
+        f = plots.robustness(
+            fig_rows,
+            img / "results_robustness_eval.png",
+            title="policies trained at 12 deg, evaluated at other slopes (deterministic)",
+        )
+        lines += ["", f"![robustness, evaluation only]({rel_img}/{f.name})"]
+    return lines
 
 
 # ------------------------------------------------------------------------- report
@@ -891,6 +1047,7 @@ def report(
                 ps = [r for r in per_seed if not math.isnan(r["energy_norm"])]
                 f = plots.pareto(ps, img / f"results_{slug}_pareto.png", title=label, summary=rows)
                 lines += ["", f"![Pareto]({rel_img}/{f.name})"]
+    lines += robustness_section(load_robustness(root), img, rel_img, figures)
     lines += _sweep_sections(data, tables, img, rel_img, figures)
     absent = []
     for g in grids:
@@ -1008,11 +1165,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--override", action="append", default=[], help="extra hydra override")
     p.add_argument("--list", action="store_true", help="list the grid's runs and their state")
     p.add_argument("--report", action="store_true", help="write docs/results.md from the CSVs")
+    p.add_argument(
+        "--robustness",
+        action="store_true",
+        help="evaluate every finished SlopedHopper-12 run on other slopes and noise (no training)",
+    )
     p.add_argument("--report-path", type=Path, default=REPORT)
     p.add_argument("--img", type=Path, default=IMG, help="the report's figure folder")
     a = p.parse_args(argv)
     if a.report:
         print(report(a.out, a.report_path, a.img))
+        return 0
+    if a.robustness:
+        n = run_robustness(a.out, a.episodes, log=lambda s: print(s, flush=True))
+        print(f"{n} runs evaluated for robustness")
         return 0
     if not a.grid:
         p.error("give --grid <name> (or --report)")

@@ -104,6 +104,34 @@ def test_a_tiny_grid_runs_skips_finished_runs_and_resumes_a_stopped_one(tmp_path
     assert "## DirectionalTerrain" in text and "| ppo | " in text and "| firl | " in text
     assert "not measured" in text  # no SlopedHopper-12 runs here
     assert (tmp_path / "img" / "results_DirectionalTerrain_pareto.png").is_file()
+    assert "Robustness of the 12-deg policies (evaluation only)" in text and "Not measured" in text
+
+
+def test_robustness_pass_evaluates_finished_runs_once(tmp_path, monkeypatch):
+    """--robustness: every finished run with a checkpoint evaluated at each slope, both
+    policies, resumable; the report's section reads the rows back."""
+    monkeypatch.setattr(rp, "ROBUST_TASK", "DirectionalTerrain")
+    monkeypatch.setattr(rp, "ROBUST_SLOPES", (0.0, 6.0))
+    monkeypatch.setattr(rp, "ROBUST_NOISE", ())
+    root = tmp_path / "results"
+    rp.run_grid(_runs("ppo"), root, FRAMES, EPISODES, extra=EXTRA)
+    lines: list[str] = []
+    assert rp.run_robustness(root, EPISODES, log=lines.append) == 1
+    rows = rp.load_robustness(root)
+    assert [(r["slope_deg"], r["policy"]) for r in rows] == [
+        (0.0, "deterministic"),
+        (0.0, "stochastic"),
+        (6.0, "deterministic"),
+        (6.0, "stochastic"),
+    ]
+    assert all(r["method"] == "ppo" and r["episodes"] == EPISODES for r in rows)
+    assert all(0 <= r["success_rate"] <= 1 and 0 <= r["fall_rate"] <= 1 for r in rows)
+    assert rp.run_robustness(root, EPISODES) == 0  # resumable: done runs are not redone
+    md = tmp_path / "results.md"
+    rp.report(root, md, tmp_path / "img", grids=())
+    text = md.read_text()
+    assert "| ppo | 6 | 0 | 1 | " in text
+    assert (tmp_path / "img" / "results_robustness_eval.png").is_file()
 
 
 def test_the_report_marks_the_page_claims_from_the_numbers():
