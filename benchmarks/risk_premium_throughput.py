@@ -1,12 +1,14 @@
 """Training frames/s of FiRL (the risk-premium learner) against ppo_finsler and firl_nested.
 
-``python benchmarks/risk_premium_throughput.py [iterations] [rounds]`` on DirectionalTerrain
+``python benchmarks/risk_premium_throughput.py [iterations] [rounds] [--fast]`` on DirectionalTerrain
 at the demo PRESET's batch shape (4096 frames from 128 robots, 4 epochs of 512):
 ``method=ppo_finsler``, ``method=firl`` (the recipe default: ``RiskPremiumLoss``,
 ``RiskPremiumGAE``, the premium critic) and ``method=firl_nested`` (the one-step nested
 learner). Each round runs each arm for ``iterations`` iterations, alternating the order; the
 fps of an arm is the median over its iterations after the first. Timings are only comparable
 as ratios within one run; run it through ``cpu-guard`` and write the load beside them.
+``--fast``: every arm on the fast path's update (``compile=true optim.fused=true``; the
+collection stays collect-then-update), whose compile time falls in the first iteration.
 """
 
 from __future__ import annotations
@@ -23,9 +25,10 @@ from firl_torchrl.recipes.demo import PRESET
 from firl_torchrl.recipes.train import train
 
 
-def _cfg(name: str, iterations: int, run_dir: str) -> DictConfig:
+def _cfg(name: str, iterations: int, run_dir: str, extra: tuple[str, ...] = ()) -> DictConfig:
     return compose(
         [
+            *extra,
             f"method={name}",
             "task=DirectionalTerrain",
             *[p for p in PRESET if not p.startswith("collector.total_frames")],
@@ -36,13 +39,14 @@ def _cfg(name: str, iterations: int, run_dir: str) -> DictConfig:
     )
 
 
-def main(iterations: int = 3, rounds: int = 2) -> None:
+def main(iterations: int = 3, rounds: int = 2, fast: bool = False) -> None:
+    extra = ("compile=true", "optim.fused=true") if fast else ()
     arms = ("ppo_finsler", "firl", "firl_nested")
     fps = {a: [] for a in arms}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(rounds):
             for name in arms if r % 2 == 0 else arms[::-1]:
-                hist = train(_cfg(name, iterations, f"{tmp}/{r}")).history
+                hist = train(_cfg(name, iterations, f"{tmp}/{r}", extra)).history
                 fps[name].append(statistics.median(h["fps"] for h in hist[1:]))
                 print(r, name, round(fps[name][-1], 1), flush=True)
     ratio = {a: [x / y for x, y in zip(fps[a], fps["ppo_finsler"])] for a in arms[1:]}
@@ -50,6 +54,7 @@ def main(iterations: int = 3, rounds: int = 2) -> None:
         "RESULT "
         + json.dumps(
             {
+                "path": "fast (compile, fused Adam)" if fast else "exact",
                 "fps_median": {a: statistics.median(v) for a, v in fps.items()},
                 "ratio_to_ppo_finsler_per_round": ratio,
             }
@@ -58,4 +63,5 @@ def main(iterations: int = 3, rounds: int = 2) -> None:
 
 
 if __name__ == "__main__":
-    main(*(int(a) for a in sys.argv[1:3]))
+    args = [a for a in sys.argv[1:] if a != "--fast"]
+    main(*(int(a) for a in args[:2]), fast="--fast" in sys.argv[1:])
