@@ -15,7 +15,12 @@ For each CVaR level ``alpha`` of ``--alphas``:
 Writes ``docs/contour_alpha.csv`` (every learned run), ``docs/img/contour_alpha.png`` and
 prints the markdown table for docs/risk.md.
 
-    python benchmarks/contour_alpha.py [--runs results/premium-head/runs.jsonl] [--variant firl]
+    python benchmarks/contour_alpha.py [--runs results/premium-head/runs.jsonl] [--variant V]
+
+``--variant``: the comma-separated premium_head.py variants that equal the ``method=firl``
+recipe (:data:`RECIPE_VARIANTS`: ``firl`` and its explicit twin ``rff4_w10_ent03``; a seed run
+under both is the same run); ``--also``: one more variant drawn beside it (default
+``rff4_w10_ent05``, the entropy bonus 0.05 that was measured and not adopted).
 """
 
 from __future__ import annotations
@@ -63,15 +68,26 @@ def exact(alphas=ALPHAS, cell: float = 0.25) -> list[dict]:
     return rows
 
 
-def learned(runs: Path, variant: str) -> dict:
-    """``{(method, alpha): [run rows]}`` of the premium_head.py runs at the default budget."""
+#: the premium_head.py variants equal to the method=firl recipe (entropy bonus 0.03)
+RECIPE_VARIANTS = "firl,rff4_w10_ent03"
+
+
+def learned(runs: Path, variants: str, also: str = "") -> dict:
+    """``{(method, alpha): [run rows]}`` of the premium_head.py runs at the default budget:
+    method ``firl`` for ``variants`` (aliases of one recipe: one row per seed), ``also`` for
+    the extra variant, ``ppo_finsler``."""
+    names = set(variants.split(","))
     out: dict = {}
     for line in runs.read_text().splitlines():
         r = json.loads(line)
+        if r["frames"] != 491520 or r["task"] != "DirectionalTerrain-contour":
+            continue
         if r["variant"] == "ppo_finsler":
             out.setdefault(("ppo_finsler", None), {})[r["seed"]] = r
-        elif r["variant"] == variant:
+        elif r["variant"] in names:
             out.setdefault(("firl", r["alpha"]), {})[r["seed"]] = r
+        elif also and r["variant"] == also:
+            out.setdefault((also, r["alpha"]), {})[r["seed"]] = r
     return {k: [v[s] for s in sorted(v)] for k, v in out.items()}
 
 
@@ -83,11 +99,12 @@ def _stats(rows: list[dict], key: str) -> tuple[float, float]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", default=str(ROOT / "docs" / "premium_head_runs.jsonl"))
-    ap.add_argument("--variant", default="firl")
+    ap.add_argument("--variant", default=RECIPE_VARIANTS)
+    ap.add_argument("--also", default="rff4_w10_ent05")
     a = ap.parse_args()
     torch.set_num_threads(1)
     ex = exact()
-    got = learned(Path(a.runs), a.variant)
+    got = learned(Path(a.runs), a.variant, a.also)
     with open(ROOT / "docs" / "contour_alpha.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["method", "alpha", "seed", "frames", "success_rate", "fall_rate"])
@@ -95,25 +112,33 @@ def main() -> None:
             for r in rows:
                 w.writerow([m, al, r["seed"], r["frames"], r["success_rate"], r["fall_rate"]])
     print(
-        "| alpha | exact optimum | its P(fall) | margin over the other path | FiRL fall (mean ± std) | FiRL success | seeds with success >= 0.9 | seeds |"
+        "| alpha | exact optimum | its P(fall) | margin over the other path | learner | fall (mean ± std) | success | seeds with success >= 0.9 | seeds | fall per seed |"
     )
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for e in ex:
-        rows = got.get(("firl", e["alpha"]), [])
-        if rows:
-            fm, fs = _stats(rows, "fall_rate")
-            sm, ss = _stats(rows, "success_rate")
-            ok = sum(r["success_rate"] >= 0.9 for r in rows)
-            cells = f"{fm:.3f} ± {fs:.3f} | {sm:.3f} ± {ss:.3f} | {ok} of {len(rows)} | {', '.join(str(r['seed']) for r in rows)}"
-        else:
-            cells = "not run | | |"
-        print(f"| {e['alpha']:g} | {e['path']} | {e['p_fall']:.3f} | {e['margin']:.3f} | {cells} |")
+        for m in ("firl", a.also):
+            rows = got.get((m, e["alpha"]), [])
+            name = "firl" if m == "firl" else f"{m} (not adopted)"
+            if rows:
+                fm, fs = _stats(rows, "fall_rate")
+                sm, ss = _stats(rows, "success_rate")
+                ok = sum(r["success_rate"] >= 0.9 for r in rows)
+                per = ", ".join(f"{r['fall_rate']:.3f}" for r in rows)
+                cells = f"{name} | {fm:.3f} ± {fs:.3f} | {sm:.3f} ± {ss:.3f} | {ok} of {len(rows)} | {', '.join(str(r['seed']) for r in rows)} | {per}"
+            elif m == "firl":
+                cells = f"{name} | not run | | | |"
+            else:
+                continue
+            print(
+                f"| {e['alpha']:g} | {e['path']} | {e['p_fall']:.3f} | {e['margin']:.3f} | {cells} |"
+            )
     pf = got.get(("ppo_finsler", None), [])
     if pf:
         fm, fs = _stats(pf, "fall_rate")
         sm, ss = _stats(pf, "success_rate")
+        pf_per = ", ".join(f"{r['fall_rate']:.3f}" for r in pf)
         print(
-            f"| ppo_finsler | | | | {fm:.3f} ± {fs:.3f} | {sm:.3f} ± {ss:.3f} | {sum(r['success_rate'] >= 0.9 for r in pf)} of {len(pf)} | {', '.join(str(r['seed']) for r in pf)} |"
+            f"| any | | | | ppo_finsler | {fm:.3f} ± {fs:.3f} | {sm:.3f} ± {ss:.3f} | {sum(r['success_rate'] >= 0.9 for r in pf)} of {len(pf)} | {', '.join(str(r['seed']) for r in pf)} | {pf_per} |"
         )
 
     import matplotlib
@@ -128,21 +153,25 @@ def main() -> None:
         (axes[0], "fall_rate", "fall rate"),
         (axes[1], "success_rate", "success"),
     ):
-        for al in xs:
-            rows = got.get(("firl", al), [])
-            if rows:
-                ax.scatter(
-                    [al] * len(rows), [r[key] for r in rows], color="tab:red", alpha=0.5, s=18
+        for m, color, label, dx in (
+            ("firl", "tab:red", "FiRL, the recipe (seeds, mean)", 1.0),
+            (a.also, "tab:orange", f"{a.also}, not adopted (seeds, mean)", 1.06),
+        ):
+            for al in xs:
+                rows = got.get((m, al), [])
+                if rows:
+                    ax.scatter(
+                        [al * dx] * len(rows), [r[key] for r in rows], color=color, alpha=0.5, s=18
+                    )
+            done = [al for al in xs if got.get((m, al))]
+            if done:
+                ax.plot(
+                    [al * dx for al in done],
+                    [_stats(got[(m, al)], key)[0] for al in done],
+                    "-",
+                    color=color,
+                    label=label,
                 )
-        done = [al for al in xs if got.get(("firl", al))]
-        if done:
-            ax.plot(
-                done,
-                [_stats(got[("firl", al)], key)[0] for al in done],
-                "-",
-                color="tab:red",
-                label="FiRL (seeds, mean)",
-            )
         if pf:
             ax.axhline(
                 _stats(pf, key)[0], color="tab:blue", ls=":", label="ppo_finsler (mean over seeds)"

@@ -56,7 +56,7 @@ def _v(net="separate", fourier=64, weight=10.0, entropy=0.03, activation=None, m
 
 
 #: event-head variants: recipe overrides on top of ``method=firl`` (``firl``: the recipe as
-#: shipped, i.e. ``rff4_w10_ent03`` until 2026-12-23 evening, ``rff4_w10_ent05`` since; ``landed``: the learner of 2026-12-18, one MLP for the
+#: shipped, i.e. ``rff4_w10_ent03``; ``landed``: the learner of 2026-12-18, one MLP for the
 #: event logit and both branch means, plain BCE, no entropy bonus)
 VARIANTS: dict[str, list[str]] = {
     "firl": [],

@@ -36,9 +36,10 @@ loss:
   # the rare event's cross-entropy weighted 10x, prior-corrected (p_hat stays calibrated)
   event_weight: 10.0
   # the policy must still explore when the head has learnt the hazard (a correct premium that
-  # arrives after the policy has settled on a path does not move it); 0.05, not 0.03: on
-  # DirectionalTerrain-contour at alpha 0.1 it detours on 5 of 5 seeds (docs/risk.md)
-  entropy_coeff: 0.05
+  # arrives after the policy has settled on a path does not move it: docs/risk.md). 0.05 was
+  # measured and not adopted: fewer falls on the contour layout, but 2 of 10 DirectionalTerrain
+  # seeds stall at the demo budget (0 of 10 at 0.03)
+  entropy_coeff: 0.03
   delay_value: true
   loss_critic_type: l2
 value:
