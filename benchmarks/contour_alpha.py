@@ -3,7 +3,7 @@
 For each CVaR level ``alpha`` of ``--alphas``:
 
 * **exact**: the nested CVaR_alpha optimum of the contour lattice (shaped reward, the model of
-  ``firl_torchrl.envs.directional_lattice``, solved by ``TabularMDP.solve``): its P(fall), its
+  ``firl_torchrl.exact.directional_lattice``, solved by ``TabularMDP.solve``): its P(fall), its
   path (crosses the slip disc or detours) and its margin over the other path: its nested value
   minus the nested value (at the same alpha) of the optimum of the other path's objective
   (the mean optimum crosses, the nested CVaR_0.1 optimum detours). A margin is therefore an
@@ -32,7 +32,7 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 from directional_exact import path_stats  # noqa: E402
-from firl_torchrl.envs.directional_lattice import directional_lattice  # noqa: E402
+from firl_torchrl.exact.directional_lattice import directional_lattice  # noqa: E402
 
 ALPHAS = (1.0, 0.75, 0.5, 0.25, 0.1)
 

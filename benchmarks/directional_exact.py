@@ -1,7 +1,7 @@
 """Exact optima of the DirectionalTerrain-contour lattice model under four objectives.
 
 Task reward / Finsler-shaped reward x mean (alpha = 1) / nested CVaR_0.1, solved by
-``firl_torchrl.risk.value_iteration`` on ``firl_torchrl.envs.directional_lattice`` (see its
+``firl_torchrl.exact.value_iteration`` on ``firl_torchrl.exact.directional_lattice`` (see its
 docstring for the model). Prints a table and writes ``docs/contour_exact.md`` and
 ``docs/img/contour_exact.png``.
 
@@ -22,7 +22,7 @@ from pathlib import Path
 
 import torch
 
-from firl_torchrl.envs.directional_lattice import directional_lattice
+from firl_torchrl.exact.directional_lattice import directional_lattice
 
 ROOT = Path(__file__).resolve().parents[1]
 OBJECTIVES = (("task", 1.0), ("shaped", 1.0), ("task", 0.1), ("shaped", 0.1))
@@ -160,7 +160,7 @@ def main():
             "# DirectionalTerrain-contour: exact optima of the lattice model",
             "",
             "Written by `benchmarks/directional_exact.py` (the model: "
-            "`firl_torchrl.envs.directional_lattice`). P(fall), success and the mean return "
+            "`firl_torchrl.exact.directional_lattice`). P(fall), success and the mean return "
             "are exact; the static CVaR_0.1 of the discounted return is Monte-Carlo (100,000 "
             "episodes); `nested CVaR_0.1` is each policy's own nested value at the start, "
             "`V(start)` the optimal value of the row's objective.",

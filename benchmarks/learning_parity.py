@@ -251,7 +251,7 @@ def run_sb3(frames: int, seed: int) -> dict[str, Any]:
 def _speed_keys(frames: int, overrides: tuple[str, ...] = ()) -> str:
     """The speed keys an arm of ours runs with, as ``train`` resolves them for ``frames``."""
     from firl_torchrl.recipes import compose
-    from firl_torchrl.recipes.train import resolve_speed
+    from firl_torchrl.recipes.speed import resolve_speed
 
     cfg = resolve_speed(
         compose(

@@ -2,7 +2,7 @@
 
 Trains a categorical actor (8 moves) and the nested-CVaR critic with ``FiRLLoss`` +
 ``NestedCVaR`` (:func:`firl_torchrl.recipes.tabular.train_tabular`) on
-:func:`firl_torchrl.envs.directional_lattice.directional_lattice` (shaped reward), at
+:func:`firl_torchrl.exact.directional_lattice.directional_lattice` (shaped reward), at
 ``alpha = 0.1`` and ``alpha = 1``, and judges the result against the exact solver
 (``TabularMDP.solve``): ``V_alpha(start)`` against the exact optimum, the greedy policy's
 most likely path against the exact one, and the greedy policy's exact fall probability,
@@ -22,7 +22,7 @@ import time
 
 import torch
 
-from firl_torchrl.envs.directional_lattice import directional_lattice
+from firl_torchrl.exact.directional_lattice import directional_lattice
 from firl_torchrl.recipes.tabular import greedy_report, train_tabular
 
 

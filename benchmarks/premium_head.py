@@ -34,6 +34,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from firl_torchrl.envs import make_env
 from firl_torchrl.recipes import graph
+from firl_torchrl.recipes.checkpoint import load_checkpoint
 from firl_torchrl.recipes.compare import evaluate_checkpoint
 from firl_torchrl.recipes.config import compose
 from firl_torchrl.recipes.demo import PRESET
@@ -154,7 +155,7 @@ def recipe(variant: str, seed: int, alpha: float, frames: int, task: str, run_di
 
 @torch.no_grad()
 def probe(run_dir: str, seed: int, steps: int = 200, envs: int = 128) -> dict:
-    ck = graph.load_checkpoint(run_dir)
+    ck = load_checkpoint(run_dir)
     cfg = OmegaConf.create(ck["config"])
     actor, critic, loss, est = build_modules(cfg, seed)
     loss.load_state_dict(ck["loss"])

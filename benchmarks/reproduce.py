@@ -263,7 +263,7 @@ def _write_atomic(path: Path, text: str) -> None:
 
 def run_overrides(run: Run, folder: Path, frames: int, extra: Sequence[str] = ()) -> list[str]:
     """The hydra overrides of ``run`` (``resume=<folder>`` when it holds a checkpoint)."""
-    from firl_torchrl.recipes.graph import CHECKPOINT
+    from firl_torchrl.recipes.checkpoint import CHECKPOINT
 
     ov = [
         f"method={run.method}",

@@ -32,10 +32,10 @@ import time
 
 import torch
 
-from firl_torchrl.envs.directional_lattice import directional_lattice
-from firl_torchrl.envs.tabular import corridor
+from firl_torchrl.exact import corridor
+from firl_torchrl.exact.directional_lattice import directional_lattice
+from firl_torchrl.exact.premium import premium_policy_evaluation, tabular_kappa, tabular_one_step
 from firl_torchrl.recipes.tabular import premium_report, train_tabular_premium
-from firl_torchrl.risk.premium import premium_policy_evaluation, tabular_kappa, tabular_one_step
 
 
 def _lattice(onehot: bool = False):

@@ -2,7 +2,7 @@
 
 (a) task reward, mean (PPO); (b) shaped reward, mean (PPO+Finsler); (c) task reward, nested
 CVaR_0.1 (dist_ppo); (d) shaped reward, nested CVaR_0.1 (FiRL): each solved exactly by
-``firl_torchrl.risk.value_iteration`` on ``firl_torchrl.envs.terrain_lattice`` (see its
+``firl_torchrl.exact.value_iteration`` on ``firl_torchrl.exact.terrain_lattice`` (see its
 docstring for the model) under the travel-time discount. Every number of the table is exact
 (the greedy path is deterministic, only the fall is random). Prints the table and writes
 ``docs/terrain_exact.md`` and ``docs/img/terrain_exact.png``.
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import torch
 
-from firl_torchrl.envs.terrain_lattice import (
+from firl_torchrl.exact.terrain_lattice import (
     OBJECTIVES,
     TerrainLayout,
     path_report,
@@ -295,8 +295,8 @@ def main() -> None:
 TEMPLATE = """# The seeds' terrain: exact optima
 
 Written by `benchmarks/terrain_exact.py` ({seconds} s on this machine, one thread). The lattice
-model is `firl_torchrl.envs.terrain_lattice` (its docstring gives every modelling choice), the
-hazard `firl_torchrl.geometry.hazard`, the solver `firl_torchrl.risk.value_iteration` under
+model is `firl_torchrl.exact.terrain_lattice` (its docstring gives every modelling choice), the
+hazard `firl_torchrl.geometry.hazard`, the solver `firl_torchrl.exact.value_iteration` under
 the travel-time discount (`TravelTimeOperator`). No learning: these are the exact optima of
 the four objectives, the yardstick for trained agents. The layout was chosen against these
 optima only.

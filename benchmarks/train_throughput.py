@@ -121,7 +121,7 @@ def firl_recipe(
     import statistics
 
     from firl_torchrl.recipes import compose, train
-    from firl_torchrl.recipes.train import resolve_speed
+    from firl_torchrl.recipes.speed import resolve_speed
 
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as d:

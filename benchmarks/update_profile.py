@@ -21,7 +21,7 @@ is split the same way (``collect_rollouts`` against ``train()``) on the gymnasiu
 when it is missing).
 
 Arms: the exact path (eager loss, Adam's for-loop step) and the fast path's update
-(``compile=true``, :func:`firl_torchrl.recipes.train.compile_loss`, + ``optim.fused=true``;
+(``compile=true``, :func:`firl_torchrl.recipes.speed.compile_loss`, + ``optim.fused=true``;
 the compile time is the last column, not counted in the rest) for ppo and firl, each
 collect-then-update so that the phases are timed apart. Then the default recipes as ``firl
 train`` resolves them for a long run (collection overlapped with the update,
@@ -71,14 +71,8 @@ def _timed_mj_step():
 def recipe_profile(method: str, overrides: list[str], rounds: int) -> dict[str, float]:
     """Seconds per 2048-frame iteration of each phase of the ``method`` recipe."""
     from firl_torchrl.recipes import compose, graph
-    from firl_torchrl.recipes.train import (
-        _checked_total_loss,
-        build_modules,
-        check_compile,
-        compile_loss,
-        epoch_minibatches,
-        resolve_speed,
-    )
+    from firl_torchrl.recipes.speed import check_compile, compile_loss, resolve_speed
+    from firl_torchrl.recipes.train import _checked_total_loss, build_modules, epoch_minibatches
 
     # collect-then-update, so that the collection is timed on its own (the overlap: below)
     cfg = compose(
@@ -189,7 +183,7 @@ def overlap_profile(method: str, iterations: int) -> dict[str, float]:
     import tempfile
 
     from firl_torchrl.recipes import compose, train
-    from firl_torchrl.recipes.train import resolve_speed
+    from firl_torchrl.recipes.speed import resolve_speed
 
     with tempfile.TemporaryDirectory() as d:
         base = [f"method={method}", f"task={TASK}", f"run_dir={d}", "progress=false"]
@@ -239,12 +233,8 @@ def cpu_floor(rounds: int = 3) -> None:
 
     from firl_torchrl.envs.batched import SlopedGymBatchEnv
     from firl_torchrl.recipes import compose, graph
-    from firl_torchrl.recipes.train import (
-        build_modules,
-        compile_loss,
-        epoch_minibatches,
-        resolve_speed,
-    )
+    from firl_torchrl.recipes.speed import compile_loss, resolve_speed
+    from firl_torchrl.recipes.train import build_modules, epoch_minibatches
 
     env = SlopedGymBatchEnv("Hopper", 12.0, num_envs=8, seed=0)
     env.reset()

@@ -4,7 +4,7 @@ The issue's bar: a 10,000-state, 8-action MDP with 8 successors per pair (sparse
 gamma=0.95, alpha=0.1) converges to a Bellman residual of 1e-6 in under 2 s on the project
 machine. This script builds that MDP (successors uniform over the states, probabilities
 ``U(0, 1)`` normalised per pair, costs ``U(0, 1)``, seed 0), times
-:func:`firl_torchrl.risk.value_iteration` (best of ``--repeats`` runs after a warm-up), and
+:func:`firl_torchrl.exact.value_iteration` (best of ``--repeats`` runs after a warm-up), and
 compares, in the same process, with
 
 * the same code at ``alpha=1`` (CVaR is the mean; it still sorts),
@@ -27,7 +27,8 @@ from pathlib import Path
 
 import torch
 
-from firl_torchrl.risk import CVaRBellmanOperator, cvar, value_iteration
+from firl_torchrl.exact import CVaRBellmanOperator, value_iteration
+from firl_torchrl.risk import cvar
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "bench_value_iteration.md"
 

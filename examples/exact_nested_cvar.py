@@ -1,6 +1,6 @@
 """The exact nested-CVaR optimum of a small MDP, the ground truth learners are judged against.
 
-``firl.risk.value_iteration`` solves ``V(x) = min_u { c(x, u) + gamma * CVaR_alpha[V(X')] }``
+``firl.exact.value_iteration`` solves ``V(x) = min_u { c(x, u) + gamma * CVaR_alpha[V(X')] }``
 (costs, the upper tail) on a tabular model ``(P [S, A, S'], c [S, A], gamma, alpha)``. On this
 three-step chain a mean-optimal agent takes the risky branch (a 10% catastrophe, a better
 mean) and the CVaR_0.1 agent takes the safe one: the two objectives disagree, which is what a
@@ -37,7 +37,7 @@ def main() -> dict[float, int]:
     P, c = chain()
     choice = {}
     for alpha in (1.0, 0.1):  # alpha = 1: the mean (risk neutral); 0.1: the worst 10%
-        res = firl.risk.value_iteration((P, c, GAMMA, alpha), tol=1e-10)
+        res = firl.exact.value_iteration((P, c, GAMMA, alpha), tol=1e-10)
         q = res.q_values[0]  # the start's action costs: [safe, risky]
         choice[alpha] = int(res.policy[0])
         print(

@@ -32,13 +32,32 @@ def test_the_api_reference_builds_and_documents_the_public_names(tmp_path):
     api = tmp_path / "api"
     assert (api / "index.html").is_file()
     pages = {p.relative_to(api).as_posix() for p in api.rglob("*.html")}
-    for page in ("geometry", "risk", "transforms", "modules", "objectives", "envs", "evaluation"):
+    for page in (
+        "geometry",
+        "risk",
+        "exact",
+        "transforms",
+        "modules",
+        "objectives",
+        "envs",
+        "evaluation",
+    ):
         assert f"firl_torchrl/{page}.html" in pages, sorted(pages)
     top = (api / "firl_torchrl.html").read_text(encoding="utf-8")
     assert "FinslerTransform" in top and "MujocoKinematics" in top
     assert "~firl_torchrl" not in top and "~torchrl" not in top  # Sphinx's ~ is dropped
     objectives = (api / "firl_torchrl" / "objectives.html").read_text(encoding="utf-8")
-    for name in ("FiRLLoss", "QuantileCriticLoss", "CVaRGAE", "NestedCVaR", "CVaRPPOLoss"):
+    for name in (
+        "FiRLLoss",
+        "QuantileCriticLoss",
+        "CVaRGAE",
+        "NestedCVaR",
+        "CVaRPPOLoss",
+        "RiskPremiumGAE",
+        "RiskPremiumLoss",
+    ):
         assert f'id="{name}"' in objectives, name
     risk = (api / "firl_torchrl" / "risk.html").read_text(encoding="utf-8")
-    assert 'id="value_iteration"' in risk and 'id="cvar"' in risk
+    assert 'id="cvar"' in risk and 'id="two_point_kappa"' in risk
+    exact = (api / "firl_torchrl" / "exact.html").read_text(encoding="utf-8")
+    assert 'id="value_iteration"' in exact and 'id="TabularMDP"' in exact

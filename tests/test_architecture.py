@@ -5,10 +5,13 @@ layers; a module-level import never points to the same layer's other packages, s
 no import circles between packages; function-level imports may reach across one layer, as
 ``evaluation -> envs`` does for ``evaluate(task_id)``):
 
-0. ``keys``, ``_compat``: key names and the private TorchRL/tensordict API;
+0. ``keys``, ``_compat``, ``_deprecated``: key names, the private TorchRL/tensordict API and
+   the old import paths of moved names;
 1. ``geometry``, ``risk``: pure torch mathematics (no TorchRL, no tensordict);
-2. ``transforms``, ``modules``, ``objectives``: the TorchRL components;
-3. ``envs``, ``evaluation``: tasks and their measurement;
+2. ``transforms``, ``modules``, ``objectives``: the TorchRL components; ``exact``: finite MDPs
+   and their exact solvers (pure torch, no TorchRL);
+3. ``envs``, ``evaluation``: tasks and their measurement; ``exact.directional_lattice``, the
+   lattice model of DirectionalTerrain, which reads the env's physics when called;
 4. ``recipes``, ``plots``: training graphs and figures;
 5. ``cli``, ``cost_demo``, ``recipes.demo``: entry points (they may import each other:
    ``make demo`` runs ``firl compare``).
@@ -27,8 +30,11 @@ ROOT = Path(firl_torchrl.__file__).parent
 LAYERS = {
     "keys": 0,
     "_compat": 0,
+    "_deprecated": 0,
     "geometry": 1,
     "risk": 1,
+    "exact": 2,
+    "exact.directional_lattice": 3,
     "transforms": 2,
     "modules": 2,
     "objectives": 2,
@@ -96,7 +102,7 @@ def test_imports_point_down_the_layers(path):
     assert not bad, f"{path.relative_to(ROOT)} (layer {LAYERS[own]}, {own}): {bad}"
 
 
-@pytest.mark.parametrize("package", ["geometry", "risk"])
+@pytest.mark.parametrize("package", ["geometry", "risk", "exact"])
 def test_pure_math_imports_no_torchrl(package):
     for path in (ROOT / package).rglob("*.py"):
         tree = ast.parse(path.read_text())

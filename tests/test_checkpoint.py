@@ -7,6 +7,7 @@ import torch
 
 from conftest import TINY
 from firl_torchrl.recipes import NonFiniteLossError, compose, graph, train
+from firl_torchrl.recipes import checkpoint as ckpts
 
 
 def _cfg(tmp_path, name, *extra):
@@ -15,7 +16,7 @@ def _cfg(tmp_path, name, *extra):
 
 def test_save_is_atomic_when_the_write_crashes(tmp_path, monkeypatch):
     path = tmp_path / "checkpoint.pt"
-    graph.save_checkpoint(path, {"iteration": 1, "w": torch.ones(3)})
+    ckpts.save_checkpoint(path, {"iteration": 1, "w": torch.ones(3)})
     real_save = torch.save
 
     def crashing_save(obj, f, *args, **kwargs):
@@ -24,9 +25,9 @@ def test_save_is_atomic_when_the_write_crashes(tmp_path, monkeypatch):
 
     monkeypatch.setattr(torch, "save", crashing_save)
     with pytest.raises(OSError, match="disk full"):
-        graph.save_checkpoint(path, {"iteration": 2, "w": torch.zeros(3)})
+        ckpts.save_checkpoint(path, {"iteration": 2, "w": torch.zeros(3)})
     monkeypatch.setattr(torch, "save", real_save)
-    ckpt = graph.load_checkpoint(tmp_path)
+    ckpt = ckpts.load_checkpoint(tmp_path)
     assert ckpt["iteration"] == 1
     assert torch.equal(ckpt["w"], torch.ones(3))
     assert [p.name for p in tmp_path.iterdir()] == ["checkpoint.pt"]  # no temp file left
@@ -48,7 +49,7 @@ def test_a_run_killed_during_a_checkpoint_write_keeps_the_last_good_one(tmp_path
     with pytest.raises(SystemExit):
         train(cfg)
     monkeypatch.setattr(torch, "save", real_save)
-    ckpt = graph.load_checkpoint(tmp_path / "run")
+    ckpt = ckpts.load_checkpoint(tmp_path / "run")
     assert ckpt["iteration"] == 1
     assert sorted(p.name for p in (tmp_path / "run").glob("*.pt*")) == ["checkpoint.pt"]
 
@@ -95,7 +96,7 @@ def test_non_finite_loss_stops_with_iteration_and_key(tmp_path, monkeypatch):
     with pytest.raises(NonFiniteLossError, match="iteration 2: loss_critic") as err:
         train(cfg)
     assert (err.value.iteration, err.value.key) == (2, "loss_critic")
-    assert graph.load_checkpoint(tmp_path / "nan")["iteration"] == 1  # last good one kept
+    assert ckpts.load_checkpoint(tmp_path / "nan")["iteration"] == 1  # last good one kept
 
 
 def test_resume_from_a_folder_without_checkpoint_says_so(tmp_path):
@@ -106,17 +107,17 @@ def test_resume_from_a_folder_without_checkpoint_says_so(tmp_path):
 
 def test_resume_cuts_the_csv_logs_back_to_the_checkpoint(tmp_path, monkeypatch):
     """A run killed after its last checkpoint logged iterations the resumed run logs again."""
-    save = graph.save_checkpoint
+    save = ckpts.save_checkpoint
 
     def killed_at_exit(path, state):  # SIGKILL after iteration 3: no exit checkpoint
         if state["iteration"] % 2:
             return path
         return save(path, state)
 
-    monkeypatch.setattr(graph, "save_checkpoint", killed_at_exit)
+    monkeypatch.setattr(ckpts, "save_checkpoint", killed_at_exit)
     first = train(_cfg(tmp_path, "run", "method=ppo", "checkpoint.every=2", "max_iterations=3"))
-    monkeypatch.setattr(graph, "save_checkpoint", save)
-    assert first.iterations == 3 and graph.load_checkpoint(tmp_path / "run")["iteration"] == 2
+    monkeypatch.setattr(ckpts, "save_checkpoint", save)
+    assert first.iterations == 3 and ckpts.load_checkpoint(tmp_path / "run")["iteration"] == 2
     files = sorted((tmp_path / "run" / "logs").glob("*/scalars/*.csv"))
     assert files
     steps = [int(line.split(",")[0]) for line in files[0].read_text().splitlines()]
@@ -134,8 +135,8 @@ def test_a_garbage_checkpoint_says_it_is_not_a_firl_checkpoint(tmp_path):
     for content in (b"", b"\x80\x04 not a torch file"):
         (tmp_path / "checkpoint.pt").write_bytes(content)
         with pytest.raises(ValueError, match="is not a firl checkpoint") as err:
-            graph.load_checkpoint(tmp_path)
+            ckpts.load_checkpoint(tmp_path)
         assert str(tmp_path / "checkpoint.pt") in str(err.value)
     torch.save({"weights": torch.ones(2)}, tmp_path / "checkpoint.pt")  # torch, not firl
     with pytest.raises(ValueError, match="is not a firl checkpoint"):
-        graph.load_checkpoint(tmp_path)
+        ckpts.load_checkpoint(tmp_path)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import torch
 
-from firl_torchrl.envs.terrain_lattice import TerrainLayout
+from firl_torchrl.exact.terrain_lattice import TerrainLayout
 from firl_torchrl.recipes.compare import REACH_MIN, classify_paths, summary_rows, to_markdown
 
 

@@ -9,8 +9,8 @@ import pytest
 import torch
 
 from firl_torchrl.envs.directional import DirectionalTerrain
-from firl_torchrl.envs.directional_lattice import directional_lattice
 from firl_torchrl.envs.tabular import TabularEnv
+from firl_torchrl.exact.directional_lattice import directional_lattice
 
 
 @pytest.fixture(scope="module")

@@ -144,7 +144,7 @@ def test_stated_recipe_numbers_are_the_recipes():
 
 def test_the_goal_radius_said_is_the_layouts():
     from firl_torchrl.envs import seeds_terrain
-    from firl_torchrl.envs.terrain_lattice import TerrainLayout
+    from firl_torchrl.exact.terrain_lattice import TerrainLayout
 
     radius = TerrainLayout().goal_radius
     said = re.findall(r"goal radius (\d+(?:\.\d+)?) m", seeds_terrain.__doc__)

@@ -285,7 +285,7 @@ def test_walking_to_the_goal_on_the_seeds_terrain_has_positive_distance_and_fini
     eps = det["episodes"]
     assert bool(eps["success"].all())
     # it ends in the goal disc 10 m uphill: 10 m +- the goal radius of progress
-    from firl_torchrl.envs.terrain_lattice import TerrainLayout
+    from firl_torchrl.exact.terrain_lattice import TerrainLayout
 
     radius = TerrainLayout().goal_radius
     assert bool(((eps["distance"] - 10.0).abs() <= radius).all()), eps["distance"]

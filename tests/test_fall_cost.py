@@ -8,7 +8,8 @@ from tensordict import TensorDict
 
 from firl_torchrl import keys
 from firl_torchrl.recipes.config import compose
-from firl_torchrl.recipes.graph import FallCost, make_env_factory
+from firl_torchrl.recipes.graph import make_env_factory
+from firl_torchrl.transforms import FallCost
 
 
 def _drive(env, action, steps: int = 200):

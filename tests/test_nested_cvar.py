@@ -1,5 +1,5 @@
 """The nested-CVaR critic and actor (issue 9): math, estimator, losses, and trained agents
-judged against the exact solver (``TabularMDP.solve`` = ``risk.value_iteration``).
+judged against the exact solver (``TabularMDP.solve`` = ``exact.value_iteration``).
 
 T1 (three-state example) and T2 (corridor) train deep agents with ``FiRLLoss`` and
 ``NestedCVaR`` through :func:`firl_torchrl.recipes.tabular.train_tabular`; the lattice test
@@ -16,7 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from tensordict import TensorDict
 
-from firl_torchrl.envs.tabular import corridor, three_state_example
+from firl_torchrl.exact import corridor, three_state_example
 from firl_torchrl.modules import (
     make_categorical_actor,
     make_nested_cvar_critic,

@@ -730,7 +730,7 @@ def _train_chain(alpha, seed=0, iters=50, epochs=4, batch=128, lmbda=0.5):
 def test_chain_design_means_and_cvar_disagree():
     """The chain the FiRL test trains on: the exact solver's mean and nested-CVaR_0.1 optima
     disagree at s0, and ``_chain_rollout`` samples the catastrophe at the designed rate."""
-    from firl_torchrl.risk import value_iteration
+    from firl_torchrl.exact import value_iteration
 
     # states: 0 = s0, 1 = s_safe, 2 = s_risk, 3 = s_cat (pays -R_CAT), 4 = end; costs = -reward
     P = torch.zeros(5, 2, 5)

@@ -19,9 +19,10 @@ import pytest
 import torch
 
 from conftest import TINY
+from firl_torchrl.recipes import checkpoint as ckpts
 from firl_torchrl.recipes import compose, train
 from firl_torchrl.recipes.config import RecipeError
-from firl_torchrl.recipes.train import AUTO_MIN_ITERATIONS, resolve_speed
+from firl_torchrl.recipes.speed import AUTO_MIN_ITERATIONS, resolve_speed
 
 HOPPER = ("method=firl", "task=SlopedHopper-12", *TINY, "checkpoint.every=2")
 OVERLAP = ("collector.sync=false", "collector.num_workers=1")
@@ -40,17 +41,16 @@ def test_overlapped_loop_trains_and_resumes_exactly(tmp_path):
     """4 iterations straight = 2 iterations, then resumed to 4: the checkpoint carries the
     weights the next batch is collected with (those before the last update)."""
     from firl_torchrl.cli import load_resume_config
-    from firl_torchrl.recipes import graph
 
     straight = _run(tmp_path, "straight", *OVERLAP, "max_iterations=4")
     assert straight.iterations == 4 and straight.frames == 4 * 64
     losses = [r["train/loss_objective"] for r in straight.history]
     assert all(torch.isfinite(torch.tensor(losses)))
-    cfg = graph.load_checkpoint(tmp_path / "straight")["config"]
+    cfg = ckpts.load_checkpoint(tmp_path / "straight")["config"]
     assert "sync: false" in cfg  # the run folder records what it ran
 
     _run(tmp_path, "split", *OVERLAP, "max_iterations=2")
-    ckpt = graph.load_checkpoint(tmp_path / "split")
+    ckpt = ckpts.load_checkpoint(tmp_path / "split")
     assert ckpt["iteration"] == 2 and ckpt["behaviour_actor"] is not None
     resumed = train(load_resume_config(str(tmp_path / "split"), ["max_iterations=4"]))
     assert resumed.iterations == 4
@@ -118,7 +118,6 @@ def test_sigint_inside_the_loss_stops_at_an_iteration_boundary(tmp_path, monkeyp
     ``to_module`` block, where a raised KeyboardInterrupt turns into tensordict's "Converting a
     tensordict to boolean" RuntimeError) stops the run after the iteration in hand, with the
     checkpoint of the iterations it completed."""
-    from firl_torchrl.recipes import graph
 
     train_mod = importlib.import_module("firl_torchrl.recipes.train")
 
@@ -140,7 +139,7 @@ def test_sigint_inside_the_loss_stops_at_an_iteration_boundary(tmp_path, monkeyp
     res = _run(tmp_path, "run", f"collector.sync={sync}", "collector.num_workers=1",
                "compile=false", "max_iterations=50")  # fmt: skip
     assert res.interrupted and res.iterations == 1
-    assert graph.load_checkpoint(tmp_path / "run")["iteration"] == 1
+    assert ckpts.load_checkpoint(tmp_path / "run")["iteration"] == 1
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
 
 
@@ -187,9 +186,8 @@ def test_sigint_writes_a_checkpoint_and_stops_the_worker(tmp_path):
     assert proc.returncode == EXIT_INTERRUPTED, out
     assert "interrupted after" in out and f"resume={run}" in out
     assert not [w for w in workers if _alive(w)]
-    from firl_torchrl.recipes import graph
 
-    ckpt = graph.load_checkpoint(run)
+    ckpt = ckpts.load_checkpoint(run)
     assert ckpt["iteration"] >= 1
 
 
@@ -216,7 +214,7 @@ def test_auto_takes_the_fast_path_for_long_mujoco_runs_only():
 
 
 def test_auto_workers_follow_the_cores():
-    from firl_torchrl.recipes.train import auto_workers
+    from firl_torchrl.recipes.speed import auto_workers
 
     assert [auto_workers(8, c, overlapped=True) for c in (1, 2, 3, 5, 16)] == [1, 1, 2, 4, 8]
     assert auto_workers(6, 4, overlapped=True) == 3 and auto_workers(6, 4, False) == 3

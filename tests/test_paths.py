@@ -383,7 +383,7 @@ def test_the_layer_map_and_the_makefile_match_the_code():
 
     root = Path(__file__).resolve().parents[1]
     arch = (root / "docs" / "architecture.md").read_text(encoding="utf-8")
-    for package in ("objectives", "risk", "recipes", "modules", "transforms", "geometry"):
+    for package in ("objectives", "risk", "exact", "recipes", "modules", "transforms", "geometry"):
         line = next(ln for ln in arch.splitlines() if f"{package}/{{" in ln)
         named = set(line.split("{")[1].split("}")[0].split(","))
         files = {p.stem for p in (root / "src" / "firl_torchrl" / package).glob("*.py")}

@@ -137,7 +137,7 @@ def test_pareto_with_the_pooled_summary_draws_both_error_bars(tmp_path, figures)
 
 
 def test_trajectories_over_a_terrain_draw_the_exact_optima_beneath_the_paths(tmp_path, figures):
-    from firl_torchrl.envs.terrain_lattice import TerrainLayout
+    from firl_torchrl.exact.terrain_lattice import TerrainLayout
 
     layout = TerrainLayout()
     t = torch.linspace(0, 1, 20)

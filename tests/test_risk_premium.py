@@ -14,16 +14,15 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from firl_torchrl.envs.directional_lattice import directional_lattice
-from firl_torchrl.envs.tabular import corridor, three_state_example
-from firl_torchrl.risk import cvar
-from firl_torchrl.risk.premium import (
+from firl_torchrl.exact import corridor, three_state_example
+from firl_torchrl.exact.directional_lattice import directional_lattice
+from firl_torchrl.exact.premium import (
     premium_policy_evaluation,
     premium_policy_iteration,
     tabular_kappa,
-    two_point_cvar,
-    two_point_kappa,
 )
+from firl_torchrl.risk import cvar
+from firl_torchrl.risk.premium import two_point_cvar, two_point_kappa
 
 f64 = torch.float64
 finite = st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False)
@@ -159,7 +158,7 @@ def test_premium_evaluation_of_a_stochastic_policy_is_its_nested_value():
     pi = torch.full((mdp.num_states, 2), 0.5, dtype=f64)
     V = premium_policy_evaluation(mdp, pi, gamma, 0.1)
     W = torch.zeros(mdp.num_states, dtype=f64)
-    from firl_torchrl.risk.premium import tabular_one_step
+    from firl_torchrl.exact.premium import tabular_one_step
 
     for _ in range(5000):
         y = tabular_one_step(mdp, W, gamma)

@@ -13,10 +13,11 @@ import torch
 from tensordict import TensorDict
 from torchrl.objectives.value.functional import generalized_advantage_estimate
 
-from firl_torchrl.envs.tabular import corridor, three_state_example
+from firl_torchrl.exact import corridor, three_state_example
 from firl_torchrl.modules import make_categorical_actor, make_risk_premium_critic
 from firl_torchrl.objectives import RiskPremiumGAE, RiskPremiumLoss, RiskValueEstimators
 from firl_torchrl.objectives.premium import premium_head_loss
+from firl_torchrl.recipes import checkpoint as ckpts
 from firl_torchrl.recipes.tabular import premium_report, train_tabular_premium
 from firl_torchrl.risk.premium import two_point_kappa
 
@@ -321,7 +322,7 @@ def test_lattice_critic_and_deterministic_kappa_one_hot():
     |r| = 0.34) of 0. Budget: 30 it x 256 envs x 32 steps, 8 epochs x 8 minibatches, lr 1e-2
     (``benchmarks/risk_premium_lattice.py scratch --onehot --lr 1e-2``). With the lattice's
     4-D features (x, y, goal offset) neither holds at this budget (docs/risk.md)."""
-    from firl_torchrl.envs.directional_lattice import directional_lattice
+    from firl_torchrl.exact.directional_lattice import directional_lattice
 
     mdp = directional_lattice(cell=0.5, reward="shaped")
     gamma = mdp.info["gamma"]
@@ -517,7 +518,7 @@ def test_event_memory_stores_batches_replays_them_and_is_saved():
 
 
 def test_firl_recipe_trains_with_an_event_memory_and_resumes_it(tmp_path):
-    from firl_torchrl.recipes import compose, graph, train
+    from firl_torchrl.recipes import compose, train
 
     tiny = [
         "task.num_envs=8",
@@ -544,5 +545,5 @@ def test_firl_recipe_trains_with_an_event_memory_and_resumes_it(tmp_path):
 
     _, _, rebuilt, _ = build_modules(cfg, 0)
     assert len(rebuilt.event_memory) == 0
-    rebuilt.load_state_dict(graph.load_checkpoint(tmp_path)["loss"])
+    rebuilt.load_state_dict(ckpts.load_checkpoint(tmp_path)["loss"])
     assert len(rebuilt.event_memory) == 128

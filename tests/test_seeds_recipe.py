@@ -11,14 +11,15 @@ from conftest import TINY
 from firl_torchrl import FinslerTransform
 from firl_torchrl.cli import main
 from firl_torchrl.envs.seeds_terrain import SeedsTerrain
-from firl_torchrl.envs.terrain_lattice import (
+from firl_torchrl.exact.terrain_lattice import (
     TerrainLayout,
     path_report,
     solve_terrain,
     terrain_lattice,
 )
 from firl_torchrl.recipes.config import compose
-from firl_torchrl.recipes.graph import FallCost, make_env_factory
+from firl_torchrl.recipes.graph import make_env_factory
+from firl_torchrl.transforms import FallCost
 from test_seeds_terrain import follow
 
 

@@ -36,7 +36,7 @@ from tensordict.nn import TensorDictModule
 from firl_torchrl import keys
 from firl_torchrl.envs import TASK_FALL, TASK_SUCCESS, make_env
 from firl_torchrl.envs.seeds_terrain import SeedsTerrain
-from firl_torchrl.envs.terrain_lattice import (
+from firl_torchrl.exact.terrain_lattice import (
     OBJECTIVES,
     TerrainLayout,
     path_report,

@@ -91,7 +91,7 @@ def test_compile_names_the_missing_compiler(tmp_path, monkeypatch):
 def test_compile_auto_without_a_compiler_says_so_in_one_line_and_stays_eager(
     tmp_path, monkeypatch, capsys
 ):
-    from firl_torchrl.recipes.train import AUTO_MIN_ITERATIONS, resolve_speed
+    from firl_torchrl.recipes.speed import AUTO_MIN_ITERATIONS, resolve_speed
 
     monkeypatch.setenv("PATH", str(tmp_path))  # no c++, g++ or clang++ here
     monkeypatch.delenv("CXX", raising=False)

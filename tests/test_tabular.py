@@ -7,7 +7,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from firl_torchrl.risk import CVaRBellmanOperator, ValueIterationResult, value_iteration
+from firl_torchrl.exact import CVaRBellmanOperator, ValueIterationResult, value_iteration
 
 SETTINGS = settings(max_examples=50, deadline=None)
 

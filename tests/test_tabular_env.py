@@ -9,13 +9,8 @@ from tensordict.nn import TensorDictModule
 from torchrl.envs.utils import check_env_specs
 
 from firl_torchrl import keys
-from firl_torchrl.envs.tabular import (
-    TABULAR_STATE,
-    TabularEnv,
-    TabularMDP,
-    corridor,
-    three_state_example,
-)
+from firl_torchrl.envs.tabular import TABULAR_STATE, TabularEnv
+from firl_torchrl.exact import TabularMDP, corridor, three_state_example
 
 
 @pytest.mark.parametrize("num_envs", [1, 8])
@@ -179,7 +174,7 @@ def test_bad_input_names_the_parameter():
 def test_lattice_fall_mdp_arrives_or_falls_and_names_bad_layouts():
     import pytest
 
-    from firl_torchrl.envs.tabular import lattice_fall_mdp, lattice_goal_and_start
+    from firl_torchrl.exact import lattice_fall_mdp, lattice_goal_and_start
 
     xy = torch.tensor([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]], dtype=torch.float64)
     dist, goal, start = lattice_goal_and_start(xy, (2.0, 0.0), 0.5, (0.1, 0.0))

@@ -1,4 +1,4 @@
-"""The seeds' terrain lattice model (firl_torchrl.envs.terrain_lattice): its exact optima
+"""The seeds' terrain lattice model (firl_torchrl.exact.terrain_lattice): its exact optima
 show the seeds' picture with a margin over the traps, and its solver is the library's.
 
 The full default layout (0.25 m cells, 16 moves), not a coarser lattice: the four exact
@@ -9,7 +9,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from firl_torchrl.envs.terrain_lattice import (
+from firl_torchrl.exact import value_iteration
+from firl_torchrl.exact.terrain_lattice import (
     OBJECTIVES,
     TerrainLayout,
     TravelTimeOperator,
@@ -19,7 +20,6 @@ from firl_torchrl.envs.terrain_lattice import (
     straight_policy,
     terrain_lattice,
 )
-from firl_torchrl.risk import value_iteration
 
 
 @pytest.fixture(scope="module")

@@ -22,6 +22,7 @@ __version__ = "0.1.0"
 _LAZY_SUBMODULES = (
     "envs",
     "evaluation",
+    "exact",
     "geometry",
     "keys",
     "modules",

@@ -213,8 +213,8 @@ def load_resume_config(run_dir: str, overrides: Sequence[str]):
     """The saved config of ``run_dir`` with ``overrides`` applied (keys must exist)."""
     from omegaconf import OmegaConf
 
+    from firl_torchrl.recipes.checkpoint import load_resume_checkpoint
     from firl_torchrl.recipes.config import RecipeError
-    from firl_torchrl.recipes.graph import load_resume_checkpoint
 
     path = Path(run_dir) / "config.yaml"
     load_resume_checkpoint(run_dir)  # a missing or unreadable checkpoint fails here, first
@@ -292,13 +292,13 @@ def _same_resume_group(cfg: Any, run_dir: str, key: str, value: str) -> bool:
 def finished_notice(cfg: Any) -> str | None:
     """One line when ``resume=`` names a run whose checkpoint already holds its whole budget
     (nothing would be trained): what it did and how to extend it; ``None`` otherwise."""
-    from firl_torchrl.recipes.graph import load_resume_checkpoint
-    from firl_torchrl.recipes.train import _num_iterations
+    from firl_torchrl.recipes.checkpoint import load_resume_checkpoint
+    from firl_torchrl.recipes.speed import num_iterations
 
     if not cfg.get("resume"):
         return None
     ckpt = load_resume_checkpoint(cfg.resume)
-    done, n_iters = int(ckpt["iteration"]), _num_iterations(cfg)
+    done, n_iters = int(ckpt["iteration"]), num_iterations(cfg)
     if done < n_iters:
         return None
     total, fpb = int(cfg.collector.total_frames), int(cfg.collector.frames_per_batch)

@@ -83,3 +83,7 @@ VALUE_TARGET_QUANTILES = "value_target_quantiles"
 PREMIUM_EVENT_LOGIT = ("premium", "event_logit")
 PREMIUM_Y_OTHER = ("premium", "y_other")
 PREMIUM_Y_EVENT = ("premium", "y_event")
+#: the premium ``kappa(x_t, a_t)`` written by the risk-premium estimator (``[..., 1]``)
+PREMIUM_KAPPA = ("premium", "kappa")
+#: the one-step target ``y_t`` the premium head regresses onto (``[..., 1]``)
+PREMIUM_TARGET = ("premium", "target")

@@ -9,7 +9,7 @@
   frames (line: mean over seeds, band: min/max over seeds, both named in the legend);
 * :func:`trajectories`: deterministic paths of each method over the terrain, every seed (one
   line style per seed, named in the title); given a ``terrain``
-  (:class:`~firl_torchrl.envs.terrain_lattice.TerrainLayout`) a plan view over its height
+  (:class:`~firl_torchrl.exact.terrain_lattice.TerrainLayout`) a plan view over its height
   contours, slip region and goal (:func:`draw_terrain`) with the exact optima beneath the
   learned paths (:func:`draw_exact_paths`); without one, the plan view with the slip disc
   and steep band of the contour layout (``DirectionalTerrain-contour``) for DirectionalTerrain
@@ -68,7 +68,7 @@ def _save(fig, path: str | Path) -> Path:
 
 
 def draw_terrain(ax, terrain, *, shade: bool = True, legend: bool = False, levels: int = 20):
-    """Draw a :class:`~firl_torchrl.envs.terrain_lattice.TerrainLayout` in plan view on ``ax``.
+    """Draw a :class:`~firl_torchrl.exact.terrain_lattice.TerrainLayout` in plan view on ``ax``.
 
     Over the layout's grid (``x_range x y_range``): the worst-heading slip rate as red
     shading (``shade``), its half-maximum contour (the ``u = 1`` line: the slip region's
@@ -82,7 +82,7 @@ def draw_terrain(ax, terrain, *, shade: bool = True, legend: bool = False, level
 
     Examples:
         >>> import matplotlib.pyplot as plt
-        >>> from firl_torchrl.envs.terrain_lattice import TerrainLayout
+        >>> from firl_torchrl.exact.terrain_lattice import TerrainLayout
         >>> fig, ax = plt.subplots()
         >>> mesh = draw_terrain(ax, TerrainLayout(), legend=True)
         >>> "slip region edge (u = 1)" in ax.get_legend_handles_labels()[1]
@@ -358,7 +358,7 @@ def trajectories(
     ``paths[method]`` is ``{seed: [paths]}`` (one line style per seed, the seeds named in
     the title) or a plain list of paths. The axis limits cover every path and the scene.
 
-    With ``terrain`` (a :class:`~firl_torchrl.envs.terrain_lattice.TerrainLayout`): plan
+    With ``terrain`` (a :class:`~firl_torchrl.exact.terrain_lattice.TerrainLayout`): plan
     view over :func:`draw_terrain` (height contours, slip region, goal), and ``exact``
     (``{label: [K, 2] plan path}``, e.g. :func:`firl_torchrl.recipes.compare.exact_paths`)
     drawn thin and dashed beneath the learned paths (:func:`draw_exact_paths`), labelled

@@ -470,8 +470,8 @@ def list_tasks() -> list[str]:
 
 
 def task_info(task_id: str) -> dict[str, Any]:
-    """Family, description, valid overrides, recipe defaults and registering module of
-    ``task_id`` (no env is built).
+    """Family, description, valid overrides, recipe defaults, registering module of
+    ``task_id`` and whether its env steps MuJoCo (``kinematics``; no env is built).
 
     Examples:
         >>> from firl_torchrl.envs import task_info
@@ -485,6 +485,7 @@ def task_info(task_id: str) -> dict[str, Any]:
         "overrides": list(fam.overrides),
         "recipe": dict(fam.recipe),
         "module": fam.module,
+        "kinematics": bool(fam.kinematics),
     }
 
 

@@ -1,11 +1,11 @@
-r"""``DirectionalTerrain``: the continuous point robot on the seeds' terrain (issue 10).
+r"""``DirectionalTerrain``: the continuous point robot on the seeds' terrain.
 
 :class:`SeedsTerrain` is :class:`~firl_torchrl.envs.directional.DirectionalTerrain` (same
 state layout, specs, seeding, wind and gusts, heading lag, perception noise, output packing)
-on the terrain of the lattice model :mod:`firl_torchrl.envs.terrain_lattice`, so the exact
+on the terrain of the lattice model :mod:`firl_torchrl.exact.terrain_lattice`, so the exact
 optima of docs/terrain_exact.md are its yardstick. Nothing is declared twice:
 
-* **Terrain**: a :class:`~firl_torchrl.envs.terrain_lattice.TerrainLayout` (default: the
+* **Terrain**: a :class:`~firl_torchrl.exact.terrain_lattice.TerrainLayout` (default: the
   chosen layout) gives ``h(x, y)`` (base grade uphill along ``+y`` and a Gaussian knoll on
   the direct line), its gradient and Hessian; start ``(0, 0)`` below, goal ``(0, 10)``
   uphill, goal radius 1.0 m, the progress weight and the goal bonus (30) come from it.
@@ -66,7 +66,7 @@ from tensordict import TensorDictBase
 
 from firl_torchrl.envs.directional import _GRAVITY, DirectionalTerrain
 from firl_torchrl.envs.task import TaskFinish
-from firl_torchrl.envs.terrain_lattice import TerrainLayout
+from firl_torchrl.exact.terrain_lattice import TerrainLayout
 from firl_torchrl.geometry.hazard import (
     friction_utilisation,
     gravity_traction,

@@ -39,7 +39,7 @@ differentiable where the formula is, and exactly zero on flat ground at rest:
 
 How the two uses map onto it (one model, the same numbers):
 
-* **Lattice** (:mod:`firl_torchrl.envs.terrain_lattice`): the heading is the direction of
+* **Lattice** (:mod:`firl_torchrl.exact.terrain_lattice`): the heading is the direction of
   the move (the robot walks the straight edge), so ``v_perp = 0``; ``d_par, d_perp`` are the
   gravity demands ``grad h . e, grad h . e_perp`` at ``K`` midpoints of the edge and
   ``ds = l / K`` with ``l`` the plan (horizontal) length of the edge in metres. ``p`` is the

@@ -1,9 +1,18 @@
-"""Quantile (distributional) critic builders.
+"""Every critic of the recipes, as TensorDict modules on one MLP builder (``_mlp``).
 
-The critic maps an observation to ``K`` atoms of the return distribution ``Z(x)`` at the
-midpoint levels :func:`~firl_torchrl.risk.quantile_levels`; the atoms are written to
-``"state_value_quantiles"`` with shape ``[..., K]``. Atoms may cross: every consumer
-(:func:`~firl_torchrl.risk.cvar`, the losses) sorts them or treats them as samples.
+* :func:`make_scalar_critic`: ``V(x)`` (``"state_value"`` ``[..., 1]``), PPO's critic;
+* :func:`make_quantile_critic`: ``K`` atoms of the return distribution ``Z(x)`` at the
+  midpoint levels :func:`~firl_torchrl.risk.quantile_levels` (``"state_value_quantiles"``
+  ``[..., K]``);
+* :func:`make_nested_cvar_critic`: the nested-CVaR critic, ``V_alpha(x)`` and ``K`` tail atoms
+  at :func:`~firl_torchrl.risk.tail_quantile_levels`, state-only or action-conditioned
+  (:class:`NestedCVaRQCritic`, which also writes the mean ``m(x, a)``);
+* :func:`make_risk_premium_critic`: :class:`RiskPremiumCritic`, ``V(x)`` and the event head at
+  ``(x, a)`` (event logit, ``y_other``, ``y_event``; :class:`TwoPartEventHead`, optionally on
+  :class:`RandomFourierFeatures`).
+
+Atoms may cross: every consumer (:func:`~firl_torchrl.risk.cvar`, the losses) sorts them or
+treats them as samples. The key names are those of :mod:`firl_torchrl.keys`.
 """
 
 from __future__ import annotations
@@ -19,6 +28,9 @@ from torch import nn
 from torchrl.modules import MLP, ValueOperator
 
 from firl_torchrl.keys import (
+    PREMIUM_EVENT_LOGIT,
+    PREMIUM_Y_EVENT,
+    PREMIUM_Y_OTHER,
     STATE_ACTION_MEAN,
     STATE_VALUE,
     STATE_VALUE_QUANTILES,
@@ -340,10 +352,6 @@ def make_nested_cvar_critic(
 
 
 # ------------------------------------------------------------------- risk-premium critic
-#: the event head's outputs at ``(x, a)`` (:class:`RiskPremiumCritic`)
-from firl_torchrl.keys import PREMIUM_EVENT_LOGIT, PREMIUM_Y_EVENT, PREMIUM_Y_OTHER  # noqa: E402
-
-
 class RiskPremiumCritic(TensorDictModuleBase):
     r"""A scalar critic ``V(x)`` and an action-conditioned termination-event head.
 

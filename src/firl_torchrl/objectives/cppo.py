@@ -31,6 +31,7 @@ from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule, d
 from tensordict.utils import NestedKey
 from torchrl.objectives import ClipPPOLoss
 
+from firl_torchrl.objectives.ppo import RiskClipPPOLoss
 from firl_torchrl.objectives.value import _next
 from firl_torchrl.risk.cvar import check_alpha, cvar
 
@@ -108,7 +109,7 @@ def trajectory_returns(
     return returns, segment.reshape(batch_shape), finished.reshape(batch_shape)
 
 
-class CVaRPPOLoss(ClipPPOLoss):
+class CVaRPPOLoss(RiskClipPPOLoss):
     r"""CPPO: clipped PPO with a trajectory-level CVaR constraint on the return.
 
     Per collected ``[*B, T]`` batch, after the value estimator (TorchRL's GAE by default),
@@ -283,15 +284,8 @@ class CVaRPPOLoss(ClipPPOLoss):
         )
         self.register_buffer("eta_initialized", torch.tensor(eta_init is not None, device=device))
 
-    @property
-    def out_keys(self):
-        if self._out_keys is None:
-            self._out_keys = list(super().out_keys) + ["cvar_lagrange", "cvar_eta"]
-        return self._out_keys
-
-    @out_keys.setter
-    def out_keys(self, values):
-        self._out_keys = values
+    def _extra_out_keys(self) -> list[str]:
+        return ["cvar_lagrange", "cvar_eta"]
 
     def _empirical_var(self, returns: torch.Tensor) -> torch.Tensor:
         # lower alpha-quantile: the largest eta with P(R < eta) <= alpha over the atoms

@@ -12,16 +12,20 @@ from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule, dispatch
 from tensordict.utils import NestedKey
 from torchrl.objectives import ClipPPOLoss, LossModule
-from torchrl.objectives.utils import dispatch_value_estimator
 
-from firl_torchrl._compat import make_target_param
 from firl_torchrl.keys import STATE_VALUE_QUANTILES, VALUE_TARGET_QUANTILES
-from firl_torchrl.objectives.nested import NestedCVaR
-from firl_torchrl.objectives.value import CVaRGAE, RiskValueEstimators, _check_tail, _next
-from firl_torchrl.risk.cvar import Tail, _equal_mass_cvar, check_alpha
+from firl_torchrl.objectives.ppo import EstimatorKeys, RiskClipPPOLoss
+from firl_torchrl.objectives.value import (
+    CVaRGAE,
+    NestedCVaR,
+    RiskValueEstimators,
+    _check_tail,
+    _next,
+)
+from firl_torchrl.risk.cvar import Tail, check_alpha, equal_mass_cvar
 from firl_torchrl.risk.quantile import (
-    _check_kappa,
-    _QuantileHuber,
+    QuantileHuberFunction,
+    check_kappa,
     check_tail_levels,
     quantile_levels,
     tail_quantile_levels,
@@ -82,7 +86,7 @@ def _nested_regression(
     CVaR). ``cvar_value``: the batch mean of ``V_alpha(x)``; ``quantile_spread``: the mean
     of ``max_i q_i - min_i q_i``.
     """
-    loss = _QuantileHuber.apply(atoms, y.detach(), taus, kappa, quantile_reduction == "mean")
+    loss = QuantileHuberFunction.apply(atoms, y.detach(), taus, kappa, quantile_reduction == "mean")
     loss = loss + 0.5 * (value - g.detach()).squeeze(-1).pow(2)
     with torch.no_grad():
         spread = (atoms.amax(-1) - atoms.amin(-1)).mean()
@@ -106,10 +110,12 @@ def _quantile_regression(
     # kappa and the reduction were validated by the loss's constructor: call the kernel of
     # quantile_huber_loss directly, with cached levels (one minibatch = one call)
     taus = _levels(pred.shape[-1], pred.dtype, pred.device)
-    loss = _QuantileHuber.apply(pred, target.detach(), taus, kappa, quantile_reduction == "mean")
+    loss = QuantileHuberFunction.apply(
+        pred, target.detach(), taus, kappa, quantile_reduction == "mean"
+    )
     with torch.no_grad():  # alpha and tail were validated by the loss's constructor
         atoms = pred.detach()
-        cvar_value = _equal_mass_cvar(atoms, alpha, tail, -1).mean()
+        cvar_value = equal_mass_cvar(atoms, alpha, tail, -1).mean()
         spread = (atoms.amax(-1) - atoms.amin(-1)).mean()
     return loss, cvar_value, spread
 
@@ -148,7 +154,7 @@ class _CVaRLevel:
             raise ValueError(
                 f"quantile_reduction must be 'sum' or 'mean', got {quantile_reduction!r}."
             )
-        return check_alpha(alpha), _check_tail(tail), _check_kappa(kappa), quantile_reduction
+        return check_alpha(alpha), _check_tail(tail), check_kappa(kappa), quantile_reduction
 
     def _set_critic_target(self, critic_target: str, quantile_levels, alpha: float) -> None:
         """Validate and store ``critic_target`` and the optional explicit tail levels."""
@@ -230,7 +236,7 @@ class _CVaRLevel:
         return loss, cvar_value, spread
 
 
-class QuantileCriticLoss(_CVaRLevel, LossModule):
+class QuantileCriticLoss(_CVaRLevel, EstimatorKeys, LossModule):
     r"""Quantile-Huber regression of a quantile critic onto distributional targets.
 
     ``critic_target="nested"`` (default): the nested-CVaR critic of
@@ -384,28 +390,6 @@ class QuantileCriticLoss(_CVaRLevel, LossModule):
         "value_target_quantiles",
     )
 
-    def _estimator_keys(self) -> dict:
-        return {name: getattr(self.tensor_keys, name) for name in self._VE_KEYS}
-
-    def _forward_value_estimator_keys(self, **kwargs) -> None:
-        if getattr(self, "_value_estimator", None) is not None:
-            self._value_estimator.set_keys(**self._estimator_keys())
-        self._set_in_keys()
-
-    def make_value_estimator(self, value_type=None, **hyperparams):
-        """Build the value estimator: :class:`NestedCVaR` or :class:`CVaRGAE` (per
-        ``critic_target``; ``alpha``/``tail`` from the loss)."""
-        value_type, hp = self._prepare_value_estimator_kwargs(value_type, **hyperparams)
-        if value_type is None:
-            return self
-        dispatch_value_estimator(
-            self,
-            value_type,
-            supported=self.SUPPORTED_VALUE_ESTIMATORS,
-            tensor_keys=self._estimator_keys(),
-            **hp,
-        )
-
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         tensordict = tensordict.clone(False)
@@ -431,7 +415,7 @@ class QuantileCriticLoss(_CVaRLevel, LossModule):
         )
 
 
-class FiRLLoss(_CVaRLevel, ClipPPOLoss):
+class FiRLLoss(_CVaRLevel, RiskClipPPOLoss):
     r"""FiRL-AC: clipped PPO on the CVaR advantage, a quantile critic, and an entropy bonus.
 
     The loss of the recipes' ``method=firl_nested`` and ``method=dist_ppo`` (``method=firl`` is
@@ -537,14 +521,7 @@ class FiRLLoss(_CVaRLevel, ClipPPOLoss):
         critic_target: CriticTarget = "nested",
         quantile_levels: torch.Tensor | None = None,
         delay_value: bool = False,
-        clip_epsilon: float = 0.2,
-        entropy_bonus: bool = True,
-        entropy_coeff: float | None = None,
-        critic_coeff: float | None = None,
-        normalize_advantage: bool = False,
-        separate_losses: bool = False,
         reduction: str | None = None,
-        device: torch.device | None = None,
         **kwargs,
     ):
         if critic_network is None:
@@ -559,45 +536,15 @@ class FiRLLoss(_CVaRLevel, ClipPPOLoss):
         risk = self._check_risk_args(alpha, tail, kappa, quantile_reduction)
         self._set_critic_target(critic_target, quantile_levels, risk[0])
         super().__init__(
-            actor_network,
-            critic_network,
-            clip_epsilon=clip_epsilon,
-            entropy_bonus=entropy_bonus,
-            entropy_coeff=entropy_coeff,
-            critic_coeff=critic_coeff,
-            normalize_advantage=normalize_advantage,
-            separate_losses=separate_losses,
-            reduction=_check_reduction(reduction),
-            device=device,
-            **kwargs,
+            actor_network, critic_network, reduction=_check_reduction(reduction), **kwargs
         )
         self._alpha, self.tail, self.kappa, self.quantile_reduction = risk
         self.delay_value = delay_value
         if delay_value:
-            # what convert_to_functional(create_target_params=True) builds, for the critic
-            # ClipPPOLoss has already made functional.
-            target = TensorDictParams(
-                self.critic_network_params.apply(make_target_param(clone=True), filter_empty=False),
-                no_convert=True,
-            )
-            self.target_critic_network_params = target
-            self._has_update_associated["critic_network"] = False
+            self._make_target_critic()
 
-    @property
-    def out_keys(self):
-        if self._out_keys is None:
-            keys = ["loss_objective", "clip_fraction"]
-            if self.entropy_bonus:
-                keys.extend(["entropy", "loss_entropy"])
-            if self._has_critic:
-                keys.extend(["loss_critic", "cvar_value", "quantile_spread"])
-            keys.extend(["ESS", "kl_approx", "max_ratio", "mean_ratio"])
-            self._out_keys = keys
-        return self._out_keys
-
-    @out_keys.setter
-    def out_keys(self, values):
-        self._out_keys = values
+    def _critic_out_keys(self) -> list[str]:
+        return ["loss_critic", "cvar_value", "quantile_spread"] if self._has_critic else []
 
     _VE_KEYS = (
         "advantage",
@@ -610,30 +557,6 @@ class FiRLLoss(_CVaRLevel, ClipPPOLoss):
         "value_quantiles",
         "value_target_quantiles",
     )
-
-    def _forward_value_estimator_keys(self, **kwargs) -> None:
-        if getattr(self, "_value_estimator", None) is not None:
-            fields = self._value_estimator._AcceptedKeys.__dataclass_fields__
-            self._value_estimator.set_keys(
-                **{n: getattr(self.tensor_keys, n) for n in self._VE_KEYS if n in fields}
-            )
-        self._set_in_keys()
-
-    def make_value_estimator(self, value_type=None, **hyperparams):
-        """Build the value estimator: :class:`NestedCVaR` or :class:`CVaRGAE` (per
-        ``critic_target``) with the loss's ``alpha``/``tail`` unless given. An instance or
-        subclass of ``ValueEstimatorBase`` is accepted as in TorchRL (it must write the
-        targets the critic loss reads)."""
-        value_type, hp = self._prepare_value_estimator_kwargs(value_type, **hyperparams)
-        if value_type is None:
-            return self
-        dispatch_value_estimator(
-            self,
-            value_type,
-            supported=self.SUPPORTED_VALUE_ESTIMATORS,
-            tensor_keys={n: getattr(self.tensor_keys, n) for n in self._VE_KEYS},
-            **hp,
-        )
 
     def loss_critic(self, tensordict: TensorDictBase):
         """The critic regression ``[..., 1]`` (times ``critic_coeff``) and two diagnostics.

@@ -45,23 +45,30 @@ from contextlib import nullcontext
 from dataclasses import dataclass
 
 import torch
-from tensordict import TensorDictBase, TensorDictParams
-from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModuleBase, dispatch
+from tensordict import TensorDictBase
+from tensordict.nn import (
+    ProbabilisticTensorDictSequential,
+    TensorDictModuleBase,
+    dispatch,
+)
 from tensordict.utils import NestedKey
 from torchrl.objectives import ClipPPOLoss
-from torchrl.objectives.utils import dispatch_value_estimator, register_value_estimator
-from torchrl.objectives.value import ValueEstimatorBase
-from torchrl.objectives.value.functional import (
-    generalized_advantage_estimate,
-    vec_generalized_advantage_estimate,
-)
 
 from firl_torchrl import keys as _keys
-from firl_torchrl._compat import make_target_param
-from firl_torchrl.keys import PREMIUM_EVENT_LOGIT, PREMIUM_Y_EVENT, PREMIUM_Y_OTHER
-from firl_torchrl.objectives.value import RiskValueEstimators, _next
+from firl_torchrl.keys import (
+    PREMIUM_EVENT_LOGIT,
+    PREMIUM_KAPPA,
+    PREMIUM_TARGET,
+    PREMIUM_Y_EVENT,
+    PREMIUM_Y_OTHER,
+)
+from firl_torchrl.objectives.ppo import RiskClipPPOLoss
+from firl_torchrl.objectives.value import (
+    RiskPremiumGAE,
+    RiskValueEstimators,
+    _next,
+)
 from firl_torchrl.risk.cvar import check_alpha
-from firl_torchrl.risk.premium import two_point_kappa
 
 __all__ = [
     "PREMIUM_KAPPA",
@@ -72,304 +79,6 @@ __all__ = [
     "event_bce",
     "premium_head_loss",
 ]
-
-#: the premium ``kappa(x_t, a_t)`` written by :class:`RiskPremiumGAE` (``[..., 1]``)
-PREMIUM_KAPPA = ("premium", "kappa")
-#: the one-step target ``y_t`` the head regresses onto (``[..., 1]``)
-PREMIUM_TARGET = ("premium", "target")
-
-
-def _check_unit(name: str, value) -> torch.Tensor:
-    t = torch.as_tensor(value, dtype=torch.get_default_dtype())
-    if t.numel() != 1 or not bool(torch.isfinite(t)) or not (0.0 <= float(t) <= 1.0):
-        raise ValueError(
-            f"{name} must be a scalar in [0, 1], got {name}={value!r}"
-            + (
-                " (lmbda=0: one-step TD, lmbda=1: Monte-Carlo; e.g. lmbda=0.95)."
-                if name == "lmbda"
-                else "."
-            )
-        )
-    return t.clone()
-
-
-def _head_keys_of(net) -> tuple:
-    return tuple(getattr(net, "head_keys", (PREMIUM_EVENT_LOGIT, PREMIUM_Y_OTHER, PREMIUM_Y_EVENT)))
-
-
-@register_value_estimator(
-    RiskValueEstimators.PremiumGAE, default_kwargs={"gamma": 0.99, "lmbda": 0.95}
-)
-class RiskPremiumGAE(ValueEstimatorBase):
-    r"""GAE(lambda) on the premium-adjusted reward ``r~ = r + kappa(x, a)`` (module docstring).
-
-    .. math::
-
-        \kappa_t = \kappa\big(\hat p(x_t, a_t),\ \hat y_\mathrm{event}(x_t, a_t),\
-            \hat y_\mathrm{other}(x_t, a_t)\big) \le 0, \qquad
-        \delta_t = r_t + \kappa_t + \gamma (1 - \mathrm{terminated}_t) V(x_{t+1}) - V(x_t),
-
-    ``A_t = sum_l (gamma lambda)^l delta_{t+l}`` (cut at ``done``) by TorchRL's
-    :func:`~torchrl.objectives.value.functional.vec_generalized_advantage_estimate`, and
-    ``value_target = A + V``. ``kappa`` is the closed form
-    :func:`~firl_torchrl.risk.premium.two_point_kappa` (0 at ``alpha = 1``).
-
-    Writes ``advantage``, ``value_target``, ``value`` (``V(x_t)``), ``kappa``
-    (``("premium", "kappa")``) and ``premium_target`` (``("premium", "target")``): the head's
-    regression target ``y_t = r_t + gamma (1 - terminated_t) V'(x_{t+1})`` with ``V'`` from
-    ``target_params`` when given (a target critic), else from ``params``. All without gradients.
-
-    Args:
-        (all keyword-only)
-        gamma: discount in ``[0, 1]``.
-        lmbda: GAE lambda in ``[0, 1]``.
-        value_network: a :class:`~firl_torchrl.modules.RiskPremiumCritic` (``V`` and the head).
-        alpha: CVaR level in ``(0, 1]``. Defaults to ``0.1``.
-        average_gae: standardise the advantage.
-        vectorized: TorchRL's vectorised GAE kernel.
-        time_dim: the input's time dimension (default: the one named ``"time"``, else the last).
-        skip_existing, device, deactivate_vmap: TorchRL's.
-
-    Keys (``set_keys``): TorchRL's estimator keys plus ``event`` (read under ``"next"``; default
-    ``("task", "fall")``, the tasks' fall flag; ``"terminated"`` for any TorchRL env),
-    ``kappa``, ``premium_target`` (written) and ``event_logit``, ``y_other``, ``y_event``
-    (the head's outputs).
-
-    Examples:
-        >>> import torch
-        >>> from tensordict import TensorDict
-        >>> from firl_torchrl.modules import make_risk_premium_critic
-        >>> from firl_torchrl.objectives import RiskPremiumGAE
-        >>> critic = make_risk_premium_critic(in_features=3, num_actions=2)
-        >>> est = RiskPremiumGAE(gamma=0.99, lmbda=0.95, value_network=critic, alpha=0.1)
-        >>> B, T = 4, 5
-        >>> td = TensorDict(
-        ...     {
-        ...         "observation": torch.randn(B, T, 3),
-        ...         "action": torch.randint(2, (B, T)),
-        ...         "next": {
-        ...             "observation": torch.randn(B, T, 3),
-        ...             "reward": torch.randn(B, T, 1),
-        ...             "done": torch.zeros(B, T, 1, dtype=torch.bool),
-        ...             "terminated": torch.zeros(B, T, 1, dtype=torch.bool),
-        ...             "task": {"fall": torch.zeros(B, T, 1, dtype=torch.bool)},
-        ...         },
-        ...     },
-        ...     [B, T],
-        ... )
-        >>> td = est(td)
-        >>> td["advantage"].shape, bool((td["premium", "kappa"] <= 0).all())
-        (torch.Size([4, 5, 1]), True)
-    """
-
-    @dataclass
-    class _AcceptedKeys(ValueEstimatorBase._AcceptedKeys):
-        """TorchRL's estimator keys plus the premium keys.
-
-        Attributes:
-            event: the event flag under ``"next"`` (``[..., 1]`` bool). Defaults to
-                ``("task", "fall")``.
-            kappa: where ``kappa_t`` is written. Defaults to ``("premium", "kappa")``.
-            premium_target: where ``y_t`` is written. Defaults to ``("premium", "target")``.
-            event_logit, y_other, y_event: the head's outputs (read).
-        """
-
-        event: NestedKey = _keys.TASK_FALL
-        kappa: NestedKey = PREMIUM_KAPPA
-        premium_target: NestedKey = PREMIUM_TARGET
-        event_logit: NestedKey = PREMIUM_EVENT_LOGIT
-        y_other: NestedKey = PREMIUM_Y_OTHER
-        y_event: NestedKey = PREMIUM_Y_EVENT
-
-    default_keys = _AcceptedKeys
-
-    def __init__(
-        self,
-        *,
-        gamma: float | torch.Tensor,
-        lmbda: float | torch.Tensor,
-        value_network: TensorDictModuleBase,
-        alpha: float = 0.1,
-        average_gae: bool = False,
-        vectorized: bool = True,
-        time_dim: int | None = None,
-        skip_existing: bool | None = None,
-        device: torch.device | None = None,
-        deactivate_vmap: bool = False,
-    ):
-        if value_network is None or not hasattr(value_network, "head"):
-            raise TypeError(
-                "RiskPremiumGAE needs a RiskPremiumCritic as value_network (V(x) and the event "
-                "head at (x, a)); build it with firl_torchrl.modules.make_risk_premium_critic, "
-                f"got {type(value_network).__name__}."
-            )
-        super().__init__(
-            value_network=value_network,
-            differentiable=False,
-            skip_existing=skip_existing,
-            device=device,
-            deactivate_vmap=deactivate_vmap,
-        )
-        self.alpha = alpha
-        self.register_buffer("gamma", _check_unit("gamma", gamma))
-        self.register_buffer("lmbda", _check_unit("lmbda", lmbda))
-        self.average_gae = average_gae
-        self.vectorized = vectorized
-        self.time_dim = time_dim
-
-    @property
-    def alpha(self) -> float:
-        """CVaR level in ``(0, 1]`` (validated when set)."""
-        return self._alpha
-
-    @alpha.setter
-    def alpha(self, value: float) -> None:
-        self._alpha = check_alpha(value)
-
-    @classmethod
-    def for_loss(cls, loss_module, **hyperparams):
-        if "alpha" not in hyperparams and hasattr(loss_module, "alpha"):
-            hyperparams["alpha"] = loss_module.alpha
-        return super().for_loss(loss_module, **hyperparams)
-
-    @property
-    def in_keys(self):
-        net_in = list(self.value_network.in_keys)
-        k = self.tensor_keys
-        return net_in + [
-            _next(k.reward),
-            _next(k.done),
-            _next(k.terminated),
-            _next(k.event),
-            *[_next(x) for x in self.value_network.obs_keys],
-        ]
-
-    @property
-    def out_keys(self):
-        k = self.tensor_keys
-        return [k.advantage, k.value_target, k.value, k.kappa, k.premium_target]
-
-    def _call(self, net, td: TensorDictBase, params, method: str = "forward") -> TensorDictBase:
-        ctx = (
-            params.to_module(net, preserve_module_state=False)
-            if params is not None
-            else nullcontext()
-        )
-        with ctx:
-            return getattr(net, method)(td)
-
-    def premium(self, tensordict: TensorDictBase, params=None) -> torch.Tensor:
-        """``kappa(x, a)`` ``[..., 1]`` of the head at the input's pairs (no gradients)."""
-        net = self.value_network
-        with torch.no_grad():
-            out = self._call(net, tensordict.select(*net.in_keys, strict=False), params, "head")
-            logit, y_other, y_event = (out.get(k) for k in _head_keys_of(net))
-            if self._alpha == 1.0:
-                return torch.zeros_like(logit)
-            return two_point_kappa(torch.sigmoid(logit), y_event, y_other, self._alpha)
-
-    @dispatch
-    def forward(
-        self,
-        tensordict: TensorDictBase,
-        *,
-        params: TensorDictBase | None = None,
-        target_params: TensorDictBase | None = None,
-        time_dim: int | None = None,
-    ) -> TensorDictBase:
-        """Write the advantage and the targets (see the class docstring).
-
-        Args:
-            tensordict: ``[*B, T]`` transitions with the critic's inputs and the action at the
-                root, the observation, ``reward``, ``done``, ``terminated`` and the event flag
-                under ``"next"``.
-
-        Keyword Args:
-            params: functional critic parameters (detached here).
-            target_params: parameters of the target critic for the head's ``y`` targets.
-            time_dim: overrides the time dimension.
-        """
-        if tensordict.batch_dims < 1:
-            raise RuntimeError(
-                "RiskPremiumGAE expects a [*B, T] tensordict with a time dimension, got "
-                f"batch_size={tuple(tensordict.batch_size)}."
-            )
-        k = self.tensor_keys
-        nxt = tensordict.get("next")
-        reward = nxt.get(k.reward, None)
-        done = nxt.get(k.done, None)
-        missing = [_next(n) for n, v in ((k.reward, reward), (k.done, done)) if v is None]
-        if missing:
-            raise KeyError(f"RiskPremiumGAE needs {missing} in the input tensordict.")
-        terminated = nxt.get(k.terminated, default=done)
-        if self._alpha < 1.0 and nxt.get(k.event, None) is None:
-            raise KeyError(
-                f"RiskPremiumGAE needs the event flag {_next(k.event)!r} (the head's "
-                "classifier target); set_keys(event='terminated') for an env without a fall "
-                "flag."
-            )
-        if self.gamma.device != reward.device:
-            self.gamma, self.lmbda = self.gamma.to(reward.device), self.lmbda.to(reward.device)
-        gamma, lmbda = self.gamma, self.lmbda
-        steps_to_next_obs = tensordict.get(k.steps_to_next_obs, None)
-        if steps_to_next_obs is not None:
-            gamma = gamma ** steps_to_next_obs.view_as(reward)
-        net = self.value_network
-        if params is not None:
-            params = params.detach()
-        with torch.no_grad():
-            cur = tensordict.select(*net.in_keys, strict=False).copy()
-            cur = self._call(net, self._call(net, cur, params), params, "head")
-            value = cur.get(net.value_key)
-            if value.shape != reward.shape:
-                raise RuntimeError(
-                    f"the critic's V {tuple(value.shape)} does not match the reward "
-                    f"{tuple(reward.shape)}: expected [..., 1]."
-                )
-            obs_next = nxt.select(*net.obs_keys)
-            next_value = self._call(net, obs_next.copy(), params).get(net.value_key)
-            next_target = (
-                next_value
-                if target_params is None
-                else self._call(net, obs_next.copy(), target_params.detach()).get(net.value_key)
-            )
-            if self._alpha == 1.0:
-                kappa = torch.zeros_like(reward)
-            else:
-                logit, y_other, y_event = (cur.get(key) for key in _head_keys_of(net))
-                kappa = two_point_kappa(torch.sigmoid(logit), y_event, y_other, self._alpha)
-            time_dim = self._get_time_dim(time_dim, tensordict)
-            # TorchRL 0.15's vectorised kernel fails for gamma * lmbda == 0; the loop kernel is
-            # exact there
-            vec = self.vectorized and bool((self.gamma * self.lmbda) != 0)
-            gae = vec_generalized_advantage_estimate if vec else generalized_advantage_estimate
-            adv, value_target = gae(
-                gamma,
-                lmbda,
-                value,
-                next_value,
-                reward + kappa,
-                done=done,
-                terminated=terminated,
-                time_dim=time_dim,
-            )
-            not_term = (~terminated.bool()).to(reward.dtype)
-            y = reward + gamma * not_term * next_target
-            if self.average_gae:
-                adv = (adv - adv.mean()) / adv.std().clamp_min(1e-4)
-        tensordict.set(k.advantage, adv)
-        tensordict.set(k.value_target, value_target)
-        tensordict.set(k.value, value)
-        tensordict.set(k.kappa, kappa)
-        tensordict.set(k.premium_target, y)
-        return tensordict
-
-    def value_estimate(self, tensordict, params=None, target_params=None, time_dim=None, **kw):
-        """The ``value_target`` (lambda-return of ``r~``), without touching the input."""
-        out = self.forward(
-            tensordict.copy(), params=params, target_params=target_params, time_dim=time_dim
-        )
-        return out.get(self.tensor_keys.value_target)
 
 
 def event_bce(logit: torch.Tensor, event: torch.Tensor, event_weight: float = 1.0) -> torch.Tensor:
@@ -422,7 +131,7 @@ def premium_head_loss(
     return bce + 0.5 * (1.0 - e) * (y_other - y).pow(2) + 0.5 * e * (y_event - y).pow(2)
 
 
-class RiskPremiumLoss(ClipPPOLoss):
+class RiskPremiumLoss(RiskClipPPOLoss):
     r"""FiRL's risk-premium learner: clipped PPO on GAE of ``r~ = r + kappa``, the scalar
     critic on its lambda-return, and the event head (module docstring).
 
@@ -528,15 +237,7 @@ class RiskPremiumLoss(ClipPPOLoss):
         event_replay: int = 0,
         event_replay_batch: int = 512,
         delay_value: bool = False,
-        clip_epsilon: float = 0.2,
-        entropy_bonus: bool = True,
-        entropy_coeff: float | None = None,
-        critic_coeff: float | None = None,
         loss_critic_type: str = "l2",
-        normalize_advantage: bool = False,
-        separate_losses: bool = False,
-        reduction: str | None = None,
-        device: torch.device | None = None,
         **kwargs,
     ):
         if critic_network is None or not hasattr(critic_network, "head"):
@@ -557,20 +258,7 @@ class RiskPremiumLoss(ClipPPOLoss):
                 "loss's functional critic parameters (TorchRL's SoftUpdate moves it); drop "
                 "functional=False or set delay_value=False."
             )
-        super().__init__(
-            actor_network,
-            critic_network,
-            clip_epsilon=clip_epsilon,
-            entropy_bonus=entropy_bonus,
-            entropy_coeff=entropy_coeff,
-            critic_coeff=critic_coeff,
-            loss_critic_type=loss_critic_type,
-            normalize_advantage=normalize_advantage,
-            separate_losses=separate_losses,
-            reduction=reduction,
-            device=device,
-            **kwargs,
-        )
+        super().__init__(actor_network, critic_network, loss_critic_type=loss_critic_type, **kwargs)
         self.premium_coeff = coeff
         w = float(event_weight)
         if not (w >= 1.0) or w == float("inf"):
@@ -595,11 +283,7 @@ class RiskPremiumLoss(ClipPPOLoss):
         )
         self.delay_value = delay_value
         if delay_value:
-            self.target_critic_network_params = TensorDictParams(
-                self.critic_network_params.apply(make_target_param(clone=True), filter_empty=False),
-                no_convert=True,
-            )
-            self._has_update_associated["critic_network"] = False
+            self._make_target_critic()
 
     @property
     def alpha(self) -> float:
@@ -612,24 +296,9 @@ class RiskPremiumLoss(ClipPPOLoss):
         if isinstance(getattr(self, "_value_estimator", None), RiskPremiumGAE):
             self._value_estimator.alpha = self._alpha
 
-    @property
-    def out_keys(self):
-        if self._out_keys is None:
-            keys = ["loss_objective", "clip_fraction"]
-            if self.entropy_bonus:
-                keys.extend(["entropy", "loss_entropy"])
-            keys.extend(
-                ["loss_critic", "explained_variance", "loss_premium", "kappa", "event_prob"]
-            )
-            if self.event_memory is not None:
-                keys.append("loss_event_replay")
-            keys.extend(["ESS", "kl_approx", "max_ratio", "mean_ratio"])
-            self._out_keys = keys
-        return self._out_keys
-
-    @out_keys.setter
-    def out_keys(self, values):
-        self._out_keys = values
+    def _critic_out_keys(self) -> list[str]:
+        keys = ["loss_critic", "explained_variance", "loss_premium", "kappa", "event_prob"]
+        return keys + (["loss_event_replay"] if self.event_memory is not None else [])
 
     _VE_KEYS = (
         "advantage",
@@ -651,28 +320,11 @@ class RiskPremiumLoss(ClipPPOLoss):
         extra = [_next(self.tensor_keys.event)]
         self._in_keys = list(dict.fromkeys([*self._in_keys, *extra]))
 
-    def _forward_value_estimator_keys(self, **kwargs) -> None:
-        if getattr(self, "_value_estimator", None) is not None:
-            fields = self._value_estimator._AcceptedKeys.__dataclass_fields__
-            self._value_estimator.set_keys(
-                **{n: getattr(self.tensor_keys, n) for n in self._VE_KEYS if n in fields}
-            )
-        self._set_in_keys()
-
-    def make_value_estimator(self, value_type=None, **hyperparams):
-        """Build :class:`RiskPremiumGAE` on the critic with the loss's ``alpha`` and keys
-        (``gamma``, ``lmbda`` from ``hyperparams`` or TorchRL's defaults 0.99 / 0.95)."""
-        value_type, hp = self._prepare_value_estimator_kwargs(value_type, **hyperparams)
-        if value_type is None:
-            return self
-        hp.setdefault("alpha", self._alpha)
-        dispatch_value_estimator(
-            self,
-            value_type,
-            supported=self.SUPPORTED_VALUE_ESTIMATORS,
-            tensor_keys={n: getattr(self.tensor_keys, n) for n in self._VE_KEYS},
-            **hp,
-        )
+    def _estimator_hyperparams(self, hyperparams: dict) -> dict:
+        """:class:`RiskPremiumGAE` with the loss's ``alpha`` (``gamma``, ``lmbda`` from the
+        call or TorchRL's defaults 0.99 / 0.95)."""
+        hyperparams.setdefault("alpha", self._alpha)
+        return hyperparams
 
     def batch_hooks(self) -> tuple:
         """The per-batch step for a training loop: an :class:`EventReplayHook` when the loss

@@ -1,11 +1,20 @@
-"""CVaRGAE: generalized advantage estimation on CVaR values of a return-distribution critic.
+r"""The value estimators of firl-torchrl, on one base class (:class:`RiskEstimatorBase`).
 
-Not the nested CVaR: that is :class:`~firl_torchrl.objectives.NestedCVaR` (the default of the
-risk losses). CVaRGAE is the explicit ``critic_target="return"`` option, what rsl_rl's DPPO
-does. The critic ``Z_phi(x)`` predicts ``K`` quantiles of the (discounted) **return** distribution.
-Its risk value is ``V_alpha(x) = CVaR_alpha(Z_phi(x))`` with ``tail="lower"`` by default:
-TorchRL trains on rewards, so the worst outcomes are the *small* returns (the upper tail of a
-cost is the lower tail of a return; :func:`firl_torchrl.risk.cvar` owns that convention).
+* :class:`NestedCVaR`: the one-step nested-CVaR actor-critic's estimator (the default of the
+  risk losses; its mathematics: :mod:`firl_torchrl.objectives.nested`);
+* :class:`CVaRGAE`: GAE on CVaR values of a return-distribution critic (rsl_rl's DPPO; the
+  explicit ``critic_target="return"`` option);
+* :class:`RiskPremiumGAE`: GAE(lambda) on the premium-adjusted reward ``r + kappa(x, a)``
+  (the risk-premium learner, :mod:`firl_torchrl.objectives.premium`).
+
+All three are registered in TorchRL's value-estimator registry
+(:class:`RiskValueEstimators`). TorchRL trains on rewards, so the worst outcomes are the
+*small* returns (the upper tail of a cost is the lower tail of a return;
+:func:`firl_torchrl.risk.cvar` owns that convention).
+
+CVaRGAE is not the nested CVaR. Its critic ``Z_phi(x)`` predicts ``K`` quantiles of the
+(discounted) **return** distribution; its risk value is ``V_alpha(x) = CVaR_alpha(Z_phi(x))``
+with ``tail="lower"`` by default.
 """
 
 from __future__ import annotations
@@ -17,7 +26,7 @@ from typing import Literal
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModule, dispatch
+from tensordict.nn import TensorDictModule, TensorDictModuleBase, dispatch
 from tensordict.utils import NestedKey, unravel_key
 from torchrl.objectives.utils import hold_out_net, register_value_estimator
 from torchrl.objectives.value import ValueEstimatorBase
@@ -26,12 +35,29 @@ from torchrl.objectives.value.functional import (
     vec_generalized_advantage_estimate,
 )
 
+from firl_torchrl import keys as _keys
 from firl_torchrl._compat import self_set_grad_enabled, self_set_skip_existing
-from firl_torchrl.keys import STATE_VALUE_QUANTILES, VALUE_TARGET_QUANTILES
+from firl_torchrl.keys import (
+    PREMIUM_EVENT_LOGIT,
+    PREMIUM_KAPPA,
+    PREMIUM_TARGET,
+    PREMIUM_Y_EVENT,
+    PREMIUM_Y_OTHER,
+    STATE_VALUE_QUANTILES,
+    VALUE_TARGET_QUANTILES,
+)
+from firl_torchrl.objectives.nested import nested_cvar_advantage
 from firl_torchrl.risk.cvar import Tail, check_alpha, cvar
+from firl_torchrl.risk.premium import two_point_kappa
 from firl_torchrl.risk.quantile import distributional_td_target
 
-__all__ = ["CVaRGAE", "RiskValueEstimators"]
+__all__ = [
+    "CVaRGAE",
+    "NestedCVaR",
+    "RiskEstimatorBase",
+    "RiskPremiumGAE",
+    "RiskValueEstimators",
+]
 
 QuantileTarget = Literal["td0", "lambda_shift"]
 
@@ -62,9 +88,126 @@ def _check_tail(tail: str) -> str:
     return tail
 
 
-class _RiskEstimator(ValueEstimatorBase):
-    """What the two risk estimators share: their keys (TorchRL's plus the quantile keys),
-    ``for_loss`` (the loss's ``alpha``/``tail``), ``in_keys``/``out_keys`` and ``set_keys``."""
+class RiskEstimatorBase(ValueEstimatorBase):
+    """What the risk value estimators share (:class:`CVaRGAE`, :class:`NestedCVaR`,
+    :class:`RiskPremiumGAE`): ``for_loss`` (the loss's risk attributes), the discount
+    buffers, the step inputs (``reward``, ``done``, ``terminated`` under ``"next"``, the
+    discount per step), the GAE kernel choice, the critic called with functional parameters,
+    the advantage standardisation and ``value_estimate``."""
+
+    #: the loss attributes :meth:`for_loss` passes on unless the call names them
+    _FROM_LOSS: tuple[str, ...] = ("alpha", "tail")
+
+    @classmethod
+    def for_loss(cls, loss_module, **hyperparams):
+        """Build against ``loss_module``: its ``critic_network`` and, if it has them, its
+        risk attributes (``alpha``, and ``tail`` where the estimator takes one; explicit
+        ``hyperparams`` win)."""
+        for name in cls._FROM_LOSS:
+            if name not in hyperparams and hasattr(loss_module, name):
+                hyperparams[name] = getattr(loss_module, name)
+        return super().for_loss(loss_module, **hyperparams)
+
+    def _register_unit(self, name: str, value: float | torch.Tensor) -> None:
+        """Register ``value`` (``gamma``, ``lmbda``) as a scalar buffer in ``[0, 1]``."""
+        t = torch.as_tensor(value, dtype=torch.get_default_dtype(), device=self._device)
+        if t.numel() != 1 or not bool(torch.isfinite(t)) or not (0.0 <= float(t) <= 1.0):
+            raise ValueError(
+                f"{name} must be a scalar in [0, 1], got {name}={value!r}"
+                + (
+                    " (lmbda=0: one-step TD, lmbda=1: Monte-Carlo; e.g. lmbda=0.95)."
+                    if name == "lmbda"
+                    else "."
+                )
+            )
+        self.register_buffer(name, t.clone())
+
+    def _check_time_dim(self, tensordict: TensorDictBase) -> None:
+        if tensordict.batch_dims < 1:
+            raise RuntimeError(
+                f"{type(self).__name__} expects a [*B, T] tensordict with a time dimension, "
+                f"got batch_size={tuple(tensordict.batch_size)}."
+            )
+
+    def _step_inputs(self, tensordict: TensorDictBase):
+        """``(reward, done, terminated, gamma)`` of the transitions: ``terminated`` defaults
+        to ``done``, the discount buffers follow the reward's device, and ``gamma`` is raised
+        to ``steps_to_next_obs`` where the input has it.
+
+        Raises:
+            KeyError: ``("next", reward)`` or ``("next", done)`` is missing.
+        """
+        keys = self.tensor_keys
+        reward = tensordict.get(_next(keys.reward), None)
+        done = tensordict.get(_next(keys.done), None)
+        missing = [_next(k) for k, v in ((keys.reward, reward), (keys.done, done)) if v is None]
+        if missing:
+            raise KeyError(f"{type(self).__name__} needs {missing} in the input tensordict.")
+        terminated = tensordict.get(_next(keys.terminated), default=done)
+        if self.gamma.device != reward.device:
+            self.gamma = self.gamma.to(reward.device)
+            if hasattr(self, "lmbda"):
+                self.lmbda = self.lmbda.to(reward.device)
+        gamma = self.gamma
+        steps_to_next_obs = tensordict.get(keys.steps_to_next_obs, None)
+        if steps_to_next_obs is not None:
+            gamma = gamma ** steps_to_next_obs.view_as(reward)
+        return reward, done, terminated, gamma
+
+    def _gae(self, gamma, value, next_value, reward, done, terminated, time_dim):
+        """TorchRL's GAE(lambda): ``(advantage, value_target)``."""
+        # TorchRL 0.15's vectorised kernel fails for gamma * lmbda == 0 (an empty geometric
+        # series); the loop kernel is exact there and costs nothing extra.
+        vectorized = self.vectorized and bool((self.gamma * self.lmbda) != 0)
+        gae = vec_generalized_advantage_estimate if vectorized else generalized_advantage_estimate
+        return gae(
+            gamma,
+            self.lmbda,
+            value,
+            next_value,
+            reward,
+            done=done,
+            terminated=terminated,
+            time_dim=time_dim,
+        )
+
+    def _standardised(self, adv: torch.Tensor) -> torch.Tensor:
+        """``adv`` standardised over the batch when ``average_gae`` (TorchRL's name)."""
+        if self.average_gae:
+            return (adv - adv.mean()) / adv.std().clamp_min(1e-4)
+        return adv
+
+    @staticmethod
+    def _call_net(net, td: TensorDictBase, params, method: str = "forward") -> TensorDictBase:
+        """``net.<method>(td)``, with the functional ``params`` in the module when given."""
+        ctx = (
+            params.to_module(net, preserve_module_state=False)
+            if params is not None
+            else nullcontext()
+        )
+        with ctx:
+            return getattr(net, method)(td)
+
+    def value_estimate(
+        self,
+        tensordict,
+        params: TensorDictBase | None = None,
+        target_params: TensorDictBase | None = None,
+        time_dim: int | None = None,
+        **kwargs,
+    ) -> torch.Tensor:
+        """The scalar ``value_target`` the estimator writes (CVaRGAE: the CVaR lambda-return;
+        NestedCVaR: the Rockafellar-Uryasev target; RiskPremiumGAE: the lambda-return of
+        ``r + kappa``), without touching the input."""
+        out = self.forward(
+            tensordict.copy(), params=params, target_params=target_params, time_dim=time_dim
+        )
+        return out.get(self.tensor_keys.value_target)
+
+
+class _QuantileEstimator(RiskEstimatorBase):
+    """The keys of the two quantile-critic estimators (:class:`CVaRGAE`, :class:`NestedCVaR`):
+    TorchRL's plus the quantile keys, ``in_keys``/``out_keys`` and ``set_keys``."""
 
     @dataclass
     class _AcceptedKeys(ValueEstimatorBase._AcceptedKeys):
@@ -85,15 +228,6 @@ class _RiskEstimator(ValueEstimatorBase):
     def _network_free_keys(self) -> list:
         """The critic outputs read from the input when there is no ``value_network``."""
         return [self.tensor_keys.value_quantiles]
-
-    @classmethod
-    def for_loss(cls, loss_module, **hyperparams):
-        """Build against ``loss_module``: its ``critic_network`` and, if it has them, its
-        ``alpha`` and ``tail`` (explicit ``hyperparams`` win)."""
-        for name in ("alpha", "tail"):
-            if name not in hyperparams and hasattr(loss_module, name):
-                hyperparams[name] = getattr(loss_module, name)
-        return super().for_loss(loss_module, **hyperparams)
 
     @property
     def in_keys(self):
@@ -154,27 +288,12 @@ class _RiskEstimator(ValueEstimatorBase):
         conf.update(kwargs)
         self._tensor_keys = self._AcceptedKeys(**conf)
 
-    def value_estimate(
-        self,
-        tensordict,
-        params: TensorDictBase | None = None,
-        target_params: TensorDictBase | None = None,
-        time_dim: int | None = None,
-        **kwargs,
-    ) -> torch.Tensor:
-        """The scalar ``value_target`` the estimator writes (CVaRGAE: the CVaR lambda-return;
-        NestedCVaR: the Rockafellar-Uryasev target), without touching the input."""
-        out = self.forward(
-            tensordict.copy(), params=params, target_params=target_params, time_dim=time_dim
-        )
-        return out.get(self.tensor_keys.value_target)
-
 
 @register_value_estimator(
     RiskValueEstimators.CVaRGAE,
     default_kwargs={"gamma": 0.99, "lmbda": 0.95, "differentiable": True},
 )
-class CVaRGAE(_RiskEstimator):
+class CVaRGAE(_QuantileEstimator):
     r"""GAE computed from the CVaR of a quantile critic, plus the critic's quantile targets.
 
     With ``V_alpha(x) = CVaR_alpha(Z(x))`` (``tail="lower"``: the mean of the worst
@@ -198,9 +317,10 @@ class CVaRGAE(_RiskEstimator):
     lambda * mean`` of the next state's return distribution (see
     ``tests/test_objectives.py``), and even at ``lmbda=0`` the sampled ``x_{t+1}`` makes the
     advantage the *mean* over this step's own randomness (the CVaR enters only from the next
-    state on): not the nested CVaR of DESIGN.md. On issue 9's three-state example (risky:
-    5% slip, else +10; safe: +8) this estimator picks risky at ``alpha=0.1`` (measured:
-    every seed, ``lmbda`` 0 and 0.95) where the nested optimum is safe. The atom-wise target
+    state on): not the nested CVaR of DESIGN.md. On the three-state example
+    (:func:`~firl_torchrl.exact.three_state_example`: risky, 5% slip, else +10; safe: +8)
+    this estimator prefers risky at ``alpha=0.1`` where the nested optimum is safe
+    (docs/notes/2026-12-23_house.md). The atom-wise target
     also drops a tail lighter than the lowest level ``1/(2K)`` at every backup.
     ``lmbda -> 1`` is risk-neutral Monte-Carlo.
 
@@ -296,11 +416,8 @@ class CVaRGAE(_RiskEstimator):
         if target not in ("td0", "lambda_shift"):
             raise ValueError(f"target must be 'td0' or 'lambda_shift', got target={target!r}.")
         self.target = target
-        for name, val in (("gamma", gamma), ("lmbda", lmbda)):
-            t = torch.as_tensor(val, dtype=torch.get_default_dtype(), device=self._device)
-            if t.numel() != 1 or not (0.0 <= float(t) <= 1.0):
-                raise ValueError(f"{name} must be a scalar in [0, 1], got {name}={val!r}.")
-            self.register_buffer(name, t.clone())
+        self._register_unit("gamma", gamma)
+        self._register_unit("lmbda", lmbda)
         self.average_gae = average_gae
         self.vectorized = vectorized
         self.time_dim = time_dim
@@ -372,27 +489,9 @@ class CVaRGAE(_RiskEstimator):
         Returns:
             the input, updated in place.
         """
-        if tensordict.batch_dims < 1:
-            raise RuntimeError(
-                "CVaRGAE expects a [*B, T] tensordict with a time dimension, got "
-                f"batch_size={tuple(tensordict.batch_size)}."
-            )
+        self._check_time_dim(tensordict)
         keys = self.tensor_keys
-        reward = tensordict.get(("next", keys.reward), None)
-        done = tensordict.get(("next", keys.done), None)
-        missing = [("next", k) for k, v in ((keys.reward, reward), (keys.done, done)) if v is None]
-        if missing:
-            raise KeyError(f"CVaRGAE needs {missing} in the input tensordict.")
-        terminated = tensordict.get(("next", keys.terminated), default=done)
-        device = reward.device
-        if self.gamma.device != device:
-            self.gamma = self.gamma.to(device)
-            self.lmbda = self.lmbda.to(device)
-        gamma, lmbda = self.gamma, self.lmbda
-        steps_to_next_obs = tensordict.get(keys.steps_to_next_obs, None)
-        if steps_to_next_obs is not None:
-            gamma = gamma ** steps_to_next_obs.view_as(reward)
-
+        reward, done, terminated, gamma = self._step_inputs(tensordict)
         quantiles, next_quantiles = self._get_quantiles(tensordict, params, target_params)
         if quantiles.shape[:-1] != reward.shape[:-1]:
             raise RuntimeError(
@@ -402,28 +501,426 @@ class CVaRGAE(_RiskEstimator):
         value = self._risk_value(quantiles)
         next_value = self._risk_value(next_quantiles)
         time_dim = self._get_time_dim(time_dim, tensordict)
-        # TorchRL 0.15's vectorised kernel fails for gamma * lmbda == 0 (an empty geometric
-        # series); the loop kernel is exact there and costs nothing extra.
-        vectorized = self.vectorized and bool((self.gamma * self.lmbda) != 0)
-        gae = vec_generalized_advantage_estimate if vectorized else generalized_advantage_estimate
-        adv, value_target = gae(
-            gamma,
-            lmbda,
-            value,
-            next_value,
-            reward,
-            done=done,
-            terminated=terminated,
-            time_dim=time_dim,
-        )
+        adv, value_target = self._gae(gamma, value, next_value, reward, done, terminated, time_dim)
         if self.target == "td0":
             target = distributional_td_target(reward, next_quantiles.detach(), gamma, terminated)
         else:
             target = quantiles.detach() + (value_target - value).detach()
-        if self.average_gae:
-            adv = (adv - adv.mean()) / adv.std().clamp_min(1e-4)
+        adv = self._standardised(adv)
         tensordict.set(keys.advantage, adv)
         tensordict.set(keys.value_target, value_target)
         tensordict.set(keys.value, value)
         tensordict.set(keys.value_target_quantiles, target)
+        return tensordict
+
+
+@register_value_estimator(RiskValueEstimators.NestedCVaR, default_kwargs={"gamma": 0.99})
+class NestedCVaR(_QuantileEstimator):
+    r"""Value estimator of the nested-CVaR actor-critic (see the module docstring).
+
+    Reads the nested critic's ``V_alpha(x)`` (``value``, ``"state_value"`` ``[..., 1]``) and
+    tail atoms (``value_quantiles`` ``[..., K]``, the last one read as ``VaR_alpha``) at
+    ``x_t``, and ``V_alpha(x_{t+1})`` (from ``target_params`` when given: a target network),
+    and writes
+
+    * ``value_target_quantiles`` ``[..., 1]``: the one-step target ``y_t`` (one sample; the
+      atoms regress onto it by the quantile loss at the tail levels),
+    * ``value_target`` ``[..., 1]``: the Rockafellar-Uryasev target ``g_t`` (the ``V_alpha``
+      head regresses onto it by least squares),
+    * ``advantage`` ``[..., 1]``: ``A_t = g_t - V_alpha(x_t)``.
+
+    With an action-conditioned critic (:class:`~firl_torchrl.modules.NestedCVaRQCritic`,
+    which also writes the mean ``m(x_t, a_t)`` of ``y`` given the action) the VaR atom is
+    read at ``(x_t, a_t)`` and clipped at ``m``: ``q = min(q_alpha(x_t, a_t), m(x_t, a_t))``.
+
+    Everything is computed without gradients (targets and advantages are constants for the
+    losses). Truncated steps bootstrap on the stored final observation, terminated ones do
+    not. No time dimension is needed: each transition is scored on its own, so the input may
+    be ``[*B, T]`` or a flat ``[N]`` batch of transitions (a replay buffer's sample).
+
+    Args:
+        (all keyword-only)
+        gamma: discount in ``[0, 1]``.
+        value_network: the nested critic (:func:`~firl_torchrl.modules.make_nested_cvar_critic`).
+            ``None``: read ``value``, ``value_quantiles`` and ``("next", value)`` from the input.
+        alpha: CVaR level in ``(0, 1]``. Defaults to ``0.1``.
+        tail: ``"lower"`` (default, returns) or ``"upper"`` (a critic of costs).
+        average_gae: standardise the advantage (TorchRL's name).
+        skip_existing, device, deactivate_vmap: TorchRL's.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from firl_torchrl.modules import make_nested_cvar_critic
+        >>> from firl_torchrl.objectives import NestedCVaR
+        >>> critic = make_nested_cvar_critic(8, in_features=3)
+        >>> est = NestedCVaR(gamma=0.99, value_network=critic, alpha=0.1)
+        >>> td = TensorDict(
+        ...     {
+        ...         "observation": torch.randn(4, 5, 3),
+        ...         "next": {
+        ...             "observation": torch.randn(4, 5, 3),
+        ...             "reward": torch.randn(4, 5, 1),
+        ...             "done": torch.zeros(4, 5, 1, dtype=torch.bool),
+        ...             "terminated": torch.zeros(4, 5, 1, dtype=torch.bool),
+        ...         },
+        ...     },
+        ...     [4, 5],
+        ... )
+        >>> td = est(td)
+        >>> td["advantage"].shape, td["value_target"].shape, td["value_target_quantiles"].shape
+        (torch.Size([4, 5, 1]), torch.Size([4, 5, 1]), torch.Size([4, 5, 1]))
+    """
+
+    def __init__(
+        self,
+        *,
+        gamma: float | torch.Tensor,
+        value_network: TensorDictModule | None,
+        alpha: float = 0.1,
+        tail: Tail = "lower",
+        average_gae: bool = False,
+        skip_existing: bool | None = None,
+        device: torch.device | None = None,
+        deactivate_vmap: bool = False,
+    ):
+        super().__init__(
+            value_network=value_network,
+            differentiable=False,
+            skip_existing=skip_existing,
+            device=device,
+            deactivate_vmap=deactivate_vmap,
+        )
+        self.alpha = check_alpha(alpha)
+        self.tail = _check_tail(tail)
+        self._register_unit("gamma", gamma)
+        self.average_gae = average_gae
+
+    def _network_free_keys(self) -> list:
+        return [self.tensor_keys.value, self.tensor_keys.value_quantiles]
+
+    def _critic(self, td: TensorDictBase, params) -> TensorDictBase:
+        net = self.value_network
+        return self._call_net(net, td.select(*net.in_keys, strict=False), params)
+
+    def _values(self, tensordict, params, target_params):
+        keys = self.tensor_keys
+        if self.value_network is None:
+            got = {
+                k: tensordict.get(k, None)
+                for k in (keys.value, keys.value_quantiles, _next(keys.value))
+            }
+            missing = [k for k, v in got.items() if v is None]
+            if missing:
+                raise KeyError(
+                    f"NestedCVaR has no value_network and the input lacks {missing}: pass the "
+                    "nested critic (make_nested_cvar_critic) as value_network or write "
+                    "V_alpha and its tail atoms under these keys."
+                )
+            return got[keys.value], got[keys.value_quantiles], got[_next(keys.value)], None
+        if params is not None:
+            params = params.detach()
+            if target_params is None:
+                target_params = params
+        cur = self._critic(tensordict, params)
+        nxt = self._critic(tensordict.get("next"), target_params)
+        out = []
+        for src, key in ((cur, keys.value), (cur, keys.value_quantiles), (nxt, keys.value)):
+            val = src.get(key, None)
+            if val is None:
+                raise KeyError(
+                    f"the critic did not write {key!r}; its out_keys are "
+                    f"{self.value_network.out_keys}. NestedCVaR needs V_alpha and the tail "
+                    "atoms: use make_nested_cvar_critic, or set_keys(value=..., "
+                    "value_quantiles=...)."
+                )
+            out.append(val)
+        mean_key = getattr(self.value_network, "mean_key", None)  # NestedCVaRQCritic
+        return (*out, None if mean_key is None else cur.get(mean_key, None))
+
+    @dispatch
+    def forward(
+        self,
+        tensordict: TensorDictBase,
+        *,
+        params: TensorDictBase | None = None,
+        target_params: TensorDictBase | None = None,
+        time_dim: int | None = None,
+    ) -> TensorDictBase:
+        """Write ``advantage``, ``value_target``, ``value`` and ``value_target_quantiles``.
+
+        Args:
+            tensordict: transitions with the critic's inputs at the root and under ``"next"``,
+                and ``("next", "reward")``, ``("next", "done")``, ``("next", "terminated")``
+                (``terminated`` defaults to ``done``).
+
+        Keyword Args:
+            params: functional critic parameters for ``x_t`` (detached here).
+            target_params: parameters for ``V_alpha(x_{t+1})`` (a target network); default
+                ``params``.
+            time_dim: accepted for TorchRL compatibility and unused (transitions are scored
+                one by one).
+
+        Returns:
+            the input, updated in place.
+        """
+        keys = self.tensor_keys
+        reward, _, terminated, gamma = self._step_inputs(tensordict)
+        with torch.no_grad():
+            value, atoms, next_value, mean = self._values(tensordict, params, target_params)
+            if value.shape != reward.shape or atoms.shape[:-1] != reward.shape[:-1]:
+                raise RuntimeError(
+                    f"critic outputs V {tuple(value.shape)} and atoms {tuple(atoms.shape)} do "
+                    f"not match the reward {tuple(reward.shape)}: expected [..., 1] and "
+                    "[..., K] against [..., 1]."
+                )
+            var = atoms[..., -1:]
+            if mean is not None:  # an action-conditioned critic: VaR <= m(x, a) here
+                var = torch.minimum(var, mean)
+            y, g, adv = nested_cvar_advantage(
+                reward,
+                terminated,
+                value,
+                var,
+                next_value,
+                gamma,
+                self.alpha,
+                self.tail,
+            )
+            adv = self._standardised(adv)
+        tensordict.set(keys.advantage, adv)
+        tensordict.set(keys.value_target, g)
+        tensordict.set(keys.value, value)
+        tensordict.set(keys.value_target_quantiles, y)
+        return tensordict
+
+
+def _head_keys_of(net) -> tuple:
+    return tuple(getattr(net, "head_keys", (PREMIUM_EVENT_LOGIT, PREMIUM_Y_OTHER, PREMIUM_Y_EVENT)))
+
+
+@register_value_estimator(
+    RiskValueEstimators.PremiumGAE, default_kwargs={"gamma": 0.99, "lmbda": 0.95}
+)
+class RiskPremiumGAE(RiskEstimatorBase):
+    r"""GAE(lambda) on the premium-adjusted reward ``r~ = r + kappa(x, a)`` (module docstring).
+
+    .. math::
+
+        \kappa_t = \kappa\big(\hat p(x_t, a_t),\ \hat y_\mathrm{event}(x_t, a_t),\
+            \hat y_\mathrm{other}(x_t, a_t)\big) \le 0, \qquad
+        \delta_t = r_t + \kappa_t + \gamma (1 - \mathrm{terminated}_t) V(x_{t+1}) - V(x_t),
+
+    ``A_t = sum_l (gamma lambda)^l delta_{t+l}`` (cut at ``done``) by TorchRL's
+    :func:`~torchrl.objectives.value.functional.vec_generalized_advantage_estimate`, and
+    ``value_target = A + V``. ``kappa`` is the closed form
+    :func:`~firl_torchrl.risk.premium.two_point_kappa` (0 at ``alpha = 1``).
+
+    Writes ``advantage``, ``value_target``, ``value`` (``V(x_t)``), ``kappa``
+    (``("premium", "kappa")``) and ``premium_target`` (``("premium", "target")``): the head's
+    regression target ``y_t = r_t + gamma (1 - terminated_t) V'(x_{t+1})`` with ``V'`` from
+    ``target_params`` when given (a target critic), else from ``params``. All without gradients.
+
+    Args:
+        (all keyword-only)
+        gamma: discount in ``[0, 1]``.
+        lmbda: GAE lambda in ``[0, 1]``.
+        value_network: a :class:`~firl_torchrl.modules.RiskPremiumCritic` (``V`` and the head).
+        alpha: CVaR level in ``(0, 1]``. Defaults to ``0.1``.
+        average_gae: standardise the advantage.
+        vectorized: TorchRL's vectorised GAE kernel.
+        time_dim: the input's time dimension (default: the one named ``"time"``, else the last).
+        skip_existing, device, deactivate_vmap: TorchRL's.
+
+    Keys (``set_keys``): TorchRL's estimator keys plus ``event`` (read under ``"next"``; default
+    ``("task", "fall")``, the tasks' fall flag; ``"terminated"`` for any TorchRL env),
+    ``kappa``, ``premium_target`` (written) and ``event_logit``, ``y_other``, ``y_event``
+    (the head's outputs).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from firl_torchrl.modules import make_risk_premium_critic
+        >>> from firl_torchrl.objectives import RiskPremiumGAE
+        >>> critic = make_risk_premium_critic(in_features=3, num_actions=2)
+        >>> est = RiskPremiumGAE(gamma=0.99, lmbda=0.95, value_network=critic, alpha=0.1)
+        >>> B, T = 4, 5
+        >>> td = TensorDict(
+        ...     {
+        ...         "observation": torch.randn(B, T, 3),
+        ...         "action": torch.randint(2, (B, T)),
+        ...         "next": {
+        ...             "observation": torch.randn(B, T, 3),
+        ...             "reward": torch.randn(B, T, 1),
+        ...             "done": torch.zeros(B, T, 1, dtype=torch.bool),
+        ...             "terminated": torch.zeros(B, T, 1, dtype=torch.bool),
+        ...             "task": {"fall": torch.zeros(B, T, 1, dtype=torch.bool)},
+        ...         },
+        ...     },
+        ...     [B, T],
+        ... )
+        >>> td = est(td)
+        >>> td["advantage"].shape, bool((td["premium", "kappa"] <= 0).all())
+        (torch.Size([4, 5, 1]), True)
+    """
+
+    @dataclass
+    class _AcceptedKeys(ValueEstimatorBase._AcceptedKeys):
+        """TorchRL's estimator keys plus the premium keys.
+
+        Attributes:
+            event: the event flag under ``"next"`` (``[..., 1]`` bool). Defaults to
+                ``("task", "fall")``.
+            kappa: where ``kappa_t`` is written. Defaults to ``("premium", "kappa")``.
+            premium_target: where ``y_t`` is written. Defaults to ``("premium", "target")``.
+            event_logit, y_other, y_event: the head's outputs (read).
+        """
+
+        event: NestedKey = _keys.TASK_FALL
+        kappa: NestedKey = PREMIUM_KAPPA
+        premium_target: NestedKey = PREMIUM_TARGET
+        event_logit: NestedKey = PREMIUM_EVENT_LOGIT
+        y_other: NestedKey = PREMIUM_Y_OTHER
+        y_event: NestedKey = PREMIUM_Y_EVENT
+
+    default_keys = _AcceptedKeys
+    _FROM_LOSS = ("alpha",)
+
+    def __init__(
+        self,
+        *,
+        gamma: float | torch.Tensor,
+        lmbda: float | torch.Tensor,
+        value_network: TensorDictModuleBase,
+        alpha: float = 0.1,
+        average_gae: bool = False,
+        vectorized: bool = True,
+        time_dim: int | None = None,
+        skip_existing: bool | None = None,
+        device: torch.device | None = None,
+        deactivate_vmap: bool = False,
+    ):
+        if value_network is None or not hasattr(value_network, "head"):
+            raise TypeError(
+                "RiskPremiumGAE needs a RiskPremiumCritic as value_network (V(x) and the event "
+                "head at (x, a)); build it with firl_torchrl.modules.make_risk_premium_critic, "
+                f"got {type(value_network).__name__}."
+            )
+        super().__init__(
+            value_network=value_network,
+            differentiable=False,
+            skip_existing=skip_existing,
+            device=device,
+            deactivate_vmap=deactivate_vmap,
+        )
+        self.alpha = alpha
+        self._register_unit("gamma", gamma)
+        self._register_unit("lmbda", lmbda)
+        self.average_gae = average_gae
+        self.vectorized = vectorized
+        self.time_dim = time_dim
+
+    @property
+    def alpha(self) -> float:
+        """CVaR level in ``(0, 1]`` (validated when set)."""
+        return self._alpha
+
+    @alpha.setter
+    def alpha(self, value: float) -> None:
+        self._alpha = check_alpha(value)
+
+    @property
+    def in_keys(self):
+        net_in = list(self.value_network.in_keys)
+        k = self.tensor_keys
+        return net_in + [
+            _next(k.reward),
+            _next(k.done),
+            _next(k.terminated),
+            _next(k.event),
+            *[_next(x) for x in self.value_network.obs_keys],
+        ]
+
+    @property
+    def out_keys(self):
+        k = self.tensor_keys
+        return [k.advantage, k.value_target, k.value, k.kappa, k.premium_target]
+
+    def premium(self, tensordict: TensorDictBase, params=None) -> torch.Tensor:
+        """``kappa(x, a)`` ``[..., 1]`` of the head at the input's pairs (no gradients)."""
+        net = self.value_network
+        with torch.no_grad():
+            out = self._call_net(net, tensordict.select(*net.in_keys, strict=False), params, "head")
+            logit, y_other, y_event = (out.get(k) for k in _head_keys_of(net))
+            if self._alpha == 1.0:
+                return torch.zeros_like(logit)
+            return two_point_kappa(torch.sigmoid(logit), y_event, y_other, self._alpha)
+
+    @dispatch
+    def forward(
+        self,
+        tensordict: TensorDictBase,
+        *,
+        params: TensorDictBase | None = None,
+        target_params: TensorDictBase | None = None,
+        time_dim: int | None = None,
+    ) -> TensorDictBase:
+        """Write the advantage and the targets (see the class docstring).
+
+        Args:
+            tensordict: ``[*B, T]`` transitions with the critic's inputs and the action at the
+                root, the observation, ``reward``, ``done``, ``terminated`` and the event flag
+                under ``"next"``.
+
+        Keyword Args:
+            params: functional critic parameters (detached here).
+            target_params: parameters of the target critic for the head's ``y`` targets.
+            time_dim: overrides the time dimension.
+        """
+        self._check_time_dim(tensordict)
+        k = self.tensor_keys
+        reward, done, terminated, gamma = self._step_inputs(tensordict)
+        nxt = tensordict.get("next")
+        if self._alpha < 1.0 and nxt.get(k.event, None) is None:
+            raise KeyError(
+                f"RiskPremiumGAE needs the event flag {_next(k.event)!r} (the head's "
+                "classifier target); set_keys(event='terminated') for an env without a fall "
+                "flag."
+            )
+        net = self.value_network
+        if params is not None:
+            params = params.detach()
+        with torch.no_grad():
+            cur = tensordict.select(*net.in_keys, strict=False).copy()
+            cur = self._call_net(net, self._call_net(net, cur, params), params, "head")
+            value = cur.get(net.value_key)
+            if value.shape != reward.shape:
+                raise RuntimeError(
+                    f"the critic's V {tuple(value.shape)} does not match the reward "
+                    f"{tuple(reward.shape)}: expected [..., 1]."
+                )
+            obs_next = nxt.select(*net.obs_keys)
+            next_value = self._call_net(net, obs_next.copy(), params).get(net.value_key)
+            next_target = (
+                next_value
+                if target_params is None
+                else self._call_net(net, obs_next.copy(), target_params.detach()).get(net.value_key)
+            )
+            if self._alpha == 1.0:
+                kappa = torch.zeros_like(reward)
+            else:
+                logit, y_other, y_event = (cur.get(key) for key in _head_keys_of(net))
+                kappa = two_point_kappa(torch.sigmoid(logit), y_event, y_other, self._alpha)
+            time_dim = self._get_time_dim(time_dim, tensordict)
+            adv, value_target = self._gae(
+                gamma, value, next_value, reward + kappa, done, terminated, time_dim
+            )
+            not_term = (~terminated.bool()).to(reward.dtype)
+            y = reward + gamma * not_term * next_target
+            adv = self._standardised(adv)
+        tensordict.set(k.advantage, adv)
+        tensordict.set(k.value_target, value_target)
+        tensordict.set(k.value, value)
+        tensordict.set(k.kappa, kappa)
+        tensordict.set(k.premium_target, y)
         return tensordict

@@ -15,7 +15,7 @@ The table (:func:`summary_rows`, :func:`to_markdown`), one row per method:
   **energy/m**, **CVaR_0.1 impact**: mean ± std over the seeds;
 * **reaches the goal**: ``k of n`` training seeds whose success rate is at least
   :data:`REACH_MIN` (a seed below it stood still or failed: a trap, counted, not averaged);
-* on a terrain task (an env with a :class:`~firl_torchrl.envs.terrain_lattice.TerrainLayout`),
+* on a terrain task (an env with a :class:`~firl_torchrl.exact.terrain_lattice.TerrainLayout`),
   **slip-region paths**: how many of :data:`PATH_EPISODES` deterministic paths per seed
   (pooled) enter the slip region, classified the lattice's way
   (:func:`classify_paths`); ``runs.csv`` has the per-seed counts.
@@ -104,10 +104,11 @@ def load_actor(run_dir: str | Path):
     from omegaconf import OmegaConf
 
     from firl_torchrl.recipes import graph
+    from firl_torchrl.recipes.checkpoint import load_checkpoint
 
     path = Path(run_dir)
     folder = path.parent if path.is_file() else path
-    ckpt = graph.load_checkpoint(path)
+    ckpt = load_checkpoint(path)
     cfg = (
         OmegaConf.create(ckpt["config"])
         if "config" in ckpt
@@ -162,11 +163,11 @@ def evaluate_checkpoint(
         RecipeError: ``checkpoint`` is not a firl checkpoint.
         (Both name ``checkpoint=<the value>`` first.)
     """
-    from firl_torchrl.recipes import graph
+    from firl_torchrl.recipes.checkpoint import load_checkpoint
     from firl_torchrl.recipes.config import RecipeError
 
     try:
-        graph.load_checkpoint(checkpoint)
+        load_checkpoint(checkpoint)
     except (FileNotFoundError, RecipeError) as err:
         raise type(err)(f"checkpoint={checkpoint}: {err}") from None
     actor, cfg = load_actor(checkpoint)
@@ -245,7 +246,7 @@ def classify_paths(paths: Sequence[torch.Tensor], terrain: Any) -> dict[str, int
     reach the goal, the lattice's way.
 
     A path enters the slip region if any of its segments has friction-ellipse use ``u >= 1``
-    (:meth:`~firl_torchrl.envs.terrain_lattice.TerrainLayout.path_utilisation`, the lattice's
+    (:meth:`~firl_torchrl.exact.terrain_lattice.TerrainLayout.path_utilisation`, the lattice's
     ``enters_slip_region``: the exact task-reward optimum's "Blind Ascent" does, the shaped
     optima do not, docs/terrain_exact.md); it reaches the goal if its last point lies within
     ``goal_radius + 0.3`` m of the goal (the last recorded step is inside the disc).
@@ -255,7 +256,7 @@ def classify_paths(paths: Sequence[torch.Tensor], terrain: Any) -> dict[str, int
 
     Examples:
         >>> import torch
-        >>> from firl_torchrl.envs.terrain_lattice import TerrainLayout
+        >>> from firl_torchrl.exact.terrain_lattice import TerrainLayout
         >>> y = torch.linspace(0, 10, 41)
         >>> up = torch.stack((torch.zeros(41), y, torch.zeros(41)), -1)  # the fall line
         >>> classify_paths([up, up[:2]], TerrainLayout())
@@ -536,13 +537,13 @@ def exact_paths(layout) -> dict[str, torch.Tensor]:
 
     (a) task reward, mean (PPO's objective); (b) shaped, mean (PPO+Finsler); (c) task,
     nested CVaR_0.1 (dist_ppo); (d) shaped, nested CVaR_0.1 (FiRL): each solved exactly
-    (:func:`~firl_torchrl.envs.terrain_lattice.solve_terrain` on
-    :func:`~firl_torchrl.envs.terrain_lattice.terrain_lattice`, the objectives
-    :data:`~firl_torchrl.envs.terrain_lattice.OBJECTIVES`; about a second in all), keyed by
+    (:func:`~firl_torchrl.exact.terrain_lattice.solve_terrain` on
+    :func:`~firl_torchrl.exact.terrain_lattice.terrain_lattice`, the objectives
+    :data:`~firl_torchrl.exact.terrain_lattice.OBJECTIVES`; about a second in all), keyed by
     :data:`firl_torchrl.plots.EXACT_LABELS` (what :func:`firl_torchrl.plots.trajectories`
     draws).
     """
-    from firl_torchrl.envs.terrain_lattice import (
+    from firl_torchrl.exact.terrain_lattice import (
         OBJECTIVES,
         path_report,
         solve_terrain,
@@ -563,13 +564,13 @@ def exact_paths(layout) -> dict[str, torch.Tensor]:
 
 
 def task_terrain(cfg) -> Any:
-    """The :class:`~firl_torchrl.envs.terrain_lattice.TerrainLayout` of ``cfg``'s task env
+    """The :class:`~firl_torchrl.exact.terrain_lattice.TerrainLayout` of ``cfg``'s task env
     (its base env's ``terrain`` attribute, ``task.env_kwargs`` applied), or ``None`` when the
     env has none: decided by the env, not by the task id."""
     from omegaconf import OmegaConf
 
     from firl_torchrl.envs import make_env
-    from firl_torchrl.envs.terrain_lattice import TerrainLayout
+    from firl_torchrl.exact.terrain_lattice import TerrainLayout
 
     env = make_env(
         cfg.task.id, num_envs=1, **OmegaConf.to_container(cfg.task.env_kwargs, resolve=True)

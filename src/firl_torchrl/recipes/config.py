@@ -304,7 +304,7 @@ class TaskConfig:
     ``finsler`` holds the evaluation (and shaping) weights of the Finsler cost,
     ``cost_coef`` the ``reward_coef`` of the methods that shape the reward. ``fall_cost``
     (default off) adds the evaluation's fall term to that shaping
-    (:class:`~firl_torchrl.recipes.graph.FallCost`): ``reward = task_reward - cost_coef / dt
+    (:class:`~firl_torchrl.transforms.FallCost`): ``reward = task_reward - cost_coef / dt
     * (F dt + fall_penalty * fall)`` per step.
     """
 
@@ -339,7 +339,7 @@ class CollectorSection:
     ``MultiSyncCollector`` (``num_workers > 1``) or ``Collector(backend="ray", ...)``;
     ``sync=false``: overlapped with the update in worker processes
     (:class:`~firl_torchrl.recipes.overlap.OverlapCollector`). ``sync`` and ``num_workers``
-    take ``auto`` (:func:`~firl_torchrl.recipes.train.resolve_speed`)."""
+    take ``auto`` (:func:`~firl_torchrl.recipes.speed.resolve_speed`)."""
 
     frames_per_batch: int = 2048
     total_frames: int = 1_000_000
@@ -404,7 +404,7 @@ class TrainConfig:
     device: str = "cpu"
     torch_threads: int = 1
     #: ``torch.compile`` the minibatch loss (forward + backward),
-    #: :func:`~firl_torchrl.recipes.train.compile_loss`; true, false or auto
+    #: :func:`~firl_torchrl.recipes.speed.compile_loss`; true, false or auto
     compile: Any = "auto"
     hidden: list[int] = field(default_factory=lambda: [64, 64])
     run_dir: str | None = None

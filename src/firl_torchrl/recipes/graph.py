@@ -2,8 +2,11 @@ r"""The training graph, built from a composed recipe (:func:`~firl_torchrl.recip
 
 One function per node of the graph, in data-flow order::
 
-    make_env_factory -> make_actor / make_critic -> make_collector -> make_replay_buffer
-    -> make_loss / make_value_estimator -> make_optimizer -> make_logger -> checkpoints
+    make_env_factory -> make_actor / make_critic -> make_collector
+    -> make_loss / make_value_estimator -> make_optimizer -> make_logger
+
+(the minibatches of an epoch: :func:`~firl_torchrl.recipes.train.epoch_minibatches`; seeds and
+checkpoints: :mod:`firl_torchrl.recipes.checkpoint`).
 
 Every method of the recipes is built from the same nodes; only the config differs
 (``method.finsler``: the reward shaping transform, ``method.critic``: a name of the critic
@@ -15,17 +18,13 @@ The training env of every method carries, after the task's own transforms,
 
 1. the method's :class:`~firl_torchrl.transforms.FinslerTransform` when it shapes the reward
    (``reward = task_reward - reward_coef * F``), followed, with ``task.fall_cost: true``, by
-   :class:`FallCost` (``reward -= reward_coef / dt * fall_penalty * fall``), so the shaping
+   :class:`~firl_torchrl.transforms.FallCost` (``reward -= reward_coef / dt * fall_penalty * fall``), so the shaping
    penalty of an episode is ``reward_coef / dt`` times the evaluation's episode cost
    ``sum F dt + fall_penalty * fall``;
 2. a monitoring :class:`~firl_torchrl.transforms.FinslerTransform` with the task's
    evaluation weights (``"finsler_cost"``; merged with 1. when the weights coincide) and an
    :class:`~firl_torchrl.transforms.EnergyMeter`, so every method reports the same
    episode cost ``sum F dt + fall_penalty * fall`` and its CVaR during training.
-
-**Checkpoints** (:func:`save_checkpoint`) are written atomically: ``torch.save`` to a
-temporary file in the run folder, ``fsync``, then ``os.replace`` onto ``checkpoint.pt``; a
-crash during the write leaves the previous checkpoint untouched.
 """
 
 from __future__ import annotations
@@ -33,36 +32,28 @@ from __future__ import annotations
 import functools
 import inspect
 import os
-import random
 import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.collectors import Collector, MultiSyncCollector
-from torchrl.data import LazyTensorStorage, ReplayBuffer
-from torchrl.data.replay_buffers import SamplerWithoutReplacement
-from torchrl.envs import Compose, EnvBase, RewardSum, Transform, TransformedEnv
+from torchrl.envs import Compose, EnvBase, RewardSum, TransformedEnv
 
-from firl_torchrl import keys
+from firl_torchrl._deprecated import moved
 from firl_torchrl.recipes.config import RecipeError
 
 __all__ = [
-    "CHECKPOINT",
     "CRITICS",
     "CriticSpec",
-    "FallCost",
     "build_train_env",
     "critic_spec",
-    "load_checkpoint",
-    "load_resume_checkpoint",
     "make_actor",
     "make_collector",
     "make_critic",
@@ -70,20 +61,11 @@ __all__ = [
     "make_logger",
     "make_loss",
     "make_optimizer",
-    "make_replay_buffer",
     "make_value_estimator",
     "register_critic",
-    "rng_state",
-    "save_checkpoint",
-    "seed_everything",
-    "set_rng_state",
     "truncate_csv_logs",
 ]
 
-#: file name of the latest checkpoint in a run folder
-CHECKPOINT = "checkpoint.pt"
-#: what every checkpoint of :func:`~firl_torchrl.recipes.train.train` holds
-_CHECKPOINT_KEYS = ("iteration",)
 _WEIGHT_KEYS = ("w_energy", "w_drift", "w_friction", "beta", "lam", "grade_gain")
 #: the task's geometry in ``task.finsler``, given to every FinslerTransform of the task
 #: (``up_key: null``: the drift prices the climb rate on the against-gravity ``e_z``, as the
@@ -92,91 +74,7 @@ _GEOMETRY_KEYS = ("up_key",)
 _DEFAULT_WEIGHT = {k: 0.0 if k == "grade_gain" else 1.0 for k in _WEIGHT_KEYS}
 
 
-# ----------------------------------------------------------------------------- seeds
-def seed_everything(seed: int) -> None:
-    """Seed Python's ``random``, NumPy and torch."""
-    random.seed(seed)
-    np.random.seed(seed % 2**32)
-    torch.manual_seed(seed)
-
-
-def rng_state() -> dict[str, Any]:
-    """The global RNG states (Python, NumPy, torch), for a checkpoint."""
-    return {
-        "python": random.getstate(),
-        "numpy": np.random.get_state(),
-        "torch": torch.get_rng_state(),
-    }
-
-
-def set_rng_state(state: dict[str, Any]) -> None:
-    """Restore :func:`rng_state`."""
-    random.setstate(state["python"])
-    np.random.set_state(state["numpy"])
-    torch.set_rng_state(state["torch"])
-
-
 # ------------------------------------------------------------------------------ envs
-class FallCost(Transform):
-    r"""Subtracts ``coef * fall`` from the reward at every step (``fall``: the task's flag).
-
-    .. math:: r_t \leftarrow r_t - \text{coef} \cdot \mathbb{1}[\text{fall}_t]
-
-    The recipes append it after the shaping :class:`~firl_torchrl.transforms.FinslerTransform`
-    with ``coef = reward_coef / dt * fall_penalty``: the per-step training cost is then
-    ``c_t = F_t dt + fall_penalty * fall_t`` (the evaluation's episode cost,
-    :func:`firl_torchrl.evaluation.metrics.episode_cost`, summed over the episode) and
-    ``reward = task_reward - (reward_coef / dt) * c_t``. ``"task_reward"`` (written by the
-    FinslerTransform) keeps the untouched task reward.
-
-    Args:
-        coef: non-negative penalty per fall (reward units).
-        fall_key: the task's per-step fall flag (``[..., 1]`` bool).
-        reward_key: the reward entry shaped.
-
-    Examples:
-        >>> import torch
-        >>> from tensordict import TensorDict
-        >>> t = FallCost(4.0)
-        >>> td = TensorDict({"reward": torch.ones(2, 1),
-        ...                  "task": {"fall": torch.tensor([[True], [False]])}}, [2])
-        >>> t._call(td)["reward"].squeeze(-1)
-        tensor([-3.,  1.])
-    """
-
-    def __init__(
-        self,
-        coef: float,
-        *,
-        fall_key: Any = keys.TASK_FALL,
-        reward_key: Any = "reward",
-    ) -> None:
-        if not (isinstance(coef, (int, float)) and coef >= 0):
-            raise ValueError(
-                f"coef must be a non-negative number (reward -= coef * fall), got coef={coef!r}."
-            )
-        super().__init__(in_keys=[fall_key], out_keys=[reward_key])
-        self.coef = float(coef)
-        self.fall_key, self.reward_key = fall_key, reward_key
-
-    def _call(self, next_tensordict):
-        reward = next_tensordict.get(self.reward_key, None)
-        fall = next_tensordict.get(self.fall_key, None)
-        if reward is None or fall is None:
-            raise KeyError(
-                f"FallCost needs {self.reward_key!r} and {self.fall_key!r} in the step data; "
-                "set task.fall_cost=false for a task without a fall flag."
-            )
-        next_tensordict.set(self.reward_key, reward - self.coef * fall.to(reward.dtype))
-        return next_tensordict
-
-    def _reset(self, tensordict, tensordict_reset):
-        return tensordict_reset
-
-    def extra_repr(self) -> str:
-        return f"coef={self.coef}"
-
-
 def build_train_env(
     task_id: str,
     num_envs: int | None,
@@ -197,12 +95,12 @@ def build_train_env(
         monitor: the task's evaluation Finsler weights (written to ``"finsler_cost"``).
         seed: env seed.
         fall_penalty: with ``shaping``, also subtract ``reward_coef / dt * fall_penalty`` at a
-            fall (:class:`FallCost`; ``None``: no fall term).
+            fall (:class:`~firl_torchrl.transforms.FallCost`; ``None``: no fall term).
         episode_return: also write TorchRL's ``RewardSum`` ``"episode_reward"`` (what the
             CPPO trajectory constraint reads).
     """
     from firl_torchrl.envs import make_env
-    from firl_torchrl.transforms import EnergyMeter, FinslerTransform
+    from firl_torchrl.transforms import EnergyMeter, FallCost, FinslerTransform
     from firl_torchrl.transforms.energy import env_dt
 
     kwargs = dict(env_kwargs)
@@ -436,13 +334,13 @@ def make_collector(cfg: DictConfig, policy: nn.Module, seed: int, total_frames: 
     ``collector.sync=false``: an :class:`~firl_torchrl.recipes.overlap.OverlapCollector` of
     ``num_workers`` processes that share ``task.num_envs`` sims and collect the next batch
     during the update (``backend`` direct or process). The speed keys must be resolved
-    (:func:`~firl_torchrl.recipes.train.resolve_speed`; ``auto`` raises here).
+    (:func:`~firl_torchrl.recipes.speed.resolve_speed`; ``auto`` raises here).
     """
     c = cfg.collector
     if c.sync == "auto" or c.num_workers == "auto":
         raise RecipeError(
             "make_collector needs collector.sync and collector.num_workers resolved; pass "
-            "firl_torchrl.recipes.train.resolve_speed(cfg)."
+            "firl_torchrl.recipes.speed.resolve_speed(cfg)."
         )
     fpb = int(c.frames_per_batch)
     num_envs = int(cfg.task.num_envs)
@@ -507,15 +405,6 @@ def make_collector(cfg: DictConfig, policy: nn.Module, seed: int, total_frames: 
             f"collector.backend must be 'direct', 'process' or 'ray', got {backend!r}."
         )
     return Collector(env_fn, policy, auto_register_policy_transforms=False, **common)
-
-
-def make_replay_buffer(cfg: DictConfig) -> ReplayBuffer:
-    """``LazyTensorStorage(frames_per_batch)`` + ``SamplerWithoutReplacement``, minibatches."""
-    return ReplayBuffer(
-        storage=LazyTensorStorage(int(cfg.collector.frames_per_batch), device=cfg.device),
-        sampler=SamplerWithoutReplacement(),
-        batch_size=int(cfg.ppo.mini_batch_size),
-    )
 
 
 # ------------------------------------------------------------------------------ loss
@@ -673,86 +562,22 @@ def make_logger(cfg: DictConfig, run_dir: Path, resume_step: int | None = None):
     return instantiate(node)
 
 
-# ----------------------------------------------------------------------- checkpoints
-def save_checkpoint(path: str | os.PathLike, state: dict[str, Any]) -> Path:
-    """Write ``state`` to ``path`` atomically (temp file in the same folder, fsync, replace).
-
-    Examples:
-        >>> import tempfile, torch
-        >>> from pathlib import Path
-        >>> d = Path(tempfile.mkdtemp())
-        >>> p = save_checkpoint(d / "checkpoint.pt", {"iteration": 3})
-        >>> load_checkpoint(d)["iteration"], sorted(x.name for x in d.iterdir())
-        (3, ['checkpoint.pt'])
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            torch.save(state, fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
-
-
-def load_checkpoint(run_dir: str | os.PathLike) -> dict[str, Any]:
-    """Load ``<run_dir>/checkpoint.pt`` (or a checkpoint file itself).
-
-    Raises:
-        FileNotFoundError: no such file, or a folder without a checkpoint (the message says
-            which file was expected).
-        RecipeError: the file is not a firl checkpoint (not a torch file, truncated, empty,
-            or a torch file without the keys :func:`~firl_torchrl.recipes.train.train` writes).
-    """
-    p = Path(run_dir)
-    if p.is_dir():
-        p = p / CHECKPOINT
-    if not p.is_file():
-        if p.parent == Path(run_dir):  # a folder without checkpoint.pt
-            raise FileNotFoundError(
-                f"no checkpoint in {str(run_dir)!r}: expected {str(p)!r}. A run folder gets its "
-                "checkpoint.pt after its first checkpoint interval or at exit."
+# moved out of the graph (one release of the old path, with a DeprecationWarning)
+__getattr__ = moved(
+    __name__,
+    {
+        "FallCost": "firl_torchrl.transforms",
+        **{
+            name: "firl_torchrl.recipes.checkpoint"
+            for name in (
+                "CHECKPOINT",
+                "load_checkpoint",
+                "load_resume_checkpoint",
+                "rng_state",
+                "save_checkpoint",
+                "seed_everything",
+                "set_rng_state",
             )
-        raise FileNotFoundError(
-            f"{str(p)!r} does not exist: give a firl run folder or its {CHECKPOINT}."
-        )
-    try:
-        ckpt = torch.load(p, map_location="cpu", weights_only=False)
-    except Exception as err:  # UnpicklingError, EOFError, RuntimeError (zip), ...
-        reason = str(err).splitlines()[0] if str(err) else "empty or truncated"
-        raise RecipeError(
-            f"{str(p)!r} is not a firl checkpoint ({type(err).__name__}: {reason}); give the "
-            f"{CHECKPOINT} that firl train writes in a run folder."
-        ) from None
-    missing = (
-        [k for k in _CHECKPOINT_KEYS if k not in ckpt] if isinstance(ckpt, dict) else ["a dict"]
-    )
-    if missing:
-        raise RecipeError(
-            f"{str(p)!r} is not a firl checkpoint (it lacks {missing}); give the "
-            f"{CHECKPOINT} that firl train writes in a run folder."
-        )
-    return ckpt
-
-
-def load_resume_checkpoint(run_dir: str | os.PathLike) -> dict[str, Any]:
-    """:func:`load_checkpoint` for ``resume=<run_dir>``: its errors name the ``resume`` value.
-
-    Raises:
-        FileNotFoundError: no checkpoint there (the message says to start a new run).
-        RecipeError: the file is not a firl checkpoint.
-    """
-    try:
-        return load_checkpoint(run_dir)
-    except FileNotFoundError as err:
-        raise FileNotFoundError(
-            f"resume={run_dir}: {err} Start a new run instead of resuming."
-        ) from None
-    except RecipeError as err:
-        raise RecipeError(f"resume={run_dir}: {err}") from None
+        },
+    },
+)

@@ -20,7 +20,7 @@ for whatever of it the update did not cover.
 Why not TorchRL's ``MultiAsyncCollector`` (``Collector(num_collectors=1, sync=False)``):
 its workers read the policy weights from shared memory, so an ``update_policy_weights_()``
 during a batch switches the policy in the middle of it, at a point set by timing
-(measured: every batch after the first held two policies); the run is then neither a fixed
+(a batch can hold two policies; docs/notes/2026-12-23_house.md); the run is then neither a fixed
 lag nor reproducible. Here the weights travel with the request (a flat copy of the actor's
 parameters), so batch ``k`` is a function of the requests alone: a run is bit-reproducible
 on one machine, and a checkpoint records the weights of the batch in flight

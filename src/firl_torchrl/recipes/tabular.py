@@ -1,20 +1,20 @@
 r"""Train FiRL's losses on a finite MDP and judge the result against the exact solver.
 
-The recipe of issue 9's ground-truth tests, top to bottom (CleanRL-style, TorchRL parts):
+The recipe of the ground-truth tests (``tests/test_nested_cvar.py``), top to bottom (CleanRL-style, TorchRL parts):
 a :class:`~firl_torchrl.envs.tabular.TabularEnv` (batched), TorchRL's
 :class:`~torchrl.collectors.Collector`, a categorical actor and the nested-CVaR critic
 (:func:`~firl_torchrl.modules.make_nested_cvar_critic`), :class:`~firl_torchrl.objectives.FiRLLoss`
 with its :class:`~firl_torchrl.objectives.NestedCVaR` estimator, a Polyak target critic
 (:class:`~torchrl.objectives.SoftUpdate`) for the bootstrap ``V_alpha(x')``, and Adam.
 :func:`greedy_report` then reads the trained actor and critic on every state, so that a test
-can compare them with :meth:`~firl_torchrl.envs.tabular.TabularMDP.solve`.
+can compare them with :meth:`~firl_torchrl.exact.TabularMDP.solve`.
 
 **Why a target critic.** The Rockafellar-Uryasev target ``q + min(y - q, 0) / alpha`` reacts
 to ``y`` with slope ``1/alpha`` below the VaR atom ``q``. Where the one-step target has a point
 mass (a deterministic move, 99% of the time), an atom ``q`` that lags behind a falling ``y``
 puts nearly every sample below it, and the bootstrap expands by ``gamma / alpha`` instead of
-contracting. Measured on the corridor without a target critic: ``V_alpha(entry)`` ran away to
--229 .. -375 (exact 6.28). A slowly moving target for ``V_alpha(x')`` gives the atoms time to
+contracting (on the corridor without a target critic ``V_alpha(entry)`` runs away; the
+measurement: docs/notes/2026-12-23_house.md). A slowly moving target for ``V_alpha(x')`` gives the atoms time to
 track ``y``, and the iteration contracts again.
 """
 
@@ -28,7 +28,8 @@ from torchrl.collectors import Collector
 from torchrl.objectives import SoftUpdate
 
 from firl_torchrl import keys
-from firl_torchrl.envs.tabular import TabularEnv, TabularMDP
+from firl_torchrl.envs.tabular import TabularEnv
+from firl_torchrl.exact import TabularMDP
 from firl_torchrl.modules import make_categorical_actor, make_nested_cvar_critic
 from firl_torchrl.objectives import FiRLLoss
 

@@ -37,9 +37,7 @@ checkpoint (nothing is written on that path).
 
 from __future__ import annotations
 
-import copy
 import math
-import os
 import signal
 import sys
 import threading
@@ -47,7 +45,6 @@ import time
 from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from datetime import datetime
 from pathlib import Path
 from typing import Any
 
@@ -57,9 +54,10 @@ from tensordict import TensorDictBase
 from torch import nn
 from tqdm.auto import tqdm
 
+from firl_torchrl._deprecated import moved
 from firl_torchrl.keys import EPISODE_FINSLER, EPISODE_PEAK_FORCE, TASK_FALL, TASK_SUCCESS
 from firl_torchrl.objectives.hooks import batch_hooks, run_batch_hooks
-from firl_torchrl.recipes import graph
+from firl_torchrl.recipes import checkpoint, graph, speed
 from firl_torchrl.recipes.config import RecipeError, to_yaml
 from firl_torchrl.recipes.overlap import flat_parameters
 from firl_torchrl.risk import cvar
@@ -73,9 +71,6 @@ __all__ = [
     "check_config",
     "check_device",
     "check_logger",
-    "auto_workers",
-    "resolve_run_dir",
-    "resolve_speed",
     "train",
 ]
 
@@ -115,15 +110,6 @@ class TrainResult:
     cpu: list[dict[str, float]] = field(default_factory=list)
 
 
-def resolve_run_dir(cfg: DictConfig) -> Path:
-    """``cfg.run_dir`` or ``<runs_root>/<method>-<task>-seed<seed>-<timestamp>``."""
-    if cfg.run_dir:
-        return Path(cfg.run_dir)
-    stamp = datetime.now().strftime("%Y%m%d-%H%M%S-%f")
-    task = str(cfg.task.id).replace("/", "_")
-    return Path(cfg.runs_root) / f"{cfg.method.name}-{task}-seed{cfg.seed}-{stamp}"
-
-
 def _episode_stats(data, fall_penalty: float) -> dict[str, torch.Tensor]:
     """Per finished episode of a batch: cost (``sum F dt + penalty * fall``), impact, flags."""
     nxt = data["next"]
@@ -135,16 +121,6 @@ def _episode_stats(data, fall_penalty: float) -> dict[str, torch.Tensor]:
         "success": nxt.get(TASK_SUCCESS).squeeze(-1)[done].float(),
         "fall": fall,
     }
-
-
-def _num_iterations(cfg: DictConfig) -> int:
-    """Whole batches covering ``collector.total_frames`` (rounded up, as TorchRL's collectors
-    do; ``firl train`` says so in one line), capped by ``max_iterations``."""
-    fpb = int(cfg.collector.frames_per_batch)
-    n = max(1, -(-int(cfg.collector.total_frames) // fpb))
-    if cfg.max_iterations is not None:
-        n = min(n, int(cfg.max_iterations))
-    return n
 
 
 #: config keys that count something and must be >= 1
@@ -360,7 +336,7 @@ def build_modules(cfg: DictConfig, seed: int) -> tuple[nn.Module, nn.Module, nn.
     """
     from hydra.errors import InstantiationException
 
-    graph.seed_everything(seed)
+    checkpoint.seed_everything(seed)
     try:
         probe = graph.make_env_factory(cfg, seed)()
     except ImportError as err:  # a task whose optional package is missing (Spot: quadruped)
@@ -387,40 +363,17 @@ def build_modules(cfg: DictConfig, seed: int) -> tuple[nn.Module, nn.Module, nn.
     return actor, critic, loss_module, advantage
 
 
-def _load_resume_state(
-    ckpt: dict[str, Any],
-    loss_module: nn.Module,
-    optim: torch.optim.Optimizer,
-    window: dict[str, deque],
-) -> tuple[int, int, list[dict[str, float]]]:
-    """Load a checkpoint into the modules, the optimiser, the episode window and the RNGs.
-
-    Returns ``(iteration, frames, history)`` of the checkpoint.
-    """
-    loss_module.load_state_dict(ckpt["loss"])
-    optim.load_state_dict(ckpt["optim"])
-    for k, v in ckpt["window"].items():
-        window[k].extend(v)
-    graph.set_rng_state(ckpt["rng"])
-    return ckpt["iteration"], ckpt["frames"], list(ckpt["history"])
-
-
-def _total_loss(out: TensorDictBase) -> torch.Tensor:
-    """The sum of the ``loss_*`` entries of a loss module's output."""
-    return sum(v for k, v in out.items() if k.startswith("loss_"))
-
-
 def _checked_total_loss(
     out: TensorDictBase, iteration: int, total: torch.Tensor | None = None
 ) -> torch.Tensor:
-    """``total``, the sum of the ``loss_*`` entries of ``out`` (:func:`_total_loss` when not
+    """``total``, the sum of the ``loss_*`` entries of ``out`` (:func:`~firl_torchrl.recipes.speed.total_loss` when not
     given), checked for NaN/inf.
 
     Raises:
         NonFiniteLossError: the sum is not finite; names the first non-finite term.
     """
     if total is None:
-        total = _total_loss(out)
+        total = speed.total_loss(out)
     if not torch.isfinite(total).all():  # one check; then name the term
         terms = {k: v for k, v in out.items() if k.startswith("loss_")}
         key, value = next(
@@ -442,8 +395,7 @@ def epoch_minibatches(data: TensorDictBase, mini_batch_size: int) -> Iterator[Te
     last batch empties its list, i.e. right before the last batch is returned; this draws
     both at the same points (``tests/test_speed_paths.py``). It gathers the shuffled rows
     once and hands out views, instead of copying the batch into a storage and indexing it
-    per minibatch (~90 ms less per 2048-frame iteration of 32 x 10 minibatches on this CPU,
-    docs/bench_update_profile.md).
+    per minibatch (docs/bench_update_profile.md).
 
     Examples:
         >>> from tensordict import TensorDict
@@ -479,9 +431,9 @@ def _update_epoch(
 ) -> None:
     """One epoch of minibatch updates on ``data``; adds the loss's scalars to ``sums``;
     ``target_updater`` (TorchRL's ``SoftUpdate``) moves the target critic after each step;
-    ``loss_fn`` (:func:`loss_and_total` of ``loss_module`` by default, or its
-    :func:`compile_loss`) computes each minibatch's loss output and total."""
-    loss_fn = loss_fn or loss_and_total(loss_module)
+    ``loss_fn`` (:func:`~firl_torchrl.recipes.speed.loss_and_total` of ``loss_module`` by
+    default, or its :func:`~firl_torchrl.recipes.speed.compile_loss`) computes each minibatch's loss output and total."""
+    loss_fn = loss_fn or speed.loss_and_total(loss_module)
     for batch in epoch_minibatches(data, mini_batch_size):
         out, total = loss_fn(batch)
         total = _checked_total_loss(out, iteration, total)
@@ -545,167 +497,6 @@ class _DeferredInterrupt:
             self._installed = False
 
 
-#: ``auto`` takes the fast path for runs of at least this many iterations (compiling the
-#: loss takes ~20 s, a collector worker's start a few; both pay back within ~20 iterations
-#: of 2048 frames on this project's CPU, docs/bench_train_throughput.md)
-AUTO_MIN_ITERATIONS = 20
-
-
-def _cpu_count() -> int:
-    """The cores this process may run on (``sched_getaffinity``, else ``os.cpu_count()``)."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
-
-
-def auto_workers(num_envs: int, cores: int, overlapped: bool) -> int:
-    """``collector.num_workers=auto``: the largest divisor of ``num_envs`` not above the
-    cores left for collection (``cores - 1`` when the learner runs beside the workers,
-    else ``cores``), at least 1.
-
-    Examples:
-        >>> auto_workers(8, 2, overlapped=True), auto_workers(8, 16, True), auto_workers(8, 4, False)
-        (1, 8, 4)
-    """
-    free = max(1, cores - 1 if overlapped else cores)
-    return max(d for d in range(1, num_envs + 1) if num_envs % d == 0 and d <= free)
-
-
-def _steps_mujoco(task_id: str) -> bool:
-    """Whether ``task_id``'s env steps MuJoCo (a family registered with ``kinematics=True``)."""
-    from firl_torchrl.envs.registry import _lookup
-
-    try:
-        return bool(_lookup(task_id)[0].kinematics)
-    except ValueError:
-        return False
-
-
-def _choice(cfg: DictConfig, key: str) -> bool | str:
-    value = OmegaConf.select(cfg, key)
-    if isinstance(value, bool) or value == "auto":
-        return value
-    raise RecipeError(f"{key}={value!r} must be true, false or auto; e.g. {key}=auto.")
-
-
-def resolve_speed(cfg: DictConfig, n_iters: int | None = None) -> DictConfig:
-    """A copy of ``cfg`` with the speed keys' ``auto`` replaced by what this run uses.
-
-    The fast path is ``compile=true``, ``optim.fused=true``, ``collector.sync=false``
-    (collection overlapped with the update, :mod:`firl_torchrl.recipes.overlap`); ``auto``
-    takes it for a MuJoCo task (the sloped gymnasium walkers, dm_control, Spot) trained for
-    at least :data:`AUTO_MIN_ITERATIONS` iterations, and the exact path (eager loss, Adam's
-    for-loop step, collect-then-update) otherwise, which keeps the published
-    ``DirectionalTerrain`` demo and the short test runs as they were. ``compile=auto`` where
-    torch.compile cannot run (no C++ compiler) prints one line and stays eager.
-    ``collector.num_workers=auto``: :func:`auto_workers` of the cores here. ``backend=ray``
-    keeps ``sync=true``.
-
-    Raises:
-        RecipeError: a speed key that is neither true, false nor auto, or
-            ``collector.sync=false`` with ``backend=ray``.
-    """
-    cfg = copy.deepcopy(cfg)
-    n_iters = _num_iterations(cfg) if n_iters is None else n_iters
-    fast = _steps_mujoco(str(cfg.task.id)) and n_iters >= AUTO_MIN_ITERATIONS
-    ray = cfg.collector.backend == "ray"
-    sync = _choice(cfg, "collector.sync")
-    if sync == "auto":
-        sync = ray or not fast
-    if not sync and ray:
-        raise RecipeError(
-            "collector.sync=false (overlapped collection) runs its own worker processes; "
-            "with collector.backend=ray set collector.sync=true."
-        )
-    workers = cfg.collector.num_workers
-    if workers == "auto":
-        if sync and cfg.collector.backend == "direct":
-            workers = 1
-        else:
-            workers = auto_workers(int(cfg.task.num_envs), _cpu_count(), overlapped=not sync)
-    fused = _choice(cfg, "optim.fused")
-    comp = _choice(cfg, "compile")
-    if comp == "auto":
-        comp = fast
-        if comp:
-            try:
-                check_compile(OmegaConf.merge(cfg, {"compile": True}))
-            except RecipeError as err:
-                why = str(err).split("; ")[0].removeprefix("compile=true: ")
-                print(f"compile=auto: the loss stays eager ({why}; install one to compile it).")
-                comp = False
-    cfg.collector.sync = bool(sync)
-    cfg.collector.num_workers = workers
-    cfg.optim.fused = fast if fused == "auto" else fused
-    cfg.compile = comp
-    return cfg
-
-
-def check_compile(cfg: DictConfig) -> bool:
-    """``cfg.compile`` as a bool, after checking that ``torch.compile`` can run here.
-
-    Raises:
-        RecipeError: ``compile`` is not a bool, dynamo does not support this Python or
-            platform, or no C++ compiler for inductor's CPU code is on ``PATH``.
-    """
-    import shutil
-
-    value = OmegaConf.select(cfg, "compile", default=False)
-    if not isinstance(value, bool):
-        raise RecipeError(
-            f"compile={value!r} must be true or false here (auto is resolved by "
-            "resolve_speed); e.g. compile=true."
-        )
-    if not value:
-        return False
-    import torch._dynamo
-
-    if not torch._dynamo.is_dynamo_supported():
-        raise RecipeError(
-            "compile=true: torch.compile is not supported by this Python/torch build "
-            f"(torch {torch.__version__}); set compile=false."
-        )
-    if str(cfg.device).startswith("cpu") and not any(
-        shutil.which(c) for c in (os.environ.get("CXX", "c++"), "g++", "clang++")
-    ):
-        raise RecipeError(
-            "compile=true: torch.compile's CPU backend (inductor) needs a C++ compiler and "
-            "none (c++, g++, clang++ or $CXX) is on PATH; install one (e.g. apt install "
-            "g++) or set compile=false."
-        )
-    return True
-
-
-#: the line ``train`` prints (with the bar on) before a run whose loss is compiled starts
-COMPILE_NOTE = (
-    "note: compile=true: torch.compile of the {method} loss runs at the first update, about "
-    "20-40 s on CPU before the first iteration ends (compile=false skips it)."
-)
-
-
-def loss_and_total(loss_module: nn.Module) -> Any:
-    """One minibatch's loss, eager: ``batch -> (loss output, sum of its loss_* entries)``."""
-
-    def loss_and_total(batch: TensorDictBase) -> tuple[TensorDictBase, torch.Tensor]:
-        out = loss_module(batch)
-        return out, _total_loss(out)
-
-    return loss_and_total
-
-
-def compile_loss(loss_module: nn.Module) -> Any:
-    """``torch.compile`` of one minibatch's loss: ``batch -> (loss output, sum of loss_*)``.
-
-    The forward and (through AOTAutograd) the backward of the loss run as compiled graphs;
-    the non-finite check, the gradient clipping, the optimiser step and the target update
-    stay eager, so ``optim.anneal_lr`` and checkpoints work as without it. The first
-    minibatch compiles (about 20 s for ppo and 25 s for firl on this machine's CPU); the
-    updates equal the eager ones within float32 rounding (tests/test_speed_paths.py).
-    """
-    return torch.compile(loss_and_total(loss_module))
-
-
 def _window_metrics(window: dict[str, deque]) -> dict[str, float]:
     """CVaR_0.1 of the episode cost and impact, success and fall rates of the window."""
     if not window["cost"]:
@@ -747,22 +538,17 @@ def train(cfg: DictConfig) -> TrainResult:
             folder whose checkpoint.pt is not a firl checkpoint.
     """
     check_config(cfg)
-    cfg = resolve_speed(cfg)
-    use_compile = check_compile(cfg)
+    cfg = speed.resolve_speed(cfg)
+    use_compile = speed.check_compile(cfg)
+    n_iters = speed.num_iterations(cfg)
     overlap = not cfg.collector.sync
     torch.set_num_threads(int(cfg.torch_threads))
-    ckpt = None
-    if cfg.resume:
-        run_dir = Path(cfg.resume)
-        ckpt = graph.load_resume_checkpoint(cfg.resume)
-    else:
-        run_dir = resolve_run_dir(cfg)
+    run_dir, ckpt = checkpoint.open_run(cfg)
 
     fpb, epochs = int(cfg.collector.frames_per_batch), int(cfg.ppo.epochs)
     mbs = int(cfg.ppo.mini_batch_size)
     minibatches = fpb // mbs
     every = int(cfg.checkpoint.every)
-    n_iters = _num_iterations(cfg)
     seed = int(cfg.seed)
     # read once: an OmegaConf attribute lookup costs tens of microseconds per update
     max_grad_norm = float(cfg.optim.max_grad_norm)
@@ -774,8 +560,8 @@ def train(cfg: DictConfig) -> TrainResult:
     actor, critic, loss_module, advantage = build_modules(cfg, seed)
     hooks = batch_hooks(loss_module)
     if use_compile and cfg.progress:  # the first update compiles for tens of seconds
-        print(COMPILE_NOTE.format(method=cfg.method.name), file=sys.stderr, flush=True)
-    loss_fn = compile_loss(loss_module) if use_compile else loss_and_total(loss_module)
+        print(speed.COMPILE_NOTE.format(method=cfg.method.name), file=sys.stderr, flush=True)
+    loss_fn = speed.compile_loss(loss_module) if use_compile else speed.loss_and_total(loss_module)
     optim = graph.make_optimizer(cfg, loss_module)
     target_updater = graph.make_target_updater(cfg, loss_module)
     target_params = (
@@ -798,19 +584,19 @@ def train(cfg: DictConfig) -> TrainResult:
     (run_dir / "config.yaml").write_text(to_yaml(saved))
 
     # --- data: collector + replay buffer --------------------------------------------
-    collector = graph.make_collector(cfg, actor, seed, total_frames=n_iters * fpb)
     logger = graph.make_logger(
         cfg, run_dir, resume_step=None if ckpt is None else int(ckpt["frames"])
     )
+    collector = graph.make_collector(cfg, actor, seed, total_frames=n_iters * fpb)
 
     start, frames, history = 0, 0, []
     window: dict[str, deque] = {
         k: deque(maxlen=WINDOW) for k in ("cost", "impact", "success", "fall")
     }
     if ckpt is not None:
-        start, frames, history = _load_resume_state(ckpt, loss_module, optim, window)
+        start, frames, history = checkpoint.load_resume_state(ckpt, loss_module, optim, window)
     else:
-        graph.seed_everything(seed + 1)
+        checkpoint.seed_everything(seed + 1)
     if ckpt is not None and not overlap:  # the collector's policy gets the restored weights
         collector.update_policy_weights_()
 
@@ -825,7 +611,7 @@ def train(cfg: DictConfig) -> TrainResult:
             "actor": actor.state_dict(),
             "critic": critic.state_dict(),
             "optim": optim.state_dict(),
-            "rng": graph.rng_state(),
+            "rng": checkpoint.rng_state(),
             "window": {k: list(v) for k, v in window.items()},
             "history": history,
             "config": to_yaml(saved),
@@ -939,7 +725,7 @@ def train(cfg: DictConfig) -> TrainResult:
             completed, done_frames = it + 1, frames
             # --- checkpoint at the segment boundary ------------------------------------
             if (it + 1) % every == 0:
-                graph.save_checkpoint(run_dir / graph.CHECKPOINT, state(it + 1))
+                checkpoint.save_checkpoint(run_dir / checkpoint.CHECKPOINT, state(it + 1))
     except KeyboardInterrupt:
         interrupted = True
         bar.close()  # the message on its own line, not on the bar's
@@ -951,7 +737,7 @@ def train(cfg: DictConfig) -> TrainResult:
         bar.close()
         try:
             if not failed:
-                graph.save_checkpoint(run_dir / graph.CHECKPOINT, state(completed))
+                checkpoint.save_checkpoint(run_dir / checkpoint.CHECKPOINT, state(completed))
         finally:
             stop.__exit__()
             collector.shutdown()
@@ -969,3 +755,24 @@ def train(cfg: DictConfig) -> TrainResult:
         interrupted,
         cpu=cpu_rows,
     )
+
+
+# moved to firl_torchrl.recipes.speed / .checkpoint (one release of the old path, with a warning)
+__getattr__ = moved(
+    __name__,
+    {
+        "resolve_run_dir": "firl_torchrl.recipes.checkpoint",
+        **{
+            name: "firl_torchrl.recipes.speed"
+            for name in (
+                "AUTO_MIN_ITERATIONS",
+                "COMPILE_NOTE",
+                "auto_workers",
+                "check_compile",
+                "compile_loss",
+                "loss_and_total",
+                "resolve_speed",
+            )
+        },
+    },
+)

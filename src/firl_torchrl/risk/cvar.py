@@ -15,7 +15,7 @@ import torch
 
 Tail = Literal["upper", "lower"]
 
-__all__ = ["Tail", "cvar", "check_alpha", "rockafellar_uryasev"]
+__all__ = ["Tail", "cvar", "check_alpha", "equal_mass_cvar", "rockafellar_uryasev"]
 
 
 def check_alpha(alpha: float | torch.Tensor, name: str = "alpha") -> float:
@@ -52,8 +52,9 @@ def _equal_mass_tail(k: int, alpha: float, dtype: torch.dtype, device: torch.dev
     )
 
 
-def _equal_mass_cvar(values: torch.Tensor, alpha: float, tail: Tail, dim: int) -> torch.Tensor:
-    """:func:`cvar` with equal masses, without input validation (the callers validated)."""
+def equal_mass_cvar(values: torch.Tensor, alpha: float, tail: Tail, dim: int) -> torch.Tensor:
+    """:func:`cvar` of equal-mass ``values`` along ``dim``, without input validation: the
+    kernel for callers that validated ``alpha`` and ``tail`` once (a loss's constructor)."""
     take = _equal_mass_tail(values.shape[dim], alpha, values.dtype, values.device)
     worst = torch.topk(values, len(take), dim=dim, largest=(tail == "upper")).values
     shape = [1] * values.ndim
@@ -131,7 +132,7 @@ def cvar(
     if weights is None:
         # equal masses 1/K: only the n = ceil(alpha K) worst atoms carry weight, so a top-n
         # selection replaces the full sort and the weights are known in advance
-        return _equal_mass_cvar(values, a, tail, dim)
+        return equal_mass_cvar(values, a, tail, dim)
     sorted_vals, order = torch.sort(values, dim=dim, descending=(tail == "upper"))
     w = torch.gather(weights, dim, order)
     mass_before = torch.cumsum(w, dim=dim) - w

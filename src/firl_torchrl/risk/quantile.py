@@ -26,6 +26,8 @@ __all__ = [
     "tail_quantile_levels",
     "quantile_huber_loss",
     "distributional_td_target",
+    "QuantileHuberFunction",
+    "check_kappa",
 ]
 
 
@@ -143,7 +145,12 @@ def check_tail_levels(taus: torch.Tensor, alpha: float, name: str = "quantile_le
         )
 
 
-def _check_kappa(kappa: float) -> float:
+def check_kappa(kappa: float) -> float:
+    """The quantile-Huber threshold ``kappa`` as a float ``>= 0`` (``0``: the pinball loss).
+
+    Raises:
+        ValueError: ``kappa`` is not a finite number ``>= 0``.
+    """
     try:
         k = float(kappa)
     except (TypeError, ValueError):
@@ -234,7 +241,7 @@ def quantile_huber_loss(
             f"pred.shape={tuple(pred.shape)}, target.shape={tuple(target.shape)}. Use "
             "x.unsqueeze(-1) for a single atom."
         )
-    k = _check_kappa(kappa)
+    k = check_kappa(kappa)
     if quantile_reduction not in ("sum", "mean"):
         raise ValueError(f"quantile_reduction must be 'sum' or 'mean', got {quantile_reduction!r}.")
     taus = torch.as_tensor(taus, dtype=pred.dtype, device=pred.device)
@@ -252,7 +259,7 @@ def quantile_huber_loss(
             f"the batch dimensions of pred {tuple(pred.shape)} and target "
             f"{tuple(target.shape)} do not broadcast (atoms are on the last dim)."
         ) from None
-    return _QuantileHuber.apply(pred, target, taus, k, quantile_reduction == "mean")
+    return QuantileHuberFunction.apply(pred, target, taus, k, quantile_reduction == "mean")
 
 
 def _sum_to(grad: torch.Tensor, shape: torch.Size) -> torch.Tensor:
@@ -265,7 +272,7 @@ def _sum_to(grad: torch.Tensor, shape: torch.Size) -> torch.Tensor:
     return grad.sum(dims, keepdim=True).reshape(shape) if dims else grad.reshape(shape)
 
 
-class _QuantileHuber(torch.autograd.Function):
+class QuantileHuberFunction(torch.autograd.Function):
     r"""Fused quantile-Huber kernel with its analytic gradient (no pairwise autograd graph).
 
     With ``u_ij = y_j - theta_i``, ``w_ij = |tau_i - 1{u_ij < 0}|``, ``c_ij = clip(u_ij,

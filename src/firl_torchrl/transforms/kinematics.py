@@ -182,20 +182,16 @@ class MujocoKinematics(Transform):
       ``qvel`` is post-step, ``mass_matrix``, ``body_linvel``, ``heading`` and ``root_pos``
       belong to the last forward pass. So the energy term
       :math:`\sqrt{\dot q^\top M \dot q}` pairs the post-step velocity with the mass matrix of
-      one substep earlier. Measured against ``exact=True`` over 300-step random-action
-      rollouts (``benchmarks/transform_overhead.py``, docs/bench_transform_overhead.md), the
-      per-step relative error of the Finsler cost is at most 6e-4 (Hopper, RK4), 6e-3
-      (Walker2d, RK4), 4.7% (HalfCheetah, Euler with ``h = 0.01 s``: median 0.7%) and 0.7%
-      (SpotRamp, Euler); ``tests/test_kinematics_fast.py`` holds it to 1% on the RK4 robots and
-      6% on the Euler ones. dm_control's ``Physics.step`` ends with ``mj_step1``, so there the
+      one substep earlier: against ``exact=True`` the per-step relative error of the
+      Finsler cost stays within 1% on the RK4 robots and 6% on the Euler ones
+      (``tests/test_kinematics_fast.py``; the measured errors per robot:
+      docs/bench_transform_overhead.md). dm_control's ``Physics.step`` ends with ``mj_step1``, so there the
       last forward pass already is the post-step state.
     * ``exact=True`` (default) refreshes the position and velocity quantities at
       :math:`x_{t+1}` first (``mj_kinematics``, ``mj_comPos``, ``mj_makeM``, ``mj_comVel``),
       so ``mass_matrix``, ``body_linvel``, ``heading`` and ``root_pos`` are those of
-      ``qpos`` / ``qvel``. It is the default because it is nearly free: the four calls take
-      about 1.6 us per step on Hopper and HalfCheetah (best of 7 x 2000, this machine), against
-      57-125 us for the gymnasium step; the transform's own tensor work, not the refresh,
-      was what the per-step overhead consisted of.
+      ``qpos`` / ``qvel``. It is the default because it is nearly free next to the env step (the
+      timings: docs/notes/2026-12-23_house.md).
 
     In both modes ``power`` and ``contact_force`` come from the last forward pass (the forces
     MuJoCo applied during that substep, not recomputed), ``normal`` and ``up`` from the floor
