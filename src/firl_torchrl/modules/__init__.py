@@ -1,7 +1,9 @@
-"""firl_torchrl.modules: the quantile critic and actor builders (TensorDictModules).
+"""firl_torchrl.modules: the critics and actor builders (TensorDictModules).
 
-See shared/DESIGN.md. The critic writes ``"state_value_quantiles"`` ``[..., K]``; the actors
-are :class:`~torchrl.modules.ProbabilisticActor` instances that write ``"action"`` and its
+See shared/DESIGN.md. The critics (:mod:`firl_torchrl.modules.critics`: scalar, quantile,
+nested CVaR, risk premium) write ``"state_value"`` ``[..., 1]`` and, the distributional ones,
+``"state_value_quantiles"`` ``[..., K]``; the actors are
+:class:`~torchrl.modules.ProbabilisticActor` instances that write ``"action"`` and its
 log-probability.
 """
 
