@@ -14,6 +14,7 @@ from conftest import SHORT, TINY
 from firl_torchrl.cli import main
 
 train_module = importlib.import_module("firl_torchrl.recipes.train")
+speed_module = importlib.import_module("firl_torchrl.recipes.speed")
 
 
 def _one_line_error(capsys) -> str:
@@ -210,8 +211,8 @@ def test_firl_loss_under_dynamo_calls_no_lru_cache_wrapped_function(recwarn):
 def test_a_compiled_run_says_so_before_the_compile_starts(tmp_path, capsys, monkeypatch):
     """compile=true with the bar on: one note line before training (the compile itself is
     stubbed here: its cost is what the note is about)."""
-    monkeypatch.setattr(train_module, "check_compile", lambda cfg: bool(cfg.compile))
-    monkeypatch.setattr(train_module, "compile_loss", train_module.loss_and_total)
+    monkeypatch.setattr(speed_module, "check_compile", lambda cfg: bool(cfg.compile))
+    monkeypatch.setattr(speed_module, "compile_loss", speed_module.loss_and_total)
     args = ["train", "max_iterations=1", *TINY]
     assert main([*args, "compile=true", "progress=true", f"run_dir={tmp_path / 'c'}"]) == 0
     err = capsys.readouterr().err
