@@ -3,7 +3,7 @@
 #       false = worker processes collect the next batch while the learner updates on this one
 #               (policy lag one update; firl_torchrl.recipes.overlap, docs/recipes.md);
 #       auto  = false for MuJoCo tasks trained for >= 20 iterations, true otherwise
-#               (firl_torchrl.recipes.train.resolve_speed).
+#               (firl_torchrl.recipes.speed.resolve_speed).
 #   The default is auto: on stock Hopper-v5, 3 seeds x 300k frames, the overlapped ppo's
 #   final return (1078 +- 171) lies within SB3 PPO's seed spread (781..1538), the rule of
 #   issue 30 (docs/bench_learning_parity.md, 2026-12-23). sync: true for the exact path.
