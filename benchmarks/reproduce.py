@@ -939,6 +939,36 @@ def _budget(records: Sequence[dict[str, Any]]) -> str:
     )
 
 
+def stochastic_table(records: Sequence[dict[str, Any]], order: Sequence[str]) -> list[str]:
+    """The stochastic policy's metrics of the runs (the ``stochastic_*`` columns of
+    ``metrics.csv``): mean ± std over seeds per method, beside the deterministic table."""
+    import statistics
+
+    cols = ("success_rate", "fall_rate", "cvar_cost", "cvar_impact", "energy")
+    have = [r for r in records if f"{STOCHASTIC}success_rate" in r["metrics"]]
+    if not have:
+        return []
+    lines = [
+        "",
+        "The stochastic policy (sampled actions, as in training; the same evaluation seeds and "
+        "episode count), mean ± std over seeds of each run's rate:",
+        "",
+        "| method | seeds | success | fall | CVaR_0.1 cost | CVaR_0.1 impact | energy (J) |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for m in order:
+        rs = [r["metrics"] for r in have if r["metrics"]["method"] == m]
+        if not rs:
+            continue
+        cells = []
+        for k in cols:
+            v = [float(r[STOCHASTIC + k]) for r in rs]
+            sd = statistics.stdev(v) if len(v) > 1 else 0.0
+            cells.append(f"{statistics.fmean(v):.3f} ± {sd:.3f}")
+        lines.append(f"| {m} | {len(rs)} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def _git_head() -> str:
     try:
         return subprocess.run(
@@ -978,7 +1008,9 @@ def report(
         "recipe `method=<m> task=<t> seed=<k> collector.total_frames=<N>` (the MuJoCo PPO "
         "defaults: 2,048 frames per batch, 10 epochs, minibatch 64), evaluated like "
         "`firl compare`: the deterministic policy, evaluation seed 10,000 + k, the task's "
-        "Finsler weights and fall penalty for every method. "
+        "Finsler weights and fall penalty for every method; the stochastic policy on the same "
+        "seeds beside it (the page is compared with the deterministic one, decided before any "
+        "FiRL number of the grid: docs/notes/2026-12-23_mujoco-pilot.md). "
         f"Generated at commit `{_git_head()}` on this machine's CPU.",
         "",
         "The page's reference numbers ([reference.md](reference.md)) are MuJoCo "
@@ -1029,6 +1061,7 @@ def report(
         if label in PAGE_TASKS:
             lines += ["", "Beside the page:", "", _page_table(rows, label)]
         lines += ["", "Read from the numbers: " + reading(rows, label)]
+        lines += stochastic_table(recs, [r["method"] for r in rows])
         lines += ["", _missing_line(label, recs, grids, root)]
         if figures:
             slug = label.replace("/", "_")

@@ -102,6 +102,7 @@ def test_a_tiny_grid_runs_skips_finished_runs_and_resumes_a_stopped_one(tmp_path
     text = md.read_text()
     assert "python benchmarks/reproduce.py --report" in text
     assert "## DirectionalTerrain" in text and "| ppo | " in text and "| firl | " in text
+    assert "The stochastic policy (sampled actions" in text and "| firl | 1 | " in text
     assert "not measured" in text  # no SlopedHopper-12 runs here
     assert (tmp_path / "img" / "results_DirectionalTerrain_pareto.png").is_file()
     assert "Robustness of the 12-deg policies (evaluation only)" in text and "Not measured" in text
