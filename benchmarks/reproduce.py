@@ -544,10 +544,16 @@ def load_robustness(root: Path) -> list[dict[str, Any]]:
     return rows
 
 
-def robustness_section(rows: Sequence[dict[str, Any]], img: Path, rel_img: str, figures: bool):
-    """The report's evaluation-only robustness table (mean over seeds, ± std) and figure."""
+def _mean_sd(values: Sequence[float]) -> tuple[float, float]:
+    """Mean and sample standard deviation over seeds (0 for one seed)."""
     import statistics
 
+    v = [float(x) for x in values]
+    return statistics.fmean(v), (statistics.stdev(v) if len(v) > 1 else 0.0)
+
+
+def robustness_section(rows: Sequence[dict[str, Any]], img: Path, rel_img: str, figures: bool):
+    """The report's evaluation-only robustness table (mean over seeds, ± std) and figure."""
     lines = ["", "## Robustness of the 12-deg policies (evaluation only)", ""]
     if not rows:
         return lines + [
@@ -572,9 +578,7 @@ def robustness_section(rows: Sequence[dict[str, Any]], img: Path, rel_img: str, 
         groups.setdefault(key, {}).setdefault(r["policy"], []).append(r)
 
     def ms(rs, k):
-        v = [float(r[k]) for r in rs]
-        sd = statistics.stdev(v) if len(v) > 1 else 0.0
-        return statistics.fmean(v), sd
+        return _mean_sd([r[k] for r in rs])
 
     order = {m: i for i, m in enumerate(SEVEN)}
     fig_rows = []
@@ -942,8 +946,6 @@ def _budget(records: Sequence[dict[str, Any]]) -> str:
 def stochastic_table(records: Sequence[dict[str, Any]], order: Sequence[str]) -> list[str]:
     """The stochastic policy's metrics of the runs (the ``stochastic_*`` columns of
     ``metrics.csv``): mean ± std over seeds per method, beside the deterministic table."""
-    import statistics
-
     cols = ("success_rate", "fall_rate", "cvar_cost", "cvar_impact", "energy")
     have = [r for r in records if f"{STOCHASTIC}success_rate" in r["metrics"]]
     if not have:
@@ -962,9 +964,8 @@ def stochastic_table(records: Sequence[dict[str, Any]], order: Sequence[str]) ->
             continue
         cells = []
         for k in cols:
-            v = [float(r[STOCHASTIC + k]) for r in rs]
-            sd = statistics.stdev(v) if len(v) > 1 else 0.0
-            cells.append(f"{statistics.fmean(v):.3f} ± {sd:.3f}")
+            mean, sd = _mean_sd([r[STOCHASTIC + k] for r in rs])
+            cells.append(f"{mean:.3f} ± {sd:.3f}")
         lines.append(f"| {m} | {len(rs)} | " + " | ".join(cells) + " |")
     return lines
 

@@ -396,7 +396,7 @@ def test_event_weight_one_is_plain_bce_and_bad_weights_name_the_fix():
 
 
 def test_separate_event_head_with_fourier_features():
-    critic = make_risk_premium_critic(
+    kwargs = dict(
         in_features=3,
         num_actions=2,
         event_net="separate",
@@ -405,19 +405,12 @@ def test_separate_event_head_with_fourier_features():
         event_activation="relu",
         seed=3,
     )
+    critic = make_risk_premium_critic(**kwargs)
     assert isinstance(critic.head_net, TwoPartEventHead)
     rff = critic.head_net.classifier[0]
     assert isinstance(rff, RandomFourierFeatures) and rff.B.shape == (3, 16)
     # the frequencies are a buffer: saved, loaded, and drawn from the seed
-    again = make_risk_premium_critic(
-        in_features=3,
-        num_actions=2,
-        event_net="separate",
-        event_fourier_features=16,
-        event_fourier_scale=4.0,
-        event_activation="relu",
-        seed=3,
-    )
+    again = make_risk_premium_critic(**kwargs)
     torch.testing.assert_close(again.head_net.classifier[0].B, rff.B)
     assert "head_net.classifier.0.B" in critic.state_dict()
     td = TensorDict({"observation": torch.randn(5, 3), "action": torch.arange(5) % 2}, [5])
