@@ -43,9 +43,22 @@ from firl_torchrl.recipes.train import build_modules, train
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _v(net="separate", fourier=64, weight=10.0, entropy=0.03, activation=None, memory=0):
-    """The complete overrides of one variant (every option set, whatever the recipe's default)."""
+def _v(
+    net="separate",
+    fourier=64,
+    weight=10.0,
+    entropy=0.03,
+    activation=None,
+    memory=0,
+    entropy_final=None,
+    anneal_frac=1.0,
+):
+    """The complete overrides of one variant (every option set, whatever the recipe's default):
+    ``entropy`` is the entropy bonus at the start, annealed linearly to ``entropy_final`` over
+    the first ``anneal_frac`` of the iterations (``None``: constant)."""
     return [
+        f"ppo.entropy_final={'null' if entropy_final is None else entropy_final}",
+        f"ppo.entropy_anneal_frac={anneal_frac}",
         f"method.event_head.net={net}",
         f"method.event_head.fourier_features={fourier}",
         "method.event_head.fourier_scale=4.0",
@@ -75,6 +88,10 @@ VARIANTS: dict[str, list[str]] = {
     "rff4_w10_mem_ent03": _v(memory=131072),
     "rff4_w10_ent05": _v(entropy=0.05),
     "rff4_w30_ent03": _v(weight=30.0),
+    # the entropy bonus annealed: exploration while the head learns, commitment after
+    "rff4_w10_ent10to03_h": _v(entropy=0.1, entropy_final=0.03, anneal_frac=0.5),
+    "rff4_w10_ent10to0": _v(entropy=0.1, entropy_final=0.0),
+    "rff4_w10_ent20to03_h": _v(entropy=0.2, entropy_final=0.03, anneal_frac=0.5),
     "ppo_finsler": [],
 }
 

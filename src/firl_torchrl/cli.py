@@ -666,6 +666,8 @@ TRAIN_KEYS: dict[str, str] = {
     "ppo.lmbda": "GAE lambda",
     "ppo.clip_epsilon": "PPO clip range of the probability ratio",
     "ppo.entropy_coeff": "entropy bonus (a method may set its own: method.loss.entropy_coeff)",
+    "ppo.entropy_final": "anneal the entropy bonus linearly to this (null: constant)",
+    "ppo.entropy_anneal_frac": "share of the iterations the entropy anneal takes, then held",
     "optim.lr": "Adam learning rate",
     "optim.anneal_lr": "decay the learning rate linearly to 0 over the run",
     "hidden": "hidden layer widths of the actor and critic MLPs",

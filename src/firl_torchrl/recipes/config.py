@@ -362,6 +362,10 @@ class PPOSection:
     lmbda: float = 0.95
     clip_epsilon: float = 0.2
     entropy_coeff: float = 0.0
+    #: anneal the loss's entropy bonus linearly from its own coefficient to this one over the
+    #: first ``entropy_anneal_frac`` of the iterations, then hold it (None: constant)
+    entropy_final: Optional[float] = None  # noqa: UP045 (omegaconf reads Optional)
+    entropy_anneal_frac: float = 1.0
     critic_coeff: float = 0.25
     normalize_advantage: bool = True
 

@@ -144,7 +144,56 @@ RANGE_KEYS = {
     "ppo.gamma": (0.0, 1.0, False, "0.99"),
     "ppo.lmbda": (0.0, 1.0, True, "0.95"),
     "ppo.clip_epsilon": (0.0, math.inf, False, "0.2"),
+    "ppo.entropy_anneal_frac": (0.0, 1.0, False, "0.5"),
 }
+
+
+def linear_anneal(
+    start: float, final: float, iteration: int, iterations: int, frac: float = 1.0
+) -> float:
+    """The linear schedule ``start + (final - start) * min(1, i / (frac * N))``.
+
+    ``start`` at iteration ``i = 0``, ``final`` from ``i = frac * N`` on (``N`` iterations in
+    the run, ``0 < frac <= 1``), held there. The entropy bonus's anneal
+    (``ppo.entropy_final``, ``ppo.entropy_anneal_frac``); a function of the iteration alone,
+    so a resumed run continues it exactly.
+
+    Examples:
+        >>> [round(linear_anneal(0.1, 0.0, i, 10, frac=0.5), 3) for i in (0, 1, 5, 9)]
+        [0.1, 0.08, 0.0, 0.0]
+    """
+    return start + (final - start) * min(1.0, iteration / (frac * iterations))
+
+
+def entropy_schedule(cfg: DictConfig, loss_module: nn.Module):
+    """``iteration -> coefficient`` of the entropy anneal, or ``None`` when
+    ``ppo.entropy_final`` is null. The start is the loss's own ``entropy_coeff``.
+
+    Raises:
+        RecipeError: ``ppo.entropy_final`` negative or not a number, or a loss without one
+            scalar ``entropy_coeff`` buffer (a per-head mapping cannot be annealed as one).
+    """
+    final = cfg.ppo.get("entropy_final")
+    if final is None:
+        return None
+    try:
+        final = float(final)
+    except (TypeError, ValueError):
+        final = math.nan
+    if not (math.isfinite(final) and final >= 0):
+        raise RecipeError(
+            f"ppo.entropy_final={cfg.ppo.entropy_final!r} must be a number >= 0 (or null for a "
+            "constant bonus), e.g. ppo.entropy_final=0.0."
+        )
+    coeff = getattr(loss_module, "entropy_coeff", None)
+    if not isinstance(coeff, torch.Tensor) or getattr(loss_module, "_entropy_coeff_map", None):
+        raise RecipeError(
+            f"ppo.entropy_final={final:g}: the loss {type(loss_module).__name__} has no scalar "
+            "entropy_coeff to anneal; set ppo.entropy_final=null."
+        )
+    start, frac = float(coeff), float(cfg.ppo.entropy_anneal_frac)
+    n_iters = speed.num_iterations(cfg)
+    return lambda it: linear_anneal(start, final, it, n_iters, frac)
 
 
 def check_config(cfg: DictConfig) -> None:
@@ -559,6 +608,7 @@ def train(cfg: DictConfig) -> TrainResult:
     # --- modules, loss, optimiser (seeded) ------------------------------------------
     actor, critic, loss_module, advantage = build_modules(cfg, seed)
     hooks = batch_hooks(loss_module)
+    entropy_at = entropy_schedule(cfg, loss_module)
     if use_compile and cfg.progress:  # the first update compiles for tens of seconds
         print(speed.COMPILE_NOTE.format(method=cfg.method.name), file=sys.stderr, flush=True)
     loss_fn = speed.compile_loss(loss_module) if use_compile else speed.loss_and_total(loss_module)
@@ -673,6 +723,8 @@ def train(cfg: DictConfig) -> TrainResult:
             if anneal_lr:
                 for group in optim.param_groups:
                     group["lr"] = lr0 * (1.0 - it / n_iters)
+            if entropy_at is not None:
+                loss_module.entropy_coeff.fill_(entropy_at(it))
             sums: dict[str, float] = {}
             hook_stats: dict[str, float] = {}
             for epoch in range(epochs):
@@ -699,6 +751,8 @@ def train(cfg: DictConfig) -> TrainResult:
             dt = time.perf_counter() - t0
             n_updates = epochs * minibatches
             row = {f"train/{k}": v for k, v in hook_stats.items()}
+            if entropy_at is not None:
+                row["train/entropy_coeff"] = float(loss_module.entropy_coeff)
             row.update({f"train/{k}": v / n_updates for k, v in sums.items()})
             row.update(
                 {

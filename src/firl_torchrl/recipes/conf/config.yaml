@@ -24,6 +24,11 @@ ppo:
   lmbda: 0.95
   clip_epsilon: 0.2
   entropy_coeff: 0.0
+  # anneal the loss's entropy bonus (ppo.entropy_coeff or the method's own) linearly to
+  # entropy_final over the first entropy_anneal_frac of the iterations, then hold it
+  # (null: constant)
+  entropy_final: null
+  entropy_anneal_frac: 1.0
   critic_coeff: 0.25
   normalize_advantage: true
 optim:
