@@ -100,12 +100,48 @@ def test_defaults_follow_the_torchrl_ppo_mujoco_recipe():
         (["torch_threads=-1"], r"torch_threads=-1 must be a positive integer"),
         (["torch_threads=0"], r"torch_threads=0 must be a positive integer"),
         (["+task.env_kwargs.slop_deg=3"], r"unknown task.env_kwargs \['slop_deg'\].*slope_deg"),
+        (["ppo.entropy_final=-0.1"], r"ppo.entropy_final=-0.1 must be a number >= 0"),
+        (["ppo.entropy_anneal_frac=0"], r"ppo.entropy_anneal_frac=0.0 must be in \(0, 1\]"),
     ],
 )
 def test_bad_input_fails_before_training_naming_valid_choices(overrides, match, tmp_path):
     with pytest.raises(RecipeError, match=match):
         train(compose([*overrides, f"run_dir={tmp_path / 'run'}"]))
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize("method", ["ppo", "firl"])
+def test_the_entropy_bonus_anneals_linearly_then_holds(method, tmp_path):
+    """ppo.entropy_final: from the loss's own coefficient to entropy_final over the first
+    entropy_anneal_frac of the iterations, logged as train/entropy_coeff."""
+    res = train(
+        compose(
+            [
+                f"method={method}",
+                f"run_dir={tmp_path}",
+                "max_iterations=4",
+                *TINY,
+                "ppo.entropy_coeff=0.1",
+                "method.loss.entropy_coeff=0.1",
+                "ppo.entropy_final=0.02",
+                "ppo.entropy_anneal_frac=0.5",
+            ]
+        )
+    )
+    got = [h["train/entropy_coeff"] for h in res.history]
+    assert got == pytest.approx([0.1, 0.06, 0.02, 0.02])
+    # without it the coefficient is the recipe's and is not logged
+    res = train(compose([f"method={method}", f"run_dir={tmp_path}/c", "max_iterations=1", *TINY]))
+    assert "train/entropy_coeff" not in res.history[-1]
+
+
+def test_an_entropy_anneal_needs_a_scalar_coefficient():
+    from firl_torchrl.recipes.train import entropy_schedule
+
+    cfg = compose(["method=ppo", "ppo.entropy_final=0.0"])
+    with pytest.raises(RecipeError, match=r"has no scalar entropy_coeff to anneal"):
+        entropy_schedule(cfg, torch.nn.Linear(1, 1))
+    assert entropy_schedule(compose(["method=ppo"]), torch.nn.Linear(1, 1)) is None
 
 
 @pytest.mark.parametrize("method", METHODS)

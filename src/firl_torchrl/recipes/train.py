@@ -165,6 +165,27 @@ def linear_anneal(
     return start + (final - start) * min(1.0, iteration / (frac * iterations))
 
 
+def check_entropy_final(cfg: DictConfig) -> float | None:
+    """``ppo.entropy_final`` as a float (``None`` when null).
+
+    Raises:
+        RecipeError: it is negative or not a finite number.
+    """
+    value = cfg.ppo.get("entropy_final")
+    if value is None:
+        return None
+    try:
+        final = float(value)
+    except (TypeError, ValueError):
+        final = math.nan
+    if not (math.isfinite(final) and final >= 0):
+        raise RecipeError(
+            f"ppo.entropy_final={value!r} must be a number >= 0 (or null for a constant "
+            "bonus), e.g. ppo.entropy_final=0.0."
+        )
+    return final
+
+
 def entropy_schedule(cfg: DictConfig, loss_module: nn.Module):
     """``iteration -> coefficient`` of the entropy anneal, or ``None`` when
     ``ppo.entropy_final`` is null. The start is the loss's own ``entropy_coeff``.
@@ -173,18 +194,9 @@ def entropy_schedule(cfg: DictConfig, loss_module: nn.Module):
         RecipeError: ``ppo.entropy_final`` negative or not a number, or a loss without one
             scalar ``entropy_coeff`` buffer (a per-head mapping cannot be annealed as one).
     """
-    final = cfg.ppo.get("entropy_final")
+    final = check_entropy_final(cfg)
     if final is None:
         return None
-    try:
-        final = float(final)
-    except (TypeError, ValueError):
-        final = math.nan
-    if not (math.isfinite(final) and final >= 0):
-        raise RecipeError(
-            f"ppo.entropy_final={cfg.ppo.entropy_final!r} must be a number >= 0 (or null for a "
-            "constant bonus), e.g. ppo.entropy_final=0.0."
-        )
     coeff = getattr(loss_module, "entropy_coeff", None)
     if not isinstance(coeff, torch.Tensor) or getattr(loss_module, "_entropy_coeff_map", None):
         raise RecipeError(
@@ -235,6 +247,7 @@ def check_config(cfg: DictConfig) -> None:
                 else (f">= {low:g}" if closed else f"> {low:g}")
             )
             raise RecipeError(f"{key}={value!r} must be {where}, e.g. {key}={example}.")
+    check_entropy_final(cfg)
     workers = OmegaConf.select(cfg, "collector.num_workers")
     if workers != "auto":
         try:
