@@ -52,11 +52,16 @@ def _v(
     memory=0,
     entropy_final=None,
     anneal_frac=1.0,
+    premium="online",
+    polyak=0.98,
 ):
     """The complete overrides of one variant (every option set, whatever the recipe's default):
     ``entropy`` is the entropy bonus at the start, annealed linearly to ``entropy_final`` over
-    the first ``anneal_frac`` of the iterations (``None``: constant)."""
+    the first ``anneal_frac`` of the iterations (``None``: constant); ``premium``: kappa from
+    the ``online`` head or the ``target`` critic's (Polyak factor ``polyak`` per update)."""
     return [
+        f"method.value.premium_params={premium}",
+        f"method.target_polyak={polyak}",
         f"ppo.entropy_final={'null' if entropy_final is None else entropy_final}",
         f"ppo.entropy_anneal_frac={anneal_frac}",
         f"method.event_head.net={net}",
@@ -92,6 +97,10 @@ VARIANTS: dict[str, list[str]] = {
     "rff4_w10_ent10to03_h": _v(entropy=0.1, entropy_final=0.03, anneal_frac=0.5),
     "rff4_w10_ent10to0": _v(entropy=0.1, entropy_final=0.0),
     "rff4_w10_ent20to03_h": _v(entropy=0.2, entropy_final=0.03, anneal_frac=0.5),
+    # kappa from the Polyak-averaged head: the online head's p swings 10-20x between
+    # iterations on the crossing seeds
+    "rff4_w10_ent03_thead": _v(premium="target"),
+    "rff4_w10_ent03_thead995": _v(premium="target", polyak=0.995),
     "ppo_finsler": [],
 }
 
@@ -190,7 +199,9 @@ def probe(run_dir: str, seed: int, steps: int = 200, envs: int = 128) -> dict:
     cx, cy = (float(v) for v in base.slip_center)
     r, ps = float(base.slip_radius), float(base.slip_prob)
     out = {}
-    params = loss.critic_network_params
+    # the head the estimator reads kappa from (the target critic's with premium_params=target)
+    target = getattr(est, "premium_params", "online") == "target"
+    params = loss.target_critic_network_params if target else loss.critic_network_params
     with params.to_module(loss.critic_network):
         for mode, et in (("stoch", ExplorationType.RANDOM), ("det", ExplorationType.DETERMINISTIC)):
             with set_exploration_type(et):

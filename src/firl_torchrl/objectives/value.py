@@ -731,6 +731,10 @@ class RiskPremiumGAE(RiskEstimatorBase):
         vectorized: TorchRL's vectorised GAE kernel.
         time_dim: the input's time dimension (default: the one named ``"time"``, else the last).
         skip_existing, device, deactivate_vmap: TorchRL's.
+        premium_params: ``"online"`` (default): ``kappa`` from the critic's own head
+            (``params``); ``"target"``: from the head of the Polyak-averaged target critic
+            (``target_params``, required then), which averages the head over the last updates,
+            as a target network averages ``V``.
 
     Keys (``set_keys``): TorchRL's estimator keys plus ``event`` (read under ``"next"``; default
     ``("task", "fall")``, the tasks' fall flag; ``"terminated"`` for any TorchRL env),
@@ -799,7 +803,13 @@ class RiskPremiumGAE(RiskEstimatorBase):
         skip_existing: bool | None = None,
         device: torch.device | None = None,
         deactivate_vmap: bool = False,
+        premium_params: str = "online",
     ):
+        if premium_params not in ("online", "target"):
+            raise ValueError(
+                f"premium_params={premium_params!r} must be 'online' (kappa from the critic's "
+                "own head) or 'target' (from the Polyak-averaged target critic's head)."
+            )
         if value_network is None or not hasattr(value_network, "head"):
             raise TypeError(
                 "RiskPremiumGAE needs a RiskPremiumCritic as value_network (V(x) and the event "
@@ -819,6 +829,7 @@ class RiskPremiumGAE(RiskEstimatorBase):
         self.average_gae = average_gae
         self.vectorized = vectorized
         self.time_dim = time_dim
+        self.premium_params = premium_params
 
     @property
     def alpha(self) -> float:
@@ -892,7 +903,18 @@ class RiskPremiumGAE(RiskEstimatorBase):
             params = params.detach()
         with torch.no_grad():
             cur = tensordict.select(*net.in_keys, strict=False).copy()
-            cur = self._call_net(net, self._call_net(net, cur, params), params, "head")
+            if self.premium_params == "target":
+                if target_params is None:
+                    raise ValueError(
+                        "premium_params='target' reads kappa from the target critic's head, "
+                        "but no target_params were given; build the loss with "
+                        "delay_value=True (method.loss.delay_value=true) or set "
+                        "premium_params='online'."
+                    )
+                head_params = target_params.detach()
+            else:
+                head_params = params
+            cur = self._call_net(net, self._call_net(net, cur, params), head_params, "head")
             value = cur.get(net.value_key)
             if value.shape != reward.shape:
                 raise RuntimeError(

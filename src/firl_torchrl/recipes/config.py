@@ -241,6 +241,7 @@ class RiskPremiumGAEConfig(LossConfig):
     alpha: float = 0.1
     average_gae: bool = False
     vectorized: bool = True
+    premium_params: str = "online"
     _target_: str = "firl_torchrl.objectives.RiskPremiumGAE"
 
 
