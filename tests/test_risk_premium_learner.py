@@ -110,6 +110,37 @@ def test_the_head_reads_a_target_critic_for_its_targets_only():
     assert not torch.allclose(td["premium", "target"], td2["premium", "target"])
 
 
+def test_premium_params_target_reads_kappa_from_the_target_head():
+    """premium_params='target': kappa (and so the advantage) from the target critic's head,
+    V and its bootstrap from the online critic; the default reads the online head."""
+    _, critic, loss = _modules(delay_value=True)
+    est = loss.value_estimator
+    with torch.no_grad():
+        for p in loss.target_critic_network_params.values(True, True):
+            p.add_(0.5)
+    online = _batch()
+    est(online, target_params=loss.target_critic_network_params)
+    est.premium_params = "target"
+    target = _batch()
+    est(target, target_params=loss.target_critic_network_params)
+    with torch.no_grad(), loss.target_critic_network_params.to_module(critic):
+        h = critic.head(_batch().select("observation", "action"))
+    kappa = two_point_kappa(
+        torch.sigmoid(h["premium", "event_logit"]),
+        h["premium", "y_event"],
+        h["premium", "y_other"],
+        0.1,
+    )
+    torch.testing.assert_close(target["premium", "kappa"], kappa)
+    assert not torch.allclose(online["premium", "kappa"], target["premium", "kappa"])
+    torch.testing.assert_close(target["state_value"], online["state_value"])  # the online V
+    torch.testing.assert_close(target["premium", "target"], online["premium", "target"])
+    with pytest.raises(ValueError, match=r"premium_params='target'.*delay_value=True"):
+        est(_batch())
+    with pytest.raises(ValueError, match=r"premium_params='targte' must be 'online'"):
+        RiskPremiumGAE(gamma=0.9, lmbda=0.8, value_network=critic, premium_params="targte")
+
+
 def test_loss_outputs_gradients_and_reductions():
     actor, critic, loss = _modules()
     td = _batch(fall_at=(1, 1))
