@@ -54,6 +54,7 @@ def _v(
     anneal_frac=1.0,
     premium="online",
     polyak=0.98,
+    logit_init=-5.0,
 ):
     """The complete overrides of one variant (every option set, whatever the recipe's default):
     ``entropy`` is the entropy bonus at the start, annealed linearly to ``entropy_final`` over
@@ -61,6 +62,7 @@ def _v(
     the ``online`` head or the ``target`` critic's (Polyak factor ``polyak`` per update)."""
     return [
         f"method.value.premium_params={premium}",
+        f"method.event_head.logit_init={logit_init}",
         f"method.target_polyak={polyak}",
         f"ppo.entropy_final={'null' if entropy_final is None else entropy_final}",
         f"ppo.entropy_anneal_frac={anneal_frac}",
@@ -101,6 +103,10 @@ VARIANTS: dict[str, list[str]] = {
     # iterations on the crossing seeds
     "rff4_w10_ent03_thead": _v(premium="target"),
     "rff4_w10_ent03_thead995": _v(premium="target", polyak=0.995),
+    # the event prior: sigmoid(-5) = 0.7% per step charges a near-uniform premium (a time
+    # cost) until the head has seen the falls; sigmoid(-9) = 0.012% charges almost none
+    "rff4_w10_ent03_p9": _v(logit_init=-9.0),
+    "rff4_w10_ent03_p9_thead": _v(logit_init=-9.0, premium="target"),
     "ppo_finsler": [],
 }
 

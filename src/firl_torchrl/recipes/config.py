@@ -255,10 +255,12 @@ class EventHeadConfig:
     (the classifier of ``p(event | x, a)`` has its own weights); ``num_cells`` /
     ``activation``: the separate classifier's hidden sizes and activation (``null``: the
     critic's); ``fourier_features`` / ``fourier_scale``: random Fourier features of the
-    observation for the classifier (0: none).
+    observation for the classifier (0: none); ``logit_init``: the event logit's initial bias,
+    the prior ``p = sigmoid(logit_init)`` before any event is seen.
     """
 
     net: str = "shared"
+    logit_init: float = -5.0
     num_cells: Optional[list[int]] = None  # noqa: UP045 (omegaconf reads Optional)
     activation: Optional[str] = None  # noqa: UP045
     fourier_features: int = 0
