@@ -726,6 +726,8 @@ METHOD_KEY_TEXT: dict[str, str] = {
     "event_head.fourier_scale": "their frequency scale, per unit of observation",
     "event_head.num_cells": "the classifier's hidden sizes (null: the critic's)",
     "event_head.activation": "the classifier's activation (null: the critic's)",
+    "event_head.logit_init": "the event logit's initial bias: prior p = sigmoid(logit_init)",
+    "value.premium_params": "kappa from the online head or the target critic's (target)",
     "quasimetric.components": "IQE critic: components",
     "quasimetric.dim_per_component": "IQE critic: dimensions per component",
     "quasimetric.sym_dim": "IQE critic: symmetric embedding dimensions",
