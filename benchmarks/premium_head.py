@@ -306,6 +306,58 @@ def table(runs: Path, variants: set[str] | None = None) -> str:
     return "\n".join(lines)
 
 
+def seed_table(runs: Path, variants: list[str], alpha: float = 0.1, frames: int = 491520) -> str:
+    """Markdown: one row per training seed, one column per variant (its fall rate, and its
+    success where below 0.9), then the mean fall, the seeds that detour (fall <= 0.0134: at most 4 of 300 episodes) and those
+    with success >= 0.9, each over the seeds that variant ran. ``firl`` rows of seeds the recipe
+    variant lacks count as the recipe's (``rff4_w10_ent03`` and ``firl`` are one recipe)."""
+    got: dict[str, dict[int, dict]] = {v: {} for v in variants}
+    for line in runs.read_text().splitlines():
+        r = json.loads(line)
+        if (
+            r["alpha"] != alpha
+            or r["frames"] != frames
+            or r["task"] != "DirectionalTerrain-contour"
+        ):
+            continue
+        if r["variant"] in got:
+            got[r["variant"]][r["seed"]] = r
+    if "rff4_w10_ent03" in got:
+        for line in runs.read_text().splitlines():
+            r = json.loads(line)
+            if (r["variant"], r["alpha"], r["frames"]) == ("firl", alpha, frames):
+                got["rff4_w10_ent03"].setdefault(r["seed"], r)
+    seeds = sorted({s for v in got.values() for s in v})
+    lines = ["| seed | " + " | ".join(variants) + " |", "|---|" + "---|" * len(variants)]
+    for s in seeds:
+        cells = []
+        for v in variants:
+            r = got[v].get(s)
+            if r is None:
+                cells.append("")
+            else:
+                low = f" (success {r['success_rate']:.2f})" if r["success_rate"] < 0.9 else ""
+                cells.append(f"{r['fall_rate']:.3f}{low}")
+        lines.append(f"| {s} | " + " | ".join(cells) + " |")
+    for name, fn in (
+        ("mean fall", lambda rs: f"{sum(r['fall_rate'] for r in rs) / len(rs):.3f}"),
+        (
+            "seeds that detour (at most 4 of 300 episodes fall)",
+            lambda rs: f"{sum(r['fall_rate'] <= 0.0134 for r in rs)} of {len(rs)}",
+        ),
+        (
+            "seeds with success >= 0.9",
+            lambda rs: f"{sum(r['success_rate'] >= 0.9 for r in rs)} of {len(rs)}",
+        ),
+    ):
+        lines.append(
+            f"| {name} | "
+            + " | ".join(fn(list(got[v].values())) if got[v] else "" for v in variants)
+            + " |"
+        )
+    return "\n".join(lines)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--variant", help=f"one of {sorted(VARIANTS)} or oracle_after<N> (a control)")
@@ -321,7 +373,14 @@ def main() -> None:
         const="",
         help="print the table of --out's runs (comma-separated variants: only those) and stop",
     )
+    ap.add_argument(
+        "--seed-table",
+        help="print the per-seed fall rates of these comma-separated variants (--alpha) and stop",
+    )
     a = ap.parse_args()
+    if a.seed_table:
+        print(seed_table(Path(a.out) / "runs.jsonl", a.seed_table.split(","), a.alpha))
+        return
     if a.table is not None:
         print(table(Path(a.out) / "runs.jsonl", set(filter(None, a.table.split(",")))))
         return
