@@ -55,6 +55,7 @@ def _v(
     premium="online",
     polyak=0.98,
     logit_init=-5.0,
+    lmbda=0.95,
 ):
     """The complete overrides of one variant (every option set, whatever the recipe's default):
     ``entropy`` is the entropy bonus at the start, annealed linearly to ``entropy_final`` over
@@ -63,6 +64,7 @@ def _v(
     return [
         f"method.value.premium_params={premium}",
         f"method.event_head.logit_init={logit_init}",
+        f"ppo.lmbda={lmbda}",
         f"method.target_polyak={polyak}",
         f"ppo.entropy_final={'null' if entropy_final is None else entropy_final}",
         f"ppo.entropy_anneal_frac={anneal_frac}",
@@ -107,6 +109,10 @@ VARIANTS: dict[str, list[str]] = {
     # cost) until the head has seen the falls; sigmoid(-9) = 0.012% charges almost none
     "rff4_w10_ent03_p9": _v(logit_init=-9.0),
     "rff4_w10_ent03_p9_thead": _v(logit_init=-9.0, premium="target"),
+    # the advantage's variance: the outward signal at the disc's edge is a correlation of
+    # 0.02-0.05 with the advantage (docs/risk.md); a lower GAE lambda leans on V instead
+    "rff4_w10_ent03_lam09": _v(lmbda=0.9),
+    "rff4_w10_ent03_lam08": _v(lmbda=0.8),
     "ppo_finsler": [],
 }
 
