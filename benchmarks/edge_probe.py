@@ -16,7 +16,11 @@ For each trained ``method=firl`` run (its checkpoint) on ``DirectionalTerrain-co
 * **value**: the learned ``V`` of a robot at ``x`` = 3.0 and 3.5 m moving +x at 1.5 m/s, at
   lateral offsets 0 to -1.5 m.
 
-    python benchmarks/edge_probe.py <run dir> [<run dir> ...]
+``--track``: instead, the deterministic policy's 64 robots over 400 steps (seed 123): their
+mean position and speed at a few steps (respawned robots included) and where the falls happen
+(a stalled policy's readout).
+
+    python benchmarks/edge_probe.py [--track] <run dir> [<run dir> ...]
 """
 
 from __future__ import annotations
@@ -147,9 +151,39 @@ def probe(run: str) -> list[str]:
     return lines
 
 
+@torch.no_grad()
+def track(run: str, steps: int = 400) -> list[str]:
+    cfg, actor, loss, est = _load(run)
+    env, base = _env(cfg, 64, 123)
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        td = env.rollout(steps, actor, break_when_any_done=False)
+    env.close()
+    obs = td["observation"]
+    lines = []
+    for t in (0, 20, 50, 100, 150, 200, 300):
+        if t < obs.shape[1]:
+            pos, vel = obs[:, t, :2].mean(0), obs[:, t, 2:4].norm(dim=-1).mean()
+            lines.append(
+                f"t {t}: mean position ({float(pos[0]):.2f}, {float(pos[1]):.2f}), speed {float(vel):.2f}"
+            )
+    fall = td["next", "task", "fall"].squeeze(-1)
+    ends = int(td["next", "done"].sum())
+    idx = fall.nonzero()
+    if len(idx):
+        d = (obs[idx[:, 0], idx[:, 1], :2] - torch.tensor(base.slip_center)).norm(dim=-1)
+        lines.append(
+            f"falls {len(idx)} of {ends} episode ends; distance from the disc's centre at a fall: max {float(d.max()):.2f} m"
+        )
+    else:
+        lines.append(f"no fall in {ends} episode ends")
+    return lines
+
+
 if __name__ == "__main__":
     torch.set_num_threads(1)
-    for run in sys.argv[1:]:
+    args = sys.argv[1:]
+    fn = track if args and args[0] == "--track" else probe
+    for run in args[1:] if fn is track else args:
         print(run)
-        for line in probe(run):
+        for line in fn(run):
             print("  " + line, flush=True)
