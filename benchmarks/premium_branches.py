@@ -20,35 +20,24 @@ in the disc, compares
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 
 import torch
-from omegaconf import OmegaConf
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from firl_torchrl.envs import make_env
-from firl_torchrl.recipes.checkpoint import load_checkpoint
-from firl_torchrl.recipes.train import build_modules
 from firl_torchrl.risk.premium import two_point_kappa
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from edge_probe import _env, _load  # noqa: E402  (the sibling script's run loader)
 
 
 @torch.no_grad()
 def branches(run_dir: str, seed: int = 0, steps: int = 200, envs: int = 128) -> dict:
-    ck = load_checkpoint(run_dir)
-    cfg = OmegaConf.create(ck["config"])
-    actor, critic, loss, est = build_modules(cfg, seed)
-    loss.load_state_dict(ck["loss"])
+    cfg, actor, loss, est = _load(run_dir)
     alpha = float(est.alpha)
     gamma = float(cfg.ppo.gamma)
-    env = make_env(
-        cfg.task.id,
-        num_envs=envs,
-        seed=30000 + seed,
-        **OmegaConf.to_container(cfg.task.env_kwargs, resolve=True),
-    )
-    base = env
-    while not hasattr(base, "slip_center") and hasattr(base, "base_env"):
-        base = base.base_env
+    env, base = _env(cfg, envs, 30000 + seed)
     cx, cy = (float(v) for v in base.slip_center)
     r, ps = float(base.slip_radius), float(base.slip_prob)
     with set_exploration_type(ExplorationType.RANDOM):
