@@ -56,12 +56,16 @@ def _v(
     polyak=0.98,
     logit_init=-5.0,
     lmbda=0.95,
+    start_noise=None,
 ):
     """The complete overrides of one variant (every option set, whatever the recipe's default):
     ``entropy`` is the entropy bonus at the start, annealed linearly to ``entropy_final`` over
     the first ``anneal_frac`` of the iterations (``None``: constant); ``premium``: kappa from
-    the ``online`` head or the ``target`` critic's (Polyak factor ``polyak`` per update)."""
-    return [
+    the ``online`` head or the ``target`` critic's (Polyak factor ``polyak`` per update);
+    ``start_noise``: the training envs' start half-width per axis
+    (``task.train_env_kwargs.start_noise``; ``None``: the task's 0.25 m, evaluation always)."""
+    train_env = [] if start_noise is None else [f"+task.train_env_kwargs.start_noise={start_noise}"]
+    return train_env + [
         f"method.value.premium_params={premium}",
         f"method.event_head.logit_init={logit_init}",
         f"ppo.lmbda={lmbda}",
@@ -113,6 +117,9 @@ VARIANTS: dict[str, list[str]] = {
     # 0.02-0.05 with the advantage (docs/risk.md); a lower GAE lambda leans on V instead
     "rff4_w10_ent03_lam09": _v(lmbda=0.9),
     "rff4_w10_ent03_lam08": _v(lmbda=0.8),
+    # training starts spread over +-1 / +-1.5 m per axis (evaluation: the task's +-0.25 m)
+    "rff4_w10_ent03_st10": _v(start_noise=1.0),
+    "rff4_w10_ent03_st15": _v(start_noise=1.5),
     "ppo_finsler": [],
 }
 

@@ -308,12 +308,16 @@ class TaskConfig:
     ``cost_coef`` the ``reward_coef`` of the methods that shape the reward. ``fall_cost``
     (default off) adds the evaluation's fall term to that shaping
     (:class:`~firl_torchrl.transforms.FallCost`): ``reward = task_reward - cost_coef / dt
-    * (F dt + fall_penalty * fall)`` per step.
+    * (F dt + fall_penalty * fall)`` per step. ``env_kwargs`` are ``make_env`` overrides of
+    every env of the run (training and evaluation); ``train_env_kwargs`` are applied on top of
+    them to the training envs only (the collector's), e.g. a wider start distribution, so that
+    evaluation stays on the task.
     """
 
     id: str = MISSING
     num_envs: int = 64
     env_kwargs: dict[str, Any] = field(default_factory=dict)
+    train_env_kwargs: dict[str, Any] = field(default_factory=dict)
     #: the discount per env step of every method on this task (``ppo.gamma`` reads it); it
     #: belongs to the task's time scale (DirectionalTerrain: 0.9975, docs/terrain_exact.md)
     gamma: float = 0.99
@@ -502,7 +506,7 @@ def _unknown_key_message(
     and the valid keys there (building-block keys ``_target_``, ``_partial_`` left out)."""
     level, valid = _valid_keys(base, key)
     name = key.split(".")[-1]
-    if level == "task.env_kwargs":  # a dict of make_env overrides: + adds one
+    if level in ("task.env_kwargs", "task.train_env_kwargs"):  # make_env overrides: + adds one
         from firl_torchrl.envs import task_info
 
         task = OmegaConf.select(base, "task.id")
@@ -511,7 +515,7 @@ def _unknown_key_message(
         except ValueError:
             known = ""
         return (
-            f"unknown override {key!r}: task.env_kwargs holds only the overrides given (now "
+            f"unknown override {key!r}: {level} holds only the overrides given (now "
             f"{valid}); add one with +{key}=...{known}"
         )
     shown = [k for k in valid if not str(k).startswith("_")]
@@ -545,6 +549,7 @@ def _unknown_key_message(
 #: whose target gets the key as an argument (a wrong one is the node's one-line error)
 FREE_FORM = (
     "task.env_kwargs",
+    "task.train_env_kwargs",
     "task.finsler",
     "collector.backend_options",
     "method.quasimetric",
@@ -661,12 +666,13 @@ def _check_task(cfg: DictConfig) -> None:
         info = task_info(cfg.task.id)
     except ValueError as err:
         raise RecipeError(str(err)) from None
-    unknown = sorted(set(cfg.task.env_kwargs) - set(info["overrides"]))
-    if unknown:
-        raise RecipeError(
-            f"unknown task.env_kwargs {unknown} for task {cfg.task.id!r}; valid: "
-            f"{info['overrides']}"
-        )
+    for node in ("env_kwargs", "train_env_kwargs"):
+        unknown = sorted(set(cfg.task.get(node) or {}) - set(info["overrides"]))
+        if unknown:
+            raise RecipeError(
+                f"unknown task.{node} {unknown} for task {cfg.task.id!r}; valid: "
+                f"{info['overrides']}"
+            )
 
 
 def to_yaml(cfg: DictConfig) -> str:

@@ -58,6 +58,7 @@ __all__ = [
     "make_collector",
     "make_critic",
     "make_env_factory",
+    "train_env_kwargs",
     "make_logger",
     "make_loss",
     "make_optimizer",
@@ -137,8 +138,24 @@ def build_train_env(
     )  # the default, said (no warning)
 
 
+def train_env_kwargs(cfg: DictConfig) -> dict[str, Any]:
+    """The ``make_env`` overrides of the training envs: ``task.env_kwargs`` updated with
+    ``task.train_env_kwargs`` (training only; evaluation reads ``task.env_kwargs`` alone).
+
+    Examples:
+        >>> from firl_torchrl.recipes.config import compose
+        >>> cfg = compose(["task=DirectionalTerrain-contour", "+task.train_env_kwargs.start_noise=1.0"])
+        >>> train_env_kwargs(cfg)
+        {'start_noise': 1.0}
+    """
+    kwargs = OmegaConf.to_container(cfg.task.env_kwargs, resolve=True)
+    kwargs.update(OmegaConf.to_container(cfg.task.get("train_env_kwargs") or {}, resolve=True))
+    return kwargs
+
+
 def make_env_factory(cfg: DictConfig, seed: int | None = None) -> functools.partial:
-    """A picklable factory of the training env of ``cfg`` (one per collector worker)."""
+    """A picklable factory of the training env of ``cfg`` (one per collector worker):
+    ``make_env`` with :func:`train_env_kwargs`."""
     shaping = None
     if cfg.method.finsler is not None:
         node = OmegaConf.to_container(cfg.method.finsler, resolve=True)
@@ -153,7 +170,7 @@ def make_env_factory(cfg: DictConfig, seed: int | None = None) -> functools.part
         build_train_env,
         cfg.task.id,
         int(cfg.task.num_envs),
-        OmegaConf.to_container(cfg.task.env_kwargs, resolve=True),
+        train_env_kwargs(cfg),
         shaping,
         OmegaConf.to_container(cfg.task.finsler, resolve=True),
         seed,
