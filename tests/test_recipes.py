@@ -100,6 +100,10 @@ def test_defaults_follow_the_torchrl_ppo_mujoco_recipe():
         (["torch_threads=-1"], r"torch_threads=-1 must be a positive integer"),
         (["torch_threads=0"], r"torch_threads=0 must be a positive integer"),
         (["+task.env_kwargs.slop_deg=3"], r"unknown task.env_kwargs \['slop_deg'\].*slope_deg"),
+        (
+            ["+task.train_env_kwargs.start_nois=1"],
+            r"unknown task.train_env_kwargs \['start_nois'\].*start_noise",
+        ),
         (["ppo.entropy_final=-0.1"], r"ppo.entropy_final=-0.1 must be a number >= 0"),
         (["ppo.entropy_anneal_frac=0"], r"ppo.entropy_anneal_frac=0.0 must be in \(0, 1\]"),
     ],
@@ -108,6 +112,33 @@ def test_bad_input_fails_before_training_naming_valid_choices(overrides, match, 
     with pytest.raises(RecipeError, match=match):
         train(compose([*overrides, f"run_dir={tmp_path / 'run'}"]))
     assert not (tmp_path / "run").exists()
+
+
+def test_train_env_kwargs_reach_the_training_envs_only(tmp_path):
+    """task.train_env_kwargs update task.env_kwargs in the collector's envs; the saved run
+    evaluates on task.env_kwargs alone (the task's own starts)."""
+    from firl_torchrl.envs import make_env
+    from firl_torchrl.recipes import graph
+    from firl_torchrl.recipes.compare import evaluate_checkpoint
+
+    overrides = [
+        "task=DirectionalTerrain-contour",
+        "+task.env_kwargs.horizon=40",
+        "+task.train_env_kwargs.start_noise=2.0",
+    ]
+    cfg = compose(overrides)
+    assert graph.train_env_kwargs(cfg) == {"horizon": 40, "start_noise": 2.0}
+    train_env = graph.make_env_factory(cfg, 0)()
+    y_train = train_env.reset()["task", "start_pos"][..., 1]
+    train_env.close()
+    eval_env = make_env(cfg.task.id, num_envs=64, seed=0, **cfg.task.env_kwargs)
+    y_eval = eval_env.reset()["task", "start_pos"][..., 1]
+    assert float(y_eval.abs().max()) <= 0.25 < float(y_train.abs().max()) <= 2.0
+    res = train(compose([*overrides, *TINY, "max_iterations=1", f"run_dir={tmp_path}"]))
+    saved = load_actor(res.run_dir)[1]
+    assert dict(saved.task.train_env_kwargs) == {"start_noise": 2.0}
+    out = evaluate_checkpoint(res.run_dir, episodes=4, seeds=(10000,))
+    assert out["deterministic", "episodes", "cost"].shape == (1, 4)
 
 
 @pytest.mark.parametrize("method", ["ppo", "firl"])
