@@ -128,6 +128,7 @@ def test_train_env_kwargs_reach_the_training_envs_only(tmp_path):
     ]
     cfg = compose(overrides)
     assert graph.train_env_kwargs(cfg) == {"horizon": 40, "start_noise": 2.0}
+    assert graph.train_env_kwargs(compose(overrides[:2])) == {"horizon": 40}
     train_env = graph.make_env_factory(cfg, 0)()
     y_train = train_env.reset()["task", "start_pos"][..., 1]
     train_env.close()

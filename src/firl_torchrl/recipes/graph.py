@@ -149,7 +149,9 @@ def train_env_kwargs(cfg: DictConfig) -> dict[str, Any]:
         {'start_noise': 1.0}
     """
     kwargs = OmegaConf.to_container(cfg.task.env_kwargs, resolve=True)
-    kwargs.update(OmegaConf.to_container(cfg.task.get("train_env_kwargs") or {}, resolve=True))
+    train_only = cfg.task.get("train_env_kwargs")
+    if train_only:  # (an empty node, or a config saved before the key existed: none)
+        kwargs.update(OmegaConf.to_container(train_only, resolve=True))
     return kwargs
 
 
