@@ -121,6 +121,7 @@ VARIANTS: dict[str, list[str]] = {
     "rff4_w10_ent03_st10": _v(start_noise=1.0),
     "rff4_w10_ent03_st15": _v(start_noise=1.5),
     "ppo_finsler": [],
+    "ppo_finsler_st15": ["+task.train_env_kwargs.start_noise=1.5"],
 }
 
 
@@ -177,7 +178,7 @@ def _register_oracle(after_iterations: int) -> str:
 
 
 def recipe(variant: str, seed: int, alpha: float, frames: int, task: str, run_dir: str):
-    method = "ppo_finsler" if variant == "ppo_finsler" else "firl"
+    method = "ppo_finsler" if variant.startswith("ppo_finsler") else "firl"
     overrides = [
         f"method={method}",
         f"task={task}",
@@ -191,7 +192,7 @@ def recipe(variant: str, seed: int, alpha: float, frames: int, task: str, run_di
         # a control on the landed learner: its event logit replaced by the env's zone
         after = int(variant[len("oracle_after") :])
         overrides += [*VARIANTS["landed"], f"method.critic={_register_oracle(after)}"]
-    elif method == "firl":
+    else:
         overrides += [*VARIANTS[variant]]
     if method == "firl":
         overrides += [f"method.loss.alpha={alpha}"]
