@@ -5,7 +5,7 @@ Usage::
     python benchmarks/reproduce.py --grid hopper [--frames N] [--seeds 0,1,2] [--jobs J]
                                    [--ray ADDRESS] [--episodes E]
     python benchmarks/reproduce.py --grid hopper --list     # every run and its state
-    python benchmarks/reproduce.py --robustness             # the hopper runs on other slopes
+    python benchmarks/reproduce.py --robustness             # the hopper runs on other slopes, tilts
     python benchmarks/reproduce.py --report                 # docs/results.md from the CSVs
 
 Grids (:data:`GRIDS`; ``--frames`` defaults to the page's 1M, the Spot ramp to 100k):
@@ -475,6 +475,13 @@ ROBUST_SLOPES = (0.0, 3.0, 6.0, 9.0, 12.0)
 ROBUST_NOISE = (2.0, 5.0)
 #: the per-run file of the robustness pass (one row per slope x noise x policy)
 ROBUST_FILE = "robustness.csv"
+#: physical noise on the terrain normal: the floor's slope drawn from N(training slope, sigma^2)
+#: per block of episodes (sigma in deg), which the physics and so the policy do see
+ROBUST_TILT = (2.0, 5.0)
+#: blocks of the tilt pass: ``episodes // TILT_BLOCKS`` episodes on each drawn slope
+TILT_BLOCKS = 10
+#: the per-run file of the tilt pass (one row per sigma x policy)
+TILT_FILE = "robustness_tilt.csv"
 
 
 def robustness_one(folder: Path, episodes: int, seed: int) -> list[dict[str, Any]]:
@@ -513,35 +520,148 @@ def robustness_one(folder: Path, episodes: int, seed: int) -> list[dict[str, Any
     return rows
 
 
+def tilt_slopes(train_slope: float, sigma: float, seed: int, blocks: int | None = None):
+    """The ``blocks`` floor slopes (deg) of the tilt pass: ``train_slope + sigma * z``, ``z``
+    standard normal from ``torch.Generator().manual_seed(seed)`` (the same draw for every
+    method of one training seed, so methods meet the same floors); ``blocks``: default
+    :data:`TILT_BLOCKS`."""
+    import torch
+
+    blocks = TILT_BLOCKS if blocks is None else int(blocks)
+    z = torch.randn(blocks, generator=torch.Generator().manual_seed(int(seed)), dtype=torch.float64)
+    return [float(train_slope + sigma * v) for v in z]
+
+
+def tilt_one(folder: Path, episodes: int, seed: int) -> list[dict[str, Any]]:
+    """Evaluate the checkpoint in ``folder`` under physical noise on the terrain normal: for
+    each sigma of :data:`ROBUST_TILT`, :data:`TILT_BLOCKS` blocks of ``episodes //
+    TILT_BLOCKS`` episodes, block ``b`` on the slope :func:`tilt_slopes` draws (evaluation seed
+    ``EVAL_SEED_OFFSET + seed + b``), both policies; the episodes are pooled and summarised
+    like any evaluation (:func:`~firl_torchrl.evaluation.metrics.summarize_episodes`). Writes
+    ``folder/robustness_tilt.csv`` and returns its rows."""
+    import torch
+    from omegaconf import OmegaConf
+
+    from firl_torchrl.evaluation.metrics import summarize_episodes
+    from firl_torchrl.recipes.compare import EVAL_SEED_OFFSET, _evaluate, load_actor
+
+    per_block = episodes // TILT_BLOCKS
+    if per_block < 1:
+        raise ValueError(f"episodes={episodes}: the tilt pass needs at least {TILT_BLOCKS}.")
+    actor, cfg = load_actor(folder)
+    train_slope = float(cfg.task.env_kwargs.get("slope_deg", ROBUST_TRAIN_SLOPE))
+    rows = []
+    for sigma in ROBUST_TILT:
+        slopes = tilt_slopes(train_slope, sigma, 1000 * seed + round(10 * sigma))
+        pooled: dict[str, list] = {"deterministic": [], "stochastic": []}
+        for b, slope in enumerate(slopes):
+            c = copy.deepcopy(cfg)
+            OmegaConf.set_struct(c, False)
+            c.task.env_kwargs.slope_deg = slope
+            ev = _evaluate(actor, c, per_block, [EVAL_SEED_OFFSET + seed + b], "both")
+            for policy in pooled:
+                pooled[policy].append(ev[policy]["episodes"][0])
+        for policy, blocks in pooled.items():
+            sub = summarize_episodes(torch.cat(blocks, 0), float(cfg.task.fall_penalty))
+            rows.append(
+                {
+                    "method": str(cfg.method.name) if "name" in cfg.method else folder.parent.name,
+                    "seed": seed,
+                    "tilt_sd_deg": float(sigma),
+                    "slope_min_deg": min(slopes),
+                    "slope_max_deg": max(slopes),
+                    "policy": policy,
+                    "episodes": per_block * len(slopes),
+                    **{k: float(sub[k]) for k in METRIC_COLUMNS if k in sub.keys()},
+                }
+            )
+    _write_atomic(folder / TILT_FILE, _csv_text(rows))
+    return rows
+
+
 def run_robustness(root: Path, episodes: int, log=print) -> int:
-    """:func:`robustness_one` for every finished ``SlopedHopper-12`` run under ``root`` that has
-    its checkpoint and no ``robustness.csv`` yet (resumable); returns the number evaluated."""
+    """:func:`robustness_one` and :func:`tilt_one` for every finished ``SlopedHopper-12`` run
+    under ``root`` that has its checkpoint and lacks their file (resumable, each file apart);
+    returns the number of runs evaluated."""
     done = 0
     for metrics in sorted((Path(root) / ROBUST_TASK).glob(f"*/seed*/{FINISHED}")):
         folder = metrics.parent
-        if (folder / ROBUST_FILE).is_file():
+        todo = [f for f in (ROBUST_FILE, TILT_FILE) if not (folder / f).is_file()]
+        if not todo:
             continue
         if not (folder / "checkpoint.pt").is_file():
             log(f"{folder}: no checkpoint.pt (trained elsewhere?): skipped")
             continue
+        seed = int(folder.name.removeprefix("seed"))
         t0 = time.perf_counter()
-        rows = robustness_one(folder, episodes, int(folder.name.removeprefix("seed")))
-        det = [r for r in rows if r["policy"] == "deterministic" and r["normal_noise_deg"] == 0]
-        log(
-            f"{folder.relative_to(root)}: success by slope "
-            + ", ".join(f"{r['slope_deg']:g}: {r['success_rate']:.2f}" for r in det)
-            + f" (deterministic), {time.perf_counter() - t0:.0f} s"
-        )
+        if ROBUST_FILE in todo:
+            rows = robustness_one(folder, episodes, seed)
+            det = [r for r in rows if r["policy"] == "deterministic" and r["normal_noise_deg"] == 0]
+            log(
+                f"{folder.relative_to(root)}: success by slope "
+                + ", ".join(f"{r['slope_deg']:g}: {r['success_rate']:.2f}" for r in det)
+                + f" (deterministic), {time.perf_counter() - t0:.0f} s"
+            )
+        if TILT_FILE in todo and ROBUST_TILT:
+            t0 = time.perf_counter()
+            rows = tilt_one(folder, episodes, seed)
+            det = [r for r in rows if r["policy"] == "deterministic"]
+            log(
+                f"{folder.relative_to(root)}: success under tilt noise "
+                + ", ".join(f"sigma {r['tilt_sd_deg']:g}: {r['success_rate']:.2f}" for r in det)
+                + f" (deterministic), {time.perf_counter() - t0:.0f} s"
+            )
         done += 1
     return done
 
 
-def load_robustness(root: Path) -> list[dict[str, Any]]:
-    """Every ``robustness.csv`` row under ``root/SlopedHopper-12``."""
+def load_robustness(root: Path, name: str = ROBUST_FILE) -> list[dict[str, Any]]:
+    """Every ``robustness.csv`` (``name``) row under ``root/SlopedHopper-12``."""
     rows = []
-    for path in sorted((Path(root) / ROBUST_TASK).glob(f"*/seed*/{ROBUST_FILE}")):
+    for path in sorted((Path(root) / ROBUST_TASK).glob(f"*/seed*/{name}")):
         rows += _read_csv(path)
     return rows
+
+
+def tilt_section(rows: Sequence[dict[str, Any]]) -> list[str]:
+    """The report's table of the tilt pass (mean ± std over seeds), or nothing without rows."""
+    if not rows:
+        return []
+    lines = [
+        "",
+        "### Physical noise on the terrain normal (evaluation only)",
+        "",
+        f"The floor's slope drawn from N(12 deg, sigma^2) per block of episodes ({TILT_BLOCKS} "
+        "blocks per run; the same slopes for every method of one seed), which the physics and "
+        "so the policy see: the page's \"noise on the terrain normal\" read as the terrain's "
+        "own tilt. Sigma 0 is the 12-deg row above. Mean ± std over the training seeds.",
+        "",
+        "| method | sigma (deg) | slopes drawn (deg) | seeds | success det. | fall det. "
+        "| CVaR_0.1 cost det. | success stoch. | fall stoch. |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    groups: dict[tuple, dict[str, list]] = {}
+    for r in rows:
+        groups.setdefault((r["method"], float(r["tilt_sd_deg"])), {}).setdefault(
+            r["policy"], []
+        ).append(r)
+    order = {m: i for i, m in enumerate(SEVEN)}
+    for (m, sd), by in sorted(groups.items(), key=lambda kv: (order.get(kv[0][0], 99), kv[0][1])):
+        det, sto = by.get("deterministic", []), by.get("stochastic", [])
+        lo = min(r["slope_min_deg"] for r in det)
+        hi = max(r["slope_max_deg"] for r in det)
+        cells = [
+            "{:.3f} ± {:.3f}".format(*_mean_sd([r[k] for r in det]))
+            for k in ("success_rate", "fall_rate", "cvar_cost")
+        ]
+        cells += [
+            "{:.3f} ± {:.3f}".format(*_mean_sd([r[k] for r in sto])) if sto else "—"
+            for k in ("success_rate", "fall_rate")
+        ]
+        lines.append(
+            f"| {m} | {sd:g} | {lo:.1f}-{hi:.1f} | {len(det)} | " + " | ".join(cells) + " |"
+        )
+    return lines
 
 
 def _mean_sd(values: Sequence[float]) -> tuple[float, float]:
@@ -1082,6 +1202,7 @@ def report(
                 f = plots.pareto(ps, img / f"results_{slug}_pareto.png", title=label, summary=rows)
                 lines += ["", f"![Pareto]({rel_img}/{f.name})"]
     lines += robustness_section(load_robustness(root), img, rel_img, figures)
+    lines += tilt_section(load_robustness(root, TILT_FILE))
     lines += _sweep_sections(data, tables, img, rel_img, figures)
     absent = []
     for g in grids:

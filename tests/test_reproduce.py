@@ -114,6 +114,8 @@ def test_robustness_pass_evaluates_finished_runs_once(tmp_path, monkeypatch):
     monkeypatch.setattr(rp, "ROBUST_TASK", "DirectionalTerrain")
     monkeypatch.setattr(rp, "ROBUST_SLOPES", (0.0, 6.0))
     monkeypatch.setattr(rp, "ROBUST_NOISE", ())
+    monkeypatch.setattr(rp, "ROBUST_TILT", (2.0,))
+    monkeypatch.setattr(rp, "TILT_BLOCKS", 2)
     root = tmp_path / "results"
     rp.run_grid(_runs("ppo"), root, FRAMES, EPISODES, extra=EXTRA)
     lines: list[str] = []
@@ -127,11 +129,22 @@ def test_robustness_pass_evaluates_finished_runs_once(tmp_path, monkeypatch):
     ]
     assert all(r["method"] == "ppo" and r["episodes"] == EPISODES for r in rows)
     assert all(0 <= r["success_rate"] <= 1 and 0 <= r["fall_rate"] <= 1 for r in rows)
+    # the tilt pass: the slopes drawn per block, the pooled episodes of both policies
+    tilt = rp.load_robustness(root, rp.TILT_FILE)
+    assert [(r["tilt_sd_deg"], r["policy"]) for r in tilt] == [
+        (2.0, "deterministic"),
+        (2.0, "stochastic"),
+    ]
+    slopes = rp.tilt_slopes(12.0, 2.0, 20)  # seed 0's draw for sigma 2
+    assert tilt[0]["slope_min_deg"] == min(slopes) and tilt[0]["slope_max_deg"] == max(slopes)
+    assert len(set(slopes)) == 2 and rp.tilt_slopes(12.0, 2.0, 20) == slopes
+    assert all(r["episodes"] == 2 * (EPISODES // 2) for r in tilt)
     assert rp.run_robustness(root, EPISODES) == 0  # resumable: done runs are not redone
     md = tmp_path / "results.md"
     rp.report(root, md, tmp_path / "img", grids=())
     text = md.read_text()
     assert "| ppo | 6 | 0 | 1 | " in text
+    assert "Physical noise on the terrain normal" in text and "| ppo | 2 | " in text
     assert (tmp_path / "img" / "results_robustness_eval.png").is_file()
 
 
