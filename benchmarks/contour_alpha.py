@@ -15,12 +15,13 @@ For each CVaR level ``alpha`` of ``--alphas``:
 Writes ``docs/contour_alpha.csv`` (every learned run), ``docs/img/contour_alpha.png`` and
 prints the markdown table for docs/risk.md.
 
-    python benchmarks/contour_alpha.py [--runs results/premium-head/runs.jsonl] [--variant V]
+    python benchmarks/contour_alpha.py [--runs results/premium-head/runs.jsonl]
 
-``--variant``: the comma-separated premium_head.py variants that equal the ``method=firl``
-recipe (:data:`RECIPE_VARIANTS`: ``firl`` and its explicit twin ``rff4_w10_ent03``; a seed run
-under both is the same run); ``--also``: one more variant drawn beside it (default
-``rff4_w10_ent05``, the entropy bonus 0.05 that was measured and not adopted).
+The runs are grouped by method (:data:`RECIPE_VARIANTS`: the premium_head.py variants equal to
+``method=firl`` and ``method=ppo_finsler``) and by the training start noise each row records:
+the task's recipe trains every method on starts spread +-1.5 m since 2026-12-24
+(``task.train_env_kwargs.start_noise``); the rows before trained on the env's +-0.25 m and are
+drawn beside.
 """
 
 from __future__ import annotations
@@ -68,26 +69,49 @@ def exact(alphas=ALPHAS, cell: float = 0.25) -> list[dict]:
     return rows
 
 
-#: the premium_head.py variants equal to the method=firl recipe (entropy bonus 0.03)
-RECIPE_VARIANTS = "firl,rff4_w10_ent03"
+#: the premium_head.py variants equal to a recipe's method (aliases: one row per seed and
+#: training start noise); rows without ``train_start_noise`` trained on the env's 0.25 m
+RECIPE_VARIANTS = {
+    "firl": {"firl", "rff4_w10_ent03", "rff4_w10_ent03_st15"},
+    "ppo_finsler": {"ppo_finsler", "ppo_finsler_st15"},
+}
+#: the training start half-width of the task's recipe (since 2026-12-24) and of the rows before
+SPREAD, BEFORE = 1.5, 0.25
+#: (method, training start noise) -> label, colour, x offset in the figure
+ARMS = {
+    ("firl", SPREAD): ("FiRL, the recipe (starts +-1.5 m)", "tab:red", 1.0),
+    ("firl", BEFORE): ("FiRL, starts +-0.25 m (before 2026-12-24)", "tab:orange", 1.06),
+    ("ppo_finsler", SPREAD): ("ppo_finsler, starts +-1.5 m", "tab:blue", 1.0),
+    ("ppo_finsler", BEFORE): ("ppo_finsler, starts +-0.25 m (before)", "tab:cyan", 1.0),
+}
 
 
-def learned(runs: Path, variants: str, also: str = "") -> dict:
-    """``{(method, alpha): [run rows]}`` of the premium_head.py runs at the default budget:
-    method ``firl`` for ``variants`` (aliases of one recipe: one row per seed), ``also`` for
-    the extra variant, ``ppo_finsler``."""
-    names = set(variants.split(","))
+def _variant_start_noise(variant: str) -> float:
+    """The training start noise of a row written before rows recorded it: the one the variant
+    sets (``task.train_env_kwargs.start_noise``), else the env's 0.25 m (those rows predate
+    the task's spread starts)."""
+    from premium_head import VARIANTS
+
+    for o in VARIANTS.get(variant, []):
+        key, _, value = o.lstrip("+").partition("=")
+        if key == "task.train_env_kwargs.start_noise":
+            return float(value)
+    return BEFORE
+
+
+def learned(runs: Path) -> dict:
+    """``{(method, start noise, alpha): [run rows]}`` of the premium_head.py runs at the default
+    budget (ppo_finsler's alpha: ``None``, it has none), one row per seed, seeds in order."""
     out: dict = {}
     for line in runs.read_text().splitlines():
         r = json.loads(line)
         if r["frames"] != 491520 or r["task"] != "DirectionalTerrain-contour":
             continue
-        if r["variant"] == "ppo_finsler":
-            out.setdefault(("ppo_finsler", None), {})[r["seed"]] = r
-        elif r["variant"] in names:
-            out.setdefault(("firl", r["alpha"]), {})[r["seed"]] = r
-        elif also and r["variant"] == also:
-            out.setdefault((also, r["alpha"]), {})[r["seed"]] = r
+        noise = float(r.get("train_start_noise", _variant_start_noise(r["variant"])))
+        for m, names in RECIPE_VARIANTS.items():
+            if r["variant"] in names:
+                al = None if m == "ppo_finsler" else r["alpha"]
+                out.setdefault((m, noise, al), {})[r["seed"]] = r
     return {k: [v[s] for s in sorted(v)] for k, v in out.items()}
 
 
@@ -96,86 +120,82 @@ def _stats(rows: list[dict], key: str) -> tuple[float, float]:
     return statistics.mean(xs), (statistics.stdev(xs) if len(xs) > 1 else 0.0)
 
 
+def _cells(rows: list[dict]) -> str:
+    fm, fs = _stats(rows, "fall_rate")
+    sm, ss = _stats(rows, "success_rate")
+    ok = sum(r["success_rate"] >= 0.9 for r in rows)
+    per = ", ".join(f"{r['fall_rate']:.3f}" for r in rows)
+    seeds = ", ".join(str(r["seed"]) for r in rows)
+    return f"{fm:.3f} ± {fs:.3f} | {sm:.3f} ± {ss:.3f} | {ok} of {len(rows)} | {seeds} | {per}"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", default=str(ROOT / "docs" / "premium_head_runs.jsonl"))
-    ap.add_argument("--variant", default=RECIPE_VARIANTS)
-    ap.add_argument("--also", default="rff4_w10_ent05")
     a = ap.parse_args()
     torch.set_num_threads(1)
     ex = exact()
-    got = learned(Path(a.runs), a.variant, a.also)
+    got = learned(Path(a.runs))
     with open(ROOT / "docs" / "contour_alpha.csv", "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["method", "alpha", "seed", "frames", "success_rate", "fall_rate"])
-        for (m, al), rows in sorted(got.items(), key=lambda kv: (kv[0][0], -(kv[0][1] or 0))):
-            for r in rows:
-                w.writerow([m, al, r["seed"], r["frames"], r["success_rate"], r["fall_rate"]])
-    print(
-        "| alpha | exact optimum | its P(fall) | margin over the other path | learner | fall (mean ± std) | success | seeds with success >= 0.9 | seeds | fall per seed |"
-    )
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    for e in ex:
-        for m in ("firl", a.also):
-            rows = got.get((m, e["alpha"]), [])
-            name = "firl" if m == "firl" else f"{m} (not adopted)"
-            if rows:
-                fm, fs = _stats(rows, "fall_rate")
-                sm, ss = _stats(rows, "success_rate")
-                ok = sum(r["success_rate"] >= 0.9 for r in rows)
-                per = ", ".join(f"{r['fall_rate']:.3f}" for r in rows)
-                cells = f"{name} | {fm:.3f} ± {fs:.3f} | {sm:.3f} ± {ss:.3f} | {ok} of {len(rows)} | {', '.join(str(r['seed']) for r in rows)} | {per}"
-            elif m == "firl":
-                cells = f"{name} | not run | | | |"
-            else:
-                continue
-            print(
-                f"| {e['alpha']:g} | {e['path']} | {e['p_fall']:.3f} | {e['margin']:.3f} | {cells} |"
-            )
-    pf = got.get(("ppo_finsler", None), [])
-    if pf:
-        fm, fs = _stats(pf, "fall_rate")
-        sm, ss = _stats(pf, "success_rate")
-        pf_per = ", ".join(f"{r['fall_rate']:.3f}" for r in pf)
-        print(
-            f"| any | | | | ppo_finsler | {fm:.3f} ± {fs:.3f} | {sm:.3f} ± {ss:.3f} | {sum(r['success_rate'] >= 0.9 for r in pf)} of {len(pf)} | {', '.join(str(r['seed']) for r in pf)} | {pf_per} |"
+        w.writerow(
+            ["method", "train_start_noise", "alpha", "seed", "frames", "success_rate", "fall_rate"]
         )
+        for (m, n, al), rows in sorted(
+            got.items(), key=lambda kv: (kv[0][0], -kv[0][1], -(kv[0][2] or 0))
+        ):
+            for r in rows:
+                w.writerow([m, n, al, r["seed"], r["frames"], r["success_rate"], r["fall_rate"]])
+    print(
+        "| alpha | exact optimum | its P(fall) | margin over the other path | learner | training starts | fall (mean ± std) | success | seeds with success >= 0.9 | seeds | fall per seed |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for e in ex:
+        for n in (SPREAD, BEFORE):
+            rows = got.get(("firl", n, e["alpha"]), [])
+            cells = _cells(rows) if rows else "not run | | | |"
+            print(
+                f"| {e['alpha']:g} | {e['path']} | {e['p_fall']:.3f} | {e['margin']:.3f} | firl | +-{n:g} m | {cells} |"
+            )
+    for n in (SPREAD, BEFORE):
+        rows = got.get(("ppo_finsler", n, None), [])
+        if rows:
+            print(f"| any | | | | ppo_finsler | +-{n:g} m | {_cells(rows)} |")
 
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     xs = [e["alpha"] for e in ex]
     axes[0].plot(xs, [e["p_fall"] for e in ex], "k--o", label="exact nested optimum (lattice)")
     for ax, key, name in (
         (axes[0], "fall_rate", "fall rate"),
         (axes[1], "success_rate", "success"),
     ):
-        for m, color, label, dx in (
-            ("firl", "tab:red", "FiRL, the recipe (seeds, mean)", 1.0),
-            (a.also, "tab:orange", f"{a.also}, not adopted (seeds, mean)", 1.06),
-        ):
+        for (m, n), (label, color, dx) in ARMS.items():
+            if m == "ppo_finsler":
+                pf = got.get((m, n, None), [])
+                if pf:
+                    ls = ":" if n == SPREAD else "-."
+                    ax.axhline(_stats(pf, key)[0], color=color, ls=ls, label=f"{label} (mean)")
+                continue
             for al in xs:
-                rows = got.get((m, al), [])
+                rows = got.get((m, n, al), [])
                 if rows:
                     ax.scatter(
                         [al * dx] * len(rows), [r[key] for r in rows], color=color, alpha=0.5, s=18
                     )
-            done = [al for al in xs if got.get((m, al))]
+            done = [al for al in xs if got.get((m, n, al))]
             if done:
                 ax.plot(
                     [al * dx for al in done],
-                    [_stats(got[(m, al)], key)[0] for al in done],
+                    [_stats(got[(m, n, al)], key)[0] for al in done],
                     "-",
                     color=color,
-                    label=label,
+                    label=f"{label} (seeds, mean)",
                 )
-        if pf:
-            ax.axhline(
-                _stats(pf, key)[0], color="tab:blue", ls=":", label="ppo_finsler (mean over seeds)"
-            )
         ax.set_xlabel("alpha (CVaR level)")
         ax.set_ylabel(name)
         ax.set_xscale("log")
@@ -189,8 +209,8 @@ def main() -> None:
             xytext=(-62, -22) if e["alpha"] == 0.75 else (3, 6),
             textcoords="offset points",
         )
-    axes[0].legend(fontsize=7)
-    axes[1].legend(fontsize=7)
+    axes[0].legend(fontsize=6)
+    axes[1].legend(fontsize=6)
     fig.suptitle(
         "DirectionalTerrain-contour: the alpha you set, the falls you get (300 deterministic episodes per seed)"
     )

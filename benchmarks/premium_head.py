@@ -56,16 +56,18 @@ def _v(
     polyak=0.98,
     logit_init=-5.0,
     lmbda=0.95,
-    start_noise=None,
+    start_noise=0.25,
 ):
     """The complete overrides of one variant (every option set, whatever the recipe's default):
     ``entropy`` is the entropy bonus at the start, annealed linearly to ``entropy_final`` over
     the first ``anneal_frac`` of the iterations (``None``: constant); ``premium``: kappa from
     the ``online`` head or the ``target`` critic's (Polyak factor ``polyak`` per update);
     ``start_noise``: the training envs' start half-width per axis
-    (``task.train_env_kwargs.start_noise``; ``None``: the task's 0.25 m, evaluation always)."""
-    train_env = [] if start_noise is None else [f"+task.train_env_kwargs.start_noise={start_noise}"]
-    return train_env + [
+    (``task.train_env_kwargs.start_noise``; evaluation always uses the env's 0.25 m). The
+    default 0.25 keeps the variants measured before the task trained on spread starts
+    (2026-12-24) what they were."""
+    return [
+        f"++task.train_env_kwargs.start_noise={start_noise}",
         f"method.value.premium_params={premium}",
         f"method.event_head.logit_init={logit_init}",
         f"ppo.lmbda={lmbda}",
@@ -83,8 +85,10 @@ def _v(
 
 
 #: event-head variants: recipe overrides on top of ``method=firl`` (``firl``: the recipe as
-#: shipped, i.e. ``rff4_w10_ent03``; ``landed``: the learner of 2026-12-18, one MLP for the
-#: event logit and both branch means, plain BCE, no entropy bonus)
+#: shipped, i.e. ``rff4_w10_ent03_st15`` since 2026-12-24 and ``rff4_w10_ent03`` before, when
+#: the task trained on its own +-0.25 m starts: each row records ``train_start_noise``, absent
+#: from the rows written before, which trained on 0.25; ``landed``: the learner of 2026-12-18,
+#: one MLP for the event logit and both branch means, plain BCE, no entropy bonus)
 VARIANTS: dict[str, list[str]] = {
     "firl": [],
     "landed": _v("shared", 0, 1.0, 0.0),
@@ -120,8 +124,10 @@ VARIANTS: dict[str, list[str]] = {
     # training starts spread over +-1 / +-1.5 m per axis (evaluation: the task's +-0.25 m)
     "rff4_w10_ent03_st10": _v(start_noise=1.0),
     "rff4_w10_ent03_st15": _v(start_noise=1.5),
-    "ppo_finsler": [],
-    "ppo_finsler_st15": ["+task.train_env_kwargs.start_noise=1.5"],
+    "rff4_w10_ent03_st25": _v(start_noise=2.5),
+    # ppo_finsler as measured before 2026-12-24 (starts +-0.25 m), and on the spread starts
+    "ppo_finsler": ["++task.train_env_kwargs.start_noise=0.25"],
+    "ppo_finsler_st15": ["++task.train_env_kwargs.start_noise=1.5"],
 }
 
 
@@ -400,7 +406,9 @@ def main() -> None:
         return
     run_dir = f"{a.out}/{a.task}/{a.variant}-a{a.alpha}-f{a.frames}/seed{a.seed}"
     t0 = time.time()
-    train(recipe(a.variant, a.seed, a.alpha, a.frames, a.task, run_dir))
+    cfg = recipe(a.variant, a.seed, a.alpha, a.frames, a.task, run_dir)
+    start_noise = graph.train_env_kwargs(cfg).get("start_noise", 0.25)  # (the env's default)
+    train(cfg)
     train_s = time.time() - t0
     res = evaluate_checkpoint(run_dir, episodes=a.episodes, seeds=(10000 + a.seed,))[
         "deterministic"
@@ -412,6 +420,7 @@ def main() -> None:
         "frames": a.frames,
         "seed": a.seed,
         "train_s": round(train_s, 1),
+        "train_start_noise": float(start_noise),
         **{k: round(float(res[k][0]), 4) for k in ("success_rate", "fall_rate", "cvar_cost")},
         "probe": probe(run_dir, a.seed),
     }

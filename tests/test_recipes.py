@@ -124,11 +124,13 @@ def test_train_env_kwargs_reach_the_training_envs_only(tmp_path):
     overrides = [
         "task=DirectionalTerrain-contour",
         "+task.env_kwargs.horizon=40",
-        "+task.train_env_kwargs.start_noise=2.0",
+        "task.train_env_kwargs.start_noise=2.0",
     ]
     cfg = compose(overrides)
     assert graph.train_env_kwargs(cfg) == {"horizon": 40, "start_noise": 2.0}
-    assert graph.train_env_kwargs(compose(overrides[:2])) == {"horizon": 40}
+    # the contour task's recipe trains on starts spread +-1.5 m; the main task on its own
+    assert graph.train_env_kwargs(compose(overrides[:2])) == {"horizon": 40, "start_noise": 1.5}
+    assert graph.train_env_kwargs(compose(["task=DirectionalTerrain"])) == {}
     train_env = graph.make_env_factory(cfg, 0)()
     y_train = train_env.reset()["task", "start_pos"][..., 1]
     train_env.close()

@@ -144,9 +144,10 @@ def train_env_kwargs(cfg: DictConfig) -> dict[str, Any]:
 
     Examples:
         >>> from firl_torchrl.recipes.config import compose
-        >>> cfg = compose(["task=DirectionalTerrain-contour", "+task.train_env_kwargs.start_noise=1.0"])
-        >>> train_env_kwargs(cfg)
-        {'start_noise': 1.0}
+        >>> train_env_kwargs(compose(["task=DirectionalTerrain-contour"]))  # the task's recipe
+        {'start_noise': 1.5}
+        >>> train_env_kwargs(compose(["task=DirectionalTerrain", "+task.train_env_kwargs.start=[0,1]"]))
+        {'start': [0, 1]}
     """
     kwargs = OmegaConf.to_container(cfg.task.env_kwargs, resolve=True)
     train_only = cfg.task.get("train_env_kwargs")

@@ -4,6 +4,10 @@
 id: DirectionalTerrain-contour
 num_envs: 64
 env_kwargs: {}
+# every method trains on starts spread +-1.5 m per axis (the env's start_noise; evaluation keeps
+# the task's +-0.25 m): a restart distribution under which on-policy learning also values the
+# paths round the slip disc (docs/risk.md, "Spread training starts")
+train_env_kwargs: {start_noise: 1.5}
 # reward = task_reward - cost_coef * F for the methods that shape the reward
 cost_coef: 0.02
 finsler: {w_energy: 1.0, w_drift: 1.0, w_friction: 1.0, beta: 1.0, lam: 1.0, grade_gain: 0.0}
