@@ -522,8 +522,9 @@ def robustness_one(folder: Path, episodes: int, seed: int) -> list[dict[str, Any
 
 def tilt_slopes(train_slope: float, sigma: float, seed: int, blocks: int | None = None):
     """The ``blocks`` floor slopes (deg) of the tilt pass: ``train_slope + sigma * z``, ``z``
-    standard normal from ``torch.Generator().manual_seed(seed)`` (the same draw for every
-    method of one training seed, so methods meet the same floors); ``blocks``: default
+    standard normal from ``torch.Generator().manual_seed(seed)`` (the training seed: the same
+    draw for every method of a seed and, scaled, for every sigma, so that methods and noise
+    levels meet the same floors up to scale); ``blocks``: default
     :data:`TILT_BLOCKS`."""
     import torch
 
@@ -552,7 +553,7 @@ def tilt_one(folder: Path, episodes: int, seed: int) -> list[dict[str, Any]]:
     train_slope = float(cfg.task.env_kwargs.get("slope_deg", ROBUST_TRAIN_SLOPE))
     rows = []
     for sigma in ROBUST_TILT:
-        slopes = tilt_slopes(train_slope, sigma, 1000 * seed + round(10 * sigma))
+        slopes = tilt_slopes(train_slope, sigma, seed)  # one z draw per seed, every sigma
         pooled: dict[str, list] = {"deterministic": [], "stochastic": []}
         for b, slope in enumerate(slopes):
             c = copy.deepcopy(cfg)

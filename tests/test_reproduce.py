@@ -135,9 +135,11 @@ def test_robustness_pass_evaluates_finished_runs_once(tmp_path, monkeypatch):
         (2.0, "deterministic"),
         (2.0, "stochastic"),
     ]
-    slopes = rp.tilt_slopes(12.0, 2.0, 20)  # seed 0's draw for sigma 2
+    slopes = rp.tilt_slopes(12.0, 2.0, 0)  # training seed 0's draw
     assert tilt[0]["slope_min_deg"] == min(slopes) and tilt[0]["slope_max_deg"] == max(slopes)
-    assert len(set(slopes)) == 2 and rp.tilt_slopes(12.0, 2.0, 20) == slopes
+    assert len(set(slopes)) == 2 and rp.tilt_slopes(12.0, 2.0, 0) == slopes
+    # the same draw at every sigma, scaled
+    assert [12.0 + 2.5 * (a - 12.0) for a in slopes] == pytest.approx(rp.tilt_slopes(12.0, 5.0, 0))
     assert all(r["episodes"] == 2 * (EPISODES // 2) for r in tilt)
     assert rp.run_robustness(root, EPISODES) == 0  # resumable: done runs are not redone
     md = tmp_path / "results.md"
