@@ -633,9 +633,12 @@ def tilt_section(rows: Sequence[dict[str, Any]]) -> list[str]:
         "### Physical noise on the terrain normal (evaluation only)",
         "",
         f"The floor's slope drawn from N(12 deg, sigma^2) per block of episodes ({TILT_BLOCKS} "
-        "blocks per run; the same slopes for every method of one seed), which the physics and "
+        "blocks per run; one standard-normal draw per training seed, scaled by sigma: the same floors "
+        "for every method of a seed), which the physics and "
         "so the policy see: the page's \"noise on the terrain normal\" read as the terrain's "
-        "own tilt. Sigma 0 is the 12-deg row above. Mean ± std over the training seeds.",
+        "own tilt. Sigma 0 is the 12-deg row above; the slope rows there say how each policy fares "
+        "on a floor far from 12 deg, which a draw of 10 blocks does meet. Mean ± std over the "
+        "training seeds.",
         "",
         "| method | sigma (deg) | slopes drawn (deg) | seeds | success det. | fall det. "
         "| CVaR_0.1 cost det. | success stoch. | fall stoch. |",
