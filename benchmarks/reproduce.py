@@ -644,28 +644,39 @@ def tilt_section(rows: Sequence[dict[str, Any]]) -> list[str]:
         "| CVaR_0.1 cost det. | success stoch. | fall stoch. |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
-    groups: dict[tuple, dict[str, list]] = {}
-    for r in rows:
-        groups.setdefault((r["method"], float(r["tilt_sd_deg"])), {}).setdefault(
-            r["policy"], []
-        ).append(r)
-    order = {m: i for i, m in enumerate(SEVEN)}
-    for (m, sd), by in sorted(groups.items(), key=lambda kv: (order.get(kv[0][0], 99), kv[0][1])):
-        det, sto = by.get("deterministic", []), by.get("stochastic", [])
+    for (m, sd), det, sto in _by_method_and_policy(rows, ("tilt_sd_deg",)):
         lo = min(r["slope_min_deg"] for r in det)
         hi = max(r["slope_max_deg"] for r in det)
-        cells = [
-            "{:.3f} ± {:.3f}".format(*_mean_sd([r[k] for r in det]))
-            for k in ("success_rate", "fall_rate", "cvar_cost")
-        ]
-        cells += [
-            "{:.3f} ± {:.3f}".format(*_mean_sd([r[k] for r in sto])) if sto else "—"
-            for k in ("success_rate", "fall_rate")
-        ]
         lines.append(
-            f"| {m} | {sd:g} | {lo:.1f}-{hi:.1f} | {len(det)} | " + " | ".join(cells) + " |"
+            f"| {m} | {sd:g} | {lo:.1f}-{hi:.1f} | {len(det)} | " + _policy_cells(det, sto) + " |"
         )
     return lines
+
+
+def _by_method_and_policy(rows: Sequence[dict[str, Any]], keys: Sequence[str]):
+    """``((method, *floats of keys), deterministic rows, stochastic rows)`` per group of the
+    robustness rows, methods in the page's order (:data:`SEVEN`), then by the keys."""
+    groups: dict[tuple, dict[str, list]] = {}
+    for r in rows:
+        key = (r["method"], *(float(r[k]) for k in keys))
+        groups.setdefault(key, {}).setdefault(r["policy"], []).append(r)
+    order = {m: i for i, m in enumerate(SEVEN)}
+    for key, by in sorted(groups.items(), key=lambda kv: (order.get(kv[0][0], 99), kv[0][1:])):
+        yield key, by.get("deterministic", []), by.get("stochastic", [])
+
+
+def _policy_cells(det: Sequence[dict], sto: Sequence[dict]) -> str:
+    """The table cells mean ± std over seeds: success, fall, CVaR_0.1 cost of the
+    deterministic policy, success and fall of the stochastic one (— without rows)."""
+    cells = [
+        "{:.3f} ± {:.3f}".format(*_mean_sd([r[k] for r in det]))
+        for k in ("success_rate", "fall_rate", "cvar_cost")
+    ]
+    cells += [
+        "{:.3f} ± {:.3f}".format(*_mean_sd([r[k] for r in sto])) if sto else "—"
+        for k in ("success_rate", "fall_rate")
+    ]
+    return " | ".join(cells)
 
 
 def _mean_sd(values: Sequence[float]) -> tuple[float, float]:
@@ -696,32 +707,13 @@ def robustness_section(rows: Sequence[dict[str, Any]], img: Path, rel_img: str, 
         "| success stoch. | fall stoch. |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
-    groups: dict[tuple, dict[str, list]] = {}
-    for r in rows:
-        key = (r["method"], float(r["slope_deg"]), float(r["normal_noise_deg"]))
-        groups.setdefault(key, {}).setdefault(r["policy"], []).append(r)
-
-    def ms(rs, k):
-        return _mean_sd([r[k] for r in rs])
-
-    order = {m: i for i, m in enumerate(SEVEN)}
     fig_rows = []
-    for (m, a, n), by in sorted(
-        groups.items(), key=lambda kv: (order.get(kv[0][0], 99), kv[0][1:])
-    ):
-        det, sto = by.get("deterministic", []), by.get("stochastic", [])
-        cells = [
-            f"{x:.3f} ± {sd:.3f}"
-            for x, sd in (ms(det, "success_rate"), ms(det, "fall_rate"), ms(det, "cvar_cost"))
-        ]
-        cells += (
-            [f"{x:.3f} ± {sd:.3f}" for x, sd in (ms(sto, "success_rate"), ms(sto, "fall_rate"))]
-            if sto
-            else ["—", "—"]
-        )
-        lines.append(f"| {m} | {a:g} | {n:g} | {len(det)} | " + " | ".join(cells) + " |")
+    for (m, a, n), det, sto in _by_method_and_policy(rows, ("slope_deg", "normal_noise_deg")):
+        lines.append(f"| {m} | {a:g} | {n:g} | {len(det)} | " + _policy_cells(det, sto) + " |")
         if n == 0.0 and det:
-            (sr, srs), (cv, cvs) = ms(det, "success_rate"), ms(det, "cvar_cost")
+            (sr, srs), (cv, cvs) = (
+                _mean_sd([r[k] for r in det]) for k in ("success_rate", "cvar_cost")
+            )
             fig_rows.append(
                 {
                     "method": m,
