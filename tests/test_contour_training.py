@@ -15,7 +15,7 @@ this machine, 2026-12-24, ``benchmarks/premium_head.py`` with the same recipe):
 
 - FiRL: 15 of 15 seeds (0-14) detour, falls 0.000-0.007 and success 0.99-1.00. Asserted: fall
   <= 0.03 and success >= 0.9 on at least 1 of the 2 seeds.
-- PPO+Finsler: 5 of 5 seeds cross, falls 0.113-0.157 (on the old +-0.25 m starts 10 of 10,
+- PPO+Finsler: 10 of 10 seeds (0-9) cross, falls 0.107-0.157 (on the old +-0.25 m starts 10 of 10,
   0.100-0.183). Asserted: fall >= 0.05 on both seeds (at a per-seed rate of 0.10 a seed falls
   15 times or fewer in 300 episodes with probability about 0.002).
 
