@@ -19,7 +19,7 @@ this machine, 2026-12-24, ``benchmarks/premium_head.py`` with the same recipe):
   0.100-0.183). Asserted: fall >= 0.05 on both seeds (at a per-seed rate of 0.10 a seed falls
   15 times or fewer in 300 episodes with probability about 0.002).
 
-About 3 minutes on 2 cores (four runs, two jobs).
+About 2-3 minutes of wall time on 2 cores (four runs, two jobs; not a speed figure).
 """
 
 from __future__ import annotations
