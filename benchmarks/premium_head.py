@@ -125,6 +125,11 @@ VARIANTS: dict[str, list[str]] = {
     "rff4_w10_ent03_st10": _v(start_noise=1.0),
     "rff4_w10_ent03_st15": _v(start_noise=1.5),
     "rff4_w10_ent03_st25": _v(start_noise=2.5),
+    # the spread starts with the event memory: the whole run's (x, a, event) pairs (524,288 >=
+    # the 491,520 frames at 4x the demo budget), or its last 32 batches (131,072); the
+    # detouring runs without one forget the disc
+    "rff4_w10_ent03_st15_mem": _v(start_noise=1.5, memory=524288),
+    "rff4_w10_ent03_st15_mem131k": _v(start_noise=1.5, memory=131072),
     # ppo_finsler as measured before 2026-12-24 (starts +-0.25 m), and on the spread starts
     "ppo_finsler": ["++task.train_env_kwargs.start_noise=0.25"],
     "ppo_finsler_st15": ["++task.train_env_kwargs.start_noise=1.5"],
