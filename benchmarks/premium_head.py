@@ -130,6 +130,7 @@ VARIANTS: dict[str, list[str]] = {
     # detouring runs without one forget the disc
     "rff4_w10_ent03_st15_mem": _v(start_noise=1.5, memory=524288),
     "rff4_w10_ent03_st15_mem131k": _v(start_noise=1.5, memory=131072),
+    "rff4_w10_ent03_st15_mem2m": _v(start_noise=1.5, memory=2097152),
     # ppo_finsler as measured before 2026-12-24 (starts +-0.25 m), and on the spread starts
     "ppo_finsler": ["++task.train_env_kwargs.start_noise=0.25"],
     "ppo_finsler_st15": ["++task.train_env_kwargs.start_noise=1.5"],
@@ -247,12 +248,21 @@ def probe(run_dir: str, seed: int, steps: int = 200, envs: int = 128) -> dict:
             nxt = td["next", "observation"][:, :2]
             d = torch.hypot(nxt[:, 0] - cx, nxt[:, 1] - cy)
             inside, far = d < r, d >= r + 1.0
+            # 0.25 m or more inside the edge: the head's resolution at Fourier scale 4 per
+            # unit, so that an edge the classifier blurs does not stand for the interior
+            deep = d < r - 0.25
             rew = td["next", "reward"].abs().mean()
             row = {
                 "pairs": int(td.numel()),
                 "inside_pairs": int(inside.sum()),
                 "p_inside_mean": float(p_hat[inside].mean()) if inside.any() else None,
                 "p_inside_ratio": float(p_hat[inside].mean() / ps) if inside.any() else None,
+                "deep_pairs": int(deep.sum()),
+                "p_deep_ratio": float(p_hat[deep].mean() / ps) if deep.any() else None,
+                # the expected falls over all visited pairs, head against truth
+                "fall_mass_ratio": (
+                    float(p_hat.sum() / (ps * inside.sum())) if inside.any() else None
+                ),
                 "far_frac_ge_1e-3": float((p_hat[far] >= 1e-3).float().mean()),
                 "far_p99": float(p_hat[far].quantile(0.99)),
                 "far_p_mean": float(p_hat[far].mean()),
@@ -402,6 +412,12 @@ def main() -> None:
         "--seed-table",
         help="print the per-seed fall rates of these comma-separated variants (--alpha) and stop",
     )
+    ap.add_argument(
+        "--reprobe",
+        action="store_true",
+        help="probe the finished run of --variant/--seed/--alpha/--frames again and print it "
+        "(a probe field added later; nothing is trained or written)",
+    )
     a = ap.parse_args()
     if a.seed_table:
         print(seed_table(Path(a.out) / "runs.jsonl", a.seed_table.split(","), a.alpha))
@@ -410,6 +426,9 @@ def main() -> None:
         print(table(Path(a.out) / "runs.jsonl", set(filter(None, a.table.split(",")))))
         return
     run_dir = f"{a.out}/{a.task}/{a.variant}-a{a.alpha}-f{a.frames}/seed{a.seed}"
+    if a.reprobe:
+        print(json.dumps({"variant": a.variant, "seed": a.seed, "probe": probe(run_dir, a.seed)}))
+        return
     t0 = time.time()
     cfg = recipe(a.variant, a.seed, a.alpha, a.frames, a.task, run_dir)
     start_noise = graph.train_env_kwargs(cfg).get("start_noise", 0.25)  # (the env's default)
