@@ -57,6 +57,7 @@ def _v(
     logit_init=-5.0,
     lmbda=0.95,
     start_noise=0.25,
+    memory_writer="fifo",
 ):
     """The complete overrides of one variant (every option set, whatever the recipe's default):
     ``entropy`` is the entropy bonus at the start, annealed linearly to ``entropy_final`` over
@@ -65,7 +66,8 @@ def _v(
     ``start_noise``: the training envs' start half-width per axis
     (``task.train_env_kwargs.start_noise``; evaluation always uses the env's 0.25 m). The
     default 0.25 keeps the variants measured before the task trained on spread starts
-    (2026-12-24) what they were."""
+    (2026-12-24) what they were; ``memory_writer``: the event memory's ``fifo`` (newest pairs) or
+    ``reservoir`` (a uniform sample of every pair seen)."""
     return [
         f"++task.train_env_kwargs.start_noise={start_noise}",
         f"method.value.premium_params={premium}",
@@ -81,6 +83,7 @@ def _v(
         f"method.loss.event_weight={weight}",
         f"method.loss.entropy_coeff={entropy}",
         f"method.loss.event_replay={memory}",
+        f"method.loss.event_replay_writer={memory_writer}",
     ]
 
 
@@ -131,6 +134,8 @@ VARIANTS: dict[str, list[str]] = {
     "rff4_w10_ent03_st15_mem": _v(start_noise=1.5, memory=524288),
     "rff4_w10_ent03_st15_mem131k": _v(start_noise=1.5, memory=131072),
     "rff4_w10_ent03_st15_mem2m": _v(start_noise=1.5, memory=2097152),
+    # a reservoir of 524,288 pairs: a uniform sample of the whole run, however long
+    "rff4_w10_ent03_st15_res": _v(start_noise=1.5, memory=524288, memory_writer="reservoir"),
     # ppo_finsler as measured before 2026-12-24 (starts +-0.25 m), and on the spread starts
     "ppo_finsler": ["++task.train_env_kwargs.start_noise=0.25"],
     "ppo_finsler_st15": ["++task.train_env_kwargs.start_noise=1.5"],

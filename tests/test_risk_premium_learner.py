@@ -571,3 +571,78 @@ def test_firl_recipe_trains_with_an_event_memory_and_resumes_it(tmp_path):
     assert len(rebuilt.event_memory) == 0
     rebuilt.load_state_dict(ckpts.load_checkpoint(tmp_path)["loss"])
     assert len(rebuilt.event_memory) == 128
+
+
+def _reservoir(capacity: int, seed: int = 0):
+    from torchrl.data import LazyTensorStorage, ReplayBuffer
+
+    from firl_torchrl.objectives import ReservoirWriter
+
+    return ReplayBuffer(storage=LazyTensorStorage(capacity), writer=ReservoirWriter(seed=seed))
+
+
+def _ticks(start: int, n: int) -> TensorDict:
+    return TensorDict({"t": torch.arange(start, start + n)}, [n])
+
+
+def test_reservoir_keeps_a_uniform_sample_of_every_item_written():
+    # 400 items in batches of 50 into 40 slots, over 400 writer seeds: each item stays with
+    # probability 40/400 = 0.1, whatever its age (a round-robin buffer keeps only the last 40)
+    kept = torch.zeros(400)
+    for seed in range(400):
+        rb = _reservoir(40, seed)
+        for b in range(8):
+            rb.extend(_ticks(50 * b, 50))
+        assert len(rb) == 40 and rb.writer.seen == 400
+        t = rb[:]["t"]
+        assert len(set(t.tolist())) == 40  # no item twice
+        kept[t] += 1
+    share = kept.view(8, 50).mean(1) / 400  # per batch of 50 items: 0.1 each
+    # 20,000 Bernoulli(0.1) draws per batch: sd 0.0021; 0.015 is 7 sd
+    torch.testing.assert_close(share, torch.full((8,), 0.1), atol=0.015, rtol=0)
+
+
+def test_reservoir_fills_in_order_then_matches_one_by_one_writes():
+    rb = _reservoir(10)
+    rb.extend(_ticks(0, 6))
+    assert rb[:]["t"].tolist() == list(range(6))  # room: the items go in order
+    # a batch written at once keeps what the same items written one by one keep (the same
+    # draws; a slot drawn twice in a batch keeps the later item)
+    one, many = _reservoir(10, 3), _reservoir(10, 3)
+    one.extend(_ticks(0, 10))
+    many.extend(_ticks(0, 10))
+    many.extend(_ticks(10, 300))
+    for i in range(10, 310):
+        one.add(TensorDict({"t": torch.tensor(i)}, []))
+    assert one[:]["t"].tolist() == many[:]["t"].tolist()
+
+
+def test_reservoir_state_dict_resumes_the_same_draws():
+    a = _reservoir(20, 1)
+    a.extend(_ticks(0, 100))
+    b = _reservoir(20, 99)
+    b.load_state_dict(a.state_dict())
+    assert b.writer.seen == 100 and b[:]["t"].tolist() == a[:]["t"].tolist()
+    a.extend(_ticks(100, 100))
+    b.extend(_ticks(100, 100))
+    assert b[:]["t"].tolist() == a[:]["t"].tolist()
+
+
+def test_event_memory_writer_option():
+    from firl_torchrl.objectives import ReservoirWriter
+
+    actor, _, _ = _modules()
+    critic = make_risk_premium_critic(in_features=3, num_actions=2, num_cells=(8,))
+    loss = RiskPremiumLoss(actor, critic, event_replay=30, event_replay_writer="reservoir")
+    assert isinstance(loss.event_memory.writer, ReservoirWriter)
+    batch = _batch(fall_at=(1, 3))
+    with torch.no_grad():
+        actor(batch)
+    for _ in range(5):  # 60 pairs into 30 slots
+        loss.remember_events(batch)
+    assert len(loss.event_memory) == 30 and loss.event_memory.writer.seen == 60
+    fresh = RiskPremiumLoss(actor, critic, event_replay=30, event_replay_writer="reservoir")
+    fresh.load_state_dict(loss.state_dict())
+    assert fresh.event_memory.writer.seen == 60
+    with pytest.raises(ValueError, match="event_replay_writer must be one of"):
+        RiskPremiumLoss(actor, critic, event_replay=30, event_replay_writer="lifo")

@@ -14,6 +14,7 @@ from firl_torchrl.objectives.losses import FiRLLoss, QuantileCriticLoss
 from firl_torchrl.objectives.nested import nested_cvar_advantage
 from firl_torchrl.objectives.premium import (
     EventReplayHook,
+    ReservoirWriter,
     RiskPremiumLoss,
     event_bce,
     premium_head_loss,
@@ -30,6 +31,7 @@ __all__ = [
     "QuantileCriticLoss",
     "RiskPremiumGAE",
     "EventReplayHook",
+    "ReservoirWriter",
     "RiskPremiumLoss",
     "RiskValueEstimators",
     "batch_hooks",

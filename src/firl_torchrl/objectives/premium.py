@@ -52,6 +52,7 @@ from tensordict.nn import (
     dispatch,
 )
 from tensordict.utils import NestedKey
+from torchrl.data import RoundRobinWriter
 from torchrl.objectives import ClipPPOLoss
 
 from firl_torchrl import keys as _keys
@@ -73,7 +74,9 @@ from firl_torchrl.risk.cvar import check_alpha
 __all__ = [
     "PREMIUM_KAPPA",
     "PREMIUM_TARGET",
+    "EVENT_MEMORY_WRITERS",
     "EventReplayHook",
+    "ReservoirWriter",
     "RiskPremiumGAE",
     "RiskPremiumLoss",
     "event_bce",
@@ -163,6 +166,10 @@ class RiskPremiumLoss(RiskClipPPOLoss):
             The branch means ``y_*`` depend on ``V`` and learn from the current batch only.
             The memory is part of ``state_dict`` (a resumed run continues with it).
         event_replay_batch: pairs drawn from the memory per minibatch. Defaults to ``512``.
+        event_replay_writer: which pairs the memory keeps once full: ``"fifo"`` the newest
+            (TorchRL's ``RoundRobinWriter``; the memory then spans its last ``event_replay``
+            frames), ``"reservoir"`` a uniform sample of every pair seen
+            (:class:`ReservoirWriter`). Defaults to ``"fifo"``.
         delay_value: keep a target critic (``target_critic_network_params``, moved by
             TorchRL's ``SoftUpdate``) for the head's bootstrap ``V'(x')``.
         loss_critic_type: ClipPPOLoss's (default ``"l2"``: least squares).
@@ -236,6 +243,7 @@ class RiskPremiumLoss(RiskClipPPOLoss):
         event_weight: float = 1.0,
         event_replay: int = 0,
         event_replay_batch: int = 512,
+        event_replay_writer: str = "fifo",
         delay_value: bool = False,
         loss_critic_type: str = "l2",
         **kwargs,
@@ -277,9 +285,18 @@ class RiskPremiumLoss(RiskClipPPOLoss):
                     f"{name} must be an int >= {0 if name == 'event_replay' else 1}, got "
                     f"{name}={v!r} (event_replay: the memory's capacity in transitions, 0 = off)."
                 )
+        if event_replay_writer not in EVENT_MEMORY_WRITERS:
+            raise ValueError(
+                f"event_replay_writer must be one of {EVENT_MEMORY_WRITERS}, got "
+                f"event_replay_writer={event_replay_writer!r} ('fifo': the newest pairs, "
+                "'reservoir': a uniform sample of every pair seen)."
+            )
         self.event_replay, self.event_replay_batch = event_replay, event_replay_batch
+        self.event_replay_writer = event_replay_writer
         self._event_memory = (
-            _EventMemory(event_replay, event_replay_batch) if event_replay else None
+            _EventMemory(event_replay, event_replay_batch, event_replay_writer)
+            if event_replay
+            else None
         )
         self.delay_value = delay_value
         if delay_value:
@@ -423,15 +440,109 @@ class RiskPremiumLoss(RiskClipPPOLoss):
         return td_out
 
 
+class ReservoirWriter(RoundRobinWriter):
+    r"""A replay-buffer writer that keeps a **uniform sample of everything ever written**
+    (reservoir sampling, Vitter 1985, Algorithm R), where TorchRL's ``RoundRobinWriter`` keeps
+    the newest items.
+
+    The ``n``-th item written (counting from 0) goes to slot ``n`` while the storage has room;
+    after that it replaces a uniformly drawn slot with probability ``capacity / (n + 1)`` and is
+    dropped otherwise. After ``N >= capacity`` writes every item ever written is in the storage
+    with probability ``capacity / N``, whatever the order. ``extend`` draws a batch at once and,
+    where two items of one batch draw the same slot, the later one stays, so a batch is written
+    as if its items came one by one. The draws use the writer's own ``torch.Generator``
+    (``seed``); its state and the count of items seen travel in ``state_dict``.
+
+    For data whose target does not depend on the policy that collected it, such as the event
+    head's ``p(event | x, a)``: a round-robin memory forgets a hazard the policy has learnt to
+    avoid, a reservoir keeps it in proportion to how often it was ever visited.
+
+    Args:
+        seed: seed of the writer's generator. Defaults to ``0``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import LazyTensorStorage, ReplayBuffer
+        >>> from firl_torchrl.objectives import ReservoirWriter
+        >>> rb = ReplayBuffer(storage=LazyTensorStorage(100), writer=ReservoirWriter(seed=0))
+        >>> for i in range(10):
+        ...     _ = rb.extend(TensorDict({"t": torch.arange(100 * i, 100 * (i + 1))}, [100]))
+        >>> len(rb), rb.writer.seen
+        (100, 1000)
+        >>> bool((rb[:]["t"] >= 900).sum() < 40)  # about 10 of the newest 100, not all of them
+        True
+    """
+
+    def __init__(self, seed: int = 0) -> None:
+        super().__init__()
+        self.seed = int(seed)
+        self._gen = torch.Generator().manual_seed(self.seed)
+        self.seen = 0
+
+    def add(self, data) -> int | torch.Tensor:
+        index = self.extend(data.unsqueeze(0) if hasattr(data, "unsqueeze") else [data])
+        return index[0] if len(index) else index
+
+    def extend(self, data) -> torch.Tensor:
+        n = len(data)
+        if n == 0:
+            raise RuntimeError("ReservoirWriter.extend got an empty batch.")
+        capacity = self._storage._max_size_along_dim0(batched_data=data)
+        count = torch.arange(self.seen, self.seen + n)
+        slot = count.clone()
+        full = count >= capacity
+        if bool(full.any()):
+            # uniform on {0, ..., count}: kept (slot < capacity) with probability cap/(count+1)
+            u = torch.rand(int(full.sum()), generator=self._gen, dtype=torch.float64)
+            slot[full] = (u * (count[full] + 1).double()).floor().long()
+        self.seen += n
+        keep = slot < capacity
+        if not bool(keep.any()):
+            return torch.zeros(0, dtype=torch.long)
+        slots, rows = slot[keep], torch.arange(n)[keep]
+        # two items of one batch on one slot: the later one stays (one-by-one semantics)
+        uniq, inv = torch.unique(slots, return_inverse=True)
+        last = torch.full((len(uniq),), -1, dtype=torch.long).scatter_reduce(
+            0, inv, rows, reduce="amax"
+        )
+        return self.write_at(uniq, data[last])
+
+    def _empty(self, empty_write_count: bool = True) -> None:
+        super()._empty(empty_write_count)
+        self.seen = 0
+        self._gen.manual_seed(self.seed)
+
+    def state_dict(self) -> dict:
+        return {**super().state_dict(), "seen": self.seen, "rng": self._gen.get_state()}
+
+    def load_state_dict(self, state_dict: dict) -> None:
+        super().load_state_dict(state_dict)
+        self.seen = int(state_dict["seen"])
+        self._gen.set_state(state_dict["rng"])
+
+    def __repr__(self) -> str:
+        return f"ReservoirWriter(seed={self.seed}, seen={self.seen})"
+
+
+#: the event memory's writers: ``"fifo"`` keeps the newest pairs, ``"reservoir"`` a uniform
+#: sample of every pair seen (:class:`ReservoirWriter`)
+EVENT_MEMORY_WRITERS = ("fifo", "reservoir")
+
+
 class _EventMemory(torch.nn.Module):
     """Holds the loss's event memory so that it travels in ``state_dict`` (as this child's
     ``_extra_state``) only when there is one."""
 
-    def __init__(self, capacity: int, batch_size: int) -> None:
+    def __init__(self, capacity: int, batch_size: int, writer: str = "fifo") -> None:
         super().__init__()
         from torchrl.data import LazyTensorStorage, ReplayBuffer
 
-        self.buffer = ReplayBuffer(storage=LazyTensorStorage(capacity), batch_size=batch_size)
+        self.buffer = ReplayBuffer(
+            storage=LazyTensorStorage(capacity),
+            writer=ReservoirWriter() if writer == "reservoir" else RoundRobinWriter(),
+            batch_size=batch_size,
+        )
 
     def get_extra_state(self):
         return {"buffer": self.buffer.state_dict()}
@@ -477,4 +588,7 @@ class EventReplayHook:
         return {"event_memory": float(self.loss.remember_events(data))}
 
     def __repr__(self) -> str:
-        return f"EventReplayHook(capacity={self.loss.event_replay})"
+        return (
+            f"EventReplayHook(capacity={self.loss.event_replay}, "
+            f"writer={self.loss.event_replay_writer!r})"
+        )

@@ -220,6 +220,7 @@ class RiskPremiumLossConfig(LossConfig):
     event_weight: float = 1.0
     event_replay: int = 0
     event_replay_batch: int = 512
+    event_replay_writer: str = "fifo"
     delay_value: bool = False
     clip_epsilon: float = 0.2
     entropy_bonus: bool = True
