@@ -541,7 +541,8 @@ def test_event_memory_stores_batches_replays_them_and_is_saved():
         RiskPremiumLoss(actor, critic, event_replay=10, event_replay_batch=0)
 
 
-def test_firl_recipe_trains_with_an_event_memory_and_resumes_it(tmp_path):
+@pytest.mark.parametrize("writer", ["fifo", "reservoir"])
+def test_firl_recipe_trains_with_an_event_memory_and_resumes_it(tmp_path, writer):
     from firl_torchrl.recipes import compose, train
 
     tiny = [
@@ -559,6 +560,7 @@ def test_firl_recipe_trains_with_an_event_memory_and_resumes_it(tmp_path):
         "method.loss.event_weight=30",
         "method.loss.event_replay=1000",
         "method.loss.event_replay_batch=16",
+        f"method.loss.event_replay_writer={writer}",
     ]
     cfg = compose(["method=firl", f"run_dir={tmp_path}", "max_iterations=2", *tiny, *head])
     res = train(cfg)
@@ -571,6 +573,8 @@ def test_firl_recipe_trains_with_an_event_memory_and_resumes_it(tmp_path):
     assert len(rebuilt.event_memory) == 0
     rebuilt.load_state_dict(ckpts.load_checkpoint(tmp_path)["loss"])
     assert len(rebuilt.event_memory) == 128
+    if writer == "reservoir":  # (and the reservoir's count of pairs seen, for its draws)
+        assert rebuilt.event_memory.writer.seen == 128
 
 
 def _reservoir(capacity: int, seed: int = 0):
