@@ -12,8 +12,9 @@ For each CVaR level ``alpha`` of ``--alphas``:
   row per training seed in ``--runs``) and ``ppo_finsler``'s: fall rate and success of 300
   deterministic evaluation episodes per seed, their mean and spread over seeds.
 
-Writes ``docs/contour_alpha.csv`` (every learned run), ``docs/img/contour_alpha.png`` and
-prints the markdown table for docs/risk.md.
+Writes ``docs/contour_alpha.csv`` (every learned run at the recipe's budget),
+``docs/img/contour_alpha.png`` and prints the markdown tables for docs/risk.md: the levels at the
+recipe's budget, and FiRL at 1, 2 and 4 times that budget where such runs exist.
 
     python benchmarks/contour_alpha.py [--runs results/premium-head/runs.jsonl]
 
@@ -99,13 +100,21 @@ def _variant_start_noise(variant: str) -> float:
     return BEFORE
 
 
-def learned(runs: Path) -> dict:
-    """``{(method, start noise, alpha): [run rows]}`` of the premium_head.py runs at the default
-    budget (ppo_finsler's alpha: ``None``, it has none), one row per seed, seeds in order."""
+#: the recipe's budget on this task (4x the demo PRESET's) and the longer ones of the budget table
+FRAMES = 491520
+BUDGETS = (FRAMES, 2 * FRAMES, 4 * FRAMES)
+#: a run "detours" when at most 4 of its 300 evaluation episodes fall
+DETOUR_FALL = 0.0134
+
+
+def learned(runs: Path, frames: int = FRAMES) -> dict:
+    """``{(method, start noise, alpha): [run rows]}`` of the premium_head.py runs at ``frames``
+    (the recipe's budget by default; ppo_finsler's alpha: ``None``, it has none), one row per
+    seed, seeds in order."""
     out: dict = {}
     for line in runs.read_text().splitlines():
         r = json.loads(line)
-        if r["frames"] != 491520 or r["task"] != "DirectionalTerrain-contour":
+        if r["frames"] != frames or r["task"] != "DirectionalTerrain-contour":
             continue
         noise = float(r.get("train_start_noise", _variant_start_noise(r["variant"])))
         for m, names in RECIPE_VARIANTS.items():
@@ -127,6 +136,28 @@ def _cells(rows: list[dict]) -> str:
     per = ", ".join(f"{r['fall_rate']:.3f}" for r in rows)
     seeds = ", ".join(str(r["seed"]) for r in rows)
     return f"{fm:.3f} ± {fs:.3f} | {sm:.3f} ± {ss:.3f} | {ok} of {len(rows)} | {seeds} | {per}"
+
+
+def budget_table(runs: Path, ex: list[dict]) -> str:
+    """Markdown: FiRL on the recipe's starts at each alpha and budget of :data:`BUDGETS` that
+    has runs: the mean fall, the seeds that detour (fall <= 4 of 300) and the fall per seed."""
+    by = {f: learned(runs, f) for f in BUDGETS}
+    lines = [
+        "| alpha | exact optimum | margin | frames | seeds | mean fall | seeds that detour | fall per seed |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for e in ex:
+        for f in BUDGETS:
+            rows = by[f].get(("firl", SPREAD, e["alpha"]), [])
+            if not rows:
+                continue
+            det = sum(r["fall_rate"] <= DETOUR_FALL for r in rows)
+            per = ", ".join(f"{r['seed']}: {r['fall_rate']:.3f}" for r in rows)
+            lines.append(
+                f"| {e['alpha']:g} | {e['path']} | {e['margin']:.3f} | {f:,} | {len(rows)} | "
+                f"{_stats(rows, 'fall_rate')[0]:.3f} | {det} of {len(rows)} | {per} |"
+            )
+    return "\n".join(lines)
 
 
 def main() -> None:
@@ -161,6 +192,8 @@ def main() -> None:
         rows = got.get(("ppo_finsler", n, None), [])
         if rows:
             print(f"| any | | | | ppo_finsler | +-{n:g} m | {_cells(rows)} |")
+    print("\nFiRL on the recipe's starts at longer budgets:\n")
+    print(budget_table(Path(a.runs), ex))
 
     import matplotlib
 

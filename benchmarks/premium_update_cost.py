@@ -1,0 +1,102 @@
+"""The update's cost of FiRL's learner and its options, against ppo_finsler's, on one batch.
+
+``python benchmarks/premium_update_cost.py [rounds] [arm ...]`` collects one 4,096-frame batch
+of DirectionalTerrain at the demo PRESET's shape (128 robots x 32 steps) per arm. It then times
+the recipe's update on that batch: per epoch the value estimator, then the 8 minibatches of 512
+(the recipe's own minibatch step: loss, the non-finite check, backward, gradient clip, Adam
+step, the target critic's Polyak step where the method has one, the logged scalars), 4 epochs. That is the part of an iteration where FiRL's learner differs from
+ppo_finsler's; collection is the same for both and is left out. One torch thread, one process.
+The arms run ``rounds`` times in alternating order; each figure is the median. The ratio is the
+first arm's seconds over each arm's (above 1: faster).
+
+An arm is ``method[:override[:override...]]``, e.g. ``firl:method.loss.event_replay=524288``.
+With an event memory the memory is first filled with the batch 4 times, so that every
+minibatch replays from it. The default arms are ppo_finsler, firl and firl's head options.
+Timings are ratios within one run: take them through ``cpu-guard`` and write the load beside
+them.
+"""
+
+from __future__ import annotations
+
+import statistics
+import sys
+import time
+
+import torch
+
+from firl_torchrl.recipes import graph, speed
+from firl_torchrl.recipes.config import compose
+from firl_torchrl.recipes.demo import PRESET
+from firl_torchrl.recipes.train import _update_epoch, build_modules
+
+DEFAULT_ARMS = (
+    "ppo_finsler",
+    "firl",
+    "firl:method.loss.delay_value=false",
+    "firl:method.event_head.num_cells=[32,32]",
+    "firl:method.event_head.fourier_features=16",
+    "firl:method.event_head.net=shared:method.event_head.fourier_features=0",
+    "firl:method.loss.event_replay=524288",
+)
+
+
+def _update(arm: str):
+    """A closure that runs one iteration's update of ``arm`` on its own batch."""
+    name, *overrides = arm.split(":")
+    cfg = speed.resolve_speed(
+        compose(
+            [
+                *overrides,
+                f"method={name}",
+                "task=DirectionalTerrain",
+                *[p for p in PRESET if not p.startswith("collector.total_frames")],
+                "collector.total_frames=8192",
+                "progress=false",
+            ]
+        )
+    )
+    actor, _, loss, advantage = build_modules(cfg, 0)
+    collector = graph.make_collector(cfg, actor, 0, total_frames=8192)
+    data = next(iter(collector))
+    collector.shutdown()
+    target = graph.make_target_updater(cfg, loss)
+    target_params = {} if target is None else {"target_params": loss.target_critic_network_params}
+    optim = graph.make_optimizer(cfg, loss)
+    loss_fn = speed.loss_and_total(loss)
+    if getattr(loss, "event_memory", None) is not None:
+        for _ in range(4):
+            loss.remember_events(data)
+    epochs, mbs = int(cfg.ppo.epochs), int(cfg.ppo.mini_batch_size)
+    max_norm = float(cfg.optim.max_grad_norm)
+
+    def update() -> None:
+        for _ in range(epochs):
+            with torch.no_grad():
+                advantage(data, **target_params)
+            _update_epoch(data, mbs, loss, optim, max_norm, 1, {}, target, loss_fn)
+
+    update()  # warm-up
+    return update
+
+
+def main(rounds: int = 5, arms: tuple[str, ...] = DEFAULT_ARMS) -> None:
+    torch.set_num_threads(1)
+    updates = {arm: _update(arm) for arm in arms}
+    times: dict[str, list[float]] = {arm: [] for arm in arms}
+    for r in range(rounds):
+        for arm in arms if r % 2 == 0 else arms[::-1]:
+            t0 = time.perf_counter()
+            updates[arm]()
+            times[arm].append(time.perf_counter() - t0)
+    base = statistics.median(times[arms[0]])
+    print(f"| arm | s per update (median of {rounds}) | {arms[0]}'s / this |")
+    print("|---|---|---|")
+    for arm in arms:
+        m = statistics.median(times[arm])
+        print(f"| `{arm}` | {m:.3f} | {base / m:.2f} |")
+
+
+if __name__ == "__main__":
+    args = sys.argv[1:]
+    n = int(args.pop(0)) if args and args[0].isdigit() else 5
+    main(n, tuple(args) or DEFAULT_ARMS)
