@@ -18,7 +18,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # dm_control picks its GL backend at 
 os.environ.setdefault("RL_LOGGING_LEVEL", "WARNING")
 
 #: the annotations of TorchRL's own base classes that pdoc cannot resolve (not ours)
-_UPSTREAM = ("BaseCollector", "_AcceptedKeys")
+_UPSTREAM = ("BaseCollector", "_AcceptedKeys", "Storage")
 
 
 def build(output: str | os.PathLike = "build/api") -> Path:

@@ -25,7 +25,7 @@ def test_the_api_reference_builds_and_documents_the_public_names(tmp_path):
     assert done.returncode == 0, done.stderr[-2000:]
     assert "does not resolve" not in done.stderr, done.stderr  # the lazy names are documented
     assert "Error parsing type annotation" not in done.stderr or all(
-        "BaseCollector" in ln or "_AcceptedKeys" in ln
+        "BaseCollector" in ln or "_AcceptedKeys" in ln or "Writer._storage" in ln
         for ln in done.stderr.splitlines()
         if "Error parsing" in ln
     ), done.stderr
