@@ -4,8 +4,9 @@
 of DirectionalTerrain at the demo PRESET's shape (128 robots x 32 steps) per arm. It then times
 the recipe's update on that batch: per epoch the value estimator, then the 8 minibatches of 512
 (the recipe's own minibatch step: loss, the non-finite check, backward, gradient clip, Adam
-step, the target critic's Polyak step where the method has one, the logged scalars), 4 epochs. That is the part of an iteration where FiRL's learner differs from
-ppo_finsler's; collection is the same for both and is left out. One torch thread, one process.
+step, the target critic's Polyak step where the method has one, the logged scalars), 4
+epochs. That is the part of an iteration where FiRL's learner differs from ppo_finsler's;
+collection is the same for both and is left out. One torch thread, one process.
 The arms run ``rounds`` times in alternating order; each figure is the median. The ratio is the
 first arm's seconds over each arm's (above 1: faster).
 
