@@ -58,16 +58,18 @@ def _v(
     lmbda=0.95,
     start_noise=0.25,
     memory_writer="fifo",
+    head_epochs=None,
 ):
     """The complete overrides of one variant (every option set, whatever the recipe's default):
-    ``entropy`` is the entropy bonus at the start, annealed linearly to ``entropy_final`` over
-    the first ``anneal_frac`` of the iterations (``None``: constant); ``premium``: kappa from
-    the ``online`` head or the ``target`` critic's (Polyak factor ``polyak`` per update);
-    ``start_noise``: the training envs' start half-width per axis
-    (``task.train_env_kwargs.start_noise``; evaluation always uses the env's 0.25 m). The
-    default 0.25 keeps the variants measured before the task trained on spread starts
-    (2026-12-24) what they were; ``memory_writer``: the event memory's ``fifo`` (newest pairs) or
-    ``reservoir`` (a uniform sample of every pair seen)."""
+        ``entropy`` is the entropy bonus at the start, annealed linearly to ``entropy_final`` over
+        the first ``anneal_frac`` of the iterations (``None``: constant); ``premium``: kappa from
+        the ``online`` head or the ``target`` critic's (Polyak factor ``polyak`` per update);
+        ``start_noise``: the training envs' start half-width per axis
+        (``task.train_env_kwargs.start_noise``; evaluation always uses the env's 0.25 m). The
+        default 0.25 keeps the variants measured before the task trained on spread starts
+        (2026-12-24) what they were; ``memory_writer``: the event memory's ``fifo`` (newest pairs) or
+        ``reservoir`` (a uniform sample of every pair seen); ``head_epochs``: the PPO epochs per batch
+    in which the event head trains (``None``: all of them)."""
     return [
         f"++task.train_env_kwargs.start_noise={start_noise}",
         f"method.value.premium_params={premium}",
@@ -84,6 +86,7 @@ def _v(
         f"method.loss.entropy_coeff={entropy}",
         f"method.loss.event_replay={memory}",
         f"method.loss.event_replay_writer={memory_writer}",
+        f"method.loss.head_epochs={'null' if head_epochs is None else head_epochs}",
     ]
 
 
@@ -136,6 +139,8 @@ VARIANTS: dict[str, list[str]] = {
     "rff4_w10_ent03_st15_mem2m": _v(start_noise=1.5, memory=2097152),
     # a reservoir of 524,288 pairs: a uniform sample of the whole run, however long
     "rff4_w10_ent03_st15_res": _v(start_noise=1.5, memory=524288, memory_writer="reservoir"),
+    # the head trained in the first PPO epoch of each batch only (its share of the update / 4)
+    "rff4_w10_ent03_st15_he1": _v(start_noise=1.5, head_epochs=1),
     # ppo_finsler as measured before 2026-12-24 (starts +-0.25 m), and on the spread starts
     "ppo_finsler": ["++task.train_env_kwargs.start_noise=0.25"],
     "ppo_finsler_st15": ["++task.train_env_kwargs.start_noise=1.5"],

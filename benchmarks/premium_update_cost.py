@@ -5,14 +5,17 @@ of DirectionalTerrain at the demo PRESET's shape (128 robots x 32 steps) per arm
 the recipe's update on that batch: per epoch the value estimator, then the 8 minibatches of 512
 (the recipe's own minibatch step: loss, the non-finite check, backward, gradient clip, Adam
 step, the target critic's Polyak step where the method has one, the logged scalars), 4
-epochs. That is the part of an iteration where FiRL's learner differs from ppo_finsler's;
+epochs, with the loss's batch hooks between the estimator and the minibatches as in the
+recipe (``head_epochs``, the event memory's store). That is the part of an iteration where FiRL's learner differs from ppo_finsler's;
 collection is the same for both and is left out. One torch thread, one process.
 The arms run ``rounds`` times in alternating order; each figure is the median. The ratio is the
 first arm's seconds over each arm's (above 1: faster).
 
 An arm is ``method[:override[:override...]]``, e.g. ``firl:method.loss.event_replay=524288``.
 With an event memory the memory is first filled with the batch 4 times, so that every
-minibatch replays from it. The default arms are ppo_finsler, firl and firl's head options.
+minibatch replays from it (each update then stores the batch once more, as training does).
+``arm:compile=true:optim.fused=true`` times the fast path's update (its compile falls in the
+warm-up). The default arms are ppo_finsler, firl and firl's head options.
 Timings are ratios within one run: take them through ``cpu-guard`` and write the load beside
 them.
 """
@@ -25,6 +28,7 @@ import time
 
 import torch
 
+from firl_torchrl.objectives.hooks import batch_hooks, run_batch_hooks
 from firl_torchrl.recipes import graph, speed
 from firl_torchrl.recipes.config import compose
 from firl_torchrl.recipes.demo import PRESET
@@ -38,6 +42,8 @@ DEFAULT_ARMS = (
     "firl:method.event_head.fourier_features=16",
     "firl:method.event_head.net=shared:method.event_head.fourier_features=0",
     "firl:method.loss.event_replay=524288",
+    "firl:method.loss.head_epochs=1",
+    "firl:method.loss.head_epochs=2",
 )
 
 
@@ -63,17 +69,19 @@ def _update(arm: str):
     target = graph.make_target_updater(cfg, loss)
     target_params = {} if target is None else {"target_params": loss.target_critic_network_params}
     optim = graph.make_optimizer(cfg, loss)
-    loss_fn = speed.loss_and_total(loss)
+    loss_fn = speed.compile_loss(loss) if cfg.compile else speed.loss_and_total(loss)
     if getattr(loss, "event_memory", None) is not None:
         for _ in range(4):
             loss.remember_events(data)
     epochs, mbs = int(cfg.ppo.epochs), int(cfg.ppo.mini_batch_size)
     max_norm = float(cfg.optim.max_grad_norm)
+    hooks = batch_hooks(loss)
 
     def update() -> None:
-        for _ in range(epochs):
+        for epoch in range(epochs):
             with torch.no_grad():
                 advantage(data, **target_params)
+            run_batch_hooks(hooks, data, epoch)
             _update_epoch(data, mbs, loss, optim, max_norm, 1, {}, target, loss_fn)
 
     update()  # warm-up

@@ -650,3 +650,67 @@ def test_event_memory_writer_option():
     assert fresh.event_memory.writer.seen == 60
     with pytest.raises(ValueError, match="event_replay_writer must be one of"):
         RiskPremiumLoss(actor, critic, event_replay=30, event_replay_writer="lifo")
+
+
+def test_head_epochs_trains_the_head_in_the_first_epochs_only():
+    from firl_torchrl.objectives import EventReplayHook, HeadEpochsHook
+    from firl_torchrl.objectives.hooks import batch_hooks, run_batch_hooks
+
+    actor, _, _ = _modules()
+    critic = make_risk_premium_critic(
+        in_features=3, num_actions=2, num_cells=(8,), event_net="separate"
+    )
+    loss = RiskPremiumLoss(actor, critic, alpha=0.1, head_epochs=2, event_replay=30)
+    loss.make_value_estimator(gamma=0.9, lmbda=0.8)
+    hooks = batch_hooks(loss)
+    assert [type(h) for h in hooks] == [HeadEpochsHook, EventReplayHook]
+    batch = _batch(fall_at=(1, 3))
+    with torch.no_grad():
+        actor(batch)
+        loss.value_estimator(batch)
+    head_params = loss.critic_network_params["head_net"]
+    value_params = loss.critic_network_params["value_net"]
+    for epoch, trains in ((0, True), (1, True), (2, False), (3, False)):
+        run_batch_hooks(hooks, batch, epoch)
+        assert loss.train_head is trains
+        loss.zero_grad(set_to_none=True)
+        out = loss(batch)
+        head_terms = {"loss_premium", "loss_event_replay", "event_prob"}
+        assert head_terms <= set(out.keys()) if trains else not head_terms & set(out.keys())
+        sum(v for k, v in out.items() if k.startswith("loss_")).backward()
+        head_grad = [p.grad for p in head_params.values(True, True)]
+        # the head gets a gradient only while it trains; V and the actor always do
+        assert all(g is not None for g in head_grad) is trains
+        assert not trains or any(g.abs().sum() > 0 for g in head_grad)
+        assert all(p.grad is not None for p in value_params.values(True, True))
+    # the estimator still reads kappa from the (frozen) head in the later epochs
+    with torch.no_grad():
+        loss.value_estimator(batch)
+    assert (batch["premium", "kappa"] < 0).any()
+    assert batch_hooks(RiskPremiumLoss(actor, critic)) == ()
+    for bad in (0, -1, 1.5, True, "1"):
+        with pytest.raises(ValueError, match="head_epochs must be None"):
+            RiskPremiumLoss(actor, critic, head_epochs=bad)
+
+
+def test_firl_recipe_with_head_epochs_averages_the_head_terms_over_its_own_minibatches(tmp_path):
+    from firl_torchrl.recipes import compose, train
+
+    tiny = [
+        "task.num_envs=8",
+        "collector.frames_per_batch=64",
+        "ppo.mini_batch_size=32",
+        "ppo.epochs=4",
+        "hidden=[16,16]",
+        "progress=false",
+        "max_iterations=2",
+    ]
+    res = train(compose(["method=firl", f"run_dir={tmp_path}", *tiny, "method.loss.head_epochs=1"]))
+    row = res.history[-1]
+    # loss_premium is logged as the mean over the epoch-0 minibatches, not diluted by the
+    # three epochs without it: the first iteration's epoch 0 is a one-epoch run's only epoch
+    ref = train(compose(["method=firl", f"run_dir={tmp_path}/ref", *tiny, "ppo.epochs=1"]))
+    assert row["train/loss_premium"] > 0 and row["train/event_prob"] > 0
+    for key in ("train/loss_premium", "train/event_prob"):
+        assert res.history[0][key] == pytest.approx(ref.history[0][key], rel=1e-6)
+    assert res.history[0]["train/loss_critic"] != pytest.approx(ref.history[0]["train/loss_critic"])

@@ -14,6 +14,7 @@ from firl_torchrl.objectives.losses import FiRLLoss, QuantileCriticLoss
 from firl_torchrl.objectives.nested import nested_cvar_advantage
 from firl_torchrl.objectives.premium import (
     EventReplayHook,
+    HeadEpochsHook,
     ReservoirWriter,
     RiskPremiumLoss,
     event_bce,
@@ -31,6 +32,7 @@ __all__ = [
     "QuantileCriticLoss",
     "RiskPremiumGAE",
     "EventReplayHook",
+    "HeadEpochsHook",
     "ReservoirWriter",
     "RiskPremiumLoss",
     "RiskValueEstimators",

@@ -76,6 +76,7 @@ __all__ = [
     "PREMIUM_TARGET",
     "EVENT_MEMORY_WRITERS",
     "EventReplayHook",
+    "HeadEpochsHook",
     "ReservoirWriter",
     "RiskPremiumGAE",
     "RiskPremiumLoss",
@@ -170,6 +171,14 @@ class RiskPremiumLoss(RiskClipPPOLoss):
             (TorchRL's ``RoundRobinWriter``; the memory then spans its last ``event_replay``
             frames), ``"reservoir"`` a uniform sample of every pair seen
             (:class:`ReservoirWriter`). Defaults to ``"fifo"``.
+        head_epochs: train the event head in the first ``head_epochs`` PPO epochs of each
+            batch only, ``None`` (default) for every epoch. In the later epochs the loss
+            skips the head (``loss_premium`` and ``loss_event_replay`` are not computed, so
+            the head's parameters get no gradient and Adam leaves them as they are) while the
+            actor and ``V`` train as before; the estimator still reads ``kappa`` from the head
+            each epoch. The switch is :attr:`train_head`, set per epoch by a
+            :class:`HeadEpochsHook` from :meth:`batch_hooks`. It cuts the head's share of the
+            update (its forward, backward and Adam step) to ``head_epochs / epochs``.
         delay_value: keep a target critic (``target_critic_network_params``, moved by
             TorchRL's ``SoftUpdate``) for the head's bootstrap ``V'(x')``.
         loss_critic_type: ClipPPOLoss's (default ``"l2"``: least squares).
@@ -177,7 +186,8 @@ class RiskPremiumLoss(RiskClipPPOLoss):
         separate_losses, reduction, device, ...: as in ClipPPOLoss.
 
     Outputs: ``loss_objective``, ``loss_critic``, ``loss_entropy``, ``loss_premium`` (and
-    ``loss_event_replay`` with an event memory);
+    ``loss_event_replay`` with an event memory; neither, nor ``event_prob``, while
+    :attr:`train_head` is off);
     diagnostics ``clip_fraction``, ``kl_approx``, ``entropy``, ``ESS``, ``max_ratio``,
     ``mean_ratio``, ``explained_variance``, ``kappa`` (batch mean), ``event_prob`` (mean
     ``p_hat``).
@@ -244,6 +254,7 @@ class RiskPremiumLoss(RiskClipPPOLoss):
         event_replay: int = 0,
         event_replay_batch: int = 512,
         event_replay_writer: str = "fifo",
+        head_epochs: int | None = None,
         delay_value: bool = False,
         loss_critic_type: str = "l2",
         **kwargs,
@@ -291,6 +302,17 @@ class RiskPremiumLoss(RiskClipPPOLoss):
                 f"event_replay_writer={event_replay_writer!r} ('fifo': the newest pairs, "
                 "'reservoir': a uniform sample of every pair seen)."
             )
+        if head_epochs is not None and (
+            isinstance(head_epochs, bool) or not isinstance(head_epochs, int) or head_epochs < 1
+        ):
+            raise ValueError(
+                f"head_epochs must be None (train the event head in every PPO epoch) or an "
+                f"int >= 1 (in the first head_epochs epochs of each batch), got "
+                f"head_epochs={head_epochs!r}."
+            )
+        self.head_epochs = head_epochs
+        #: whether this minibatch trains the event head (:class:`HeadEpochsHook` sets it)
+        self.train_head = True
         self.event_replay, self.event_replay_batch = event_replay, event_replay_batch
         self.event_replay_writer = event_replay_writer
         self._event_memory = (
@@ -344,9 +366,11 @@ class RiskPremiumLoss(RiskClipPPOLoss):
         return hyperparams
 
     def batch_hooks(self) -> tuple:
-        """The per-batch step for a training loop: an :class:`EventReplayHook` when the loss
-        keeps an event memory (``event_replay > 0``), else none."""
-        return (EventReplayHook(self),) if self.event_memory is not None else ()
+        """The per-batch steps for a training loop: a :class:`HeadEpochsHook` when the head
+        trains in some epochs only (``head_epochs``), an :class:`EventReplayHook` when the
+        loss keeps an event memory (``event_replay > 0``)."""
+        hooks = () if self.head_epochs is None else (HeadEpochsHook(self),)
+        return hooks + ((EventReplayHook(self),) if self.event_memory is not None else ())
 
     def _memory_keys(self) -> list:
         return list(self.critic_network.in_keys)
@@ -430,11 +454,12 @@ class RiskPremiumLoss(RiskClipPPOLoss):
                 target_params=getattr(self, "target_critic_network_params", None),
             )
         td_out = super().forward(tensordict)
-        loss, p_mean = self.loss_premium(tensordict)
-        td_out.set("loss_premium", self._reduce_loss(loss, tensordict).squeeze(-1))
-        td_out.set("event_prob", p_mean)
-        if self.event_memory is not None:
-            td_out.set("loss_event_replay", self.loss_event_replay())
+        if self.train_head:
+            loss, p_mean = self.loss_premium(tensordict)
+            td_out.set("loss_premium", self._reduce_loss(loss, tensordict).squeeze(-1))
+            td_out.set("event_prob", p_mean)
+            if self.event_memory is not None:
+                td_out.set("loss_event_replay", self.loss_event_replay())
         kappa = tensordict.get(k.kappa, None)
         td_out.set("kappa", kappa.detach().mean() if kappa is not None else torch.zeros(()))
         return td_out
@@ -550,6 +575,34 @@ class _EventMemory(torch.nn.Module):
     def set_extra_state(self, state) -> None:
         if state and "buffer" in state:
             self.buffer.load_state_dict(state["buffer"])
+
+
+class HeadEpochsHook:
+    """Trains a :class:`RiskPremiumLoss`'s event head in the first ``loss.head_epochs`` PPO
+    epochs of each batch only, as a :class:`~firl_torchrl.objectives.hooks.BatchHook`:
+    ``on_batch(data, epoch)`` sets ``loss.train_head = epoch < loss.head_epochs`` and reports
+    nothing.
+
+    Examples:
+        >>> from firl_torchrl.modules import make_categorical_actor, make_risk_premium_critic
+        >>> from firl_torchrl.objectives import RiskPremiumLoss
+        >>> actor = make_categorical_actor(2, in_features=3)
+        >>> critic = make_risk_premium_critic(in_features=3, num_actions=2)
+        >>> loss = RiskPremiumLoss(actor, critic, head_epochs=1)
+        >>> (hook,) = loss.batch_hooks()
+        >>> [(hook.on_batch(None, epoch), loss.train_head) for epoch in range(3)]
+        [({}, True), ({}, False), ({}, False)]
+    """
+
+    def __init__(self, loss: RiskPremiumLoss) -> None:
+        self.loss = loss
+
+    def on_batch(self, data: TensorDictBase | None, epoch: int) -> dict[str, float]:
+        self.loss.train_head = epoch < self.loss.head_epochs
+        return {}
+
+    def __repr__(self) -> str:
+        return f"HeadEpochsHook(head_epochs={self.loss.head_epochs})"
 
 
 class EventReplayHook:

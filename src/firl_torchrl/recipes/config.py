@@ -221,6 +221,7 @@ class RiskPremiumLossConfig(LossConfig):
     event_replay: int = 0
     event_replay_batch: int = 512
     event_replay_writer: str = "fifo"
+    head_epochs: int | None = None
     delay_value: bool = False
     clip_epsilon: float = 0.2
     entropy_bonus: bool = True

@@ -487,11 +487,13 @@ def _update_epoch(
     optim: torch.optim.Optimizer,
     max_grad_norm: float,
     iteration: int,
-    sums: dict[str, float],
+    sums: dict[str, list],
     target_updater: Any = None,
     loss_fn: Any = None,
 ) -> None:
-    """One epoch of minibatch updates on ``data``; adds the loss's scalars to ``sums``;
+    """One epoch of minibatch updates on ``data``; adds the loss's scalars to ``sums``
+    (``{key: [sum, count]}``: a key that only some minibatches output, such as
+    ``loss_premium`` with ``head_epochs``, is averaged over those);
     ``target_updater`` (TorchRL's ``SoftUpdate``) moves the target critic after each step;
     ``loss_fn`` (:func:`~firl_torchrl.recipes.speed.loss_and_total` of ``loss_module`` by
     default, or its :func:`~firl_torchrl.recipes.speed.compile_loss`) computes each minibatch's loss output and total."""
@@ -508,7 +510,9 @@ def _update_epoch(
         scalars = [k for k, v in out.items() if v.numel() == 1]
         values = torch.cat([out[k].detach().reshape(1) for k in scalars])
         for key, value in zip(scalars, values.tolist()):
-            sums[key] = sums.get(key, 0.0) + value
+            acc = sums.setdefault(key, [0.0, 0])
+            acc[0] += value
+            acc[1] += 1
 
 
 class _DeferredInterrupt:
@@ -609,7 +613,6 @@ def train(cfg: DictConfig) -> TrainResult:
 
     fpb, epochs = int(cfg.collector.frames_per_batch), int(cfg.ppo.epochs)
     mbs = int(cfg.ppo.mini_batch_size)
-    minibatches = fpb // mbs
     every = int(cfg.checkpoint.every)
     seed = int(cfg.seed)
     # read once: an OmegaConf attribute lookup costs tens of microseconds per update
@@ -738,7 +741,7 @@ def train(cfg: DictConfig) -> TrainResult:
                     group["lr"] = lr0 * (1.0 - it / n_iters)
             if entropy_at is not None:
                 loss_module.entropy_coeff.fill_(entropy_at(it))
-            sums: dict[str, float] = {}
+            sums: dict[str, list] = {}
             hook_stats: dict[str, float] = {}
             for epoch in range(epochs):
                 # --- estimate: the advantage with this epoch's critic, then the hooks --
@@ -762,11 +765,10 @@ def train(cfg: DictConfig) -> TrainResult:
 
             # --- log -----------------------------------------------------------------
             dt = time.perf_counter() - t0
-            n_updates = epochs * minibatches
             row = {f"train/{k}": v for k, v in hook_stats.items()}
             if entropy_at is not None:
                 row["train/entropy_coeff"] = float(loss_module.entropy_coeff)
-            row.update({f"train/{k}": v / n_updates for k, v in sums.items()})
+            row.update({f"train/{k}": total / n for k, (total, n) in sums.items()})
             row.update(
                 {
                     "iteration": it + 1,
