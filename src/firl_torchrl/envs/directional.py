@@ -89,7 +89,13 @@ from torchrl.envs import EnvBase
 from firl_torchrl import keys
 from firl_torchrl.envs.task import TaskFinish, check_num_envs
 
-__all__ = ["DirectionalTerrain", "DIRECTIONAL_LAYOUTS", "DIRECTIONAL_OVERRIDES", "build_one"]
+__all__ = [
+    "DirectionalTerrain",
+    "DIRECTIONAL_LAYOUTS",
+    "DIRECTIONAL_OVERRIDES",
+    "build_one",
+    "xy_pair",
+]
 
 _GRAVITY = 9.81
 #: initial heading "velocity" (m/s) pointing at the goal: the robot starts facing it
@@ -112,7 +118,17 @@ _UP, _NORMAL, _HEADING = keys.UP[-1], keys.NORMAL[-1], keys.HEADING[-1]
 _SUCCESS, _FALL = keys.TASK_SUCCESS[-1], keys.TASK_FALL[-1]
 
 
-def _pair(name: str, value: float | Sequence[float], default_y: bool) -> tuple[float, float]:
+def xy_pair(name: str, value: float | Sequence[float], default_y: bool) -> tuple[float, float]:
+    """A finite ``(x, y)`` pair from a pair or a number (a number ``v`` is ``(0, v)`` when
+    ``default_y``, else ``(v, v)``).
+
+    Raises:
+        ValueError, TypeError: not a number nor a finite pair; the message names ``name``.
+
+    Examples:
+        >>> xy_pair("wind", 2.0, default_y=True), xy_pair("x_range", (-1, 3), default_y=False)
+        ((0.0, 2.0), (-1.0, 3.0))
+    """
     if isinstance(value, (int, float)):
         value = float(value)
         if not math.isfinite(value):
@@ -252,12 +268,12 @@ class DirectionalTerrain(EnvBase):
         self.num_envs = num_envs
         self.slope_deg, self.steep_deg = float(slope_deg), float(steep_deg)
         self.steep_y, self.steep_width = float(steep_y), float(steep_width)
-        self.wind = _pair("wind", wind, default_y=True)
+        self.wind = xy_pair("wind", wind, default_y=True)
         self.normal_noise_deg = float(normal_noise_deg)
-        self.slip_center = _pair("slip_center", slip_center, default_y=False)
+        self.slip_center = xy_pair("slip_center", slip_center, default_y=False)
         self.slip_radius, self.slip_prob = float(slip_radius), float(slip_prob)
-        self.start = _pair("start", start, default_y=False)
-        self.goal = _pair("goal", goal, default_y=False)
+        self.start = xy_pair("start", start, default_y=False)
+        self.goal = xy_pair("goal", goal, default_y=False)
         self.start_noise, self.goal_radius = float(start_noise), float(goal_radius)
         self.gust_std, self.gust_tau = float(gust_std), float(gust_tau)
         self.mass, self.max_force, self.drag = float(mass), float(max_force), float(drag)

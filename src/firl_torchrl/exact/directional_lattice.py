@@ -149,7 +149,7 @@ def directional_lattice(
     """
     # the env is the model's source of physics (height, gradient, forces, wind): this module
     # stands on the env floor and reads it when called (docs/architecture.md)
-    from firl_torchrl.envs.directional import DirectionalTerrain, _pair
+    from firl_torchrl.envs.directional import DirectionalTerrain, xy_pair
 
     if reward not in ("task", "shaped"):
         raise ValueError(f"reward must be 'task' or 'shaped', got reward={reward!r}.")
@@ -167,7 +167,10 @@ def directional_lattice(
     if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
         raise ValueError(f"samples must be an int >= 1, got samples={samples!r}.")
     offsets = lattice_offsets(connectivity)
-    (x_lo, x_hi), (y_lo, y_hi) = _pair("x_range", x_range, False), _pair("y_range", y_range, False)
+    (x_lo, x_hi), (y_lo, y_hi) = (
+        xy_pair("x_range", x_range, False),
+        xy_pair("y_range", y_range, False),
+    )
     if not (x_hi > x_lo and y_hi > y_lo):
         raise ValueError(f"x_range and y_range must be increasing, got {x_range}, {y_range}.")
     weights = dict(CONTOUR_FINSLER if finsler is None else finsler)
