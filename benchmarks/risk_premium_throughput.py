@@ -1,6 +1,6 @@
 """Training frames/s of FiRL (the risk-premium learner) against ppo_finsler and firl_nested.
 
-``python benchmarks/risk_premium_throughput.py [iterations] [rounds] [--fast]`` on DirectionalTerrain
+``python benchmarks/risk_premium_throughput.py [iterations] [rounds] [--fast] [arm ...]`` on DirectionalTerrain
 at the demo PRESET's batch shape (4096 frames from 128 robots, 4 epochs of 512):
 ``method=ppo_finsler``, ``method=firl`` (the recipe default: ``RiskPremiumLoss``,
 ``RiskPremiumGAE``, the premium critic) and ``method=firl_nested`` (the one-step nested
@@ -9,6 +9,8 @@ fps of an arm is the median over its iterations after the first. Timings are onl
 as ratios within one run; run it through ``cpu-guard`` and write the load beside them.
 ``--fast``: every arm on the fast path's update (``compile=true optim.fused=true``; the
 collection stays collect-then-update), whose compile time falls in the first iteration.
+An arm is ``method[:override[:override...]]`` (e.g. ``firl:method.loss.head_epochs=1``); the
+default arms are the three above, and ``ppo_finsler`` always runs first, as the baseline.
 """
 
 from __future__ import annotations
@@ -25,23 +27,30 @@ from firl_torchrl.recipes.demo import PRESET
 from firl_torchrl.recipes.train import train
 
 
-def _cfg(name: str, iterations: int, run_dir: str, extra: tuple[str, ...] = ()) -> DictConfig:
+def _cfg(arm: str, iterations: int, run_dir: str, extra: tuple[str, ...] = ()) -> DictConfig:
+    name, *overrides = arm.split(":")
     return compose(
         [
             *extra,
+            *overrides,
             f"method={name}",
             "task=DirectionalTerrain",
             *[p for p in PRESET if not p.startswith("collector.total_frames")],
             f"collector.total_frames={4096 * iterations}",
             "progress=false",
-            f"run_dir={run_dir}/{name}",
+            f"run_dir={run_dir}/{arm.replace(':', '_').replace('=', '-')}",
         ]
     )
 
 
-def main(iterations: int = 3, rounds: int = 2, fast: bool = False) -> None:
+DEFAULT_ARMS = ("firl", "firl_nested")
+
+
+def main(
+    iterations: int = 3, rounds: int = 2, fast: bool = False, arms: tuple[str, ...] = DEFAULT_ARMS
+) -> None:
     extra = ("compile=true", "optim.fused=true") if fast else ()
-    arms = ("ppo_finsler", "firl", "firl_nested")
+    arms = ("ppo_finsler", *(a for a in arms if a != "ppo_finsler"))
     fps = {a: [] for a in arms}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(rounds):
@@ -64,4 +73,6 @@ def main(iterations: int = 3, rounds: int = 2, fast: bool = False) -> None:
 
 if __name__ == "__main__":
     args = [a for a in sys.argv[1:] if a != "--fast"]
-    main(*(int(a) for a in args[:2]), fast="--fast" in sys.argv[1:])
+    numbers = [int(a) for a in args if a.isdigit()][:2]
+    arms = tuple(a for a in args if not a.isdigit())
+    main(*numbers, fast="--fast" in sys.argv[1:], arms=arms or DEFAULT_ARMS)

@@ -48,12 +48,13 @@ def test_a_non_functional_ppo_loss_trains_bit_for_bit_like_the_functional_one(tm
     assert rows[0] == rows[1]
 
 
-def _close_runs(tmp_path, method: str, *speed_path: str):
-    """Train ``method`` plainly and with ``speed_path``; assert the two runs agree within
-    float32 rounding: weights (two iterations, dozens of Adam steps on data collected by
-    the updated policy, move by ~1e-2 from their start) and the logged objective."""
+def _close_runs(tmp_path, method: str, *speed_path: str, plain: tuple[str, ...] = ()):
+    """Train ``method`` plainly (with the overrides ``plain``) and with ``speed_path``; assert
+    the two runs agree within float32 rounding: weights (two iterations, dozens of Adam steps
+    on data collected by the updated policy, move by ~1e-2 from their start) and the logged
+    objective."""
     extra = ["method.num_quantiles=8"] if method == "firl" else []
-    a = _train(tmp_path, "plain", f"method={method}", *extra)
+    a = _train(tmp_path, "plain", f"method={method}", *extra, *plain)
     b = _train(tmp_path, "fast", f"method={method}", *speed_path, *extra)
     pa, pb = _params(a), _params(b)
     for k in pa:
@@ -74,10 +75,13 @@ def test_fused_adam_needs_a_boolean(tmp_path):
         _train(tmp_path, "bad", "method=ppo", "optim.fused=maybe")
 
 
-@pytest.mark.parametrize("method", ["ppo", "firl"])
+@pytest.mark.parametrize("method", ["ppo", "firl", "firl:method.loss.head_epochs=1"])
 def test_a_compiled_loss_trains_like_the_eager_one_within_float32_rounding(tmp_path, method):
-    # compiles the loss's forward and backward once (about 20-30 s on 2 CPU cores)
-    _close_runs(tmp_path, method, "compile=true")
+    # compiles the loss's forward and backward once (about 20-30 s on 2 CPU cores); with
+    # head_epochs the loss has two graphs, with and without the head, switched per epoch
+    method, *overrides = method.split(":")
+    epochs = ["ppo.epochs=2"] if overrides else []
+    _close_runs(tmp_path, method, "compile=true", *overrides, *epochs, plain=(*overrides, *epochs))
 
 
 def test_compile_names_the_missing_compiler(tmp_path, monkeypatch):
