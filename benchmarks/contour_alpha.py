@@ -14,7 +14,9 @@ For each CVaR level ``alpha`` of ``--alphas``:
 
 Writes ``docs/contour_alpha.csv`` (every learned run at the recipe's budget),
 ``docs/img/contour_alpha.png`` and prints the markdown tables for docs/risk.md: the levels at the
-recipe's budget, and FiRL at 1, 2 and 4 times that budget where such runs exist.
+recipe's budget, FiRL at 1, 2 and 4 times that budget where such runs exist, the alpha where
+the exact optimum switches paths (bisection to 0.01) and the event head against the truth at
+the pairs each trained policy visits, split by the path it takes.
 
     python benchmarks/contour_alpha.py [--runs results/premium-head/runs.jsonl]
 
@@ -44,18 +46,42 @@ from firl_torchrl.exact.directional_lattice import directional_lattice  # noqa: 
 ALPHAS = (1.0, 0.75, 0.5, 0.25, 0.1)
 
 
-def exact(alphas=ALPHAS, cell: float = 0.25) -> list[dict]:
-    """The lattice optimum of each alpha, its path and its margin over the other path."""
+def _lattice(cell: float = 0.25):
     mdp = directional_lattice(cell=cell, speed=2.0, connectivity=8, reward="shaped")
     mdp.info["cell"] = cell
+    return mdp
+
+
+def _crosses(mdp, res) -> bool:
+    """Whether the most likely path of the solution ``res`` enters the slip disc."""
+    return path_stats(mdp, mdp.most_likely_path(res))[2] < mdp.info["slip_radius"] - 1e-9
+
+
+def exact_switch(lo: float = 0.5, hi: float = 0.75, tol: float = 0.01, cell: float = 0.25):
+    """The alpha where the exact optimum switches paths, by bisection between ``lo`` (detours)
+    and ``hi`` (crosses): ``(a, b, margin_a, margin_b)`` with ``b - a <= tol``, the optimum
+    detouring at ``a`` and crossing at ``b``, and each one's margin over the other path."""
+    mdp = _lattice(cell)
+    g = mdp.info["gamma"]
+    if _crosses(mdp, mdp.solve(g, lo, tol=1e-9)) or not _crosses(mdp, mdp.solve(g, hi, tol=1e-9)):
+        raise ValueError(f"the optimum must detour at lo={lo} and cross at hi={hi}.")
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if _crosses(mdp, mdp.solve(g, mid, tol=1e-9)) else (mid, hi)
+    m = {e["alpha"]: e["margin"] for e in exact((lo, hi), cell)}
+    return lo, hi, m[lo], m[hi]
+
+
+def exact(alphas=ALPHAS, cell: float = 0.25) -> list[dict]:
+    """The lattice optimum of each alpha, its path and its margin over the other path."""
+    mdp = _lattice(cell)
     g = mdp.info["gamma"]
     sols = {a: mdp.solve(g, a, tol=1e-9) for a in sorted(set(alphas) | {1.0, 0.1})}
     rows = []
     for a in alphas:
         res = sols[a]
         ev = mdp.evaluate(res, g, episodes=1, alpha=a)
-        dmin = path_stats(mdp, mdp.most_likely_path(res))[2]
-        crosses = dmin < mdp.info["slip_radius"] - 1e-9
+        crosses = _crosses(mdp, res)
         other = sols[0.1] if crosses else sols[1.0]
         v_other = mdp.evaluate(other, g, episodes=1, alpha=a)["nested_value"]
         rows.append(
@@ -160,6 +186,42 @@ def budget_table(runs: Path, ex: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def head_table(runs: Path, frames: int = FRAMES) -> str:
+    """Markdown: the event head against the truth at the pairs the trained policies visit, per
+    alpha, for FiRL on the recipe's starts at ``frames``, split by the path each run takes. From
+    each row's deterministic probe (``premium_head.py``: 128 robots x 200 steps): ``p_hat`` over
+    the truth (``slip_prob`` = 0.01) at the pairs whose next position is in the slip disc, the
+    runs within 30% of it, the runs whose 99th percentile of ``p_hat`` 1 m or more outside the
+    disc is below 0.001, and the runs whose ``|kappa|`` on pairs with truth 0 stays within 1% of
+    the mean ``|r|``."""
+    got = learned(runs, frames)
+    lines = [
+        "| alpha | path | runs | inside pairs per run | p_hat / truth inside, per seed | within 30% | outside p99 < 0.001 | kappa (truth 0) <= 1% of abs(r) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for al in ALPHAS:
+        rows = [r for r in got.get(("firl", SPREAD, al), []) if "probe" in r]
+        for path, keep in (("crosses", False), ("detours", True)):
+            sel = [r for r in rows if (r["fall_rate"] <= DETOUR_FALL) is keep]
+            if not sel:
+                continue
+            det = [r["probe"]["det"] for r in sel]
+            ratio = [d.get("p_inside_ratio") for d in det]
+            per = ", ".join(
+                f"{r['seed']}: {'-' if x is None else f'{x:.2f}'}" for r, x in zip(sel, ratio)
+            )
+            inside = sorted(d["inside_pairs"] for d in det)
+            within = sum(x is not None and 0.7 <= x <= 1.3 for x in ratio)
+            far = sum(d["far_p99"] < 1e-3 for d in det)
+            kdet = sum(d["kappa_det_over_reward"] <= 0.01 for d in det)
+            n = len(sel)
+            lines.append(
+                f"| {al:g} | {path} | {n} | {inside[0]}-{inside[-1]} | {per} | {within} of {n} | "
+                f"{far} of {n} | {kdet} of {n} |"
+            )
+    return "\n".join(lines)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", default=str(ROOT / "docs" / "premium_head_runs.jsonl"))
@@ -194,6 +256,13 @@ def main() -> None:
             print(f"| any | | | | ppo_finsler | +-{n:g} m | {_cells(rows)} |")
     print("\nFiRL on the recipe's starts at longer budgets:\n")
     print(budget_table(Path(a.runs), ex))
+    lo, hi, m_lo, m_hi = exact_switch()
+    print(
+        f"\nThe exact optimum detours at alpha {lo:.4g} (margin {m_lo:.3f}) and crosses at "
+        f"{hi:.4g} (margin {m_hi:.3f}).\n"
+    )
+    print("The event head at the visited pairs, at the recipe's budget:\n")
+    print(head_table(Path(a.runs)))
 
     import matplotlib
 
