@@ -139,8 +139,10 @@ VARIANTS: dict[str, list[str]] = {
     "rff4_w10_ent03_st15_mem2m": _v(start_noise=1.5, memory=2097152),
     # a reservoir of 524,288 pairs: a uniform sample of the whole run, however long
     "rff4_w10_ent03_st15_res": _v(start_noise=1.5, memory=524288, memory_writer="reservoir"),
-    # the head trained in the first PPO epoch of each batch only (its share of the update / 4)
+    # the head trained in the first one or two PPO epochs of each batch only (its share of the
+    # update / 4 or / 2)
     "rff4_w10_ent03_st15_he1": _v(start_noise=1.5, head_epochs=1),
+    "rff4_w10_ent03_st15_he2": _v(start_noise=1.5, head_epochs=2),
     # ppo_finsler as measured before 2026-12-24 (starts +-0.25 m), and on the spread starts
     "ppo_finsler": ["++task.train_env_kwargs.start_noise=0.25"],
     "ppo_finsler_st15": ["++task.train_env_kwargs.start_noise=1.5"],
