@@ -59,17 +59,19 @@ def _v(
     start_noise=0.25,
     memory_writer="fifo",
     head_epochs=None,
+    head_lr=1.0,
 ):
     """The complete overrides of one variant (every option set, whatever the recipe's default):
-        ``entropy`` is the entropy bonus at the start, annealed linearly to ``entropy_final`` over
-        the first ``anneal_frac`` of the iterations (``None``: constant); ``premium``: kappa from
-        the ``online`` head or the ``target`` critic's (Polyak factor ``polyak`` per update);
-        ``start_noise``: the training envs' start half-width per axis
-        (``task.train_env_kwargs.start_noise``; evaluation always uses the env's 0.25 m). The
-        default 0.25 keeps the variants measured before the task trained on spread starts
-        (2026-12-24) what they were; ``memory_writer``: the event memory's ``fifo`` (newest pairs) or
-        ``reservoir`` (a uniform sample of every pair seen); ``head_epochs``: the PPO epochs per batch
-    in which the event head trains (``None``: all of them)."""
+            ``entropy`` is the entropy bonus at the start, annealed linearly to ``entropy_final`` over
+            the first ``anneal_frac`` of the iterations (``None``: constant); ``premium``: kappa from
+            the ``online`` head or the ``target`` critic's (Polyak factor ``polyak`` per update);
+            ``start_noise``: the training envs' start half-width per axis
+            (``task.train_env_kwargs.start_noise``; evaluation always uses the env's 0.25 m). The
+            default 0.25 keeps the variants measured before the task trained on spread starts
+            (2026-12-24) what they were; ``memory_writer``: the event memory's ``fifo`` (newest pairs) or
+            ``reservoir`` (a uniform sample of every pair seen); ``head_epochs``: the PPO epochs per batch
+        in which the event head trains (``None``: all of them); ``head_lr``: the head's learning rate
+    as a multiple of ``optim.lr`` (``optim.head_lr_scale``)."""
     return [
         f"++task.train_env_kwargs.start_noise={start_noise}",
         f"method.value.premium_params={premium}",
@@ -87,6 +89,7 @@ def _v(
         f"method.loss.event_replay={memory}",
         f"method.loss.event_replay_writer={memory_writer}",
         f"method.loss.head_epochs={'null' if head_epochs is None else head_epochs}",
+        f"optim.head_lr_scale={head_lr}",
     ]
 
 
@@ -143,6 +146,10 @@ VARIANTS: dict[str, list[str]] = {
     # update / 4 or / 2)
     "rff4_w10_ent03_st15_he1": _v(start_noise=1.5, head_epochs=1),
     "rff4_w10_ent03_st15_he2": _v(start_noise=1.5, head_epochs=2),
+    # a faster head: its learning rate 4x with one head epoch (as many Adam steps' travel as the
+    # recipe's four epochs), 3x in every epoch
+    "rff4_w10_ent03_st15_he1_hlr4": _v(start_noise=1.5, head_epochs=1, head_lr=4.0),
+    "rff4_w10_ent03_st15_hlr3": _v(start_noise=1.5, head_lr=3.0),
     # ppo_finsler as measured before 2026-12-24 (starts +-0.25 m), and on the spread starts
     "ppo_finsler": ["++task.train_env_kwargs.start_noise=0.25"],
     "ppo_finsler_st15": ["++task.train_env_kwargs.start_noise=1.5"],

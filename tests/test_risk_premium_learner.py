@@ -714,3 +714,47 @@ def test_firl_recipe_with_head_epochs_averages_the_head_terms_over_its_own_minib
     for key in ("train/loss_premium", "train/event_prob"):
         assert res.history[0][key] == pytest.approx(ref.history[0][key], rel=1e-6)
     assert res.history[0]["train/loss_critic"] != pytest.approx(ref.history[0]["train/loss_critic"])
+
+
+def test_head_lr_scale_gives_the_event_head_its_own_adam_group_and_anneal_keeps_it(tmp_path):
+    from firl_torchrl.recipes import RecipeError, compose, graph, train
+    from firl_torchrl.recipes.checkpoint import load_checkpoint
+    from firl_torchrl.recipes.train import build_modules
+
+    tiny = [
+        "task.num_envs=8",
+        "collector.frames_per_batch=64",
+        "ppo.mini_batch_size=32",
+        "hidden=[16,16]",
+        "progress=false",
+    ]
+    cfg = compose(["method=firl", *tiny, "optim.head_lr_scale=4"])
+    _, _, loss, _ = build_modules(cfg, 0)
+    optim = graph.make_optimizer(cfg, loss)
+    head = loss.critic_network_params["head_net"]
+    head_ids = {id(p) for p in head.values(True, True) if p.requires_grad}  # (not the RFF buffer)
+    rest, head = optim.param_groups
+    assert {id(p) for p in head["params"]} == head_ids and not head_ids & {
+        id(p) for p in rest["params"]
+    }
+    assert (rest["lr"], head["lr"]) == (pytest.approx(3e-4), pytest.approx(1.2e-3))
+    # annealed, the head keeps 4x the rest's rate (the checkpoint holds the optimiser's groups)
+    run = ["method=firl", f"run_dir={tmp_path}", *tiny, "max_iterations=3"]
+    train(
+        compose(
+            [*run, "optim.head_lr_scale=4", "optim.anneal_lr=true", "collector.total_frames=192"]
+        )
+    )
+    rest, head = load_checkpoint(tmp_path)["optim"]["param_groups"]
+    assert rest["lr"] < 3e-4 and head["lr"] == pytest.approx(4 * rest["lr"])
+    # the default is one group; a method without an event head is told the override is not its
+    _, _, plain, _ = build_modules(compose(["method=firl", *tiny]), 0)
+    assert len(graph.make_optimizer(compose(["method=firl", *tiny]), plain).param_groups) == 1
+    ppo_cfg = compose(["method=ppo", *tiny, "optim.head_lr_scale=2"])
+    with pytest.raises(RecipeError, match="no event head"):
+        graph.make_optimizer(ppo_cfg, build_modules(ppo_cfg, 0)[2])
+    for bad in (0, -1.0, "fast"):
+        with pytest.raises(RecipeError, match="head_lr_scale"):
+            graph.make_optimizer(
+                compose(["method=firl", *tiny, f"optim.head_lr_scale={bad}"]), loss
+            )

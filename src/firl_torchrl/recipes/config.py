@@ -388,6 +388,9 @@ class OptimSection:
     weight_decay: float = 0.0
     max_grad_norm: float = 0.5
     anneal_lr: bool = False
+    #: the event head's learning rate as a multiple of ``lr`` (``method=firl``'s premium critic;
+    #: its own Adam parameter group)
+    head_lr_scale: float = 1.0
     #: torch's fused (single-kernel) Adam step on CPU; not bit-equal to the for-loop step
     #: (same update within float32 rounding), see docs/benchmarks.md; true, false or auto
     fused: Any = "auto"

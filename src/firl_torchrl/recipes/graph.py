@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import functools
 import inspect
+import math
 import os
 import tempfile
 from collections.abc import Callable, Sequence
@@ -487,20 +488,53 @@ def make_target_updater(cfg: DictConfig, loss: nn.Module):
 def make_optimizer(cfg: DictConfig, loss: nn.Module) -> torch.optim.Optimizer:
     """Adam over the loss module's trainable parameters.
 
-    ``optim.fused=true`` takes torch's fused Adam kernel (one pass over all parameters per
+    ``optim.head_lr_scale`` (default 1) gives the event head of the premium critic
+    (``method=firl``) its own parameter group at ``head_lr_scale * lr``; every group records its
+    ``lr_scale``, which ``optim.anneal_lr`` keeps. ``optim.fused=true`` takes torch's fused Adam kernel (one pass over all parameters per
     step instead of a Python loop over them); its update equals the default one within
     float32 rounding, not bit for bit (tests/test_speed_paths.py).
     """
     params = [p for p in loss.parameters() if p.requires_grad]
     o = cfg.optim
     fused = bool(OmegaConf.select(cfg, "optim.fused", default=False))
+    scale = OmegaConf.select(cfg, "optim.head_lr_scale", default=1.0)
+    if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not 0 < scale < math.inf:
+        raise RecipeError(
+            f"optim.head_lr_scale={scale!r} must be a positive number (the event head's "
+            "learning rate as a multiple of optim.lr; 1 for the same rate)."
+        )
+    groups: list[dict] = [{"params": params, "lr_scale": 1.0}]
+    if scale != 1.0:
+        head = {id(p) for p in _event_head_params(loss)}
+        groups = [
+            {"params": [p for p in params if id(p) not in head], "lr_scale": 1.0},
+            {"params": [p for p in params if id(p) in head], "lr_scale": float(scale)},
+        ]
+    for g in groups:
+        g["lr"] = float(o.lr) * g["lr_scale"]
     return torch.optim.Adam(
-        params,
+        groups,
         lr=float(o.lr),
         eps=float(o.eps),
         weight_decay=float(o.weight_decay),
         **({"fused": True} if fused else {}),
     )
+
+
+def _event_head_params(loss: nn.Module) -> list[torch.Tensor]:
+    """The trainable parameters of the event head of ``loss``'s premium critic (its functional
+    copy in ``critic_network_params["head_net"]`` when the loss is functional)."""
+    critic = getattr(loss, "critic_network", None)
+    if critic is None or not hasattr(critic, "head_net"):
+        raise RecipeError(
+            "optim.head_lr_scale sets the event head's learning rate, but this method's critic "
+            f"has no event head ({type(critic).__name__}); it applies to method.critic=premium "
+            "(method=firl). Drop the override."
+        )
+    fparams = getattr(loss, "critic_network_params", None)
+    if getattr(loss, "functional", False) and fparams is not None:
+        return [p for p in fparams["head_net"].values(True, True) if p.requires_grad]
+    return [p for p in critic.head_net.parameters() if p.requires_grad]
 
 
 # ---------------------------------------------------------------------------- logger

@@ -738,7 +738,7 @@ def train(cfg: DictConfig) -> TrainResult:
 
             if anneal_lr:
                 for group in optim.param_groups:
-                    group["lr"] = lr0 * (1.0 - it / n_iters)
+                    group["lr"] = lr0 * group.get("lr_scale", 1.0) * (1.0 - it / n_iters)
             if entropy_at is not None:
                 loss_module.entropy_coeff.fill_(entropy_at(it))
             sums: dict[str, list] = {}
