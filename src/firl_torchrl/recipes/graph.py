@@ -489,10 +489,15 @@ def make_optimizer(cfg: DictConfig, loss: nn.Module) -> torch.optim.Optimizer:
     """Adam over the loss module's trainable parameters.
 
     ``optim.head_lr_scale`` (default 1) gives the event head of the premium critic
-    (``method=firl``) its own parameter group at ``head_lr_scale * lr``; every group records its
-    ``lr_scale``, which ``optim.anneal_lr`` keeps. ``optim.fused=true`` takes torch's fused Adam kernel (one pass over all parameters per
-    step instead of a Python loop over them); its update equals the default one within
-    float32 rounding, not bit for bit (tests/test_speed_paths.py).
+    (``method=firl``) its own parameter group at ``head_lr_scale * lr``; every group records
+    its ``lr_scale``, which ``optim.anneal_lr`` keeps. ``optim.fused=true`` takes torch's fused
+    Adam kernel (one pass over all parameters per step instead of a Python loop over them);
+    its update equals the default one within float32 rounding, not bit for bit
+    (tests/test_speed_paths.py).
+
+    Raises:
+        RecipeError: ``optim.head_lr_scale`` is not a positive number, or is set for a method
+            whose critic has no event head.
     """
     params = [p for p in loss.parameters() if p.requires_grad]
     o = cfg.optim
