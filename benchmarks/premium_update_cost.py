@@ -6,8 +6,9 @@ the recipe's update on that batch: per epoch the value estimator, then the 8 min
 (the recipe's own minibatch step: loss, the non-finite check, backward, gradient clip, Adam
 step, the target critic's Polyak step where the method has one, the logged scalars), 4
 epochs, with the loss's batch hooks between the estimator and the minibatches as in the
-recipe (``head_epochs``, the event memory's store). That is the part of an iteration where FiRL's learner differs from ppo_finsler's;
-collection is the same for both and is left out. One torch thread, one process.
+recipe (``head_epochs``, the event memory's store). That is the part of an iteration where
+FiRL's learner differs from ppo_finsler's; collection is the same for both and is left out.
+One torch thread, one process.
 The arms run ``rounds`` times in alternating order; each figure is the median. The ratio is the
 first arm's seconds over each arm's (above 1: faster).
 
