@@ -183,21 +183,27 @@ class _OracleEvent(torch.nn.Module):
 _CALLS_PER_ITERATION = 32
 
 
-def _register_oracle(after_iterations: int) -> str:
+def _register_oracle(after_iterations: int, base: str = "landed") -> str:
+    """Register the oracle critic: ``base="landed"`` wraps the default premium critic (the
+    landed learner's shared head), ``"recipe"`` the recipe's own (``method.critic=premium``
+    with its ``method.event_head``)."""
     from firl_torchrl.envs.directional import DirectionalTerrain
     from firl_torchrl.modules import make_risk_premium_critic
 
-    name = f"oracle_after{after_iterations}"
+    name = f"oracle_after{after_iterations}" + ("" if base == "landed" else f"_{base}")
     if name in graph.CRITICS:
         return name
 
     @graph.register_critic(name)
     def _build(env, cfg):
-        c = make_risk_premium_critic(
-            in_features=env.observation_spec["observation"].shape[-1],
-            action_spec=env.action_spec,
-            num_cells=list(cfg.hidden),
-        )
+        if base == "recipe":
+            c = graph.CRITICS["premium"].build(env, cfg)
+        else:
+            c = make_risk_premium_critic(
+                in_features=env.observation_spec["observation"].shape[-1],
+                action_spec=env.action_spec,
+                num_cells=list(cfg.hidden),
+            )
         ref = env
         while not isinstance(ref, DirectionalTerrain) and hasattr(ref, "base_env"):
             ref = ref.base_env
@@ -223,6 +229,12 @@ def recipe(variant: str, seed: int, alpha: float, frames: int, task: str, run_di
         # a control on the landed learner: its event logit replaced by the env's zone
         after = int(variant[len("oracle_after") :])
         overrides += [*VARIANTS["landed"], f"method.critic={_register_oracle(after)}"]
+    elif variant == "st15_oracle":
+        # the same control on the recipe (spread starts, its own head), from the first update
+        overrides += [
+            *VARIANTS["rff4_w10_ent03_st15"],
+            f"method.critic={_register_oracle(0, 'recipe')}",
+        ]
     else:
         overrides += [*VARIANTS[variant]]
     if method == "firl":
@@ -414,7 +426,9 @@ def seed_table(runs: Path, variants: list[str], alpha: float = 0.1, frames: int 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--variant", help=f"one of {sorted(VARIANTS)} or oracle_after<N> (a control)")
+    ap.add_argument(
+        "--variant", help=f"one of {sorted(VARIANTS)}, oracle_after<N> or st15_oracle (controls)"
+    )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--alpha", type=float, default=0.1)
     ap.add_argument("--frames", type=int, default=491520)
