@@ -21,7 +21,9 @@ the pairs each trained policy visits, split by the path it takes.
     python benchmarks/contour_alpha.py [--runs results/premium-head/runs.jsonl]
 
 The runs are grouped by method (:data:`RECIPE_VARIANTS`: the premium_head.py variants equal to
-``method=firl`` and ``method=ppo_finsler``) and by the training start noise each row records:
+``method=firl`` and ``method=ppo_finsler``, and the control ``st15_oracle``: the recipe with the
+env's own fall law as its event head, drawn beside; the figure also shades the exact switch
+over the lattice models of ``benchmarks/contour_switch_models.py`` when its CSV exists) and by the training start noise each row records:
 the task's recipe trains every method on starts spread +-1.5 m since 2026-12-24
 (``task.train_env_kwargs.start_noise``); the rows before trained on the env's +-0.25 m and are
 drawn beside.
@@ -101,6 +103,8 @@ def exact(alphas=ALPHAS, cell: float = 0.25) -> list[dict]:
 RECIPE_VARIANTS = {
     "firl": {"firl", "rff4_w10_ent03", "rff4_w10_ent03_st15"},
     "ppo_finsler": {"ppo_finsler", "ppo_finsler_st15"},
+    # a control, never a method: the recipe with the env's own fall law as its event head
+    "oracle": {"st15_oracle"},
 }
 #: the training start half-width of the task's recipe (since 2026-12-24) and of the rows before
 SPREAD, BEFORE = 1.5, 0.25
@@ -110,6 +114,7 @@ ARMS = {
     ("firl", BEFORE): ("FiRL, starts +-0.25 m (before 2026-12-24)", "tab:orange", 1.06),
     ("ppo_finsler", SPREAD): ("ppo_finsler, starts +-1.5 m", "tab:blue", 1.0),
     ("ppo_finsler", BEFORE): ("ppo_finsler, starts +-0.25 m (before)", "tab:cyan", 1.0),
+    ("oracle", SPREAD): ("control: the recipe, the env's fall law as head", "black", 0.94),
 }
 
 
@@ -254,6 +259,13 @@ def main() -> None:
         rows = got.get(("ppo_finsler", n, None), [])
         if rows:
             print(f"| any | | | | ppo_finsler | +-{n:g} m | {_cells(rows)} |")
+    for e in ex:
+        rows = got.get(("oracle", SPREAD, e["alpha"]), [])
+        if rows:
+            print(
+                f"| {e['alpha']:g} | {e['path']} | {e['p_fall']:.3f} | {e['margin']:.3f} | "
+                f"control: the env's fall law as head | +-{SPREAD:g} m | {_cells(rows)} |"
+            )
     print("\nFiRL on the recipe's starts at longer budgets:\n")
     print(budget_table(Path(a.runs), ex))
     lo, hi, m_lo, m_hi = exact_switch()
@@ -311,6 +323,22 @@ def main() -> None:
             xytext=(-62, -22) if e["alpha"] == 0.75 else (3, 6),
             textcoords="offset points",
         )
+    models = ROOT / "docs" / "contour_switch_models.csv"
+    if models.exists():  # benchmarks/contour_switch_models.py: the switch over lattice models
+        with open(models) as f:
+            mids = [
+                0.5 * (float(r["detours_at"]) + float(r["crosses_at"]))
+                for r in csv.DictReader(f)
+                if r["crosses_at"]
+            ]
+        for ax in axes:
+            ax.axvspan(
+                min(mids),
+                max(mids),
+                color="0.5",
+                alpha=0.15,
+                label=f"exact switch over {len(mids)} lattice models",
+            )
     axes[0].legend(fontsize=6)
     axes[1].legend(fontsize=6)
     fig.suptitle(

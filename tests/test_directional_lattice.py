@@ -95,3 +95,38 @@ def test_bad_input():
         directional_lattice(finsler={"w_energy": 1.0, "gain": 2.0})
     with pytest.raises(ValueError, match="slip_prob"):
         directional_lattice(slip_prob=2.0)
+
+
+def test_reach_moves_choose_the_speed():
+    """reach=R: every move of up to R cells per axis in the same time T = cell / speed, so a
+    j-cell move runs at j * speed per axis; the king moves come first and reach 1 is the
+    8-connected model itself."""
+    from firl_torchrl.geometry.distance import lattice_offsets
+
+    offs = lattice_offsets(8, reach=3)
+    assert len(offs) == 48 == len(set(offs))
+    assert offs[:8] == lattice_offsets(8)
+    assert max(max(abs(i), abs(j)) for i, j in offs) == 3 and (0, 0) not in offs
+    one = directional_lattice(cell=0.5, speed=1.0, reward="shaped")
+    same = directional_lattice(cell=0.5, speed=1.0, reward="shaped", reach=1)
+    torch.testing.assert_close(one.reward, same.reward)
+    two = directional_lattice(cell=0.5, speed=1.0, reward="shaped", reach=2)
+    assert two.num_actions == 24
+    # the king moves are the same moves (same time, same speed)
+    torch.testing.assert_close(two.info["finsler"][:, :8], one.info["finsler"])
+    torch.testing.assert_close(two.info["slip"][:, :8], one.info["slip"])
+    # a two-cell move along the contour covers twice the plan length in the same k steps
+    s, right = two.info["start_cell"], two.info["offsets"].index((0, 1))
+    right2 = two.info["offsets"].index((0, 2))
+    assert two.info["length"][s, right2].item() == pytest.approx(2 * two.info["length"][s, right])
+    assert two.info["steps_per_move"] == pytest.approx(one.info["steps_per_move"])
+    # the choice of speed can only help the mean optimum (its moves include the old ones)
+    g = one.info["gamma"]
+    assert two.nested_value(g, 1.0, tol=1e-9) >= one.nested_value(g, 1.0, tol=1e-9) - 1e-9
+
+
+def test_reach_bad_input():
+    with pytest.raises(ValueError, match="reach"):
+        directional_lattice(reach=0)
+    with pytest.raises(ValueError, match="connectivity=8"):
+        directional_lattice(reach=2, connectivity=16)

@@ -17,6 +17,12 @@ modelling choice, and why:
   :meth:`TabularMDP.solve` and a TorchRL value estimator with a scalar ``gamma`` see the
   same MDP. The robot is assumed to move at the steady velocity of each move (no
   acceleration phases, no heading lag at turns).
+* **Speed.** With ``reach = 1`` every move runs at ``speed`` per axis. With ``reach = R``
+  a move may span up to ``R`` cells per axis in the same ``T``: the robot then chooses its
+  speed too, ``j * speed`` per axis for ``j <= R``, within its force limits. The nested
+  CVaR is taken once per move, so a model's risk also depends on how many env steps a move
+  lasts (``k``): its slip chance over ``k`` steps is one draw, where a learner that decides
+  every step takes ``k`` nested CVaRs of one step each.
 * **Feasibility and control cost.** The steady force of a move follows the env's equations
   of motion with zero acceleration: ``F_x = drag v_x - W_x``,
   ``F_y = drag (1 + h'^2) v_y + m h' (h'' v_y^2 + g) - W_y`` (``W`` the mean wind). The action
@@ -113,6 +119,7 @@ def directional_lattice(
     finsler: Mapping[str, Any] | None = None,
     fall_penalty: float = 0.0,
     samples: int = 16,
+    reach: int = 1,
     slope_deg: float = 12.0,
     wind: float | Sequence[float] = 0.5,
     **layout: Any,
@@ -133,6 +140,11 @@ def directional_lattice(
             task config's, :data:`CONTOUR_FINSLER`); ``beta`` a number or a ``SlopeBeta``.
         fall_penalty: reward subtracted on a slip (entry reward of the fallen state).
         samples: integration points per edge.
+        reach: with ``R > 1`` (``connectivity=8``), every move of up to ``R`` cells per axis
+            (:func:`~firl_torchrl.geometry.distance.lattice_offsets`); every move still lasts
+            ``T = cell / speed``, so the robot also chooses its speed per axis among
+            ``speed, 2 speed, ..., R speed`` (each move's force limits decide which are
+            feasible). ``1`` (default): one cell per move, one speed.
         slope_deg, wind, **layout: DirectionalTerrain's layout / physics / reward arguments
             (``slip_center``, ``slip_radius``, ``slip_prob``, ``goal``, ``start``, ``dt``,
             ``horizon``, ``max_force``, ...); unknown names raise a ``TypeError`` from
@@ -166,7 +178,7 @@ def directional_lattice(
         raise ValueError(f"fall_penalty must be a finite number, got {fall_penalty!r}.")
     if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
         raise ValueError(f"samples must be an int >= 1, got samples={samples!r}.")
-    offsets = lattice_offsets(connectivity)
+    offsets = lattice_offsets(connectivity, reach)
     (x_lo, x_hi), (y_lo, y_hi) = (
         xy_pair("x_range", x_range, False),
         xy_pair("y_range", y_range, False),

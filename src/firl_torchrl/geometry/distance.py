@@ -83,8 +83,37 @@ _KING = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
 _KNIGHT = [(-2, -1), (-2, 1), (-1, -2), (-1, 2), (1, -2), (1, 2), (2, -1), (2, 1)]
 
 
-def lattice_offsets(connectivity: int = 16) -> list[tuple[int, int]]:
-    """The ``(d_row, d_col)`` moves of the 8- or 16-connected lattice."""
+def lattice_offsets(connectivity: int = 16, reach: int = 1) -> list[tuple[int, int]]:
+    """The ``(d_row, d_col)`` moves of the 8- or 16-connected lattice.
+
+    With ``reach = R > 1`` (``connectivity`` must then be 8): every move of Chebyshev length
+    ``1 <= max(|d_row|, |d_col|) <= R``, ``(2R + 1)^2 - 1`` of them (the king moves first,
+    in their order, then the longer ones by length). In a lattice whose moves all last the
+    same time, these are moves at ``1, ..., R`` times the one-cell speed per axis: a choice
+    of speed as well as of direction.
+
+    Examples:
+        >>> len(lattice_offsets(8)), len(lattice_offsets(16)), len(lattice_offsets(8, reach=3))
+        (8, 16, 48)
+    """
+    if isinstance(reach, bool) or not isinstance(reach, int) or reach < 1:
+        raise ValueError(f"reach must be an int >= 1 (cells per move), got reach={reach!r}.")
+    if reach > 1:
+        if connectivity != 8:
+            raise ValueError(
+                f"reach={reach} takes every move of up to {reach} cells per axis (the knight "
+                f"moves among them); set connectivity=8, got connectivity={connectivity!r}."
+            )
+        longer = sorted(
+            (
+                (i, j)
+                for i in range(-reach, reach + 1)
+                for j in range(-reach, reach + 1)
+                if max(abs(i), abs(j)) >= 2
+            ),
+            key=lambda o: (max(abs(o[0]), abs(o[1])), o),
+        )
+        return list(_KING) + longer
     if connectivity == 8:
         return list(_KING)
     if connectivity == 16:
