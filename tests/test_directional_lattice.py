@@ -130,3 +130,19 @@ def test_reach_bad_input():
         directional_lattice(reach=0)
     with pytest.raises(ValueError, match="connectivity=8"):
         directional_lattice(reach=2, connectivity=16)
+
+
+def test_speed_choice_matches_the_learners_crossing_and_still_detours_at_quarter():
+    """With speeds up to 3 m/s per axis (reach 3) the mean optimum crosses with P(fall) 0.125,
+    the learned crossing policies' 0.125-0.134 (docs/risk.md, "The exact switch over lattice
+    models"); the nested CVaR_0.25 optimum still detours, and the switch lies in (0.5, 0.6)."""
+    mdp = directional_lattice(cell=0.25, speed=1.0, reach=3, reward="shaped")
+    g = mdp.info["gamma"]
+
+    def fall(alpha):
+        res = mdp.solve(g, alpha, tol=1e-9)
+        return mdp.evaluate(res, g, episodes=1, alpha=alpha)["fall"]
+
+    assert fall(1.0) == pytest.approx(0.125, abs=0.005)
+    assert fall(0.6) > 0.1
+    assert fall(0.5) == 0.0 and fall(0.25) == 0.0
