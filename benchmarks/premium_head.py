@@ -60,6 +60,7 @@ def _v(
     memory_writer="fifo",
     head_epochs=None,
     head_lr=1.0,
+    scale=4.0,
 ):
     """The complete overrides of one variant (every option set, whatever the recipe's default):
             ``entropy`` is the entropy bonus at the start, annealed linearly to ``entropy_final`` over
@@ -71,7 +72,8 @@ def _v(
             (2026-12-24) what they were; ``memory_writer``: the event memory's ``fifo`` (newest pairs) or
             ``reservoir`` (a uniform sample of every pair seen); ``head_epochs``: the PPO epochs per batch
         in which the event head trains (``None``: all of them); ``head_lr``: the head's learning rate
-    as a multiple of ``optim.lr`` (``optim.head_lr_scale``)."""
+    as a multiple of ``optim.lr`` (``optim.head_lr_scale``); ``scale``: the Fourier features'
+    frequency scale per unit (``method.event_head.fourier_scale``)."""
     return [
         f"++task.train_env_kwargs.start_noise={start_noise}",
         f"method.value.premium_params={premium}",
@@ -82,7 +84,7 @@ def _v(
         f"ppo.entropy_anneal_frac={anneal_frac}",
         f"method.event_head.net={net}",
         f"method.event_head.fourier_features={fourier}",
-        "method.event_head.fourier_scale=4.0",
+        f"method.event_head.fourier_scale={scale}",
         f"method.event_head.activation={activation or 'null'}",
         f"method.loss.event_weight={weight}",
         f"method.loss.entropy_coeff={entropy}",
@@ -150,6 +152,9 @@ VARIANTS: dict[str, list[str]] = {
     # recipe's four epochs), 3x in every epoch
     "rff4_w10_ent03_st15_he1_hlr4": _v(start_noise=1.5, head_epochs=1, head_lr=4.0),
     "rff4_w10_ent03_st15_hlr3": _v(start_noise=1.5, head_lr=3.0),
+    # a sharper event head (Fourier scale 8 per unit: details of about 0.125 m): at alpha 0.25
+    # the crossing runs whose head under-reads the disc are the ones that skim its edge
+    "rff8_w10_ent03_st15": _v(start_noise=1.5, scale=8.0),
     # ppo_finsler as measured before 2026-12-24 (starts +-0.25 m), and on the spread starts
     "ppo_finsler": ["++task.train_env_kwargs.start_noise=0.25"],
     "ppo_finsler_st15": ["++task.train_env_kwargs.start_noise=1.5"],
