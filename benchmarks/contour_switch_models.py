@@ -67,24 +67,32 @@ def _model(cell: float, speed: float, reach: int):
     return directional_lattice(cell=cell, speed=speed, reach=reach, reward="shaped")
 
 
-def _solve(mdp, alpha: float) -> tuple:
-    g = mdp.info["gamma"]
-    res = mdp.solve(g, alpha, tol=1e-9)
-    ev = mdp.evaluate(res, g, episodes=1, alpha=alpha)
-    return res, float(ev["fall"]), float(ev["nested_value"])
+def _solver(mdp):
+    """``alpha -> (solution, P(fall), nested value)`` of ``mdp``, each alpha solved once."""
+    g, memo = mdp.info["gamma"], {}
+
+    def solve(alpha: float) -> tuple:
+        if alpha not in memo:
+            res = mdp.solve(g, alpha, tol=1e-9)
+            ev = mdp.evaluate(res, g, episodes=1, alpha=alpha)
+            memo[alpha] = (res, float(ev["fall"]), float(ev["nested_value"]))
+        return memo[alpha]
+
+    return solve
 
 
-def _margin(mdp, alpha: float, sols: dict) -> float:
-    res, fall, value = _solve(mdp, alpha)
-    other = sols[0.1] if fall > 0 else sols[1.0]
+def _margin(mdp, solve, alpha: float) -> float:
+    """The optimum's nested value at ``alpha`` minus the other path's representative's."""
+    _, fall, value = solve(alpha)
+    other = solve(0.1 if fall > 0 else 1.0)[0]
     g = mdp.info["gamma"]
     return value - float(mdp.evaluate(other, g, episodes=1, alpha=alpha)["nested_value"])
 
 
-def switch(mdp, lo: float = 0.05, hi: float = 1.0, tol: float = 0.005) -> tuple | None:
+def switch(solve, lo: float = 0.05, hi: float = 1.0, tol: float = 0.005) -> tuple | None:
     """``(a, b)``: the optimum detours at ``a`` and crosses at ``b``, ``b - a <= tol``; ``None``
     when it does not cross at ``hi`` or detours nowhere down to ``lo``."""
-    crosses = lambda a: _solve(mdp, a)[1] > 0  # noqa: E731
+    crosses = lambda a: solve(a)[1] > 0  # noqa: E731
     if crosses(lo) or not crosses(hi):
         return None
     while hi - lo > tol:
@@ -96,8 +104,8 @@ def switch(mdp, lo: float = 0.05, hi: float = 1.0, tol: float = 0.005) -> tuple 
 def row(cell: float, speed: float, reach: int) -> dict:
     t0 = time.time()
     mdp = _model(cell, speed, reach)
-    sols = {a: _solve(mdp, a)[0] for a in (1.0, 0.1)}
-    sw = switch(mdp)
+    solve = _solver(mdp)
+    sw = switch(solve)
     return {
         "cell": cell,
         "speed": speed,
@@ -105,12 +113,12 @@ def row(cell: float, speed: float, reach: int) -> dict:
         "max_speed_per_axis": round(reach * speed, 3),
         "steps_per_move": round(mdp.info["steps_per_move"], 3),
         "actions": mdp.num_actions,
-        "mean_opt_fall": round(_solve(mdp, 1.0)[1], 4),
+        "mean_opt_fall": round(solve(1.0)[1], 4),
         "detours_at": None if sw is None else round(sw[0], 4),
         "crosses_at": None if sw is None else round(sw[1], 4),
-        "path_0.5": "crosses" if _solve(mdp, 0.5)[1] > 0 else "detours",
-        "margin_0.5": round(_margin(mdp, 0.5, sols), 4),
-        "margin_0.25": round(_margin(mdp, 0.25, sols), 4),
+        "path_0.5": "crosses" if solve(0.5)[1] > 0 else "detours",
+        "margin_0.5": round(_margin(mdp, solve, 0.5), 4),
+        "margin_0.25": round(_margin(mdp, solve, 0.25), 4),
         "solve_s": round(time.time() - t0, 1),
     }
 
