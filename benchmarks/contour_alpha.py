@@ -188,6 +188,15 @@ def budget_table(runs: Path, ex: list[dict]) -> str:
                 f"| {e['alpha']:g} | {e['path']} | {e['margin']:.3f} | {f:,} | {len(rows)} | "
                 f"{_stats(rows, 'fall_rate')[0]:.3f} | {det} of {len(rows)} | {per} |"
             )
+    for f in BUDGETS:  # the baseline at the same budgets (it has no alpha)
+        rows = by[f].get(("ppo_finsler", SPREAD, None), [])
+        if rows:
+            det = sum(r["fall_rate"] <= DETOUR_FALL for r in rows)
+            per = ", ".join(f"{r['seed']}: {r['fall_rate']:.3f}" for r in rows)
+            lines.append(
+                f"| ppo_finsler | | | {f:,} | {len(rows)} | {_stats(rows, 'fall_rate')[0]:.3f} | "
+                f"{det} of {len(rows)} | {per} |"
+            )
     return "\n".join(lines)
 
 
@@ -281,37 +290,43 @@ def main() -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    long = learned(Path(a.runs), BUDGETS[-1])
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.4))
     xs = [e["alpha"] for e in ex]
-    axes[0].plot(xs, [e["p_fall"] for e in ex], "k--o", label="exact nested optimum (lattice)")
-    for ax, key, name in (
-        (axes[0], "fall_rate", "fall rate"),
-        (axes[1], "success_rate", "success"),
+    for ax in (axes[0], axes[2]):
+        ax.plot(xs, [e["p_fall"] for e in ex], "k--o", label="exact nested optimum (lattice)")
+    for ax, key, name, runs_at in (
+        (axes[0], "fall_rate", f"fall rate, {FRAMES:,} frames (the recipe)", got),
+        (axes[1], "success_rate", f"success, {FRAMES:,} frames (the recipe)", got),
+        (axes[2], "fall_rate", f"fall rate, {BUDGETS[-1]:,} frames (4x)", long),
     ):
         for (m, n), (label, color, dx) in ARMS.items():
+            if runs_at is long and n != SPREAD:
+                continue
             if m == "ppo_finsler":
-                pf = got.get((m, n, None), [])
+                pf = runs_at.get((m, n, None), [])
                 if pf:
                     ls = ":" if n == SPREAD else "-."
                     ax.axhline(_stats(pf, key)[0], color=color, ls=ls, label=f"{label} (mean)")
                 continue
             for al in xs:
-                rows = got.get((m, n, al), [])
+                rows = runs_at.get((m, n, al), [])
                 if rows:
                     ax.scatter(
                         [al * dx] * len(rows), [r[key] for r in rows], color=color, alpha=0.5, s=18
                     )
-            done = [al for al in xs if got.get((m, n, al))]
+            done = [al for al in xs if runs_at.get((m, n, al))]
             if done:
                 ax.plot(
                     [al * dx for al in done],
-                    [_stats(got[(m, n, al)], key)[0] for al in done],
+                    [_stats(runs_at[(m, n, al)], key)[0] for al in done],
                     "-",
                     color=color,
                     label=f"{label} (seeds, mean)",
                 )
         ax.set_xlabel("alpha (CVaR level)")
-        ax.set_ylabel(name)
+        ax.set_title(name, fontsize=9)
+        ax.set_ylabel(key.replace("_rate", ""))
         ax.set_xscale("log")
         ax.set_xticks(xs, [f"{x:g}" for x in xs])
         ax.grid(alpha=0.3)
@@ -339,8 +354,8 @@ def main() -> None:
                 alpha=0.15,
                 label=f"exact switch over {len(mids)} lattice models",
             )
-    axes[0].legend(fontsize=6)
-    axes[1].legend(fontsize=6)
+    for ax in axes:
+        ax.legend(fontsize=6)
     fig.suptitle(
         "DirectionalTerrain-contour: the alpha you set, the falls you get (300 deterministic episodes per seed)"
     )

@@ -161,6 +161,7 @@ def probe(run_dir: str, steps: int = 400, envs: int = 128) -> dict:
     from firl_torchrl.envs import make_env
     from firl_torchrl.recipes.checkpoint import load_checkpoint
     from firl_torchrl.recipes.train import build_modules
+    from premium_head import contour_base
 
     ck = load_checkpoint(run_dir)
     cfg = OmegaConf.create(ck["config"])
@@ -172,9 +173,7 @@ def probe(run_dir: str, steps: int = 400, envs: int = 128) -> dict:
         seed=30000,
         **OmegaConf.to_container(cfg.task.env_kwargs, resolve=True),
     )
-    base = env
-    while not hasattr(base, "slip_center") and hasattr(base, "base_env"):
-        base = base.base_env
+    base = contour_base(env)
     (cx, cy), r, ps = base.slip_center, float(base.slip_radius), float(base.slip_prob)
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         td = env.rollout(steps, actor, break_when_any_done=False)

@@ -33,6 +33,7 @@ from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from firl_torchrl.envs import make_env
+from firl_torchrl.envs.directional import DirectionalTerrain
 from firl_torchrl.recipes import graph
 from firl_torchrl.recipes.checkpoint import load_checkpoint
 from firl_torchrl.recipes.compare import evaluate_checkpoint
@@ -192,7 +193,6 @@ def _register_oracle(after_iterations: int, base: str = "landed") -> str:
     """Register the oracle critic: ``base="landed"`` wraps the default premium critic (the
     landed learner's shared head), ``"recipe"`` the recipe's own (``method.critic=premium``
     with its ``method.event_head``)."""
-    from firl_torchrl.envs.directional import DirectionalTerrain
     from firl_torchrl.modules import make_risk_premium_critic
 
     name = f"oracle_after{after_iterations}" + ("" if base == "landed" else f"_{base}")
@@ -209,14 +209,23 @@ def _register_oracle(after_iterations: int, base: str = "landed") -> str:
                 action_spec=env.action_spec,
                 num_cells=list(cfg.hidden),
             )
-        ref = env
-        while not isinstance(ref, DirectionalTerrain) and hasattr(ref, "base_env"):
-            ref = ref.base_env
+        ref = contour_base(env)
         zone = (*ref.slip_center, ref.slip_radius, ref.slip_prob, ref.dt)
         c.head_net = _OracleEvent(c.head_net, zone, after_iterations * _CALLS_PER_ITERATION)
         return c
 
     return name
+
+
+def contour_base(env) -> DirectionalTerrain:
+    """The DirectionalTerrain under ``env``'s transforms (``base_env`` down to it): the slip
+    disc's centre, radius and ``slip_prob`` are read from it for the truth only."""
+    base = env
+    while not isinstance(base, DirectionalTerrain) and hasattr(base, "base_env"):
+        base = base.base_env
+    if not isinstance(base, DirectionalTerrain):
+        raise TypeError(f"env must wrap a DirectionalTerrain, got {type(base).__name__}.")
+    return base
 
 
 def recipe(variant: str, seed: int, alpha: float, frames: int, task: str, run_dir: str):
@@ -261,9 +270,7 @@ def probe(run_dir: str, seed: int, steps: int = 200, envs: int = 128) -> dict:
         seed=20000 + seed,
         **OmegaConf.to_container(cfg.task.env_kwargs, resolve=True),
     )
-    base = env
-    while not hasattr(base, "slip_center") and hasattr(base, "base_env"):
-        base = base.base_env
+    base = contour_base(env)
     cx, cy = (float(v) for v in base.slip_center)
     r, ps = float(base.slip_radius), float(base.slip_prob)
     out = {}

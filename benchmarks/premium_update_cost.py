@@ -26,14 +26,16 @@ from __future__ import annotations
 import statistics
 import sys
 import time
+from pathlib import Path
 
 import torch
 
 from firl_torchrl.objectives.hooks import batch_hooks, run_batch_hooks
 from firl_torchrl.recipes import graph, speed
-from firl_torchrl.recipes.config import compose
-from firl_torchrl.recipes.demo import PRESET
 from firl_torchrl.recipes.train import _update_epoch, build_modules
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from risk_premium_throughput import arm_config  # noqa: E402  (the arm syntax, one place)
 
 DEFAULT_ARMS = (
     "ppo_finsler",
@@ -50,19 +52,7 @@ DEFAULT_ARMS = (
 
 def _update(arm: str):
     """A closure that runs one iteration's update of ``arm`` on its own batch."""
-    name, *overrides = arm.split(":")
-    cfg = speed.resolve_speed(
-        compose(
-            [
-                *overrides,
-                f"method={name}",
-                "task=DirectionalTerrain",
-                *[p for p in PRESET if not p.startswith("collector.total_frames")],
-                "collector.total_frames=8192",
-                "progress=false",
-            ]
-        )
-    )
+    cfg = speed.resolve_speed(arm_config(arm, 8192))
     actor, _, loss, advantage = build_modules(cfg, 0)
     collector = graph.make_collector(cfg, actor, 0, total_frames=8192)
     data = next(iter(collector))

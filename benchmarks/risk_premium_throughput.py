@@ -27,7 +27,10 @@ from firl_torchrl.recipes.demo import PRESET
 from firl_torchrl.recipes.train import train
 
 
-def _cfg(arm: str, iterations: int, run_dir: str, extra: tuple[str, ...] = ()) -> DictConfig:
+def arm_config(arm: str, total_frames: int, *extra: str, run_dir: str | None = None) -> DictConfig:
+    """The recipe of ``arm`` (``method[:override[:override...]]``) on DirectionalTerrain at the
+    demo PRESET's batch shape, ``total_frames`` frames, no progress bar; ``extra`` overrides go
+    first (the arm's own win). One place for the arm syntax of the throughput benchmarks."""
     name, *overrides = arm.split(":")
     return compose(
         [
@@ -36,11 +39,16 @@ def _cfg(arm: str, iterations: int, run_dir: str, extra: tuple[str, ...] = ()) -
             f"method={name}",
             "task=DirectionalTerrain",
             *[p for p in PRESET if not p.startswith("collector.total_frames")],
-            f"collector.total_frames={4096 * iterations}",
+            f"collector.total_frames={total_frames}",
             "progress=false",
-            f"run_dir={run_dir}/{arm.replace(':', '_').replace('=', '-')}",
+            *([f"run_dir={run_dir}"] if run_dir else []),
         ]
     )
+
+
+def _cfg(arm: str, iterations: int, run_dir: str, extra: tuple[str, ...] = ()) -> DictConfig:
+    run = f"{run_dir}/{arm.replace(':', '_').replace('=', '-')}"
+    return arm_config(arm, 4096 * iterations, *extra, run_dir=run)
 
 
 DEFAULT_ARMS = ("firl", "firl_nested")
