@@ -1,7 +1,9 @@
 """Training frames/s of FiRL (the risk-premium learner) against ppo_finsler and firl_nested.
 
-``python benchmarks/risk_premium_throughput.py [iterations] [rounds] [--fast] [arm ...]`` on DirectionalTerrain
-at the demo PRESET's batch shape (4096 frames from 128 robots, 4 epochs of 512):
+``python benchmarks/risk_premium_throughput.py [iterations] [rounds] [--fast] [--task T] [arm ...]`` on
+DirectionalTerrain at the demo PRESET's batch shape (4096 frames from 128 robots, 4 epochs of 512;
+``--task T``: another task at its recipe's defaults, e.g. ``SlopedHopper-12`` on its default
+collection path, ``collector.sync=auto``, which overlaps from 20 iterations on):
 ``method=ppo_finsler``, ``method=firl`` (the recipe default: ``RiskPremiumLoss``,
 ``RiskPremiumGAE``, the premium critic) and ``method=firl_nested`` (the one-step nested
 learner). Each round runs each arm for ``iterations`` iterations, alternating the order; the
@@ -27,18 +29,27 @@ from firl_torchrl.recipes.demo import PRESET
 from firl_torchrl.recipes.train import train
 
 
-def arm_config(arm: str, total_frames: int, *extra: str, run_dir: str | None = None) -> DictConfig:
-    """The recipe of ``arm`` (``method[:override[:override...]]``) on DirectionalTerrain at the
-    demo PRESET's batch shape, ``total_frames`` frames, no progress bar; ``extra`` overrides go
-    first (the arm's own win). One place for the arm syntax of the throughput benchmarks."""
+def arm_config(
+    arm: str,
+    total_frames: int,
+    *extra: str,
+    run_dir: str | None = None,
+    task: str = "DirectionalTerrain",
+) -> DictConfig:
+    """The recipe of ``arm`` (``method[:override[:override...]]``) on ``task``,
+    ``total_frames`` frames, no progress bar; ``extra`` overrides go first (the arm's own win).
+    On DirectionalTerrain the demo PRESET's batch shape, on any other task its recipe's
+    defaults (a MuJoCo task: 2,048 frames per batch, 10 epochs of 64). One place for the arm
+    syntax of the throughput benchmarks."""
     name, *overrides = arm.split(":")
+    preset = PRESET if task == "DirectionalTerrain" else ()
     return compose(
         [
             *extra,
             *overrides,
             f"method={name}",
-            "task=DirectionalTerrain",
-            *[p for p in PRESET if not p.startswith("collector.total_frames")],
+            f"task={task}",
+            *[p for p in preset if not p.startswith("collector.total_frames")],
             f"collector.total_frames={total_frames}",
             "progress=false",
             *([f"run_dir={run_dir}"] if run_dir else []),
@@ -46,16 +57,27 @@ def arm_config(arm: str, total_frames: int, *extra: str, run_dir: str | None = N
     )
 
 
-def _cfg(arm: str, iterations: int, run_dir: str, extra: tuple[str, ...] = ()) -> DictConfig:
+def _cfg(
+    arm: str,
+    iterations: int,
+    run_dir: str,
+    extra: tuple[str, ...] = (),
+    task: str = "DirectionalTerrain",
+) -> DictConfig:
     run = f"{run_dir}/{arm.replace(':', '_').replace('=', '-')}"
-    return arm_config(arm, 4096 * iterations, *extra, run_dir=run)
+    fpb = int(arm_config(arm, 1, *extra, task=task).collector.frames_per_batch)
+    return arm_config(arm, fpb * iterations, *extra, run_dir=run, task=task)
 
 
 DEFAULT_ARMS = ("firl", "firl_nested")
 
 
 def main(
-    iterations: int = 3, rounds: int = 2, fast: bool = False, arms: tuple[str, ...] = DEFAULT_ARMS
+    iterations: int = 3,
+    rounds: int = 2,
+    fast: bool = False,
+    arms: tuple[str, ...] = DEFAULT_ARMS,
+    task: str = "DirectionalTerrain",
 ) -> None:
     extra = ("compile=true", "optim.fused=true") if fast else ()
     arms = ("ppo_finsler", *(a for a in arms if a != "ppo_finsler"))
@@ -63,7 +85,7 @@ def main(
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(rounds):
             for name in arms if r % 2 == 0 else arms[::-1]:
-                hist = train(_cfg(name, iterations, f"{tmp}/{r}", extra)).history
+                hist = train(_cfg(name, iterations, f"{tmp}/{r}", extra, task)).history
                 fps[name].append(statistics.median(h["fps"] for h in hist[1:]))
                 print(r, name, round(fps[name][-1], 1), flush=True)
     ratio = {a: [x / y for x, y in zip(fps[a], fps["ppo_finsler"])] for a in arms[1:]}
@@ -71,7 +93,8 @@ def main(
         "RESULT "
         + json.dumps(
             {
-                "path": "fast (compile, fused Adam)" if fast else "exact",
+                "task": task,
+                "path": "fast (compile, fused Adam)" if fast else "the task's default",
                 "fps_median": {a: statistics.median(v) for a, v in fps.items()},
                 "ratio_to_ppo_finsler_per_round": ratio,
             }
@@ -80,7 +103,13 @@ def main(
 
 
 if __name__ == "__main__":
-    args = [a for a in sys.argv[1:] if a != "--fast"]
+    argv = sys.argv[1:]
+    task = "DirectionalTerrain"
+    if "--task" in argv:
+        i = argv.index("--task")
+        task = argv[i + 1]
+        del argv[i : i + 2]
+    args = [a for a in argv if a != "--fast"]
     numbers = [int(a) for a in args if a.isdigit()][:2]
     arms = tuple(a for a in args if not a.isdigit())
-    main(*numbers, fast="--fast" in sys.argv[1:], arms=arms or DEFAULT_ARMS)
+    main(*numbers, fast="--fast" in argv, arms=arms or DEFAULT_ARMS, task=task)
