@@ -1,6 +1,6 @@
 """The update's cost of FiRL's learner and its options, against ppo_finsler's, on one batch.
 
-``python benchmarks/premium_update_cost.py [rounds] [arm ...]`` collects one 4,096-frame batch
+``python benchmarks/premium_update_cost.py [--split] [rounds] [arm ...]`` collects one 4,096-frame batch
 of DirectionalTerrain at the demo PRESET's shape (128 robots x 32 steps) per arm. It then times
 the recipe's update on that batch: per epoch the value estimator, then the 8 minibatches of 512
 (the recipe's own minibatch step: loss, the non-finite check, backward, gradient clip, Adam
@@ -11,6 +11,11 @@ FiRL's learner differs from ppo_finsler's; collection is the same for both and i
 One torch thread, one process.
 The arms run ``rounds`` times in alternating order; each figure is the median. The ratio is the
 first arm's seconds over each arm's (above 1: faster).
+
+``--split`` times the two parts of one epoch apart instead (the value estimator on the whole
+batch; the minibatch steps), ``rounds`` epochs per arm after two of warm-up, and prints each
+arm's extra seconds per epoch over the first arm's: what a cheaper head would have to remove
+to reach a given ratio.
 
 An arm is ``method[:override[:override...]]``, e.g. ``firl:method.loss.event_replay=524288``.
 With an event memory the memory is first filled with the batch 4 times, so that every
@@ -50,8 +55,9 @@ DEFAULT_ARMS = (
 )
 
 
-def _update(arm: str):
-    """A closure that runs one iteration's update of ``arm`` on its own batch."""
+def _update(arm: str, split: bool = False):
+    """A closure that runs one iteration's update of ``arm`` on its own batch (with ``split``:
+    one epoch, returning the estimator's and the minibatches' seconds)."""
     cfg = speed.resolve_speed(arm_config(arm, 8192))
     actor, _, loss, advantage = build_modules(cfg, 0)
     collector = graph.make_collector(cfg, actor, 0, total_frames=8192)
@@ -68,6 +74,19 @@ def _update(arm: str):
     max_norm = float(cfg.optim.max_grad_norm)
     hooks = batch_hooks(loss)
 
+    def epoch_split() -> tuple[float, float]:
+        t0 = time.perf_counter()
+        with torch.no_grad():
+            advantage(data, **target_params)
+        run_batch_hooks(hooks, data, 0)
+        t1 = time.perf_counter()
+        _update_epoch(data, mbs, loss, optim, max_norm, 1, {}, target, loss_fn)
+        return t1 - t0, time.perf_counter() - t1
+
+    if split:
+        epoch_split()  # warm-up
+        return epoch_split
+
     def update() -> None:
         for epoch in range(epochs):
             with torch.no_grad():
@@ -77,6 +96,28 @@ def _update(arm: str):
 
     update()  # warm-up
     return update
+
+
+def split(rounds: int, arms: tuple[str, ...]) -> None:
+    """Print the estimator's and the minibatches' seconds per epoch (medians of ``rounds``)."""
+    torch.set_num_threads(1)
+    epochs = {arm: _update(arm, split=True) for arm in arms}
+    parts: dict[str, list[tuple[float, float]]] = {arm: [] for arm in arms}
+    for r in range(rounds):
+        for arm in arms if r % 2 == 0 else arms[::-1]:
+            parts[arm].append(epochs[arm]())
+    med = {arm: tuple(statistics.median(p[i] for p in parts[arm]) for i in (0, 1)) for arm in arms}
+    base = sum(med[arms[0]])
+    print(
+        f"| arm | estimator s/epoch | minibatches s/epoch | total | extra over {arms[0]} | ratio |"
+    )
+    print("|---|---|---|---|---|---|")
+    for arm in arms:
+        e, m = med[arm]
+        print(
+            f"| `{arm}` | {e:.4f} | {m:.4f} | {e + m:.4f} | {e + m - base:+.4f} | {base / (e + m):.2f} |"
+        )
+    print(f"(0.9x would allow {base / 0.9 - base:.4f} s of extra work per epoch)")
 
 
 def main(rounds: int = 5, arms: tuple[str, ...] = DEFAULT_ARMS) -> None:
@@ -98,5 +139,7 @@ def main(rounds: int = 5, arms: tuple[str, ...] = DEFAULT_ARMS) -> None:
 
 if __name__ == "__main__":
     args = sys.argv[1:]
+    do_split = "--split" in args
+    args = [a for a in args if a != "--split"]
     n = int(args.pop(0)) if args and args[0].isdigit() else 5
-    main(n, tuple(args) or DEFAULT_ARMS)
+    (split if do_split else main)(n, tuple(args) or DEFAULT_ARMS)
