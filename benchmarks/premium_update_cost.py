@@ -34,6 +34,7 @@ import time
 from pathlib import Path
 
 import torch
+from torchrl.modules import MLP
 
 from firl_torchrl.objectives.hooks import batch_hooks, run_batch_hooks
 from firl_torchrl.recipes import graph, speed
@@ -85,6 +86,10 @@ def _update(arm: str, split: bool = False):
 
     if split:
         epoch_split()  # warm-up
+        critic = loss.critic_network
+        if hasattr(critic, "head"):  # the premium critic: the widths its head reads
+            width = critic.num_actions or critic.action_dim
+            epoch_split.head_shape = (critic.value_net[0].in_features, width, data.numel(), mbs)
         return epoch_split
 
     def update() -> None:
@@ -96,6 +101,31 @@ def _update(arm: str, split: bool = False):
 
     update()  # warm-up
     return update
+
+
+def network_cost(net: torch.nn.Module, width: int, batch: int, mbs: int, rounds: int):
+    """Seconds per epoch of one network alone at the recipe's shapes: its forward over the
+    ``batch`` (the estimator's pass) and ``batch // mbs`` minibatch steps (forward, a squared
+    loss, backward, Adam), medians of ``rounds`` epochs after three of warm-up."""
+    optim = torch.optim.Adam(net.parameters(), lr=1e-4)
+    x = torch.randn(batch, width)
+
+    def epoch() -> tuple[float, float]:
+        t0 = time.perf_counter()
+        with torch.no_grad():
+            net(x)
+        t1 = time.perf_counter()
+        for i in range(batch // mbs):
+            out = net(x[i * mbs : (i + 1) * mbs])
+            optim.zero_grad()
+            out.pow(2).mean().backward()
+            optim.step()
+        return t1 - t0, time.perf_counter() - t1
+
+    for _ in range(3):
+        epoch()
+    times = [epoch() for _ in range(rounds)]
+    return tuple(statistics.median(t[i] for t in times) for i in (0, 1))
 
 
 def split(rounds: int, arms: tuple[str, ...]) -> None:
@@ -118,6 +148,31 @@ def split(rounds: int, arms: tuple[str, ...]) -> None:
             f"| `{arm}` | {e:.4f} | {m:.4f} | {e + m:.4f} | {e + m - base:+.4f} | {base / (e + m):.2f} |"
         )
     print(f"(0.9x would allow {base / 0.9 - base:.4f} s of extra work per epoch)")
+    shape = next((f.head_shape for f in epochs.values() if hasattr(f, "head_shape")), None)
+    if shape is None:
+        return
+    obs, act, batch, mbs = shape
+
+    nets = {
+        f"an MLP [{obs + act} -> 64 -> 64 -> 3] (one shared head)": (
+            MLP(
+                in_features=obs + act,
+                out_features=3,
+                num_cells=[64, 64],
+                activation_class=torch.nn.Tanh,
+            ),
+            obs + act,
+        ),
+        f"a linear layer [64 + {act} -> 3] (a head on V's features)": (
+            torch.nn.Linear(64 + act, 3),
+            64 + act,
+        ),
+    }
+    print("\n| the network alone, same shapes | estimator s/epoch | minibatches s/epoch | total |")
+    print("|---|---|---|---|")
+    for name, (net, width) in nets.items():
+        e, m = network_cost(net, width, batch, mbs, max(rounds, 15))
+        print(f"| {name} | {e:.4f} | {m:.4f} | {e + m:.4f} |")
 
 
 def main(rounds: int = 5, arms: tuple[str, ...] = DEFAULT_ARMS) -> None:
