@@ -13,7 +13,7 @@ The arms run ``rounds`` times in alternating order; each figure is the median. T
 first arm's seconds over each arm's (above 1: faster).
 
 ``--split`` times the two parts of one epoch apart instead (the value estimator on the whole
-batch; the minibatch steps), ``rounds`` epochs per arm after two of warm-up, and prints each
+batch; the minibatch steps), ``rounds`` epochs per arm after one of warm-up, and prints each
 arm's extra seconds per epoch over the first arm's: what a cheaper head would have to remove
 to reach a given ratio.
 
@@ -89,7 +89,14 @@ def _update(arm: str, split: bool = False):
         critic = loss.critic_network
         if hasattr(critic, "head"):  # the premium critic: the widths its head reads
             width = critic.num_actions or critic.action_dim
-            epoch_split.head_shape = (critic.value_net[0].in_features, width, data.numel(), mbs)
+            net = critic.value_net
+            epoch_split.head_shape = (
+                net[0].in_features,
+                net[-1].in_features,
+                width,
+                data.numel(),
+                mbs,
+            )
         return epoch_split
 
     def update() -> None:
@@ -151,21 +158,21 @@ def split(rounds: int, arms: tuple[str, ...]) -> None:
     shape = next((f.head_shape for f in epochs.values() if hasattr(f, "head_shape")), None)
     if shape is None:
         return
-    obs, act, batch, mbs = shape
+    obs, hidden, act, batch, mbs = shape
 
     nets = {
-        f"an MLP [{obs + act} -> 64 -> 64 -> 3] (one shared head)": (
+        f"an MLP [{obs + act} -> {hidden} -> {hidden} -> 3] (one shared head)": (
             MLP(
                 in_features=obs + act,
                 out_features=3,
-                num_cells=[64, 64],
+                num_cells=[hidden, hidden],
                 activation_class=torch.nn.Tanh,
             ),
             obs + act,
         ),
-        f"a linear layer [64 + {act} -> 3] (a head on V's features)": (
-            torch.nn.Linear(64 + act, 3),
-            64 + act,
+        f"a linear layer [{hidden} + {act} -> 3] (a head on V's features)": (
+            torch.nn.Linear(hidden + act, 3),
+            hidden + act,
         ),
     }
     print("\n| the network alone, same shapes | estimator s/epoch | minibatches s/epoch | total |")
