@@ -19,6 +19,9 @@ Grids (:data:`GRIDS`; ``--frames`` defaults to the page's 1M, the Spot ramp to 1
   tilts the *reported* normal; the physics and the policy's observation do not see it, only
   the Finsler cost does) x (ppo, firl);
 * ``spot``: SpotRamp x (ppo, firl) x seed 0;
+* ``walker_entropy``: a diagnostic beside the table: SlopedWalker2d-5 x firl with
+  ``method.loss.entropy_coeff=0.0`` (label ``SlopedWalker2d-5-entropy0``; the recipe's 0.03 was
+  set on DirectionalTerrain, and ppo and ppo_finsler train with 0) x seeds;
 * ``smoke``: DirectionalTerrain x (ppo, firl) x seed 0 at 8,192 frames: the machinery in a
   minute or two (give it ``--out`` elsewhere: it is not part of the page's table).
 
@@ -239,6 +242,19 @@ GRIDS: dict[str, Grid] = {
         ("ppo", "firl"),
     ),
     "spot": Grid((_cell("SpotRamp"),), ("ppo", "firl"), seeds=(0,), frames=100_000),
+    # a diagnostic, not the page's table: firl on SlopedWalker2d-5 without its entropy bonus
+    # (method.loss.entropy_coeff 0.03, set on DirectionalTerrain; ppo and ppo_finsler use 0)
+    "walker_entropy": Grid(
+        (
+            (
+                "SlopedWalker2d-5-entropy0",
+                "SlopedWalker2d-5",
+                ("method.loss.entropy_coeff=0.0",),
+                (("entropy_coeff", 0.0),),
+            ),
+        ),
+        ("firl",),
+    ),
     # the machinery on the seeds' terrain in a minute or two (not part of the page's table)
     "smoke": Grid((_cell("DirectionalTerrain"),), ("ppo", "firl"), seeds=(0,), frames=8192),
 }
@@ -1120,7 +1136,7 @@ def report(
         "```",
         "",
         "and the runs themselves by `python benchmarks/reproduce.py --grid <grid> --frames <N>` "
-        "for the grids `hopper`, `walker_cheetah`, `slope`, `noise` and `spot` (resumable: a "
+        "for the grids `hopper`, `walker_cheetah`, `slope`, `noise`, `spot` and `walker_entropy` (resumable: a "
         "finished run is skipped, a stopped one resumes from its checkpoint). Each run: the "
         "recipe `method=<m> task=<t> seed=<k> collector.total_frames=<N>` (the MuJoCo PPO "
         "defaults: 2,048 frames per batch, 10 epochs, minibatch 64), evaluated like "
@@ -1163,7 +1179,9 @@ def report(
         ]
     order = ["SlopedHopper-12", "SlopedWalker2d-5", "SlopedHalfCheetah-5", "SpotRamp"]
     labels = [lb for lb in order if lb in data] + sorted(
-        lb for lb in data if lb not in order and "-slope" not in lb and "-noise" not in lb
+        lb
+        for lb in data
+        if lb not in order and not any(t in lb for t in ("-slope", "-noise", ENTROPY_LABEL))
     )
     for label in labels:
         rows, per_seed = tables[label]
@@ -1200,6 +1218,7 @@ def report(
     lines += robustness_section(load_robustness(root), img, rel_img, figures)
     lines += tilt_section(load_robustness(root, TILT_FILE))
     lines += _sweep_sections(data, tables, img, rel_img, figures)
+    lines += _entropy_section(data)
     absent = []
     for g in grids:
         if g == "smoke":
@@ -1228,6 +1247,45 @@ def _missing_line(label: str, recs, grids: Iterable[str], root: Path) -> str:
     if not missing:
         return "Every run of its grid finished."
     return "Not yet finished (not in the table): " + ", ".join(missing) + "."
+
+
+#: the ``walker_entropy`` grid's label (a diagnostic: its own section, not a task table)
+ENTROPY_LABEL = "SlopedWalker2d-5-entropy0"
+
+
+def _entropy_section(data: dict[str, list[dict[str, Any]]]) -> list[str]:
+    """firl on SlopedWalker2d-5 with its entropy bonus (the grid's runs) and without it (the
+    ``walker_entropy`` grid), per seed: both policies' success and falls, the distance, and the
+    policy's entropy at the last training iteration."""
+    title = "## Diagnostic: firl on SlopedWalker2d-5 without its entropy bonus"
+    if ENTROPY_LABEL not in data:
+        return ["", title, "", "Not measured: no run of the `walker_entropy` grid finished."]
+    base = [r for r in data.get("SlopedWalker2d-5", []) if r["metrics"]["method"] == "firl"]
+    lines = [
+        "",
+        title,
+        "",
+        "firl's recipe trains with `method.loss.entropy_coeff=0.03` (set on DirectionalTerrain); "
+        "ppo and ppo_finsler train with 0. The `walker_entropy` grid reruns firl with 0, the "
+        "rest unchanged, at the same frames and evaluation seeds. Per seed:",
+        "",
+        "| entropy_coeff | seed | success | fall | distance (m) | stochastic success | "
+        "stochastic fall | final policy entropy |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for coeff, recs in (("0.03", base), ("0", data[ENTROPY_LABEL])):
+        for r in sorted(recs, key=lambda r: int(r["metrics"]["seed"])):
+            m = r["metrics"]
+            ent = [h.get("train/entropy", "") for h in r["history"]]
+            ent = [float(e) for e in ent if e not in ("", None)]
+            lines.append(
+                f"| {coeff} | {m['seed']} | {float(m['success_rate']):.3f} | "
+                f"{float(m['fall_rate']):.3f} | {float(m['distance']):.2f} | "
+                f"{float(m[STOCHASTIC + 'success_rate']):.3f} | "
+                f"{float(m[STOCHASTIC + 'fall_rate']):.3f} | "
+                + (f"{ent[-1]:.2f} |" if ent else "- |")
+            )
+    return lines
 
 
 def _sweep_sections(data, tables, img: Path, rel_img: str, figures: bool) -> list[str]:

@@ -50,6 +50,36 @@ def test_every_grid_names_recipes_that_compose():
     assert {r.sweep for r in rp.GRIDS["slope"].runs([0])} == {
         (("slope_deg", float(a)),) for a in (0, 3, 6, 9, 12)
     }
+    # the entropy diagnostic: firl on the walker recipe, its entropy bonus alone set to 0
+    (diag,) = rp.GRIDS["walker_entropy"].runs([0])
+    cfg = compose(rp.run_overrides(diag, Path("/nonexistent"), 1000))
+    base = compose(rp.run_overrides(rp.GRIDS["walker_cheetah"].runs([0])[2], Path("/x"), 1000))
+    assert (diag.label, diag.method, cfg.task.id) == (rp.ENTROPY_LABEL, "firl", "SlopedWalker2d-5")
+    assert cfg.method.loss.entropy_coeff == 0.0 and base.method.loss.entropy_coeff == 0.03
+    assert len(rp.GRIDS["walker_entropy"].runs()) == 3
+
+
+def test_the_entropy_diagnostic_is_its_own_section_not_a_task_table():
+    assert "Not measured" in rp._entropy_section({})[-1]
+    metrics = {
+        "method": "firl",
+        "seed": 0,
+        "success_rate": 0.5,
+        "fall_rate": 0.25,
+        "distance": 8.0,
+        f"{rp.STOCHASTIC}success_rate": 0.1,
+        f"{rp.STOCHASTIC}fall_rate": 0.9,
+    }
+    hist = [{"train/entropy": "3.0"}, {"train/entropy": "-1.5"}]
+    data = {
+        "SlopedWalker2d-5": [{"metrics": metrics, "history": hist}],
+        rp.ENTROPY_LABEL: [{"metrics": {**metrics, "success_rate": 0.75}, "history": hist}],
+    }
+    rows = [ln for ln in rp._entropy_section(data) if ln.startswith("| 0")]
+    assert rows == [
+        "| 0.03 | 0 | 0.500 | 0.250 | 8.00 | 0.100 | 0.900 | -1.50 |",
+        "| 0 | 0 | 0.750 | 0.250 | 8.00 | 0.100 | 0.900 | -1.50 |",
+    ]
 
 
 def test_a_tiny_grid_runs_skips_finished_runs_and_resumes_a_stopped_one(tmp_path):
