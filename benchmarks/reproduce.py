@@ -1102,6 +1102,72 @@ def stochastic_table(records: Sequence[dict[str, Any]], order: Sequence[str]) ->
     return lines
 
 
+def shaped_returns(episodes, cost_coef: float, dt: float, fall_penalty: float | None = None):
+    """The shaping methods' training reward summed over each evaluation episode.
+
+    ``G~ = G - (cost_coef / dt) * (sum_t F_t dt + fall_penalty * fall)``: the task return
+    ``G`` (``return``, unshaped in evaluation) less what FinslerTransform (``reward_coef =
+    cost_coef``, per step ``cost_coef * F_t``) and, when the task sets ``fall_cost``, FallCost
+    take off in training (``fall_penalty=None``: no fall term). ``episodes``: a TensorDict with
+    ``return``, ``finsler_cost`` and ``fall`` (``[..., E]``); returns ``[..., E]``.
+    """
+    cost = episodes.get("finsler_cost").double()
+    if fall_penalty is not None:
+        cost = cost + float(fall_penalty) * episodes.get("fall").double()
+    return episodes.get("return").double() - float(cost_coef) / float(dt) * cost
+
+
+def _lower_cvar(x, alpha: float = 0.1) -> float:
+    """Mean of the worst ``ceil(alpha * n)`` values of a 1-D tensor (the lower tail)."""
+    k = max(1, math.ceil(alpha * x.numel() - 1e-9))
+    return float(x.sort().values[:k].mean())
+
+
+def objective_table(records: Sequence[dict[str, Any]], task_id: str, order: Sequence[str]):
+    """Every method's deterministic episodes scored by the shaping methods' training reward
+    (:func:`shaped_returns` with the task's ``cost_coef``, ``dt`` and fall term): per seed, the
+    mean and the lower CVaR_0.1 over its episodes. A shaping method that scores below another
+    method's policy on its own reward has not found the best policy it could; lines, ``[]``
+    for a task without shaping."""
+    from firl_torchrl.envs import make_env
+    from firl_torchrl.recipes import compose
+    from firl_torchrl.transforms.energy import env_dt
+
+    task = compose([f"task={task_id}"]).task
+    coef = float(task.cost_coef)
+    if coef <= 0:
+        return []
+    env = make_env(task_id)
+    try:
+        dt = env_dt(env)
+    finally:
+        env.close()
+    fall = float(task.fall_penalty) if task.get("fall_cost") else None
+    lines = [
+        "",
+        f"Scored by the shaping methods' training reward, `G - cost_coef / dt * "
+        f"(sum F dt{' + fall_penalty * fall' if fall is not None else ''})` with cost_coef "
+        f"{coef:g} and dt {dt:g} s (reproduce.shaped_returns), per seed over its deterministic "
+        "episodes: the mean, and the mean of the worst 10% (a static proxy of the nested "
+        "CVaR_0.1 that firl optimises):",
+        "",
+        "| method | mean shaped return per seed | worst-10% shaped return per seed |",
+        "| --- | --- | --- |",
+    ]
+    for m in order:
+        rs = sorted(
+            (r for r in records if r["metrics"]["method"] == m), key=lambda r: r["metrics"]["seed"]
+        )
+        if not rs:
+            continue
+        g = [shaped_returns(r["episodes"], coef, dt, fall)[0] for r in rs]
+        seeds = [int(r["metrics"]["seed"]) for r in rs]
+        mean = ", ".join(f"{float(x.mean()):.0f} (s{k})" for x, k in zip(g, seeds))
+        tail = ", ".join(f"{_lower_cvar(x):.0f} (s{k})" for x, k in zip(g, seeds))
+        lines.append(f"| {m} | {mean} | {tail} |")
+    return lines
+
+
 def _git_head() -> str:
     try:
         return subprocess.run(
@@ -1197,6 +1263,9 @@ def report(
             lines += ["", "Beside the page:", "", _page_table(rows, label)]
         lines += ["", "Read from the numbers: " + reading(rows, label)]
         lines += stochastic_table(recs, [r["method"] for r in rows])
+        lines += objective_table(
+            recs, str(recs[0]["metrics"]["task_id"]), [r["method"] for r in rows]
+        )
         lines += ["", _missing_line(label, recs, grids, root)]
         if figures:
             slug = label.replace("/", "_")

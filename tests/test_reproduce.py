@@ -241,3 +241,49 @@ def test_the_grid_on_a_local_ray_cluster_writes_the_runs_csvs_in_the_driver(tmp_
     for run in _runs("ppo", "firl"):
         rows = rp._read_csv(run.folder(root) / rp.FINISHED)
         assert rows[0]["frames"] == 128 and rows[0]["method"] == run.method
+
+
+def test_shaped_returns_take_off_what_the_shaping_transforms_take_in_training():
+    import torch
+    from tensordict import TensorDict
+
+    eps = TensorDict(
+        {
+            "return": torch.tensor([[100.0, 50.0]]),
+            "finsler_cost": torch.tensor([[0.8, 0.4]]),
+            "fall": torch.tensor([[False, True]]),
+        },
+        [1, 2],
+    )
+    # per step cost_coef * F_t: summed, cost_coef / dt * sum F dt
+    got = rp.shaped_returns(eps, cost_coef=0.05, dt=0.008)
+    torch.testing.assert_close(got, torch.tensor([[95.0, 47.5]], dtype=torch.float64))
+    got = rp.shaped_returns(eps, cost_coef=0.05, dt=0.008, fall_penalty=10.0)
+    torch.testing.assert_close(got, torch.tensor([[95.0, 47.5 - 62.5]], dtype=torch.float64))
+    assert rp._lower_cvar(torch.arange(20.0)) == 0.5  # the worst 2 of 20
+
+
+def test_the_objective_table_scores_every_method_on_the_tasks_training_reward():
+    import torch
+    from tensordict import TensorDict
+
+    def rec(method, seed, ret):
+        eps = TensorDict(
+            {
+                "return": torch.tensor([ret]),
+                "finsler_cost": torch.full((1, len(ret)), 0.08),
+                "fall": torch.zeros(1, len(ret), dtype=torch.bool),
+            },
+            [1, len(ret)],
+        )
+        return {"metrics": {"method": method, "seed": seed}, "episodes": eps}
+
+    ret = [float(x) for x in range(10, 30)]
+    recs = [rec("ppo", 0, ret), rec("firl", 1, ret), rec("firl", 0, [r + 10 for r in ret])]
+    lines = rp.objective_table(recs, "SlopedHopper-12", ["ppo", "firl"])
+    # SlopedHopper-12: cost_coef 0.05, dt 0.008 s: 0.05 / 0.008 * 0.08 = 0.5 off each episode
+    assert "cost_coef 0.05 and dt 0.008 s" in " ".join(lines)
+    assert lines[-2:] == [
+        "| ppo | 19 (s0) | 10 (s0) |",
+        "| firl | 29 (s0), 19 (s1) | 20 (s0), 10 (s1) |",
+    ]
