@@ -212,6 +212,9 @@ def _cell(task: str) -> tuple:
     return (task, task, (), ())
 
 
+#: the ``walker_entropy`` grid's label (a diagnostic: its own section, not a task table)
+ENTROPY_LABEL = "SlopedWalker2d-5-entropy0"
+
 GRIDS: dict[str, Grid] = {
     "hopper": Grid((_cell("SlopedHopper-12"),), HOPPER_ORDER),
     "walker_cheetah": Grid(
@@ -247,7 +250,7 @@ GRIDS: dict[str, Grid] = {
     "walker_entropy": Grid(
         (
             (
-                "SlopedWalker2d-5-entropy0",
+                ENTROPY_LABEL,
                 "SlopedWalker2d-5",
                 ("method.loss.entropy_coeff=0.0",),
                 (("entropy_coeff", 0.0),),
@@ -1117,12 +1120,6 @@ def shaped_returns(episodes, cost_coef: float, dt: float, fall_penalty: float | 
     return episodes.get("return").double() - float(cost_coef) / float(dt) * cost
 
 
-def _lower_cvar(x, alpha: float = 0.1) -> float:
-    """Mean of the worst ``ceil(alpha * n)`` values of a 1-D tensor (the lower tail)."""
-    k = max(1, math.ceil(alpha * x.numel() - 1e-9))
-    return float(x.sort().values[:k].mean())
-
-
 def objective_table(records: Sequence[dict[str, Any]], task_id: str, order: Sequence[str]):
     """Every method's deterministic episodes scored by the shaping methods' training reward
     (:func:`shaped_returns` with the task's ``cost_coef``, ``dt`` and fall term): per seed, the
@@ -1131,6 +1128,7 @@ def objective_table(records: Sequence[dict[str, Any]], task_id: str, order: Sequ
     for a task without shaping."""
     from firl_torchrl.envs import make_env
     from firl_torchrl.recipes import compose
+    from firl_torchrl.risk import cvar
     from firl_torchrl.transforms.energy import env_dt
 
     task = compose([f"task={task_id}"]).task
@@ -1163,7 +1161,7 @@ def objective_table(records: Sequence[dict[str, Any]], task_id: str, order: Sequ
         g = [shaped_returns(r["episodes"], coef, dt, fall)[0] for r in rs]
         seeds = [int(r["metrics"]["seed"]) for r in rs]
         mean = ", ".join(f"{float(x.mean()):.0f} (s{k})" for x, k in zip(g, seeds))
-        tail = ", ".join(f"{_lower_cvar(x):.0f} (s{k})" for x, k in zip(g, seeds))
+        tail = ", ".join(f"{float(cvar(x, 0.1, 'lower')):.0f} (s{k})" for x, k in zip(g, seeds))
         lines.append(f"| {m} | {mean} | {tail} |")
     return lines
 
@@ -1318,10 +1316,6 @@ def _missing_line(label: str, recs, grids: Iterable[str], root: Path) -> str:
     return "Not yet finished (not in the table): " + ", ".join(missing) + "."
 
 
-#: the ``walker_entropy`` grid's label (a diagnostic: its own section, not a task table)
-ENTROPY_LABEL = "SlopedWalker2d-5-entropy0"
-
-
 def _entropy_section(data: dict[str, list[dict[str, Any]]]) -> list[str]:
     """firl on SlopedWalker2d-5 with its entropy bonus (the grid's runs) and without it (the
     ``walker_entropy`` grid), per seed: both policies' success and falls, the distance, and the
@@ -1329,12 +1323,15 @@ def _entropy_section(data: dict[str, list[dict[str, Any]]]) -> list[str]:
     title = "## Diagnostic: firl on SlopedWalker2d-5 without its entropy bonus"
     if ENTROPY_LABEL not in data:
         return ["", title, "", "Not measured: no run of the `walker_entropy` grid finished."]
+    from firl_torchrl.recipes import compose
+
     base = [r for r in data.get("SlopedWalker2d-5", []) if r["metrics"]["method"] == "firl"]
+    coeff = f"{compose(['method=firl', 'task=SlopedWalker2d-5']).method.loss.entropy_coeff:g}"
     lines = [
         "",
         title,
         "",
-        "firl's recipe trains with `method.loss.entropy_coeff=0.03` (set on DirectionalTerrain); "
+        f"firl's recipe trains with `method.loss.entropy_coeff={coeff}` (set on DirectionalTerrain); "
         "ppo and ppo_finsler train with 0. The `walker_entropy` grid reruns firl with 0, the "
         "rest unchanged, at the same frames and evaluation seeds. Per seed:",
         "",
@@ -1342,13 +1339,13 @@ def _entropy_section(data: dict[str, list[dict[str, Any]]]) -> list[str]:
         "stochastic fall | final policy entropy |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
-    for coeff, recs in (("0.03", base), ("0", data[ENTROPY_LABEL])):
+    for c, recs in ((coeff, base), ("0", data[ENTROPY_LABEL])):
         for r in sorted(recs, key=lambda r: int(r["metrics"]["seed"])):
             m = r["metrics"]
             ent = [h.get("train/entropy", "") for h in r["history"]]
             ent = [float(e) for e in ent if e not in ("", None)]
             lines.append(
-                f"| {coeff} | {m['seed']} | {float(m['success_rate']):.3f} | "
+                f"| {c} | {m['seed']} | {float(m['success_rate']):.3f} | "
                 f"{float(m['fall_rate']):.3f} | {float(m['distance']):.2f} | "
                 f"{float(m[STOCHASTIC + 'success_rate']):.3f} | "
                 f"{float(m[STOCHASTIC + 'fall_rate']):.3f} | "

@@ -260,7 +260,6 @@ def test_shaped_returns_take_off_what_the_shaping_transforms_take_in_training():
     torch.testing.assert_close(got, torch.tensor([[95.0, 47.5]], dtype=torch.float64))
     got = rp.shaped_returns(eps, cost_coef=0.05, dt=0.008, fall_penalty=10.0)
     torch.testing.assert_close(got, torch.tensor([[95.0, 47.5 - 62.5]], dtype=torch.float64))
-    assert rp._lower_cvar(torch.arange(20.0)) == 0.5  # the worst 2 of 20
 
 
 def test_the_objective_table_scores_every_method_on_the_tasks_training_reward():
