@@ -165,3 +165,15 @@ def test_premium_evaluation_of_a_stochastic_policy_is_its_nested_value():
         cv = cvar(y, 0.1, tail="lower", dim=-1, weights=mdp.probs)
         W = torch.where(mdp.terminal, 0.0, (pi * cv).sum(-1))
     assert (V - W).abs().max() < 1e-9
+
+
+def test_two_point_kappa_check_false_skips_the_host_read_of_p():
+    """``check=False`` (what the estimator passes for ``sigmoid(logit)``) skips the range check,
+    which reads ``p`` on the host; the type check stays."""
+    p = torch.tensor([1.5], dtype=f64)
+    y0, y1 = torch.zeros(1, dtype=f64), torch.ones(1, dtype=f64)
+    with pytest.raises(ValueError, match=r"must lie in \[0, 1\]"):
+        two_point_kappa(p, y0, y1, 0.1)
+    two_point_kappa(p, y0, y1, 0.1, check=False)  # no read of p
+    with pytest.raises(ValueError, match="floating-point tensor"):
+        two_point_kappa(torch.tensor([1]), y0, y1, 0.1, check=False)

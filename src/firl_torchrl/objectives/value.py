@@ -121,6 +121,13 @@ class RiskEstimatorBase(ValueEstimatorBase):
                 )
             )
         self.register_buffer(name, t.clone())
+        # the host value, read once here: the GAE kernel's choice needs it every call
+        self._units = {**getattr(self, "_units", {}), name: float(t)}
+
+    def _load_from_state_dict(self, *args, **kwargs) -> None:
+        super()._load_from_state_dict(*args, **kwargs)
+        for name in getattr(self, "_units", {}):  # a loaded gamma / lmbda: its host value
+            self._units[name] = float(getattr(self, name))
 
     def _check_time_dim(self, tensordict: TensorDictBase) -> None:
         if tensordict.batch_dims < 1:
@@ -157,8 +164,9 @@ class RiskEstimatorBase(ValueEstimatorBase):
     def _gae(self, gamma, value, next_value, reward, done, terminated, time_dim):
         """TorchRL's GAE(lambda): ``(advantage, value_target)``."""
         # TorchRL 0.15's vectorised kernel fails for gamma * lmbda == 0 (an empty geometric
-        # series); the loop kernel is exact there and costs nothing extra.
-        vectorized = self.vectorized and bool((self.gamma * self.lmbda) != 0)
+        # series); the loop kernel is exact there and costs nothing extra. (gamma and lmbda
+        # as registered: no read of the buffers on the host per call.)
+        vectorized = self.vectorized and self._units["gamma"] * self._units["lmbda"] != 0
         gae = vec_generalized_advantage_estimate if vectorized else generalized_advantage_estimate
         return gae(
             gamma,
@@ -865,7 +873,7 @@ class RiskPremiumGAE(RiskEstimatorBase):
             logit, y_other, y_event = (out.get(k) for k in _head_keys_of(net))
             if self._alpha == 1.0:
                 return torch.zeros_like(logit)
-            return two_point_kappa(torch.sigmoid(logit), y_event, y_other, self._alpha)
+            return two_point_kappa(torch.sigmoid(logit), y_event, y_other, self._alpha, check=False)
 
     @dispatch
     def forward(
@@ -932,7 +940,9 @@ class RiskPremiumGAE(RiskEstimatorBase):
                 kappa = torch.zeros_like(reward)
             else:
                 logit, y_other, y_event = (cur.get(key) for key in _head_keys_of(net))
-                kappa = two_point_kappa(torch.sigmoid(logit), y_event, y_other, self._alpha)
+                kappa = two_point_kappa(
+                    torch.sigmoid(logit), y_event, y_other, self._alpha, check=False
+                )
             time_dim = self._get_time_dim(time_dim, tensordict)
             adv, value_target = self._gae(
                 gamma, value, next_value, reward + kappa, done, terminated, time_dim

@@ -30,10 +30,12 @@ __all__ = [
 ]
 
 
-def _check_prob(p: torch.Tensor, name: str = "p") -> None:
+def _check_prob(p: torch.Tensor, name: str = "p", values: bool = True) -> None:
+    """Raise unless ``p`` is a floating-point tensor with (when ``values``) every entry in
+    ``[0, 1]``; the range check reads the tensor on the host (a device sync)."""
     if not torch.is_tensor(p) or not p.is_floating_point():
         raise ValueError(f"{name} must be a floating-point tensor of probabilities, got {p!r}.")
-    if not bool(((p >= 0) & (p <= 1)).all()):
+    if values and not bool(((p >= 0) & (p <= 1)).all()):
         raise ValueError(
             f"{name} must lie in [0, 1] (a probability), got values in "
             f"[{float(p.min()):.6g}, {float(p.max()):.6g}]; pass sigmoid(logit)."
@@ -41,7 +43,12 @@ def _check_prob(p: torch.Tensor, name: str = "p") -> None:
 
 
 def two_point_kappa(
-    p: torch.Tensor, y_event: torch.Tensor, y_other: torch.Tensor, alpha: float
+    p: torch.Tensor,
+    y_event: torch.Tensor,
+    y_other: torch.Tensor,
+    alpha: float,
+    *,
+    check: bool = True,
 ) -> torch.Tensor:
     r"""Closed-form risk premium of a two-point law (lower tail; returns).
 
@@ -66,6 +73,10 @@ def two_point_kappa(
         p: probability of the event (e.g. a fall), in ``[0, 1]``.
         y_event, y_other: the one-step target in each branch.
         alpha: CVaR level in ``(0, 1]``.
+        check: check that every ``p`` lies in ``[0, 1]`` (a read of ``p`` on the host, which
+            stalls a GPU). ``False`` skips the range check, for a caller whose ``p`` is a
+            probability by construction (the estimator passes ``sigmoid(logit)``); the type
+            check stays.
 
     Examples:
         >>> import torch
@@ -77,7 +88,7 @@ def two_point_kappa(
         tensor(0.)
     """
     a = check_alpha(alpha)
-    _check_prob(p)
+    _check_prob(p, values=check)
     lo_is_event = y_event <= y_other
     w = torch.where(lo_is_event, p, 1.0 - p)
     gap = (y_event - y_other).abs()
