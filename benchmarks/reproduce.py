@@ -212,6 +212,9 @@ def _cell(task: str) -> tuple:
     return (task, task, (), ())
 
 
+#: the stress test's tasks (``-wind``: gusts of std 0.125 m g sin(slope) along the slope)
+STRESS_TASKS = ("SlopedHopper-12-wind", "SlopedWalker2d-5-wind", "SlopedHalfCheetah-5-wind")
+
 #: the ``walker_entropy`` grid's label (a diagnostic: its own section, not a task table)
 ENTROPY_LABEL = "SlopedWalker2d-5-entropy0"
 
@@ -257,6 +260,13 @@ GRIDS: dict[str, Grid] = {
             ),
         ),
         ("firl",),
+    ),
+    # the stress test (issue 42; docs/notes/2026-12-25_stress-test.md): the three tasks with
+    # along-slope gusts, the observation normalised (task.obs_norm); the risk-neutral baselines
+    # first (`--methods ppo,cvar_ppo` runs them alone while the shaping recipes settle)
+    "stress": Grid(
+        tuple(_cell(t) for t in STRESS_TASKS),
+        ("ppo", "cvar_ppo", "ppo_finsler", "firl"),
     ),
     # the machinery on the seeds' terrain in a minute or two (not part of the page's table)
     "smoke": Grid((_cell("DirectionalTerrain"),), ("ppo", "firl"), seeds=(0,), frames=8192),
@@ -323,7 +333,7 @@ def run_one(
     result = train(cfg)
     t_train = time.perf_counter() - t0
     evaluation = _evaluate(
-        result.actor, cfg, episodes, [EVAL_SEED_OFFSET + run.seed], deterministic="both"
+        result.policy, cfg, episodes, [EVAL_SEED_OFFSET + run.seed], deterministic="both"
     )
     sub, stoch = evaluation["deterministic"], evaluation["stochastic"]
     eps = sub["episodes"][0]
@@ -350,6 +360,8 @@ def run_one(
         **{k: v for k, v in run.sweep},
         "frames": int(result.frames),
         "iterations": int(result.iterations),
+        # the recipe's observation normalisation (task.obs_norm; the calm grids trained without)
+        "obs_norm": int(bool(cfg.task.get("obs_norm", False))),
         "episodes": int(eps.batch_size[0]),
         **{k: float(sub[k][0]) for k in METRIC_COLUMNS if k in sub.keys()},
         **{f"{STOCHASTIC}{k}": float(stoch[k][0]) for k in METRIC_COLUMNS if k in stoch.keys()},
@@ -1428,11 +1440,18 @@ def _seeds(text: str) -> list[int]:
         ) from None
 
 
+def _methods(text: str) -> list[str]:
+    return [m.strip() for m in text.split(",") if m.strip()]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--grid", choices=sorted(GRIDS), help="the grid to run (or list)")
     p.add_argument("--frames", type=int, help="frames per run (default: the grid's)")
     p.add_argument("--seeds", type=_seeds, help="comma-separated seeds (default: the grid's)")
+    p.add_argument(
+        "--methods", type=_methods, help="comma-separated methods of the grid (default: all)"
+    )
     p.add_argument("--jobs", type=int, default=1, help="local processes (default 1)")
     p.add_argument("--ray", metavar="ADDRESS", help="run on a Ray cluster: auto, ray://..., local")
     p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per run")
@@ -1461,6 +1480,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         p.error("--jobs, --episodes and --frames must be positive integers")
     g = GRIDS[a.grid]
     runs = g.runs(a.seeds)
+    if a.methods:
+        unknown = sorted(set(a.methods) - set(g.methods))
+        if unknown:
+            p.error(f"--methods {','.join(unknown)}: not in grid {a.grid} {list(g.methods)}")
+        runs = [r for r in runs if r.method in a.methods]
     frames = a.frames or g.frames
     if a.list:
         for r in runs:

@@ -20,6 +20,7 @@ Every env here implements ``mujoco_handles()`` (the protocol ``MujocoKinematics`
 from __future__ import annotations
 
 import inspect
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -261,6 +262,9 @@ class SlopedGymBatchEnv(MujocoBatchEnv):
         wind: ``None``, a steady along-slope force (N) or a :class:`Wind` / mapping.
         seed: seed of the reset noise and gusts (sim ``i`` uses ``seed + i``).
         device: torch device of the outputs (the physics runs on CPU).
+        flip_limit: ``None`` (gymnasium's rules), or a pitch in radians: the episode also
+            terminates when ``|qpos[2]|`` (the torso's pitch against the floor) exceeds it (the
+            ``-wind`` HalfCheetah's flip, :data:`~firl_torchrl.envs.sloped_gym.FLIP_LIMIT`).
         **gym_kwargs: gymnasium ``*Env`` arguments (``ctrl_cost_weight``, ...).
 
     Examples:
@@ -282,6 +286,7 @@ class SlopedGymBatchEnv(MujocoBatchEnv):
         wind: Any = None,
         seed: int | None = None,
         device: str | torch.device = "cpu",
+        flip_limit: float | None = None,
         **gym_kwargs: Any,
     ) -> None:
         if robot not in SLOPED_ROBOTS:
@@ -297,6 +302,11 @@ class SlopedGymBatchEnv(MujocoBatchEnv):
         self.init_qvel = self.datas[0].qvel.ravel().copy()
         self.dt = self.model.opt.timestep * self.rules.frame_skip
         self.wind = Wind.from_override(wind)
+        if flip_limit is not None and not (0.0 < float(flip_limit) < math.inf):
+            raise ValueError(
+                f"flip_limit must be a positive pitch in radians or None, got flip_limit={flip_limit!r}."
+            )
+        self.flip_limit = None if flip_limit is None else float(flip_limit)
         self.tangent, self.normal = slope_axes(self.slope_deg)
         self._root = mujoco.mj_name2id(
             self.model, mujoco.mjtObj.mjOBJ_BODY, SLOPED_ROBOTS[robot]["root_body"]
@@ -358,4 +368,6 @@ class SlopedGymBatchEnv(MujocoBatchEnv):
         terminated = (
             ~healthy if self.rules.terminate_when_unhealthy else np.zeros(self._n, dtype=bool)
         )
+        if self.flip_limit is not None:
+            terminated = terminated | (np.abs(self._qpos[:, 2]) > self.flip_limit)
         return reward, terminated

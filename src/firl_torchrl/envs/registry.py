@@ -26,7 +26,11 @@ Task ids (``list_tasks()`` gives the registered ones):
 
 * ``SlopedHopper-<deg>``, ``SlopedWalker2d-<deg>``, ``SlopedHalfCheetah-<deg>``: gymnasium v5
   walkers on a floor tilted by ``<deg>`` degrees (positive = forward goes uphill; ``0`` = flat;
-  registered: ``SlopedHopper-12``, ``SlopedWalker2d-5``, ``SlopedHalfCheetah-5``);
+  registered: ``SlopedHopper-12``, ``SlopedWalker2d-5``, ``SlopedHalfCheetah-5``); with the
+  suffix ``-wind`` (``SlopedHopper-12-wind``, ...) the stress test's along-slope gusts
+  (:func:`~firl_torchrl.envs.sloped_gym.stress_wind`: mean 0, std ``0.125 m g sin(slope)``,
+  tau 0.5 s) and, for HalfCheetah, a flip ends the episode as a fall
+  (:data:`~firl_torchrl.envs.sloped_gym.FLIP_LIMIT`);
 * ``dmc/<domain>-<task>-slope<deg>``: dm_control ``walker`` (``stand``/``walk``/``run``) and
   ``cheetah`` (``run``) on a tilted floor (registered: ``dmc/walker-walk-slope5``,
   ``dmc/cheetah-run-slope5``);
@@ -382,16 +386,23 @@ def _spot_available() -> bool:
 
 
 register_task(
-    pattern=rf"Sloped(?P<robot>Hopper|Walker2d|HalfCheetah)-(?P<angle>{_NUM})",
+    pattern=rf"Sloped(?P<robot>Hopper|Walker2d|HalfCheetah)-(?P<angle>{_NUM})(?P<stress>-wind)?",
     build_one=_lazy("firl_torchrl.envs.sloped_gym", "build_one"),
     family="sloped_gym",
-    registered=("SlopedHopper-12", "SlopedWalker2d-5", "SlopedHalfCheetah-5"),
+    registered=(
+        "SlopedHopper-12",
+        "SlopedWalker2d-5",
+        "SlopedHalfCheetah-5",
+        "SlopedHopper-12-wind",
+        "SlopedWalker2d-5-wind",
+        "SlopedHalfCheetah-5-wind",
+    ),
     overrides=(*_COMMON, "backend", "max_episode_steps", "target_distance", "gym_kwargs"),
     description="gymnasium v5 walker on a tilted floor; any angle as Sloped<Robot>-<deg>",
     batches_itself=_lazy("firl_torchrl.envs.sloped_gym", "batches_itself"),
     kinematics=True,
     id_help="any angle as 'SlopedHopper-<deg>', 'SlopedWalker2d-<deg>', "
-    "'SlopedHalfCheetah-<deg>' (0 = flat)",
+    "'SlopedHalfCheetah-<deg>' (0 = flat), each with '-wind' for the stress test's gusts",
 )
 register_task(
     pattern=rf"dmc/(?P<domain>walker|cheetah)-(?P<task>stand|walk|run)-slope(?P<angle>{_NUM})",

@@ -6,10 +6,21 @@ SlopedGymBatchEnv`, ``num_envs`` sims in one TensorDict step) and ``"gymnasium"`
 batches it with a ``SerialEnv`` of finished workers). Along-slope wind reaches the gymnasium
 backend through :class:`AlongSlopeWind`, a gymnasium wrapper applied before torchrl wraps the
 env.
+
+**The stress test** (``Sloped<Robot>-<deg>-wind``): the same robot and slope with along-slope
+gusts, ``Wind(mean=0, gust=g, tau=0.5)``, ``g = STRESS_GUST_FRACTION * m g sin(slope)`` from
+the model's total mass :func:`stress_wind` (about 4.0 N on SlopedHopper-12, 2.5 N on
+SlopedWalker2d-5, 1.5 N on SlopedHalfCheetah-5; the rule and the PPO pilot that set it:
+docs/notes/2026-12-25_stress-test.md). HalfCheetah never falls in gymnasium; in its ``-wind``
+variant a flip (the torso pitched past vertical, ``|rooty| > FLIP_LIMIT``) ends the episode, so
+the task has a terminal event for the risk premium to price. An explicit ``wind=`` override
+replaces the task's gusts.
 """
 
 from __future__ import annotations
 
+import functools
+import math
 from typing import Any
 
 import gymnasium as gym
@@ -21,9 +32,77 @@ from firl_torchrl.envs.sloped import SLOPED_ROBOTS, slope_axes, sloped_xml
 from firl_torchrl.envs.task import TaskFinish, check_int
 from firl_torchrl.envs.wind import Wind
 
-__all__ = ["AlongSlopeWind", "BACKENDS", "build_one", "batches_itself"]
+__all__ = [
+    "AlongSlopeWind",
+    "BACKENDS",
+    "FLIP_LIMIT",
+    "FlipTermination",
+    "STRESS_GUST_FRACTION",
+    "STRESS_TAU",
+    "build_one",
+    "batches_itself",
+    "stress_wind",
+]
 
 BACKENDS = ("batched", "gymnasium")
+
+#: the stress test's gust std as a fraction of ``m g sin(slope)`` (pre-registered 2026-12-25 from
+#: a PPO pilot on SlopedHopper-12 before any FiRL run under gusts; ../shared/studies/mujoco-stress)
+STRESS_GUST_FRACTION = 0.125
+#: per-robot correction of the fraction, fixed by each robot's own PPO pilot before any FiRL run
+#: on it (docs/notes/2026-12-25_stress-test.md): x2 if PPO falls in under 5% of its episodes,
+#: x0.5 if it never reaches the goal
+STRESS_GUST_SCALE = {"Hopper": 1.0, "Walker2d": 1.0, "HalfCheetah": 1.0}
+#: the gusts' correlation time (s)
+STRESS_TAU = 0.5
+#: HalfCheetah's ``-wind`` variant ends an episode when ``|rooty|`` (the torso's pitch against
+#: the floor, rad) exceeds this: the torso past vertical
+FLIP_LIMIT = 0.5 * math.pi
+
+
+@functools.cache
+def _total_mass_weight(robot: str, angle_deg: float) -> float:
+    """``m g`` of the sloped model (N): the sum of its body masses times ``|gravity|``."""
+    from firl_torchrl.envs.sloped import quiet_compile
+
+    with quiet_compile():
+        model = mujoco.MjModel.from_xml_path(sloped_xml(robot, angle_deg))
+    return float(model.body_mass.sum() * np.linalg.norm(model.opt.gravity))
+
+
+def stress_wind(robot: str, angle_deg: float) -> Wind:
+    r"""The stress test's gusts on ``Sloped<robot>-<angle>-wind``: ``Wind(mean=0, gust=g,
+    tau=STRESS_TAU)`` with
+
+    .. math:: g = c_\mathrm{robot}\; 0.125\; m\, |g|\, \sin|\theta|,
+
+    ``m`` the model's total mass, ``theta`` the slope and ``c_robot`` the per-robot correction
+    of :data:`STRESS_GUST_SCALE` (1 unless the robot's PPO pilot moved it).
+
+    Examples:
+        >>> from firl_torchrl.envs.sloped_gym import stress_wind
+        >>> round(stress_wind("Hopper", 12.0).gust, 2)
+        4.03
+    """
+    g = STRESS_GUST_FRACTION * STRESS_GUST_SCALE[robot]
+    g *= _total_mass_weight(robot, float(angle_deg)) * abs(math.sin(math.radians(angle_deg)))
+    return Wind(mean=0.0, gust=g, tau=STRESS_TAU)
+
+
+class FlipTermination(gym.Wrapper):
+    """Ends a gymnasium planar walker's episode (``terminated=True``) when the torso's pitch
+    ``|qpos[2]|`` exceeds ``limit`` (the gymnasium backend's form of the ``-wind`` HalfCheetah
+    rule; the batched backend applies it in :class:`~firl_torchrl.envs.batched.SlopedGymBatchEnv`).
+    """
+
+    def __init__(self, env: gym.Env, limit: float = FLIP_LIMIT) -> None:
+        super().__init__(env)
+        self.limit = float(limit)
+
+    def step(self, action: Any):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        flipped = abs(float(self.env.unwrapped.data.qpos[2])) > self.limit
+        return obs, reward, bool(terminated or flipped), truncated, info
 
 
 class AlongSlopeWind(gym.Wrapper):
@@ -82,13 +161,19 @@ def batches_itself(overrides: dict[str, Any]) -> bool:
 
 
 def _gymnasium_env(
-    robot: str, angle: float, wind: Any, seed: int | None, device: Any, gym_kwargs: dict
+    robot: str,
+    angle: float,
+    wind: Any,
+    seed: int | None,
+    device: Any,
+    gym_kwargs: dict,
+    flip_limit: float | None = None,
 ) -> EnvBase:
     from torchrl.envs import GymEnv, GymWrapper
 
     info = SLOPED_ROBOTS[robot]
     wind_obj = Wind.from_override(wind)
-    if wind_obj is None:
+    if wind_obj is None and flip_limit is None:
         env = GymEnv(info["gym_id"], xml_file=sloped_xml(robot, angle), device=device, **gym_kwargs)
     else:
         # gymnasium wrappers go inside before torchrl wraps (GymEnv's own kwargs: no checker)
@@ -98,8 +183,13 @@ def _gymnasium_env(
             disable_env_checker=True,
             **gym_kwargs,
         )
-        gust_seed = None if seed is None else seed + 104729
-        inner = AlongSlopeWind(inner, wind_obj, slope_axes(angle)[0], info["root_body"], gust_seed)
+        if wind_obj is not None:
+            gust_seed = None if seed is None else seed + 104729
+            inner = AlongSlopeWind(
+                inner, wind_obj, slope_axes(angle)[0], info["root_body"], gust_seed
+            )
+        if flip_limit is not None:
+            inner = FlipTermination(inner, flip_limit)
         env = GymWrapper(inner, device=device)
     if seed is not None:
         env.set_seed(seed)
@@ -110,6 +200,7 @@ def build_one(
     *,
     robot: str,
     angle: str,
+    stress: str | None = None,
     slope_deg: float | None = None,
     wind: Any = None,
     num_envs: int | None = None,
@@ -123,7 +214,9 @@ def build_one(
     """The registry's ``build_one`` of ``Sloped<robot>-<angle>`` (see ``make_env``).
 
     ``num_envs`` reaches the ``"batched"`` backend only (the registry gives the
-    ``"gymnasium"`` backend one sim per worker).
+    ``"gymnasium"`` backend one sim per worker). ``stress="-wind"`` (the id's suffix) adds the
+    stress test's gusts (:func:`stress_wind`, unless ``wind`` is given) and, for HalfCheetah,
+    the flip termination (:data:`FLIP_LIMIT`).
 
     Examples:
         >>> from firl_torchrl.envs.sloped_gym import build_one
@@ -138,12 +231,25 @@ def build_one(
     steps = info["max_episode_steps"] if max_episode_steps is None else max_episode_steps
     steps = check_int("max_episode_steps", steps)
     gym_kwargs = dict(gym_kwargs or {})
+    flip_limit = None
+    if stress:
+        if wind is None:
+            wind = stress_wind(robot, angle_deg)
+        if robot == "HalfCheetah":
+            flip_limit = FLIP_LIMIT
     if batches_itself({"backend": backend}):
         env = SlopedGymBatchEnv(
-            robot, angle_deg, num_envs, wind=wind, seed=seed, device=device, **gym_kwargs
+            robot,
+            angle_deg,
+            num_envs,
+            wind=wind,
+            seed=seed,
+            device=device,
+            flip_limit=flip_limit,
+            **gym_kwargs,
         )
     else:
-        env = _gymnasium_env(robot, angle_deg, wind, seed, device, gym_kwargs)
+        env = _gymnasium_env(robot, angle_deg, wind, seed, device, gym_kwargs, flip_limit)
     return env, TaskFinish(
         forward=tuple(slope_axes(angle_deg)[0]),
         max_episode_steps=steps,

@@ -9,6 +9,11 @@ atomically: ``torch.save`` to a temporary file in the run folder, ``fsync``, the
 checkpoint untouched. :func:`load_resume_checkpoint` reads it for ``resume=<run dir>`` and
 :func:`load_resume_state` puts it back into the modules, the optimiser, the window and the
 RNGs.
+
+Beside it every run writes its **policy** (:data:`POLICY`, :func:`save_policy`): the final actor,
+the observation statistics (``task.obs_norm``) and the config, a few tens of kB, which
+``firl evaluate checkpoint=<folder>`` loads where no ``checkpoint.pt`` is (the reproduction
+grids commit it, not the checkpoint). It evaluates; it does not resume.
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ from firl_torchrl.recipes.config import RecipeError
 
 __all__ = [
     "CHECKPOINT",
+    "POLICY",
     "load_checkpoint",
     "load_resume_checkpoint",
     "load_resume_state",
@@ -37,14 +43,19 @@ __all__ = [
     "resolve_run_dir",
     "rng_state",
     "save_checkpoint",
+    "save_policy",
     "seed_everything",
     "set_rng_state",
 ]
 
 #: file name of the latest checkpoint in a run folder
 CHECKPOINT = "checkpoint.pt"
+#: file name of the run's policy (actor, observation statistics, config): evaluation only
+POLICY = "policy.pt"
 #: what every checkpoint of :func:`~firl_torchrl.recipes.train.train` holds
 _CHECKPOINT_KEYS = ("iteration",)
+#: the entries of a checkpoint that :data:`POLICY` keeps
+_POLICY_KEYS = ("iteration", "frames", "actor", "obs_norm", "config")
 
 
 def seed_everything(seed: int) -> None:
@@ -97,8 +108,19 @@ def save_checkpoint(path: str | os.PathLike, state: dict[str, Any]) -> Path:
     return path
 
 
+def save_policy(path: str | os.PathLike, state: dict[str, Any]) -> Path:
+    """Write the evaluation part of a checkpoint ``state`` (:data:`_POLICY_KEYS`: the actor,
+    the observation statistics, the config) to ``path`` atomically, marked
+    ``"kind": "policy"``."""
+    return save_checkpoint(
+        path, {"kind": "policy", **{k: state[k] for k in _POLICY_KEYS if k in state}}
+    )
+
+
 def load_checkpoint(run_dir: str | os.PathLike) -> dict[str, Any]:
-    """Load ``<run_dir>/checkpoint.pt`` (or a checkpoint file itself).
+    """Load ``<run_dir>/checkpoint.pt`` (or a checkpoint file itself); a folder without one
+    but with its :data:`POLICY` gives that (an evaluation-only checkpoint, ``"kind":
+    "policy"``).
 
     Raises:
         FileNotFoundError: no such file, or a folder without a checkpoint (the message says
@@ -108,7 +130,11 @@ def load_checkpoint(run_dir: str | os.PathLike) -> dict[str, Any]:
     """
     p = Path(run_dir)
     if p.is_dir():
-        p = p / CHECKPOINT
+        p = (
+            p / CHECKPOINT
+            if (p / CHECKPOINT).is_file() or not (p / POLICY).is_file()
+            else p / POLICY
+        )
     if not p.is_file():
         if p.parent == Path(run_dir):  # a folder without checkpoint.pt
             raise FileNotFoundError(
@@ -145,13 +171,19 @@ def load_resume_checkpoint(run_dir: str | os.PathLike) -> dict[str, Any]:
         RecipeError: the file is not a firl checkpoint.
     """
     try:
-        return load_checkpoint(run_dir)
+        ckpt = load_checkpoint(run_dir)
     except FileNotFoundError as err:
         raise FileNotFoundError(
             f"resume={run_dir}: {err} Start a new run instead of resuming."
         ) from None
     except RecipeError as err:
         raise RecipeError(f"resume={run_dir}: {err}") from None
+    if ckpt.get("kind") == "policy":
+        raise RecipeError(
+            f"resume={run_dir}: the folder holds only its {POLICY} (the final actor, for "
+            f"evaluation), not the {CHECKPOINT} a resume needs; start a new run instead."
+        )
+    return ckpt
 
 
 def load_resume_state(

@@ -96,10 +96,13 @@ class CompareResult:
 
 
 def load_actor(run_dir: str | Path):
-    """Rebuild the actor of a run folder (or a ``checkpoint.pt`` inside one) with its weights.
+    """Rebuild the policy of a run folder (or a ``checkpoint.pt`` inside one) with its weights:
+    the actor, behind the run's frozen observation normalisation when it trained with
+    ``task.obs_norm`` (:func:`~firl_torchrl.recipes.graph.normalized_policy`), so it reads the
+    raw observations of ``make_env``.
 
     Returns:
-        ``(actor, cfg)``.
+        ``(policy, cfg)``.
     """
     from omegaconf import OmegaConf
 
@@ -118,7 +121,7 @@ def load_actor(run_dir: str | Path):
     actor = graph.make_actor(probe, list(cfg.hidden))
     probe.close()
     actor.load_state_dict(ckpt["actor"])
-    return actor, cfg
+    return graph.normalized_policy(actor, ckpt.get("obs_norm")), cfg
 
 
 def _evaluate(actor, cfg, episodes: int, seeds: Sequence[int], deterministic: bool | str = True):
@@ -224,11 +227,11 @@ def run_one(
         ]
     )
     result = train(cfg)
-    evaluation = _evaluate(result.actor, cfg, episodes, [EVAL_SEED_OFFSET + seed])
+    evaluation = _evaluate(result.policy, cfg, episodes, [EVAL_SEED_OFFSET + seed])
     terrain = task_terrain(cfg)
     n_paths = PATH_EPISODES if terrain is not None else FIGURE_PATHS
     paths = rollout_paths(
-        result.actor, cfg, episodes=n_paths, max_steps=600, seed=EVAL_SEED_OFFSET + seed
+        result.policy, cfg, episodes=n_paths, max_steps=600, seed=EVAL_SEED_OFFSET + seed
     )
     return {
         "method": method,

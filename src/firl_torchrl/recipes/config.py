@@ -338,6 +338,9 @@ class TaskConfig:
     #: the shaping methods also pay ``cost_coef / dt * fall_penalty`` per fall (FallCost)
     fall_cost: bool = False
     eval_num_envs: int = 50
+    #: normalise the observation with TorchRL's VecNormV2 (running statistics shared by the
+    #: collector workers, saved in the checkpoint, frozen at evaluation); the MuJoCo tasks' recipes
+    obs_norm: bool = False
     #: CPPO's lower bound on CVaR_alpha of the episode (task) return
     cvar_return_threshold: float = 0.0
 

@@ -25,6 +25,13 @@ The training env of every method carries, after the task's own transforms,
    evaluation weights (``"finsler_cost"``; merged with 1. when the weights coincide) and an
    :class:`~firl_torchrl.transforms.EnergyMeter`, so every method reports the same
    episode cost ``sum F dt + fall_penalty * fall`` and its CVaR during training.
+
+With ``task.obs_norm: true`` (the MuJoCo task recipes) the observation is first normalised by
+TorchRL's :class:`~torchrl.envs.VecNormV2` (running mean and variance pooled over the batch,
+as TorchRL's PPO MuJoCo example, CleanRL and rl-zoo normalise). Its statistics live in one
+shared-memory TensorDict (:func:`make_obs_norm`) that every collector worker's env updates and
+the learner reads: the checkpoint saves them (``"obs_norm"``), and evaluation runs the policy
+behind the frozen statistics (:func:`normalized_policy`, an ``ObservationNorm``).
 """
 
 from __future__ import annotations
@@ -34,6 +41,7 @@ import inspect
 import math
 import os
 import tempfile
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,10 +50,11 @@ from typing import Any
 import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.collectors import Collector, MultiSyncCollector
-from torchrl.envs import Compose, EnvBase, RewardSum, TransformedEnv
+from torchrl.envs import Compose, EnvBase, ObservationNorm, RewardSum, TransformedEnv, VecNormV2
 
 from firl_torchrl._deprecated import moved
 from firl_torchrl.recipes.config import RecipeError
@@ -59,6 +68,9 @@ __all__ = [
     "make_collector",
     "make_critic",
     "make_env_factory",
+    "make_obs_norm",
+    "normalized_policy",
+    "obs_norm_transform",
     "train_env_kwargs",
     "make_logger",
     "make_loss",
@@ -77,6 +89,79 @@ _DEFAULT_WEIGHT = {k: 0.0 if k == "grade_gain" else 1.0 for k in _WEIGHT_KEYS}
 
 
 # ------------------------------------------------------------------------------ envs
+#: VecNormV2's decay of the running statistics (``task.obs_norm``): a memory of about 1e5
+#: frames, as in TorchRL's PPO MuJoCo example
+OBS_NORM_DECAY = 0.99999
+#: the smallest standard deviation the normalisation divides by (VecNormV2's default)
+OBS_NORM_EPS = 1e-4
+#: the normalised entry
+OBS_NORM_KEY = "observation"
+# VecNormV2 warns, each time a batched env (or a parent view of one) takes it, that batched
+# containers are "experimental"; here the statistics are pooled over the batch
+# (reduce_batch_dims), which tests/test_obs_norm.py checks
+warnings.filterwarnings("ignore", "Support of VecNormV2 for containers", UserWarning)
+
+
+def make_obs_norm(cfg: DictConfig) -> TensorDictBase | None:
+    """The shared running statistics of ``task.obs_norm`` (``None`` when it is off): a
+    shared-memory TensorDict ``{"loc", "var", "count"}`` (each ``{"observation": ...}``:
+    the running mean of ``x`` and of ``x**2``, and the frames counted) that
+    :func:`obs_norm_transform` updates in every collector worker and the learner saves.
+
+    Raises:
+        RecipeError: ``task.obs_norm`` with ``collector.backend=ray`` (the statistics are shared
+            memory of one machine).
+    """
+    if not bool(cfg.task.get("obs_norm", False)):
+        return None
+    if cfg.collector.backend == "ray":
+        raise RecipeError(
+            "task.obs_norm=true keeps its statistics in this machine's shared memory; with "
+            "collector.backend=ray set task.obs_norm=false."
+        )
+    probe = make_env_factory(cfg, 0)()
+    try:
+        spec = probe.observation_spec[OBS_NORM_KEY]
+    finally:
+        probe.close()
+    dim = spec.shape[len(probe.batch_size) :]
+    zeros = torch.zeros(dim, dtype=torch.float32)
+    stats = TensorDict(
+        {
+            "loc": {OBS_NORM_KEY: zeros.clone()},
+            "var": {OBS_NORM_KEY: zeros.clone()},
+            "count": {OBS_NORM_KEY: torch.zeros((), dtype=torch.int64)},
+        },
+        [],
+    )
+    return stats.share_memory_()
+
+
+def obs_norm_transform(stats: TensorDictBase) -> VecNormV2:
+    """TorchRL's ``VecNormV2`` on ``"observation"`` over the shared ``stats``
+    (:func:`make_obs_norm`), pooled over the batch (``reduce_batch_dims``)."""
+    return VecNormV2(
+        in_keys=[OBS_NORM_KEY],
+        decay=OBS_NORM_DECAY,
+        eps=OBS_NORM_EPS,
+        shared_data=stats,
+        reduce_batch_dims=True,
+    )
+
+
+def normalized_policy(actor: nn.Module, stats: TensorDictBase | dict | None) -> nn.Module:
+    """``actor`` behind the frozen normalisation of ``stats`` (the training env's, saved in the
+    checkpoint as ``"obs_norm"``): ``nn.Sequential(ObservationNorm, actor)``, so the policy
+    reads raw observations as a user's env gives them. ``stats=None``: ``actor`` itself."""
+    if stats is None:
+        return actor
+    stats = stats if isinstance(stats, TensorDictBase) else TensorDict(stats, [])
+    vecnorm = obs_norm_transform(stats.clone())
+    norm = vecnorm.to_observation_norm()
+    assert isinstance(norm, ObservationNorm)
+    return nn.Sequential(norm, actor)
+
+
 def build_train_env(
     task_id: str,
     num_envs: int | None,
@@ -86,6 +171,7 @@ def build_train_env(
     seed: int | None = None,
     fall_penalty: float | None = None,
     episode_return: bool = False,
+    obs_norm: TensorDictBase | None = None,
 ) -> EnvBase:
     """The training env: ``make_env(task_id)`` + reward shaping + cost/energy monitoring.
 
@@ -100,6 +186,8 @@ def build_train_env(
             fall (:class:`~firl_torchrl.transforms.FallCost`; ``None``: no fall term).
         episode_return: also write TorchRL's ``RewardSum`` ``"episode_reward"`` (what the
             CPPO trajectory constraint reads).
+        obs_norm: shared running statistics (:func:`make_obs_norm`): normalise
+            ``"observation"`` first (:func:`obs_norm_transform`); ``None``: raw observations.
     """
     from firl_torchrl.envs import make_env
     from firl_torchrl.transforms import EnergyMeter, FallCost, FinslerTransform
@@ -109,7 +197,7 @@ def build_train_env(
     if num_envs is not None:
         kwargs["num_envs"] = int(num_envs)
     env = make_env(task_id, seed=seed, **kwargs)
-    transforms = []
+    transforms: list = [] if obs_norm is None else [obs_norm_transform(obs_norm)]
     geometry = {k: monitor[k] for k in _GEOMETRY_KEYS if k in monitor}
     monitor = {k: float(monitor[k]) for k in _WEIGHT_KEYS if k in monitor}
     monitor.update(geometry)
@@ -157,9 +245,12 @@ def train_env_kwargs(cfg: DictConfig) -> dict[str, Any]:
     return kwargs
 
 
-def make_env_factory(cfg: DictConfig, seed: int | None = None) -> functools.partial:
+def make_env_factory(
+    cfg: DictConfig, seed: int | None = None, obs_norm: TensorDictBase | None = None
+) -> functools.partial:
     """A picklable factory of the training env of ``cfg`` (one per collector worker):
-    ``make_env`` with :func:`train_env_kwargs`."""
+    ``make_env`` with :func:`train_env_kwargs`, normalising the observation over the shared
+    ``obs_norm`` statistics when given (:func:`make_obs_norm`)."""
     shaping = None
     if cfg.method.finsler is not None:
         node = OmegaConf.to_container(cfg.method.finsler, resolve=True)
@@ -180,6 +271,7 @@ def make_env_factory(cfg: DictConfig, seed: int | None = None) -> functools.part
         seed,
         float(cfg.task.fall_penalty) if shaping is not None and cfg.task.get("fall_cost") else None,
         bool(cfg.method.get("episode_return", False)),
+        obs_norm,
     )
 
 
@@ -343,8 +435,15 @@ def make_critic(env: EnvBase, cfg: DictConfig) -> TensorDictModule:
 
 
 # -------------------------------------------------------------------------- collector
-def make_collector(cfg: DictConfig, policy: nn.Module, seed: int, total_frames: int = -1):
-    """TorchRL collection of ``collector.frames_per_batch`` frames per iteration.
+def make_collector(
+    cfg: DictConfig,
+    policy: nn.Module,
+    seed: int,
+    total_frames: int = -1,
+    obs_norm: TensorDictBase | None = None,
+):
+    """TorchRL collection of ``collector.frames_per_batch`` frames per iteration (the envs
+    normalising their observation over the shared ``obs_norm`` statistics when given).
 
     ``backend="direct"`` and ``num_workers=1``: :class:`~torchrl.collectors.Collector` (the
     batched env steps as one TensorDict in this process); ``backend="process"`` or
@@ -385,14 +484,14 @@ def make_collector(cfg: DictConfig, policy: nn.Module, seed: int, total_frames: 
         per = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
         per.task.num_envs = num_envs // workers
         return OverlapCollector(
-            [make_env_factory(per, seed)] * workers,
+            [make_env_factory(per, seed, obs_norm)] * workers,
             policy,
             fpb,
             envs_per_worker=num_envs // workers,
             device=str(cfg.device),
             torch_threads=int(cfg.torch_threads),
         )
-    env_fn = make_env_factory(cfg, seed)
+    env_fn = make_env_factory(cfg, seed, obs_norm)
     if fpb % (num_envs * workers):
         raise RecipeError(
             f"collector.frames_per_batch={fpb} must be a multiple of task.num_envs * "
@@ -565,14 +664,15 @@ def _wandb_offline(requested: bool | None) -> bool:
 def truncate_csv_logs(log_dir: str | os.PathLike, step: int) -> list[Path]:
     """Drop the rows after ``step`` from every ``<log_dir>/*/scalars/*.csv`` (``step,value``).
 
-    Returns the files that were rewritten (each atomically, like the checkpoints).
+        Returns the files that were rewritten (each atomically, like the checkpoints).
 
-    Examples:
-        >>> import tempfile
-        >>> d = Path(tempfile.mkdtemp()); (d / "run" / "scalars").mkdir(parents=True)
-        >>> f = d / "run" / "scalars" / "loss.csv"; _ = f.write_text("64,1.0\\n128,2.0\\n192,3.0\\n")
-        >>> [p.name for p in truncate_csv_logs(d, 128)], f.read_text()
-        (['loss.csv'], '64,1.0\\n128,2.0\\n')
+        Examples:
+            >>> import tempfile
+    import warnings
+            >>> d = Path(tempfile.mkdtemp()); (d / "run" / "scalars").mkdir(parents=True)
+            >>> f = d / "run" / "scalars" / "loss.csv"; _ = f.write_text("64,1.0\\n128,2.0\\n192,3.0\\n")
+            >>> [p.name for p in truncate_csv_logs(d, 128)], f.read_text()
+            (['loss.csv'], '64,1.0\\n128,2.0\\n')
     """
     changed = []
     for path in sorted(Path(log_dir).glob("*/scalars/*.csv")):

@@ -50,7 +50,7 @@ from typing import Any
 
 import torch
 from omegaconf import DictConfig, OmegaConf
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from torch import nn
 from tqdm.auto import tqdm
 
@@ -108,6 +108,15 @@ class TrainResult:
     #: per iteration, CPU seconds (not logged: timings): ``"learner"`` this process's,
     #: ``"collect"`` the collection's (the workers' when overlapped)
     cpu: list[dict[str, float]] = field(default_factory=list)
+    #: the observation's running statistics (``task.obs_norm``; ``None`` when off)
+    obs_norm: Any = None
+
+    @property
+    def policy(self) -> torch.nn.Module:
+        """The actor as a user runs it on the raw env: behind the frozen observation
+        normalisation of the run (:func:`~firl_torchrl.recipes.graph.normalized_policy`), or
+        the actor itself without ``task.obs_norm``."""
+        return graph.normalized_policy(self.actor, self.obs_norm)
 
 
 def _episode_stats(data, fall_penalty: float) -> dict[str, torch.Tensor]:
@@ -653,7 +662,10 @@ def train(cfg: DictConfig) -> TrainResult:
     logger = graph.make_logger(
         cfg, run_dir, resume_step=None if ckpt is None else int(ckpt["frames"])
     )
-    collector = graph.make_collector(cfg, actor, seed, total_frames=n_iters * fpb)
+    obs_norm = graph.make_obs_norm(cfg)  # the shared observation statistics, or None
+    collector = graph.make_collector(
+        cfg, actor, seed, total_frames=n_iters * fpb, obs_norm=obs_norm
+    )
 
     start, frames, history = 0, 0, []
     window: dict[str, deque] = {
@@ -661,6 +673,8 @@ def train(cfg: DictConfig) -> TrainResult:
     }
     if ckpt is not None:
         start, frames, history = checkpoint.load_resume_state(ckpt, loss_module, optim, window)
+        if obs_norm is not None:  # (in place: the workers' envs share these tensors)
+            obs_norm.update_(TensorDict(ckpt["obs_norm"], []))
     else:
         checkpoint.seed_everything(seed + 1)
     if ckpt is not None and not overlap:  # the collector's policy gets the restored weights
@@ -685,6 +699,8 @@ def train(cfg: DictConfig) -> TrainResult:
             # (those before the update on batch iteration - 1), so that resume continues
             # exactly
             "behaviour_actor": behaviour.get(iteration),
+            # the observation's running statistics (task.obs_norm), frozen at evaluation
+            "obs_norm": None if obs_norm is None else obs_norm.clone().to_dict(),
         }
 
     bar = tqdm(
@@ -806,7 +822,9 @@ def train(cfg: DictConfig) -> TrainResult:
         bar.close()
         try:
             if not failed:
-                checkpoint.save_checkpoint(run_dir / checkpoint.CHECKPOINT, state(completed))
+                final = state(completed)
+                checkpoint.save_checkpoint(run_dir / checkpoint.CHECKPOINT, final)
+                checkpoint.save_policy(run_dir / checkpoint.POLICY, final)
         finally:
             stop.__exit__()
             collector.shutdown()
@@ -823,6 +841,7 @@ def train(cfg: DictConfig) -> TrainResult:
         history,
         interrupted,
         cpu=cpu_rows,
+        obs_norm=None if obs_norm is None else obs_norm.clone(),
     )
 
 

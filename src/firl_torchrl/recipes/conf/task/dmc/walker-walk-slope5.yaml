@@ -3,6 +3,8 @@
 id: dmc/walker-walk-slope5
 num_envs: 8
 env_kwargs: {}
+# normalise the observation (TorchRL's VecNormV2; statistics saved with the policy, frozen at evaluation)
+obs_norm: true
 # reward = task_reward - cost_coef * F for the methods that shape the reward
 cost_coef: 0.05
 finsler: {w_energy: 1.0, w_drift: 1.0, w_friction: 1.0, beta: 1.0, lam: 1.0, grade_gain: 0.0}
