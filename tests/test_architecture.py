@@ -9,9 +9,9 @@ no import circles between packages; function-level imports may reach across one 
    the old import paths of moved names;
 1. ``geometry``, ``risk``: pure torch mathematics (no TorchRL, no tensordict);
 2. ``transforms``, ``modules``, ``objectives``: the TorchRL components; ``exact``: finite MDPs
-   and their exact solvers (pure torch, no TorchRL);
-3. ``envs``, ``evaluation``: tasks and their measurement; ``exact.directional_lattice``, the
-   lattice model of DirectionalTerrain, which reads the env's physics when called;
+   and their exact solvers (pure torch, no TorchRL), the lattice models of the tasks among them:
+   they read the tasks' layouts from ``geometry`` (``geometry.terrain``), never an env;
+3. ``envs``, ``evaluation``: tasks and their measurement;
 4. ``recipes``, ``plots``: training graphs and figures;
 5. ``cli``, ``cost_demo``, ``recipes.demo``: entry points (they may import each other:
    ``make demo`` runs ``firl compare``).
@@ -34,7 +34,6 @@ LAYERS = {
     "geometry": 1,
     "risk": 1,
     "exact": 2,
-    "exact.directional_lattice": 3,
     "transforms": 2,
     "modules": 2,
     "objectives": 2,
@@ -116,3 +115,12 @@ def test_pure_math_imports_no_torchrl(package):
             )
             for mod in mods:
                 assert not mod.startswith(("torchrl", "tensordict")), (path, mod)
+
+
+@pytest.mark.parametrize("package", ["geometry", "risk", "exact"])
+def test_the_ground_truth_never_imports_an_env(package):
+    """No import of ``envs`` below it, at any level (a function-level one included): the lattice
+    models read the task layouts (``geometry.terrain``), the env simulates the same objects."""
+    for path in sorted((ROOT / package).rglob("*.py")):
+        units = {unit for _, unit in _imports(path)}
+        assert not units & {"envs", "evaluation", "recipes", "cli"}, (path.name, sorted(units))

@@ -146,3 +146,32 @@ def test_speed_choice_matches_the_learners_crossing_and_still_detours_at_quarter
     assert fall(1.0) == pytest.approx(0.125, abs=0.005)
     assert fall(0.6) > 0.1
     assert fall(0.5) == 0.0 and fall(0.25) == 0.0
+
+
+def test_the_env_and_its_lattice_read_one_layout():
+    """DirectionalLayout (geometry/terrain.py) is the env's arguments with the env's defaults:
+    the lattice model builds it instead of an env, so the two cannot drift apart."""
+    import dataclasses
+    import inspect
+
+    from firl_torchrl.envs.directional import xy_pair
+    from firl_torchrl.geometry.terrain import DirectionalLayout
+    from firl_torchrl.geometry.terrain import xy_pair as home
+
+    params = inspect.signature(DirectionalTerrain.__init__).parameters
+    fields = dataclasses.fields(DirectionalLayout)
+    assert {f.name: f.default for f in fields} == {
+        f.name: params[f.name].default for f in fields
+    }
+    assert set(params) - {f.name for f in fields} == {"self", "num_envs", "seed", "device"}
+    assert xy_pair is home  # the old import path keeps working
+    env = DirectionalTerrain(num_envs=3, seed=0, wind=(0.3, -0.2), steep_y=0.9)
+    layout = DirectionalLayout(wind=(0.3, -0.2), steep_y=0.9)
+    y = torch.linspace(-3.0, 3.0, 61)
+    assert torch.equal(env.height(y), layout.height(y))
+    for a, b in zip(env.gradient(y), layout.gradient(y)):
+        assert torch.equal(a, b)
+    for f in fields:
+        assert getattr(env, f.name) == getattr(layout, f.name), f.name
+    with pytest.raises(TypeError, match="windd"):
+        directional_lattice(windd=1.0)

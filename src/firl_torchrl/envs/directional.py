@@ -78,6 +78,7 @@ mask (``env.rollout(..., break_when_any_done=False)``, ``step_and_maybe_reset``,
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 
@@ -88,6 +89,7 @@ from torchrl.envs import EnvBase
 
 from firl_torchrl import keys
 from firl_torchrl.envs.task import TaskFinish, check_num_envs
+from firl_torchrl.geometry.terrain import DirectionalLayout, xy_pair
 
 __all__ = [
     "DirectionalTerrain",
@@ -116,40 +118,6 @@ _PHYSICS_LAYOUT = (
 _UP, _NORMAL, _HEADING = keys.UP[-1], keys.NORMAL[-1], keys.HEADING[-1]
 # likewise the task flags under keys.TASK
 _SUCCESS, _FALL = keys.TASK_SUCCESS[-1], keys.TASK_FALL[-1]
-
-
-def xy_pair(name: str, value: float | Sequence[float], default_y: bool) -> tuple[float, float]:
-    """A finite ``(x, y)`` pair from a pair or a number (a number ``v`` is ``(0, v)`` when
-    ``default_y``, else ``(v, v)``).
-
-    Raises:
-        ValueError, TypeError: not a number nor a finite pair; the message names ``name``.
-
-    Examples:
-        >>> xy_pair("wind", 2.0, default_y=True), xy_pair("x_range", (-1, 3), default_y=False)
-        ((0.0, 2.0), (-1.0, 3.0))
-    """
-    if isinstance(value, (int, float)):
-        value = float(value)
-        if not math.isfinite(value):
-            raise ValueError(f"{name} must be finite, got {name}={value!r}.")
-        return (0.0, value) if default_y else (value, value)
-    try:
-        pair = tuple(float(v) for v in value)
-    except TypeError:
-        raise TypeError(f"{name} must be a number or a pair of numbers, got {value!r}.") from None
-    if len(pair) != 2 or not all(math.isfinite(v) for v in pair):
-        raise ValueError(f"{name} must be a finite pair (x, y), got {name}={value!r}.")
-    return pair
-
-
-def _positive(name: str, value: float, allow_zero: bool = False) -> float:
-    ok = isinstance(value, (int, float)) and math.isfinite(value)
-    ok = ok and (value >= 0 if allow_zero else value > 0)
-    if not ok:
-        bound = ">= 0" if allow_zero else "> 0"
-        raise ValueError(f"{name} must be a finite number {bound}, got {name}={value!r}.")
-    return float(value)
 
 
 def _unit(v: torch.Tensor) -> torch.Tensor:
@@ -236,53 +204,18 @@ class DirectionalTerrain(EnvBase):
     ) -> None:
         batch = torch.Size([]) if check_num_envs(num_envs) is None else torch.Size([num_envs])
         num_envs = 1 if num_envs is None else int(num_envs)
-        if not (isinstance(slope_deg, (int, float)) and 0.0 <= slope_deg < 60.0):
-            raise ValueError(f"slope_deg must lie in [0, 60) degrees, got slope_deg={slope_deg!r}.")
-        if not (isinstance(steep_deg, (int, float)) and slope_deg <= steep_deg < 80.0):
-            raise ValueError(
-                f"steep_deg must lie in [slope_deg, 80) = [{slope_deg}, 80) degrees, got "
-                f"steep_deg={steep_deg!r}; use steep_deg=slope_deg for a uniform slope."
-            )
-        if not (isinstance(slip_prob, (int, float)) and 0.0 <= slip_prob <= 1.0):
-            raise ValueError(f"slip_prob must lie in [0, 1], got slip_prob={slip_prob!r}.")
-        if not (isinstance(horizon, int) and horizon >= 1):
-            raise ValueError(f"horizon must be an int >= 1, got horizon={horizon!r}.")
-        for name, value, zero_ok in (
-            ("normal_noise_deg", normal_noise_deg, True),
-            ("steep_width", steep_width, False),
-            ("slip_radius", slip_radius, True),
-            ("start_noise", start_noise, True),
-            ("goal_radius", goal_radius, False),
-            ("gust_std", gust_std, True),
-            ("gust_tau", gust_tau, False),
-            ("mass", mass, False),
-            ("max_force", max_force, False),
-            ("drag", drag, True),
-            ("turn_rate", turn_rate, True),
-            ("impact_time", impact_time, False),
-            ("dt", dt, False),
-            ("ctrl_cost_weight", ctrl_cost_weight, True),
-        ):
-            _positive(name, value, allow_zero=zero_ok)
+        # the layout checks and normalises every layout / physics / reward argument (the
+        # arguments of the same names; the lattice model reads the same object)
+        args = locals()
+        layout = DirectionalLayout(
+            **{f.name: args[f.name] for f in dataclasses.fields(DirectionalLayout)}
+        )
         super().__init__(device=device, batch_size=batch)
         self.num_envs = num_envs
-        self.slope_deg, self.steep_deg = float(slope_deg), float(steep_deg)
-        self.steep_y, self.steep_width = float(steep_y), float(steep_width)
-        self.wind = xy_pair("wind", wind, default_y=True)
-        self.normal_noise_deg = float(normal_noise_deg)
-        self.slip_center = xy_pair("slip_center", slip_center, default_y=False)
-        self.slip_radius, self.slip_prob = float(slip_radius), float(slip_prob)
-        self.start = xy_pair("start", start, default_y=False)
-        self.goal = xy_pair("goal", goal, default_y=False)
-        self.start_noise, self.goal_radius = float(start_noise), float(goal_radius)
-        self.gust_std, self.gust_tau = float(gust_std), float(gust_tau)
-        self.mass, self.max_force, self.drag = float(mass), float(max_force), float(drag)
-        self.turn_rate, self.impact_time = float(turn_rate), float(impact_time)
-        self.dt, self.horizon = float(dt), int(horizon)
-        self.progress_weight = float(progress_weight)
-        self.ctrl_cost_weight, self.goal_bonus = float(ctrl_cost_weight), float(goal_bonus)
-        self._g0 = math.tan(math.radians(self.slope_deg))
-        self._g1 = math.tan(math.radians(self.steep_deg))
+        self._layout = layout
+        for field in dataclasses.fields(layout):
+            setattr(self, field.name, getattr(layout, field.name))
+        self._g0, self._g1 = layout.grades
         self._gust_decay = math.exp(-self.dt / self.gust_tau)
         self._gust_kick = self.gust_std * math.sqrt(1.0 - self._gust_decay**2)
         self._heading_gain = 1.0 - math.exp(-self.turn_rate * self.dt)
@@ -336,18 +269,12 @@ class DirectionalTerrain(EnvBase):
 
     # -- terrain ------------------------------------------------------------------------
     def height(self, y: torch.Tensor) -> torch.Tensor:
-        """Terrain height ``h(y)`` (m), any shape."""
-        w = self.steep_width
-        return self._g0 * y + (self._g1 - self._g0) * w * torch.nn.functional.softplus(
-            (y - self.steep_y) / w
-        )
+        """Terrain height ``h(y)`` (m), any shape (:meth:`DirectionalLayout.height`)."""
+        return self._layout.height(y)
 
     def gradient(self, y: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """``(h'(y), h''(y))``, any shape."""
-        s = torch.sigmoid((y - self.steep_y) / self.steep_width)
-        dh = self._g0 + (self._g1 - self._g0) * s
-        ddh = ((self._g1 - self._g0) / self.steep_width) * s * (1.0 - s)
-        return dh, ddh
+        """``(h'(y), h''(y))``, any shape (:meth:`DirectionalLayout.gradient`)."""
+        return self._layout.gradient(y)
 
     def slope_angle(self, y: torch.Tensor) -> torch.Tensor:
         """Local slope angle ``atan(h'(y))`` (radians), any shape."""

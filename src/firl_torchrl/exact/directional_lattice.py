@@ -6,8 +6,9 @@ r"""A lattice model of :class:`~firl_torchrl.envs.directional.DirectionalTerrain
 modelling choice, and why:
 
 * **Same terrain.** The height field ``h(y)``, its slope ``h'`` and curvature ``h''`` are the
-  env's own (:meth:`DirectionalTerrain.height` / :meth:`~DirectionalTerrain.gradient` of an
-  env built from the same layout arguments).
+  env's own: both read a :class:`~firl_torchrl.geometry.terrain.DirectionalLayout` built
+  from the same layout arguments (:meth:`~firl_torchrl.geometry.terrain.DirectionalLayout.height`
+  / :meth:`~firl_torchrl.geometry.terrain.DirectionalLayout.gradient`).
 * **Time and discount.** Every move lasts the same time ``T = cell / speed`` (``k = T / dt``
   env steps, not necessarily an integer), so the move's plan velocity is its displacement
   over ``T``: ``speed`` per axis on a straight move, ``(speed, speed)`` on a diagonal. This is
@@ -82,6 +83,7 @@ import torch
 from firl_torchrl.exact.mdp import TabularMDP, lattice_fall_mdp, lattice_goal_and_start
 from firl_torchrl.geometry.cost import SlopeBeta
 from firl_torchrl.geometry.distance import lattice_offsets
+from firl_torchrl.geometry.terrain import DirectionalLayout, xy_pair
 
 __all__ = ["directional_lattice", "CONTOUR_FINSLER", "CONTOUR_COST_COEF"]
 
@@ -148,7 +150,7 @@ def directional_lattice(
         slope_deg, wind, **layout: DirectionalTerrain's layout / physics / reward arguments
             (``slip_center``, ``slip_radius``, ``slip_prob``, ``goal``, ``start``, ``dt``,
             ``horizon``, ``max_force``, ...); unknown names raise a ``TypeError`` from
-            DirectionalTerrain.
+            :class:`~firl_torchrl.geometry.terrain.DirectionalLayout`.
 
     Returns:
         :class:`~firl_torchrl.exact.TabularMDP`.
@@ -159,10 +161,6 @@ def directional_lattice(
         >>> mdp.num_actions, round(mdp.info["gamma"], 4), mdp.info["horizon"]
         (8, 0.951, 40)
     """
-    # the env is the model's source of physics (height, gradient, forces, wind): this module
-    # stands on the env floor and reads it when called (docs/architecture.md)
-    from firl_torchrl.envs.directional import DirectionalTerrain, xy_pair
-
     if reward not in ("task", "shaped"):
         raise ValueError(f"reward must be 'task' or 'shaped', got reward={reward!r}.")
     for name, value in (("cell", cell), ("speed", speed)):
@@ -197,12 +195,14 @@ def directional_lattice(
     if not isinstance(beta, (int, float, SlopeBeta)):
         raise ValueError(f"finsler['beta'] must be a number or a SlopeBeta, got {beta!r}.")
 
-    env = DirectionalTerrain(num_envs=1, slope_deg=slope_deg, wind=wind, seed=0, **layout)
-    dt = env.dt
+    # the env's own layout object: the same terrain, forces and wind as the env built from
+    # these arguments (geometry/terrain.py; both rooms read it)
+    terrain = DirectionalLayout(slope_deg=slope_deg, wind=wind, **layout)
+    dt = terrain.dt
     k = cell / (speed * dt)  # env steps per move
-    m, fmax, drag = env.mass, env.max_force, env.drag
-    wx, wy = env.wind
-    ctrl_w = env.ctrl_cost_weight
+    m, fmax, drag = terrain.mass, terrain.max_force, terrain.drag
+    wx, wy = terrain.wind
+    ctrl_w = terrain.ctrl_cost_weight
 
     xs = torch.arange(x_lo, x_hi + 1e-9, cell, dtype=torch.float64)
     ys = torch.arange(y_lo, y_hi + 1e-9, cell, dtype=torch.float64)
@@ -225,23 +225,23 @@ def directional_lattice(
     vx, vy = dx / T, dy / T
     t = (torch.arange(samples, dtype=torch.float64) + 0.5) / samples
     ym = y0[:, None, None] + dy[..., None] * t  # [C, A, K] midpoints
-    g1, g2 = (v.to(torch.float64) for v in env.gradient(ym))
+    g1, g2 = (v.to(torch.float64) for v in terrain.gradient(ym))
     vy3 = vy[..., None]
     fx = (drag * vx - wx)[..., None].expand_as(ym)
     fy = drag * (1 + g1 * g1) * vy3 + m * g1 * (g2 * vy3 * vy3 + _GRAVITY) - wy
     ax, ay = fx / fmax, fy / fmax
     feasible = ((ax.abs() <= 1 + 1e-9) & (ay.abs() <= 1 + 1e-9)).all(-1) & inside
-    gust = 2.0 * env.gust_std**2 / fmax**2
+    gust = 2.0 * terrain.gust_std**2 / fmax**2
     ctrl_move = ctrl_w * k * ((ax * ax + ay * ay).mean(-1) + gust)
     # holding in place (an infeasible or off-grid move): F = (-W_x, m g h' - W_y)
-    h1 = env.gradient(y0)[0].to(torch.float64)
+    h1 = terrain.gradient(y0)[0].to(torch.float64)
     hold = ctrl_w * k * (((-wx) / fmax) ** 2 + ((m * _GRAVITY * h1 - wy) / fmax) ** 2 + gust)
     ctrl = torch.where(feasible, ctrl_move, hold[:, None].expand(C, A))
     target = torch.where(feasible, target, torch.arange(C)[:, None])
 
     # Finsler integral of the edge (zero for a move that stays)
     tt = torch.linspace(0.0, 1.0, samples + 1, dtype=torch.float64)
-    zz = env.height(y0[:, None, None] + dy[..., None] * tt).to(torch.float64)
+    zz = terrain.height(y0[:, None, None] + dy[..., None] * tt).to(torch.float64)
     seg = torch.sqrt(
         (dx[..., None] / samples) ** 2 + (dy[..., None] / samples) ** 2 + zz.diff(dim=-1) ** 2
     )
@@ -256,18 +256,20 @@ def directional_lattice(
     plan_len = torch.where(feasible, torch.sqrt(dx * dx + dy * dy), torch.zeros_like(dx))
 
     # slip
-    cx, cy = env.slip_center
-    frac = _segment_disc_fraction(x0[:, None], y0[:, None], dx, dy, cx, cy, env.slip_radius)
-    p_slip = 1.0 - (1.0 - env.slip_prob) ** (frac * k)
+    cx, cy = terrain.slip_center
+    frac = _segment_disc_fraction(x0[:, None], y0[:, None], dx, dy, cx, cy, terrain.slip_radius)
+    p_slip = 1.0 - (1.0 - terrain.slip_prob) ** (frac * k)
     p_slip = torch.where(feasible, p_slip, 0.0)
     # a robot holding inside the disc keeps rolling the dice
-    stay_in = torch.hypot(x0 - cx, y0 - cy) < env.slip_radius
-    p_hold = 1.0 - (1.0 - env.slip_prob) ** k
+    stay_in = torch.hypot(x0 - cx, y0 - cy) < terrain.slip_radius
+    p_hold = 1.0 - (1.0 - terrain.slip_prob) ** k
     p_slip = torch.where(~feasible & stay_in[:, None], p_hold, p_slip)
 
     xy = torch.stack((x0, y0), -1)
-    dist, goal, start_cell = lattice_goal_and_start(xy, env.goal, env.goal_radius, env.start)
-    progress = env.progress_weight * (dist[:, None] - dist[target])
+    dist, goal, start_cell = lattice_goal_and_start(
+        xy, terrain.goal, terrain.goal_radius, terrain.start
+    )
+    progress = terrain.progress_weight * (dist[:, None] - dist[target])
     r = progress - ctrl
     if reward == "shaped":
         r = r - cost_coef / dt * F
@@ -278,7 +280,7 @@ def directional_lattice(
         "gamma": gamma_env**k,
         "gamma_env": gamma_env,
         "steps_per_move": k,
-        "horizon": int(math.floor(env.horizon / k + 1e-9)),
+        "horizon": int(math.floor(terrain.horizon / k + 1e-9)),
         "finsler": F,
         "length": plan_len,
         "slip": p_slip,
@@ -286,11 +288,11 @@ def directional_lattice(
         "ctrl": ctrl,
         "reward_kind": reward,
         "cost_coef": cost_coef,
-        "slip_center": env.slip_center,
-        "slip_radius": env.slip_radius,
-        "goal": env.goal,
-        "goal_radius": env.goal_radius,
-        "steep_y": env.steep_y,
+        "slip_center": terrain.slip_center,
+        "slip_radius": terrain.slip_radius,
+        "goal": terrain.goal,
+        "goal_radius": terrain.goal_radius,
+        "steep_y": terrain.steep_y,
         "layout": {"slope_deg": slope_deg, "wind": wind, **layout},
     }
     return lattice_fall_mdp(
@@ -300,8 +302,8 @@ def directional_lattice(
         r,
         goal,
         start_cell,
-        env.goal,
-        goal_bonus=env.goal_bonus,
+        terrain.goal,
+        goal_bonus=terrain.goal_bonus,
         fall_penalty=fall_penalty,
         info=info,
     )
