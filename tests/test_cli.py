@@ -94,6 +94,45 @@ def _one_line_error(capsys) -> str:
     return err
 
 
+@pytest.mark.parametrize(
+    "args, lines",
+    [
+        (["train", "foo=1", "bar=2"], ["'foo'", "'bar'"]),
+        # an unknown key beside a make_env override that lacks its +
+        (["train", "foo=1", "task.env_kwargs.wind={x:1}"], ["'foo'", "+task.env_kwargs.wind="]),
+        (
+            ["train", "foo=1", "ppo.epochs=abc", "optim.lrr=3"],
+            ["'foo'", "ppo.epochs=abc", "Did you mean 'optim.lr'?"],
+        ),
+        (["train", "method=fril", "task=Hoper"], ["valid methods", "valid tasks"]),
+        (["train", "+foo=1", "+bar=2"], ["+foo", "+bar"]),
+        (["train", "foo=1", "+task.env_kwargs.windd=1"], ["'foo'", "['windd']"]),
+        (["compare", "methods=[ppo,firl]", "seeds=[0]", "foo=1", "bar=2"], ["'foo'", "'bar'"]),
+        (["train", "resume=RUN", "foo=1", "bar=2"], ["'foo'", "'bar'"]),
+    ],
+)
+def test_every_bad_override_at_once_one_line_each_and_exit_2(
+    tmp_path, capsys, monkeypatch, tiny_run, args, lines
+):
+    """Two typos (or more) give one line per bad override and exit 2, as one typo does: no
+    hydra traceback, nothing trained, nothing written."""
+    monkeypatch.chdir(tmp_path)
+    import firl_torchrl.recipes
+
+    def no_training(cfg):
+        raise AssertionError("a usage error must stop before training")
+
+    monkeypatch.setattr(firl_torchrl.recipes, "train", no_training)
+    args = [a.replace("RUN", str(tiny_run)) for a in args]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == len(lines), err
+    for line, needle in zip(err, lines):
+        assert line.startswith(f"firl {args[0]}: ") and needle in line, (needle, line)
+    assert not any("Traceback" in line or "hydra" in line.lower() for line in err), err
+    assert list(tmp_path.iterdir()) == []
+
+
 @pytest.mark.parametrize("content", [b"\x80\x04garbage bytes, not a torch file", b""])
 @pytest.mark.parametrize("how", ["evaluate-file", "evaluate-folder", "resume"])
 def test_a_file_that_is_not_a_checkpoint_is_one_line_naming_it(

@@ -225,13 +225,17 @@ def load_resume_config(run_dir: str, overrides: Sequence[str]):
         )
     cfg = OmegaConf.load(path)
     OmegaConf.set_struct(cfg, True)
+    unknown = []
     for ov in overrides:
         key, _, value = ov.partition("=")
         if _same_resume_group(cfg, run_dir, key, value):
             continue  # the run's own method / task named again: nothing changes
         if OmegaConf.select(cfg, key, default="__missing__") == "__missing__":
-            raise RecipeError(f"unknown override {key!r} for the resumed run {run_dir!r}.")
+            unknown.append(f"unknown override {key!r} for the resumed run {run_dir!r}.")
+            continue
         OmegaConf.update(cfg, key, OmegaConf.create({"v": value})["v"], merge=False)
+    if unknown:
+        raise RecipeError(*unknown)
     cfg.resume = str(run_dir)
     return cfg
 
@@ -980,7 +984,10 @@ def _main(argv: Sequence[str] | None = None) -> int:
 
 
 def _usage_error(name: str, err: BaseException) -> int:
-    print(f"firl {name}: {_one_line(err)}" if name else f"firl: {_one_line(err)}", file=sys.stderr)
+    """One line per bad input (a :class:`RecipeError` with several ``lines``: one each)."""
+    prefix = f"firl {name}: " if name else "firl: "
+    for line in getattr(err, "lines", None) or (str(err),):
+        print(prefix + _one_line(line), file=sys.stderr)
     return EXIT_USAGE
 
 

@@ -70,7 +70,15 @@ CONF_DIR = Path(__file__).resolve().parent / "conf"
 
 
 class RecipeError(ValueError):
-    """A recipe or override that cannot be composed (raised before any training)."""
+    """A recipe or override that cannot be composed (raised before any training).
+
+    ``RecipeError(*messages)``: one message per bad override (``lines``; ``firl`` prints one
+    line each, ``str(err)`` joins them with newlines).
+    """
+
+    def __init__(self, *messages: str) -> None:
+        super().__init__("\n".join(messages))
+        self.lines = tuple(messages)
 
 
 # ------------------------------------------------------------------ component configs
@@ -569,7 +577,8 @@ FREE_FORM = (
 
 def _check_added_keys(overrides: Sequence[str]) -> None:
     """``+key=value`` outside :data:`FREE_FORM` adds a key that nothing reads (the training
-    would silently ignore it): a one-line error instead."""
+    would silently ignore it): a one-line error instead, one line per such key."""
+    bad = []
     for ov in overrides:
         key, sep, _ = ov.partition("=")
         if not sep or not key.startswith("+"):
@@ -582,13 +591,16 @@ def _check_added_keys(overrides: Sequence[str]) -> None:
         if OmegaConf.select(schema, dotted, default="__absent__") != "__absent__":
             continue  # an existing key: hydra's own error says that + cannot add it
         plain = f" (to set an existing key, drop the +: {dotted}=...)"
-        raise RecipeError(
+        bad.append(
             f"{key}: + adds a key, and nothing reads {dotted!r}{plain}; + adds keys only under "
             f"{', '.join(FREE_FORM)}."
         )
+    if bad:
+        raise RecipeError(*bad)
 
 
 def _check_group_choices(overrides: Sequence[str]) -> None:
+    bad = []
     for ov in overrides:
         key, sep, value = ov.partition("=")
         if not sep or key not in _GROUPS:
@@ -605,7 +617,9 @@ def _check_group_choices(overrides: Sequence[str]) -> None:
                     " Any other id of firl_torchrl.envs (e.g. SlopedHopper-7.5) works as "
                     "task=SlopedHopper-12 task.id=SlopedHopper-7.5."
                 )
-            raise RecipeError(f"unknown {key} {value!r}; valid {key}s: {options}.{hint}{extra}")
+            bad.append(f"unknown {key} {value!r}; valid {key}s: {options}.{hint}{extra}")
+    if bad:
+        raise RecipeError(*bad)
 
 
 def _store_registered_task(task_id: str) -> bool:
@@ -641,30 +655,52 @@ def compose(overrides: Sequence[str] = (), config_name: str = "config") -> DictC
     _check_added_keys(overrides)
     register_configs()
     with initialize_config_dir(str(CONF_DIR), version_base=None):
-        try:
-            cfg = hydra_compose(config_name, overrides=overrides)
-        except HydraException as err:
-            msg = str(err)
-            cause = err.__cause__
-            if isinstance(cause, ValidationError) and getattr(cause, "full_key", None):
-                # a value of the wrong type (ppo.epochs=abc): one line naming key and value
-                given = next(
-                    (o for o in overrides if o.lstrip("+~").partition("=")[0] == cause.full_key),
-                    cause.full_key,
-                )
-                first = str(getattr(cause, "msg", cause)).splitlines()[0]
-                raise RecipeError(f"{given}: {first}.") from None
-            for ov in overrides:
-                key = ov.partition("=")[0]
-                if f"'{key}'" in msg and not key.startswith("+"):
-                    rest = [o for o in overrides if o != ov]
-                    base = hydra_compose(config_name, overrides=rest)
-                    raise RecipeError(
-                        _unknown_key_message(base, key, rest, config_name, hydra_compose)
-                    ) from None
-            raise RecipeError(msg) from None
-    _check_task(cfg)
+        # hydra stops at the first override it cannot apply: take that one out and compose
+        # again, until the rest composes, so that every bad override gets its line at once
+        good, bad = list(overrides), []
+        while True:
+            try:
+                cfg = hydra_compose(config_name, overrides=good)
+                break
+            except HydraException as err:
+                culprit, line = _culprit(err, good)
+                if culprit is None:  # hydra names no override: its own message, last
+                    known = [x or f"unknown override {o.partition('=')[0]!r}." for o, x in bad]
+                    raise RecipeError(*known, line) from None
+                good.remove(culprit)
+                bad.append((culprit, line))
+        lines = [
+            line
+            or _unknown_key_message(cfg, ov.partition("=")[0], good, config_name, hydra_compose)
+            for ov, line in bad
+        ]
+    try:
+        _check_task(cfg)
+    except RecipeError as err:
+        lines.extend(err.lines)
+    if lines:
+        raise RecipeError(*lines)
     return cfg
+
+
+def _culprit(err: Exception, overrides: Sequence[str]) -> tuple[str | None, str]:
+    """The override that hydra's ``err`` names, and its line: a value of the wrong type
+    (``ppo.epochs=abc``) says so here; an unknown key gets ``""`` (its line needs the recipe
+    composed without it: :func:`_unknown_key_message`). ``(None, message)`` when no override
+    is named."""
+    msg, cause = str(err), err.__cause__
+    if isinstance(cause, ValidationError) and getattr(cause, "full_key", None):
+        # a value of the wrong type (ppo.epochs=abc): one line naming key and value
+        given = next(
+            (o for o in overrides if o.lstrip("+~").partition("=")[0] == cause.full_key), None
+        )
+        first = str(getattr(cause, "msg", cause)).splitlines()[0]
+        return given, f"{given or cause.full_key}: {first}."
+    for ov in overrides:
+        key = ov.partition("=")[0]
+        if f"'{key}'" in msg and not key.startswith("+"):
+            return ov, ""
+    return None, msg
 
 
 def _check_task(cfg: DictConfig) -> None:
