@@ -160,9 +160,7 @@ def test_the_env_and_its_lattice_read_one_layout():
 
     params = inspect.signature(DirectionalTerrain.__init__).parameters
     fields = dataclasses.fields(DirectionalLayout)
-    assert {f.name: f.default for f in fields} == {
-        f.name: params[f.name].default for f in fields
-    }
+    assert {f.name: f.default for f in fields} == {f.name: params[f.name].default for f in fields}
     assert set(params) - {f.name for f in fields} == {"self", "num_envs", "seed", "device"}
     assert xy_pair is home  # the old import path keeps working
     env = DirectionalTerrain(num_envs=3, seed=0, wind=(0.3, -0.2), steep_y=0.9)

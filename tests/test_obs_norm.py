@@ -45,7 +45,8 @@ def test_statistics_pool_the_batch_and_are_shared():
     torch.manual_seed(0)
     _rollout(env, torch.rand(20, 4, 3) * 2 - 1)
     # the env's transform writes into the very tensors the learner holds
-    assert int(stats["count", "observation"]) == 4 * 21  # the reset and 20 steps, 4 envs each
+    # the first reset (no statistics yet) and 20 steps, of 4 envs each; later resets don't count
+    assert int(stats["count", "observation"]) == 4 * 21
     assert float(stats["var", "observation"].min()) > 0
 
 

@@ -137,10 +137,29 @@ def make_obs_norm(cfg: DictConfig) -> TensorDictBase | None:
     return stats.share_memory_()
 
 
+class _StepVecNorm(VecNormV2):
+    """``VecNormV2`` whose statistics learn from the observations of steps only, once they have
+    any: a reset normalises its observation without counting it (the very first reset of a
+    run, before any statistics exist, is counted: VecNormV2 cannot normalise by empty ones). A
+    collector worker resets its envs when it starts, at a time the learner does not control;
+    counting those observations would make a resumed run's statistics depend on when its
+    worker started."""
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase):
+        if self._count is None or any(int(c) == 0 for c in self._count.values(True, True)):
+            return super()._reset(tensordict, tensordict_reset)
+        frozen, self.frozen = self.frozen, True
+        try:
+            return super()._reset(tensordict, tensordict_reset)
+        finally:
+            self.frozen = frozen
+
+
 def obs_norm_transform(stats: TensorDictBase) -> VecNormV2:
     """TorchRL's ``VecNormV2`` on ``"observation"`` over the shared ``stats``
-    (:func:`make_obs_norm`), pooled over the batch (``reduce_batch_dims``)."""
-    return VecNormV2(
+    (:func:`make_obs_norm`), pooled over the batch (``reduce_batch_dims``), learning from the
+    steps' observations (a reset's is normalised, not counted)."""
+    return _StepVecNorm(
         in_keys=[OBS_NORM_KEY],
         decay=OBS_NORM_DECAY,
         eps=OBS_NORM_EPS,

@@ -699,8 +699,11 @@ def train(cfg: DictConfig) -> TrainResult:
             # (those before the update on batch iteration - 1), so that resume continues
             # exactly
             "behaviour_actor": behaviour.get(iteration),
-            # the observation's running statistics (task.obs_norm), frozen at evaluation
-            "obs_norm": None if obs_norm is None else obs_norm.clone().to_dict(),
+            # the observation statistics the next batch is collected from (task.obs_norm;
+            # overlapped: as the worker had them when it finished batch iteration - 1)
+            "obs_norm": None
+            if obs_norm is None
+            else (obs_norm if norm_at is None else norm_at).clone().to_dict(),
         }
 
     bar = tqdm(
@@ -715,6 +718,8 @@ def train(cfg: DictConfig) -> TrainResult:
     completed, failed, interrupted, done_frames = start, False, False, frames
     # overlapped collection: iteration -> the actor weights its batch is collected with
     behaviour: dict[int, torch.Tensor] = {}
+    # overlapped collection with task.obs_norm: the statistics at the last receive
+    norm_at: TensorDictBase | None = None
     cpu_rows: list[dict[str, float]] = []
     stop = _DeferredInterrupt().__enter__()  # left in the finally below
     try:
@@ -733,6 +738,8 @@ def train(cfg: DictConfig) -> TrainResult:
                 # workers start on batch it + 1 with the current weights at once
                 data = collector.receive()
                 cpu_collect = collector.last_cpu_s
+                if obs_norm is not None:  # (the worker waits: the statistics hold still)
+                    norm_at = obs_norm.clone()
                 behaviour = {it: behaviour[it], it + 1: flat_parameters(actor)}
                 if it + 1 < n_iters:
                     boundary = (it + 1) % every == 0
