@@ -13,7 +13,7 @@ For each CVaR level ``alpha`` of ``--alphas``:
   deterministic evaluation episodes per seed, their mean and spread over seeds.
 
 Writes ``docs/contour_alpha.csv`` (every learned run at the recipe's budget),
-``docs/img/contour_alpha.png`` and prints the markdown tables for docs/risk.md: the levels at the
+``docs/img/contour_alpha.png`` and prints the markdown tables for docs/risk_measurements.md: the levels at the
 recipe's budget, FiRL at 1, 2 and 4 times that budget where such runs exist, the alpha where
 the exact optimum switches paths (bisection to 0.01) and the event head against the truth at
 the pairs each trained policy visits, split by the path it takes.

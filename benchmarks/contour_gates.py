@@ -2,7 +2,7 @@
 pass the slip disc's centre line at a given lateral offset (a "gate").
 
 The crossing policies FiRL learns cut the disc's edge at 0.4-0.7 m from its centre line, on the
-side where the detours pass at 1.1 m (docs/risk.md, "Levers on the path"). This script asks the
+side where the detours pass at 1.1 m (docs/risk_measurements.md, "Levers on the path"). This script asks the
 exact lattice model (``firl_torchrl.exact.directional_lattice``: cell 0.25 m, speed 2 m/s, king
 moves, the shaped reward) what such a path is worth: for each gate offset ``y0`` every move into
 a cell of the column ``x = slip_center_x`` other than ``(x, y0)`` is given a reward of -1e3

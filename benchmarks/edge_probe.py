@@ -1,5 +1,5 @@
 """Where FiRL's crossing policies pass the slip disc on DirectionalTerrain-contour, and what their
-critic and head see there (docs/risk.md, "Levers on the path").
+critic and head see there (docs/risk_measurements.md, "Levers on the path").
 
 For each trained ``method=firl`` run (its checkpoint) on ``DirectionalTerrain-contour``:
 

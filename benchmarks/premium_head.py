@@ -130,7 +130,7 @@ VARIANTS: dict[str, list[str]] = {
     "rff4_w10_ent03_p9": _v(logit_init=-9.0),
     "rff4_w10_ent03_p9_thead": _v(logit_init=-9.0, premium="target"),
     # the advantage's variance: the outward signal at the disc's edge is a correlation of
-    # 0.02-0.05 with the advantage (docs/risk.md); a lower GAE lambda leans on V instead
+    # 0.02-0.05 with the advantage (docs/risk_measurements.md); a lower GAE lambda leans on V instead
     "rff4_w10_ent03_lam09": _v(lmbda=0.9),
     "rff4_w10_ent03_lam08": _v(lmbda=0.8),
     # training starts spread over +-1 / +-1.5 m per axis (evaluation: the task's +-0.25 m)

@@ -10,7 +10,7 @@ at 4x the demo budget (491,520 frames), FiRL at its recipe's alpha 0.1, and are 
 300 deterministic episodes per seed.
 
 A trained outcome differs from CPU to CPU, so the assertions are over seeds, with the margin
-the measured spread supports (docs/risk.md, "The risk level you set is the risk you get",
+the measured spread supports (docs/risk_measurements.md, "The risk level you set is the risk you get",
 this machine, 2026-12-24, ``benchmarks/premium_head.py`` with the same recipe):
 
 - FiRL: 15 of 15 seeds (0-14) detour, falls 0.000-0.007 and success 0.99-1.00. Asserted: fall

@@ -134,7 +134,7 @@ def test_reach_bad_input():
 
 def test_speed_choice_matches_the_learners_crossing_and_still_detours_at_quarter():
     """With speeds up to 3 m/s per axis (reach 3) the mean optimum crosses with P(fall) 0.125,
-    the learned crossing policies' 0.125-0.134 (docs/risk.md, "The exact switch over lattice
+    the learned crossing policies' 0.125-0.134 (docs/risk_measurements.md, "The exact switch over lattice
     models"); the nested CVaR_0.25 optimum still detours, and the switch lies in (0.5, 0.6)."""
     mdp = directional_lattice(cell=0.25, speed=1.0, reach=3, reward="shaped")
     g = mdp.info["gamma"]

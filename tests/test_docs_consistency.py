@@ -1,7 +1,7 @@
 """The docs agree with the code and with each other, and read as a front page and user docs.
 
 - every relative link of README.md and docs/ (notes included) resolves, anchors too;
-- README.md is a front page: at most 150 lines, the two commands, how to activate the venv,
+- README.md is a front page: at most 120 lines, the two commands, how to activate the venv,
   the CPU wheel index, a link into docs/index.md, and every ``firl`` command line it shows is
   one the command accepts (checked without training);
 - the numbers the docs state about the recipes are the recipes' (quantiles, sweep seeds, the
@@ -26,7 +26,7 @@ GENERATED = {
     "contour_exact.md",
     "contour_continuous.md",
     "terrain_exact.md",
-    "risk.md",
+    "risk_measurements.md",
 }
 USER_PAGES = sorted(
     [ROOT / "README.md"]
@@ -67,7 +67,7 @@ def _readme() -> str:
 
 def test_readme_is_a_front_page():
     text = _readme()
-    assert len(text.splitlines()) <= 150
+    assert len(text.splitlines()) <= 120
     for needle in (
         "make demo",
         "make test",
@@ -79,6 +79,16 @@ def test_readme_is_a_front_page():
     ):
         assert needle in text, needle
     assert not re.search(r"\bissue \d+", text, flags=re.IGNORECASE)
+
+
+def test_the_risk_guide_is_a_guide_and_links_its_measurements():
+    """docs/risk.md says what each learner does and which keys to set (about 300 lines); the
+    tables of seeds and timings live on docs/risk_measurements.md, which it links."""
+    guide = (DOCS / "risk.md").read_text(encoding="utf-8")
+    assert len(guide.splitlines()) <= 310
+    assert "(risk_measurements.md" in guide
+    assert "### Its keys, and when to change them" in guide
+    assert "risk.md" in (DOCS / "risk_measurements.md").read_text(encoding="utf-8")
 
 
 def _firl_lines(text: str) -> list[list[str]]:

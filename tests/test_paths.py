@@ -395,7 +395,7 @@ def test_the_layer_map_and_the_makefile_match_the_code():
 
 
 def test_the_losses_default_to_the_pinball_critic_the_recipes_use():
-    """``FiRLLoss(kappa=...)`` defaulted to 1.0 (Huber), what docs/risk.md calls a measured
+    """``FiRLLoss(kappa=...)`` defaulted to 1.0 (Huber), what docs/risk_measurements.md calls a measured
     pitfall of the nested target; the library default is now the recipes' 0."""
     from firl_torchrl.modules import make_categorical_actor, make_nested_cvar_critic
     from firl_torchrl.objectives import FiRLLoss, QuantileCriticLoss

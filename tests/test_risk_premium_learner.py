@@ -251,7 +251,7 @@ def test_the_head_takes_the_env_action_spec():
 # ------------------------------------------------------------------------ learned checks
 
 
-@pytest.mark.long  # minutes: make test-long (docs/risk.md has the measured times)
+@pytest.mark.long  # minutes: make test-long (docs/risk_measurements.md has the measured times)
 def test_t1_three_state_example_safe_at_alpha_01_risky_at_alpha_1():
     """T1 with the premium learner, 3 of 3 seeds (exact: nested CVaR_0.1 risky 4.99 vs safe
     7.99; mean 9.49 vs 7.99). Budget: 80 iterations x 64 envs x 16 steps, 8 full-batch
@@ -280,12 +280,12 @@ def _corridor_run(length, seed, **kw):
 CORRIDOR_BUDGET = dict(iterations=30, num_envs=128, steps=32, minibatches=4, lr=1e-2)
 
 
-@pytest.mark.long  # minutes: make test-long (docs/risk.md has the measured times)
+@pytest.mark.long  # minutes: make test-long (docs/risk_measurements.md has the measured times)
 @pytest.mark.parametrize(
     ("length", "hazard"),
     # hazards where the mean optimum takes the corridor and the nested CVaR_0.1 optimum the
     # side path (exact fork action values in the docstring)
-    # (40 steps is not met at this budget: docs/risk.md)
+    # (40 steps is not met at this budget: docs/risk_measurements.md)
     [(10, 0.01), (20, 0.002)],
 )
 def test_corridors_take_the_side_path_at_one_budget(length, hazard):
@@ -344,7 +344,7 @@ def test_a_target_critic_needs_the_functional_loss():
     RiskPremiumLoss(actor, critic, delay_value=False, functional=False)  # fine
 
 
-@pytest.mark.long  # minutes: make test-long (docs/risk.md has the measured times)
+@pytest.mark.long  # minutes: make test-long (docs/risk_measurements.md has the measured times)
 def test_lattice_critic_and_deterministic_kappa_one_hot():
     """The contour lattice (cell 0.5, shaped), one-hot state features, from scratch (actor
     on), 3 of 3 seeds: the learned V(start) is within 5% of the exact nested value of the
@@ -352,7 +352,7 @@ def test_lattice_critic_and_deterministic_kappa_one_hot():
     learned kappa on deterministic pairs is within 1% of the per-move reward scale (mean
     |r| = 0.34) of 0. Budget: 30 it x 256 envs x 32 steps, 8 epochs x 8 minibatches, lr 1e-2
     (``benchmarks/risk_premium_lattice.py scratch --onehot --lr 1e-2``). With the lattice's
-    4-D features (x, y, goal offset) neither holds at this budget (docs/risk.md)."""
+    4-D features (x, y, goal offset) neither holds at this budget (docs/risk_measurements.md)."""
     from firl_torchrl.exact.directional_lattice import directional_lattice
 
     mdp = directional_lattice(cell=0.5, reward="shaped")

@@ -4,7 +4,7 @@
 Without a target critic the deep nested-CVaR critic diverged on the seeds' terrain: the
 Rockafellar-Uryasev target ``q + min(y - q, 0) / alpha`` has slope ``1 / alpha = 10`` in the
 bootstrap ``V_alpha(x')`` wherever the VaR atom ``q`` lags ``y``, and ``V_alpha`` fell by
-about 2 per iteration without bound (docs/risk.md). These tests pin the wiring."""
+about 2 per iteration without bound (docs/risk_measurements.md). These tests pin the wiring."""
 
 from __future__ import annotations
 
