@@ -177,3 +177,79 @@ def test_one_seed_is_named_in_the_singular(tmp_path, figures):
     plots.trajectories({"ppo": {0: [_path(8.0, 1.0)]}}, tmp_path / "t.png", task="T")
     title = figures[-1].axes[0].get_title()
     assert "seed 0" in title and "seeds 0" not in title, title
+
+
+def _bar_extent(ax) -> tuple[float, float]:
+    """The lowest and highest y that the axes' error bars reach."""
+    from matplotlib.container import ErrorbarContainer
+
+    ys = [
+        y
+        for c in ax.containers
+        if isinstance(c, ErrorbarContainer)
+        for coll in c.lines[2]
+        for seg in coll.get_segments()
+        for _, y in seg
+    ]
+    assert ys, "no error bars drawn"
+    return min(ys), max(ys)
+
+
+@pytest.mark.parametrize("pooled", [True, False], ids=["pooled-wilson", "std-only"])
+def test_robustness_rate_bars_stay_inside_0_1(tmp_path, figures, pooled):
+    """A seed that stands still (success 0 beside seeds at 0.9) made ± std run past [0, 1];
+    the rate's bar is the Wilson interval over the pooled episodes (as the tables), and rows
+    without one are clipped to [0, 1]."""
+    from firl_torchrl.evaluation import wilson_interval
+
+    rows = []
+    for slope, rates in ((0.0, [0.0, 0.0, 0.9, 0.92, 0.0]), (6.0, [1.0, 0.98, 0.0, 1.0, 1.0])):
+        mean = sum(rates) / len(rates)
+        std = (sum((r - mean) ** 2 for r in rates) / (len(rates) - 1)) ** 0.5
+        row = {
+            "method": "firl",
+            "slope_deg": slope,
+            "success_rate": mean,
+            "success_rate_std": std,
+            "cvar_cost": 50.0,
+            "cvar_cost_std": 40.0,
+        }
+        if pooled:
+            k = round(mean * 5000)
+            low, high = wilson_interval(k, 5000)
+            row.update(
+                success_rate_pooled=k / 5000,
+                success_rate_ci_low=low,
+                success_rate_ci_high=high,
+                cvar_cost_pooled=52.0,
+                cvar_cost_ci_low=51.0,
+                cvar_cost_ci_high=53.5,
+            )
+        assert mean - std < 0 or mean + std > 1  # ± std would leave [0, 1]
+        rows.append(row)
+    plots.robustness(rows, tmp_path / "r.png")
+    success, cvar = figures[-1].axes
+    low, high = _bar_extent(success)
+    assert 0.0 <= low and high <= 1.0, (low, high)
+    if pooled:
+        assert "Wilson 95%" in success.get_title() and "bootstrap 95%" in cvar.get_title()
+        assert _bar_extent(cvar) == pytest.approx((51.0, 53.5))
+    else:
+        assert "clipped to [0, 1]" in success.get_title()
+
+
+def test_the_docs_robustness_figure_is_drawn_from_pooled_intervals(tmp_path, figures):
+    """docs/img/robustness_terrain.png's rows (docs/robustness_terrain.csv) carry the pooled
+    Wilson intervals, and the figure drawn from them keeps every rate bar inside [0, 1]."""
+    import csv
+    from pathlib import Path
+
+    page = Path(__file__).resolve().parents[1] / "docs" / "robustness_terrain.csv"
+    with open(page, newline="") as f:
+        rows = [
+            {k: v if k == "method" else float(v) for k, v in r.items()} for r in csv.DictReader(f)
+        ]
+    assert all("success_rate_ci_low" in r for r in rows)
+    plots.robustness(rows, tmp_path / "r.png")
+    low, high = _bar_extent(figures[-1].axes[0])
+    assert 0.0 <= low and high <= 1.0

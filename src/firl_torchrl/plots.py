@@ -17,7 +17,9 @@
   the limits follow the data;
 * :func:`draw_terrain`, :func:`draw_exact_paths`: the terrain and exact-path drawing shared
   with ``benchmarks/terrain_exact.py`` (docs/img/terrain_exact.png);
-* :func:`robustness`: success and CVaR_0.1 against slope angle (``firl sweep-slope``).
+* :func:`robustness`: success and CVaR_0.1 against slope angle (``firl sweep-slope``): the
+  pooled rate with its Wilson interval and the pooled CVaR with its bootstrap interval, as the
+  tables (a rate's bar never leaves [0, 1]).
 """
 
 from __future__ import annotations
@@ -465,25 +467,62 @@ def trajectories(
     return _save(fig, path)
 
 
+def _point_and_bar(
+    row: Mapping[str, Any], key: str, rate: bool
+) -> tuple[float, float, float, bool]:
+    """``(y, low, high, pooled)`` of one row's ``key``: the pooled value and its interval where
+    the row has them (``<key>_ci_low`` / ``_ci_high``, a Wilson interval for a rate, the
+    bootstrap for a CVaR: :func:`~firl_torchrl.recipes.compare.summary_rows`), else the mean ±
+    std over seeds, a rate's bar clipped to ``[0, 1]``."""
+    low, high = row.get(f"{key}_ci_low"), row.get(f"{key}_ci_high")
+    if low is not None and high is not None and not (math.isnan(low) or math.isnan(high)):
+        y = float(row.get(f"{key}_pooled", row[key]))
+        return y, float(low), float(high), True
+    y, sd = float(row[key]), row.get(f"{key}_std", 0.0)
+    sd = 0.0 if (sd is None or math.isnan(sd)) else float(sd)
+    low, high = y - sd, y + sd
+    if rate:
+        low, high = max(low, 0.0), min(high, 1.0)
+    return y, low, high, False
+
+
 def robustness(rows: Sequence[Mapping[str, Any]], path: str | Path, title: str = "") -> Path:
-    """Success rate and CVaR_0.1 episode cost against slope angle, per method."""
+    """Success rate and CVaR_0.1 episode cost against slope angle, per method.
+
+    Each point is the rate or CVaR over the pooled evaluation episodes of the method's seeds,
+    its bar the Wilson 95% interval of the rate or the bootstrap 95% interval of the CVaR
+    (the rows of ``firl sweep-slope``, as the tables), so a rate's bar stays inside [0, 1].
+    Rows without those intervals are drawn as mean ± std over seeds, a rate's bar clipped to
+    [0, 1]; the figure's footnote says which.
+    """
     methods = list(dict.fromkeys(r["method"] for r in rows))
     colors = _colors(methods)
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6))
-    for ax, key, label in (
-        (axes[0], "success_rate", "success rate"),
-        (axes[1], "cvar_cost", "CVaR$_{0.1}$ cost"),
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.8))
+    for ax, key, label, interval in (
+        (axes[0], "success_rate", "success rate", "Wilson"),
+        (axes[1], "cvar_cost", "CVaR$_{0.1}$ cost", "bootstrap"),
     ):
+        kinds = set()
         for m in methods:
             pts = sorted(
-                (r["slope_deg"], r[key], r.get(f"{key}_std", 0.0)) for r in rows if r["method"] == m
+                (r["slope_deg"], *_point_and_bar(r, key, key == "success_rate"))
+                for r in rows
+                if r["method"] == m
             )
-            xs, ys, sd = zip(*pts)
-            sd = [0.0 if (s is None or math.isnan(s)) else s for s in sd]
-            ax.errorbar(xs, ys, yerr=sd, color=colors[m], marker="o", capsize=3, label=m)
+            xs, ys, lows, highs, pooled = zip(*pts)
+            kinds.update(pooled)
+            bars = [[y - lo for y, lo in zip(ys, lows)], [hi - y for y, hi in zip(ys, highs)]]
+            ax.errorbar(xs, ys, yerr=bars, color=colors[m], marker="o", capsize=3, label=m)
+        notes = {
+            True: f"pooled episodes, {interval} 95% interval",
+            False: "mean ± std over seeds"
+            + (", clipped to [0, 1]" if key == "success_rate" else ""),
+        }
+        ax.set_title("; ".join(notes[k] for k in sorted(kinds, reverse=True)), fontsize=8)
         ax.set_xlabel("slope (deg)")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
+    axes[0].set_ylim(-0.03, 1.03)
     axes[0].legend(fontsize=8)
     fig.suptitle(title or "robustness to slope")
     return _save(fig, path)
