@@ -1090,6 +1090,35 @@ def _budget(records: Sequence[dict[str, Any]]) -> str:
     )
 
 
+#: what a run without the ``obs_norm`` column trained on: the recipes before 2026-12-25
+OLD_RECIPE = (
+    "the recipes before 2026-12-25: raw observations (no `task.obs_norm`), and firl with its "
+    "DirectionalTerrain entropy bonus 0.03"
+)
+#: what a run with ``obs_norm = 1`` trained on
+NEW_RECIPE = (
+    "the recipes of 2026-12-25 on: observations normalised (`task.obs_norm`, TorchRL's "
+    "VecNormV2), firl's entropy bonus the task's (`task.firl`, 0 on MuJoCo)"
+)
+
+
+def recipe_line(records: Sequence[dict[str, Any]]) -> str:
+    """Which recipe the runs of a table trained on (a table never mixes them silently).
+
+    Examples:
+        >>> recipe_line([{"metrics": {"method": "ppo"}}])[:40]
+        'Recipe: the recipes before 2026-12-25: '
+    """
+    kinds = {}
+    for r in records:
+        new = str(r["metrics"].get("obs_norm", "")).strip() in ("1", "1.0")
+        kinds.setdefault(NEW_RECIPE if new else OLD_RECIPE, set()).add(r["metrics"]["method"])
+    if len(kinds) == 1:
+        return f"Recipe: {next(iter(kinds))}."
+    parts = [f"{', '.join(sorted(ms))}: {k}" for k, ms in kinds.items()]
+    return "Recipes (mixed, by method): " + "; ".join(parts) + "."
+
+
 def stochastic_table(records: Sequence[dict[str, Any]], order: Sequence[str]) -> list[str]:
     """The stochastic policy's metrics of the runs (the ``stochastic_*`` columns of
     ``metrics.csv``): mean ± std over seeds per method, beside the deterministic table."""
@@ -1263,7 +1292,7 @@ def report(
         rows, per_seed = tables[label]
         recs = data[label]
         seeds = sorted({int(r["metrics"]["seed"]) for r in recs})
-        lines += ["", f"## {label}", "", f"Budget: {_budget(recs)}.", ""]
+        lines += ["", f"## {label}", "", f"Budget: {_budget(recs)}.", "", recipe_line(recs), ""]
         table = to_markdown(rows, label, seeds, "ppo").replace(
             "(comparison.csv: every column's mean ± std over seeds; runs.csv: per seed)",
             f"(per run: benchmarks/results/{label}/<method>/seed<k>/metrics.csv)",
@@ -1338,14 +1367,18 @@ def _entropy_section(data: dict[str, list[dict[str, Any]]]) -> list[str]:
     from firl_torchrl.recipes import compose
 
     base = [r for r in data.get("SlopedWalker2d-5", []) if r["metrics"]["method"] == "firl"]
-    coeff = f"{compose(['method=firl', 'task=SlopedWalker2d-5']).method.loss.entropy_coeff:g}"
+    # the calm grid's firl runs trained with the bonus every task then had: the one the
+    # DirectionalTerrain tasks keep (task.firl); since 2026-12-25 the MuJoCo tasks' is 0
+    coeff = f"{compose(['method=firl', 'task=DirectionalTerrain']).method.loss.entropy_coeff:g}"
     lines = [
         "",
         title,
         "",
-        f"firl's recipe trains with `method.loss.entropy_coeff={coeff}` (set on DirectionalTerrain); "
-        "ppo and ppo_finsler train with 0. The `walker_entropy` grid reruns firl with 0, the "
-        "rest unchanged, at the same frames and evaluation seeds. Per seed:",
+        f"The calm grid's firl runs trained with `method.loss.entropy_coeff={coeff}` (set on "
+        "DirectionalTerrain, then applied to every task; since 2026-12-25 the MuJoCo tasks' "
+        "firl recipe uses 0, `task.firl.entropy_coeff`); ppo and ppo_finsler train with 0. The "
+        "`walker_entropy` grid reruns firl with 0, the rest unchanged, at the same frames and "
+        "evaluation seeds. Per seed:",
         "",
         "| entropy_coeff | seed | success | fall | distance (m) | stochastic success | "
         "stochastic fall | final policy entropy |",

@@ -55,7 +55,11 @@ def test_every_grid_names_recipes_that_compose():
     cfg = compose(rp.run_overrides(diag, Path("/nonexistent"), 1000))
     base = compose(rp.run_overrides(rp.GRIDS["walker_cheetah"].runs([0])[2], Path("/x"), 1000))
     assert (diag.label, diag.method, cfg.task.id) == (rp.ENTROPY_LABEL, "firl", "SlopedWalker2d-5")
-    assert cfg.method.loss.entropy_coeff == 0.0 and base.method.loss.entropy_coeff == 0.03
+    # since 2026-12-25 the MuJoCo firl recipe has the diagnostic's 0 (task.firl); the calm runs
+    # trained with the DirectionalTerrain bonus, which that task keeps
+    assert cfg.method.loss.entropy_coeff == 0.0 and base.method.loss.entropy_coeff == 0.0
+    terrain = compose(["method=firl", "task=DirectionalTerrain"])
+    assert terrain.method.loss.entropy_coeff == 0.03
     assert len(rp.GRIDS["walker_entropy"].runs()) == 3
 
 

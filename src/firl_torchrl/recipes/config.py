@@ -311,6 +311,19 @@ class MethodConfig:
 
 
 @dataclass
+class FirlTaskConfig:
+    """The keys of FiRL's recipe that belong to the task (``task.firl``; method/firl.yaml
+    reads them). The defaults are the MuJoCo recipe (issue 42,
+    docs/notes/2026-12-25_firl-mujoco-recipe.md); the DirectionalTerrain tasks set their own.
+
+    Attributes:
+        entropy_coeff: the loss's entropy bonus (``method.loss.entropy_coeff``); 0 as ppo's.
+    """
+
+    entropy_coeff: float = 0.0
+
+
+@dataclass
 class TaskConfig:
     """A task id of :func:`~firl_torchrl.envs.list_tasks` and how it is trained/evaluated.
 
@@ -349,6 +362,9 @@ class TaskConfig:
     #: normalise the observation with TorchRL's VecNormV2 (running statistics shared by the
     #: collector workers, saved in the checkpoint, frozen at evaluation); the MuJoCo tasks' recipes
     obs_norm: bool = False
+    #: FiRL's recipe on this task (:class:`FirlTaskConfig`): ``method=firl`` reads its
+    #: task-dependent keys from here, so a task sets them without a method override
+    firl: FirlTaskConfig = field(default_factory=lambda: FirlTaskConfig())
     #: CPPO's lower bound on CVaR_alpha of the episode (task) return
     cvar_return_threshold: float = 0.0
 

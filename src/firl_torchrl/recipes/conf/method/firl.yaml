@@ -35,11 +35,13 @@ loss:
   alpha: 0.1
   # the rare event's cross-entropy weighted 10x, prior-corrected (p_hat stays calibrated)
   event_weight: 10.0
-  # the policy must still explore when the head has learnt the hazard (a correct premium that
-  # arrives after the policy has settled on a path does not move it: docs/risk.md). 0.05 was
-  # measured and not adopted: fewer falls on the contour layout, but 2 of 10 DirectionalTerrain
-  # seeds stall at the demo budget (0 of 10 at 0.03)
-  entropy_coeff: 0.03
+  # the entropy bonus is the task's (task.firl.entropy_coeff), ppo's 0 where the task sets none
+  # (the MuJoCo tasks: issue 42, docs/notes/2026-12-25_firl-mujoco-recipe.md). The
+  # DirectionalTerrain tasks set 0.03: the policy must still explore when the head has learnt
+  # the hazard (a correct premium that arrives after the policy has settled on a path does not
+  # move it: docs/risk.md). 0.05 was measured there and not adopted: fewer falls on the contour
+  # layout, but 2 of 10 DirectionalTerrain seeds stall at the demo budget (0 of 10 at 0.03)
+  entropy_coeff: ${task.firl.entropy_coeff}
   delay_value: true
   loss_critic_type: l2
 value:

@@ -17,3 +17,7 @@ fall_cost: false
 eval_num_envs: 50
 # CPPO (method=cvar_ppo): required CVaR_0.1 of the episode return (a success returns about 9)
 cvar_return_threshold: 4.0
+# FiRL's recipe on this task (method=firl reads task.firl; the MuJoCo tasks keep its defaults):
+# the entropy bonus 0.03, measured here (docs/risk.md): a correct premium that arrives after the
+# policy has settled on a path does not move it, so the policy must keep exploring
+firl: {entropy_coeff: 0.03}

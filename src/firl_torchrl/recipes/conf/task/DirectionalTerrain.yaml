@@ -22,3 +22,7 @@ eval_num_envs: 1000
 # CPPO (method=cvar_ppo): required CVaR_0.1 of the episode return, about three quarters of a
 # success's (30 bonus + 3 x 9 m progress = about 57)
 cvar_return_threshold: 43.0
+# FiRL's recipe on this task (method=firl reads task.firl; the MuJoCo tasks keep its defaults):
+# the entropy bonus 0.03, measured here (docs/risk.md): a correct premium that arrives after the
+# policy has settled on a path does not move it, so the policy must keep exploring
+firl: {entropy_coeff: 0.03}
