@@ -13,7 +13,12 @@ import torch
 from firl_torchrl import keys
 from firl_torchrl.envs import list_tasks, make_env, task_info
 from firl_torchrl.envs.sloped import sloped_xml
-from firl_torchrl.envs.sloped_gym import FLIP_LIMIT, STRESS_GUST_FRACTION, stress_wind
+from firl_torchrl.envs.sloped_gym import (
+    FLIP_LIMIT,
+    STRESS_GUST_FRACTION,
+    STRESS_GUST_SCALE,
+    stress_wind,
+)
 
 STRESS = {"Hopper": 12.0, "Walker2d": 5.0, "HalfCheetah": 5.0}
 
@@ -32,16 +37,17 @@ def test_gust_rule_from_the_models_mass(robot):
     weight = model.body_mass.sum() * np.linalg.norm(model.opt.gravity)
     wind = stress_wind(robot, angle)
     assert wind.mean == 0.0 and wind.tau == 0.5
-    assert wind.gust == pytest.approx(
-        STRESS_GUST_FRACTION * weight * math.sin(math.radians(angle)), rel=1e-9
-    )
+    rule = STRESS_GUST_FRACTION * weight * math.sin(math.radians(angle))
+    assert wind.gust == pytest.approx(STRESS_GUST_SCALE[robot] * rule, rel=1e-9)
     env = make_env(f"Sloped{robot}-{angle:g}-wind", num_envs=2, seed=0)
     assert env.base_env.wind.gust == wind.gust
 
 
 def test_the_issues_gust_levels():
-    # the issue's figures: about 4.0, 2.5 and 1.5 N
-    assert [round(stress_wind(r, a).gust, 1) for r, a in STRESS.items()] == [4.0, 2.5, 1.5]
+    # the issue's figures: about 4.0, 2.5 and 1.5 N; Walker2d's doubled by its PPO pilot
+    # (no fall in 50 episodes at 2.5 N: docs/notes/2026-12-25_stress-test.md)
+    assert STRESS_GUST_SCALE == {"Hopper": 1.0, "Walker2d": 2.0, "HalfCheetah": 1.0}
+    assert [round(stress_wind(r, a).gust, 1) for r, a in STRESS.items()] == [4.0, 5.1, 1.5]
 
 
 def test_stress_task_is_the_calm_task_plus_gusts():

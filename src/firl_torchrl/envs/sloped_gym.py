@@ -9,8 +9,9 @@ env.
 
 **The stress test** (``Sloped<Robot>-<deg>-wind``): the same robot and slope with along-slope
 gusts, ``Wind(mean=0, gust=g, tau=0.5)``, ``g = STRESS_GUST_FRACTION * m g sin(slope)`` from
-the model's total mass :func:`stress_wind` (about 4.0 N on SlopedHopper-12, 2.5 N on
-SlopedWalker2d-5, 1.5 N on SlopedHalfCheetah-5; the rule and the PPO pilot that set it:
+the model's total mass :func:`stress_wind` (about 4.0 N on SlopedHopper-12, 1.5 N on
+SlopedHalfCheetah-5; on SlopedWalker2d-5 the rule's 2.5 N doubled to 5.1 N by its PPO pilot,
+which fell in none of 50 episodes at 2.5 N; the rule and the pilots:
 docs/notes/2026-12-25_stress-test.md). HalfCheetah never falls in gymnasium; in its ``-wind``
 variant a flip (the torso pitched past vertical, ``|rooty| > FLIP_LIMIT``) ends the episode, so
 the task has a terminal event for the risk premium to price. An explicit ``wind=`` override
@@ -52,7 +53,9 @@ STRESS_GUST_FRACTION = 0.125
 #: per-robot correction of the fraction, fixed by each robot's own PPO pilot before any FiRL run
 #: on it (docs/notes/2026-12-25_stress-test.md): x2 if PPO falls in under 5% of its episodes,
 #: x0.5 if it never reaches the goal
-STRESS_GUST_SCALE = {"Hopper": 1.0, "Walker2d": 1.0, "HalfCheetah": 1.0}
+STRESS_GUST_SCALE = {"Hopper": 1.0, "Walker2d": 2.0, "HalfCheetah": 1.0}
+# Walker2d x2: its PPO pilot (seed 0, 1M frames, 50 deterministic episodes at 2.53 N) fell in 0
+# of 50 episodes, under the rule's 5% (2026-12-25, before any FiRL run on it)
 #: the gusts' correlation time (s)
 STRESS_TAU = 0.5
 #: HalfCheetah's ``-wind`` variant ends an episode when ``|rooty|`` (the torso's pitch against

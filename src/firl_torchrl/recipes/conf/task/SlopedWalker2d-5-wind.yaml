@@ -1,5 +1,6 @@
 # the stress test: gymnasium Walker2d-v5 on a floor tilted by 5 deg, with along-slope gusts
-# (mean 0, std 0.125 m g sin(slope) = 2.5 N, tau 0.5 s; firl_torchrl.envs.sloped_gym.stress_wind)
+# (mean 0, std 2 x 0.125 m g sin(slope) = 5.1 N, tau 0.5 s: the rule's 2.5 N doubled by its PPO
+# pilot, which never fell at 2.5 N; firl_torchrl.envs.sloped_gym.stress_wind)
 # (firl_torchrl.envs.make_env("SlopedWalker2d-5-wind", ...); task.env_kwargs are make_env overrides)
 id: SlopedWalker2d-5-wind
 num_envs: 8
