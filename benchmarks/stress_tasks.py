@@ -69,12 +69,12 @@ def main(argv=None) -> int:
     from firl_torchrl.evaluation.intervals import wilson_interval
 
     fig, (left, right) = plt.subplots(1, 2, figsize=(10, 3.6))
-    for robot, angle in TASKS.items():
-        t, f, wind = gust_trace(robot, angle)
+    for i, (robot, angle) in enumerate(TASKS.items()):
+        t, f, wind = gust_trace(robot, angle, seed=i)
         left.plot(t / t[-1], f, lw=0.8, label=f"{robot} ({wind.gust:.1f} N std, {t[-1]:.0f} s)")
     left.set_xlabel("episode time (fraction of the 1,000-step horizon)")
     left.set_ylabel("along-slope gust force (N)")
-    left.set_title("one episode's gusts (seed 0)", fontsize=9)
+    left.set_title("one episode's gusts (seeds 0, 1, 2)", fontsize=9)
     left.legend(fontsize=7)
     width = 0.38
     print("| task | PPO falls, calm | PPO falls, gusts |")
@@ -94,13 +94,19 @@ def main(argv=None) -> int:
             right.errorbar(x, rate, yerr=[[rate - lo], [hi - rate]], color="k", capsize=3)
             cells.append(f"{rate:.3f} [{lo:.3f}, {hi:.3f}] ({k} of {n}, {s} seeds)")
         print(f"| Sloped{robot}-{angle:g} | {cells[0]} | {cells[1]} |")
-    right.bar([], [], color="tab:blue", label="calm (the calm grid)")
-    right.bar([], [], color="tab:orange", label="with gusts (-wind, the stress grid)")
+    from matplotlib.patches import Patch
+
+    right.legend(
+        handles=[
+            Patch(color="tab:blue", label="calm (the calm grid)"),
+            Patch(color="tab:orange", label="with gusts (-wind, the stress grid)"),
+        ],
+        fontsize=7,
+    )
     right.set_xticks(range(len(TASKS)), [f"{r}-{a:g}" for r, a in TASKS.items()])
     right.set_ylim(0, 1)
     right.set_ylabel("PPO fall rate (deterministic), Wilson 95%")
     right.set_title("PPO's falls, pooled over the finished seeds", fontsize=9)
-    right.legend(fontsize=7)
     fig.tight_layout()
     a.out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(a.out, dpi=110)
