@@ -99,7 +99,7 @@ OBS_NORM_KEY = "observation"
 # VecNormV2 warns, each time a batched env (or a parent view of one) takes it, that batched
 # containers are "experimental"; here the statistics are pooled over the batch
 # (reduce_batch_dims), which tests/test_obs_norm.py checks
-warnings.filterwarnings("ignore", "Support of VecNormV2 for containers", UserWarning)
+warnings.filterwarnings("ignore", "Support of .*VecNorm.* for containers", UserWarning)
 
 
 def make_obs_norm(cfg: DictConfig) -> TensorDictBase | None:
