@@ -99,11 +99,12 @@ def test_alpha_one_is_gae_on_the_reward():
 
 def test_the_head_reads_a_target_critic_for_its_targets_only():
     _, critic, loss = _modules(delay_value=True)
+    assert loss.target_critic_network.head_net is None  # V' only
     with torch.no_grad():
-        for p in loss.target_critic_network_params.values(True, True):
+        for p in loss.target_critic_network.parameters():
             p.add_(1.0)
     td = _batch()
-    loss.value_estimator(td, target_params=loss.target_critic_network_params)
+    loss.value_estimator(td, **loss.target_estimator_kwargs())
     td2 = _batch()
     loss.value_estimator(td2)
     torch.testing.assert_close(td["advantage"], td2["advantage"])  # GAE: the online V
@@ -113,18 +114,18 @@ def test_the_head_reads_a_target_critic_for_its_targets_only():
 def test_premium_params_target_reads_kappa_from_the_target_head():
     """premium_params='target': kappa (and so the advantage) from the target critic's head,
     V and its bootstrap from the online critic; the default reads the online head."""
-    _, critic, loss = _modules(delay_value=True)
+    _, critic, loss = _modules(delay_value=True, target_head=True)
     est = loss.value_estimator
     with torch.no_grad():
-        for p in loss.target_critic_network_params.values(True, True):
+        for p in loss.target_critic_network.parameters():
             p.add_(0.5)
     online = _batch()
-    est(online, target_params=loss.target_critic_network_params)
+    est(online, **loss.target_estimator_kwargs())
     est.premium_params = "target"
     target = _batch()
-    est(target, target_params=loss.target_critic_network_params)
-    with torch.no_grad(), loss.target_critic_network_params.to_module(critic):
-        h = critic.head(_batch().select("observation", "action"))
+    est(target, **loss.target_estimator_kwargs())
+    with torch.no_grad():
+        h = loss.target_critic_network.head(_batch().select("observation", "action"))
     kappa = two_point_kappa(
         torch.sigmoid(h["premium", "event_logit"]),
         h["premium", "y_event"],
@@ -137,6 +138,9 @@ def test_premium_params_target_reads_kappa_from_the_target_head():
     torch.testing.assert_close(target["premium", "target"], online["premium", "target"])
     with pytest.raises(ValueError, match=r"premium_params='target'.*delay_value=True"):
         est(_batch())
+    _, _, v_only = _modules(delay_value=True)
+    with pytest.raises(ValueError, match=r"keeps V only.*target_head=True"):
+        est(_batch(), **v_only.target_estimator_kwargs())
     with pytest.raises(ValueError, match=r"premium_params='targte' must be 'online'"):
         RiskPremiumGAE(gamma=0.9, lmbda=0.8, value_network=critic, premium_params="targte")
 
@@ -336,12 +340,12 @@ def test_kappa_is_zero_on_deterministic_transitions():
         assert abs(mean_kappa) < 0.01 * 1.0, (seed, mean_kappa)
 
 
-def test_a_target_critic_needs_the_functional_loss():
+def test_a_target_head_needs_a_target_critic():
     actor = make_categorical_actor(2, in_features=3, num_cells=(8,))
     critic = make_risk_premium_critic(in_features=3, num_actions=2, num_cells=(8,))
-    with pytest.raises(ValueError, match="delay_value=True needs functional=True"):
-        RiskPremiumLoss(actor, critic, delay_value=True, functional=False)
-    RiskPremiumLoss(actor, critic, delay_value=False, functional=False)  # fine
+    with pytest.raises(ValueError, match="target_head=True .* needs delay_value=True"):
+        RiskPremiumLoss(actor, critic, target_head=True)
+    RiskPremiumLoss(actor, critic, delay_value=True, functional=False)  # fine
 
 
 @pytest.mark.long  # minutes: make test-long (docs/risk_measurements.md has the measured times)
@@ -731,8 +735,7 @@ def test_head_lr_scale_gives_the_event_head_its_own_adam_group_and_anneal_keeps_
     cfg = compose(["method=firl", *tiny, "optim.head_lr_scale=4"])
     _, _, loss, _ = build_modules(cfg, 0)
     optim = graph.make_optimizer(cfg, loss)
-    head = loss.critic_network_params["head_net"]
-    head_ids = {id(p) for p in head.values(True, True) if p.requires_grad}  # (not the RFF buffer)
+    head_ids = {id(p) for p in loss.critic_network.head_net.parameters()}  # (not the RFF buffer)
     rest, head = optim.param_groups
     assert {id(p) for p in head["params"]} == head_ids and not head_ids & {
         id(p) for p in rest["params"]

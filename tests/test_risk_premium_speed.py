@@ -95,3 +95,41 @@ def test_the_kernel_choice_is_read_at_construction_and_after_a_load(gamma, lmbda
     assert other._units == est._units
     td = est(_continuous_batch())
     torch.testing.assert_close(td["advantage"], other(_continuous_batch())["advantage"])
+
+
+def _premium_loss(seed=0, **kw):
+    from firl_torchrl.modules import make_tanh_normal_actor
+    from firl_torchrl.objectives import RiskPremiumLoss
+
+    torch.manual_seed(seed)
+    actor = make_tanh_normal_actor(action_dim=2, in_features=3, num_cells=(8,))
+    critic = make_risk_premium_critic(in_features=3, action_dim=2, num_cells=(8,))
+    return RiskPremiumLoss(actor, critic, delay_value=True, **kw)
+
+
+@pytest.mark.parametrize("functional", [False, True])
+def test_a_checkpoint_of_the_functional_loss_with_torchrl_target_params_loads(functional):
+    """A loss state saved before the plain target critic (functional, TorchRL's
+    ``target_critic_network_params`` holding V and the head) loads into today's loss, either
+    way it runs: the keys are renamed, the old target head's tensors dropped."""
+    saved = _premium_loss(seed=1, functional=False)
+    with torch.no_grad():
+        for p in saved.target_critic_network.parameters():
+            p.add_(0.25)
+    old = {}
+    for key, value in saved.state_dict().items():
+        for new, was in (
+            ("target_critic_network.", "target_critic_network_params."),
+            ("actor_network.", "actor_network_params."),
+            ("critic_network.", "critic_network_params."),
+        ):
+            if key.startswith(new):
+                key = was + key[len(new) :]
+                break
+        old[key] = value
+    old["target_critic_network_params.head_net.0.weight"] = torch.zeros(8, 5)  # the old head
+    loss = _premium_loss(seed=2, functional=functional)
+    assert not loss.functional or "critic_network_params.value_net.0.weight" in loss.state_dict()
+    loss.load_state_dict(old)
+    for a, b in zip(saved.state_dict().values(), loss.state_dict().values()):
+        assert torch.equal(a, b)

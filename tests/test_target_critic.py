@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import pytest
 import torch
+from tensordict import TensorDict
 from torchrl.objectives import SoftUpdate
 
 from conftest import TINY
+from firl_torchrl.objectives import ForeachSoftUpdate
 from firl_torchrl.recipes.config import RecipeError, compose
 from firl_torchrl.recipes.graph import make_target_updater
 from firl_torchrl.recipes.train import build_modules, train
@@ -24,7 +26,8 @@ def test_nested_methods_keep_a_polyak_target_critic(method):
     assert cfg.method.loss.delay_value is True and cfg.method.target_polyak == 0.98
     _, _, loss, _ = build_modules(cfg, 0)
     updater = make_target_updater(cfg, loss)
-    assert isinstance(updater, SoftUpdate)
+    # firl: its plain V-only target and one foreach lerp; dist_ppo: TorchRL's SoftUpdate
+    assert isinstance(updater, ForeachSoftUpdate if method == "firl" else SoftUpdate)
 
 
 @pytest.mark.parametrize("method", ["ppo", "ppo_finsler", "cvar_ppo"])
@@ -40,25 +43,45 @@ def test_the_target_trails_the_online_critic_by_polyak_averaging(tmp_path):
     cfg = compose(["method=firl", f"run_dir={tmp_path}", "max_iterations=2", *TINY])
     res = train(cfg)
     _, _, loss0, _ = build_modules(cfg, int(cfg.seed))
-    init = loss0.target_critic_network_params.clone()
+    init = TensorDict.from_module(loss0.target_critic_network).clone()
     ckpt = torch.load(tmp_path / "checkpoint.pt", weights_only=False)
     _, _, loss, _ = build_modules(cfg, int(cfg.seed))
-    # the updater copies the online critic into the target when it is made (train builds it
-    # before a resume loads the checkpoint, as here)
     updater = make_target_updater(cfg, loss)
     loss.load_state_dict(ckpt["loss"])
-    target = loss.target_critic_network_params.clone()
-    online = loss.critic_network_params.detach().clone()
+    target = TensorDict.from_module(loss.target_critic_network).clone()
+    assert set(target.keys()) == {"value_net"}  # V' only: the head has no target
+    online = TensorDict.from_module(loss.critic_network).select("value_net").detach().clone()
     moved = (target - init).abs().apply(lambda t: t.max().reshape(1))
     apart = (target - online).abs().apply(lambda t: t.max().reshape(1))
     assert any(float(v) > 0 for v in moved.values(True, True))
     assert any(float(v) > 0 for v in apart.values(True, True))
     updater.step()
     expected = target + (online - target) * (1.0 - 0.98)
-    after = loss.target_critic_network_params
+    after = TensorDict.from_module(loss.target_critic_network)
     for key, value in expected.items(True, True):
         torch.testing.assert_close(after.get(key), value, rtol=1e-5, atol=1e-6)
     assert res.iterations == 2
+
+
+def test_the_foreach_update_is_softupdate_bit_for_bit():
+    """firl's updater moves the target exactly as TorchRL's SoftUpdate moves one
+    (``target.lerp_(online, 1 - eps)`` on the TensorDict), and the loss runs functional=False."""
+    cfg = compose(["method=firl", "task=DirectionalTerrain-contour"])
+    assert cfg.method.loss.functional is False
+    _, _, loss, _ = build_modules(cfg, 0)
+    updater = make_target_updater(cfg, loss)
+    assert isinstance(updater, ForeachSoftUpdate) and updater.eps == 0.98
+    with torch.no_grad():
+        for p in loss.critic_network.value_net.parameters():
+            p.add_(torch.randn_like(p))
+    online = TensorDict.from_module(loss.critic_network).select("value_net")
+    expected = TensorDict.from_module(loss.target_critic_network).detach().clone()
+    for _ in range(3):
+        updater.step()
+        expected.lerp_(online.detach(), 1 - 0.98)  # SoftUpdate._step
+    after = TensorDict.from_module(loss.target_critic_network)
+    for key, value in expected.items(True, True):
+        assert torch.equal(after.get(key), value), key
 
 
 @pytest.mark.parametrize("value", [0.0, 1.0, 1.5, -0.1])

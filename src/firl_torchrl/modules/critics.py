@@ -17,6 +17,7 @@ treats them as samples. The key names are those of :mod:`firl_torchrl.keys`.
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -445,6 +446,12 @@ class RiskPremiumCritic(TensorDictModuleBase):
 
     def head(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Write the three head outputs at ``(x, a)`` (``[..., 1]`` each)."""
+        if self.head_net is None:
+            raise RuntimeError(
+                "this RiskPremiumCritic is a target copy without the event head "
+                "(target_copy(head=False)); build the loss with target_head=True "
+                "(method.loss.target_head=true) for a target head."
+            )
         obs = self._obs(tensordict)
         action = self._action(tensordict.get(self.action_key), obs)
         out = self.head_net(torch.cat((obs, action), -1))
@@ -456,6 +463,21 @@ class RiskPremiumCritic(TensorDictModuleBase):
         """Write ``V(x)`` (``value_key``); the head is :meth:`head`."""
         tensordict.set(self.value_key, self.value_net(self._obs(tensordict)))
         return tensordict
+
+    def target_copy(self, head: bool = False) -> RiskPremiumCritic:
+        """A frozen copy for a target critic: ``V`` (and the head when ``head``), every
+        parameter a copy with ``requires_grad=False``. Without the head, :meth:`head` of the
+        copy raises; calling it writes ``V(x)`` as this critic does."""
+        held = self.head_net
+        self.head_net = None  # (not copied when the target has no head)
+        try:
+            target = copy.deepcopy(self)
+        finally:
+            self.head_net = held
+        if head:
+            target.head_net = copy.deepcopy(held)
+        target.requires_grad_(False)
+        return target
 
 
 class RandomFourierFeatures(nn.Module):

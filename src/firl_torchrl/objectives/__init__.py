@@ -14,6 +14,7 @@ from firl_torchrl.objectives.losses import FiRLLoss, QuantileCriticLoss
 from firl_torchrl.objectives.nested import nested_cvar_advantage
 from firl_torchrl.objectives.premium import (
     EventReplayHook,
+    ForeachSoftUpdate,
     HeadEpochsHook,
     ReservoirWriter,
     RiskPremiumLoss,
@@ -32,6 +33,7 @@ __all__ = [
     "QuantileCriticLoss",
     "RiskPremiumGAE",
     "EventReplayHook",
+    "ForeachSoftUpdate",
     "HeadEpochsHook",
     "ReservoirWriter",
     "RiskPremiumLoss",

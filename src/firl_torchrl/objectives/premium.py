@@ -41,6 +41,7 @@ mean, so the premium counts only the event's tail (``docs/risk.md``).
 from __future__ import annotations
 
 import math
+import weakref
 from contextlib import nullcontext
 from dataclasses import dataclass
 
@@ -76,6 +77,7 @@ __all__ = [
     "PREMIUM_TARGET",
     "EVENT_MEMORY_WRITERS",
     "EventReplayHook",
+    "ForeachSoftUpdate",
     "HeadEpochsHook",
     "ReservoirWriter",
     "RiskPremiumGAE",
@@ -179,8 +181,14 @@ class RiskPremiumLoss(RiskClipPPOLoss):
             each epoch. The switch is :attr:`train_head`, set per epoch by a
             :class:`HeadEpochsHook` from :meth:`batch_hooks`. It cuts the head's share of the
             update (its forward, backward and Adam step) to ``head_epochs / epochs``.
-        delay_value: keep a target critic (``target_critic_network_params``, moved by
-            TorchRL's ``SoftUpdate``) for the head's bootstrap ``V'(x')``.
+        delay_value: keep a target critic for the head's bootstrap ``V'(x')``:
+            :attr:`target_critic_network`, a frozen copy of ``V`` (a plain module, outside
+            the functional parameters, so the loss may run ``functional=False``), moved by the
+            :class:`ForeachSoftUpdate` of :meth:`make_target_updater` after each optimiser
+            step. The estimator reads it as ``target_network=``.
+        target_head: the target critic holds the event head as well (what the estimator's
+            ``premium_params="target"`` reads kappa from). Defaults to ``False``: only ``V'``,
+            which is all the default estimator reads.
         loss_critic_type: ClipPPOLoss's (default ``"l2"``: least squares).
         clip_epsilon, entropy_bonus, entropy_coeff, critic_coeff, normalize_advantage,
         separate_losses, reduction, device, ...: as in ClipPPOLoss.
@@ -256,6 +264,7 @@ class RiskPremiumLoss(RiskClipPPOLoss):
         event_replay_writer: str = "fifo",
         head_epochs: int | None = None,
         delay_value: bool = False,
+        target_head: bool = False,
         loss_critic_type: str = "l2",
         **kwargs,
     ):
@@ -271,11 +280,10 @@ class RiskPremiumLoss(RiskClipPPOLoss):
                 f"premium_coeff must be a non-negative number, got premium_coeff={premium_coeff!r}."
             )
         self._alpha = check_alpha(alpha)
-        if delay_value and kwargs.get("functional", True) is False:
+        if target_head and not delay_value:
             raise ValueError(
-                "delay_value=True needs functional=True: the target critic is a copy of the "
-                "loss's functional critic parameters (TorchRL's SoftUpdate moves it); drop "
-                "functional=False or set delay_value=False."
+                "target_head=True keeps the event head in the target critic, which needs "
+                "delay_value=True; set delay_value=True or drop target_head."
             )
         super().__init__(actor_network, critic_network, loss_critic_type=loss_critic_type, **kwargs)
         self.premium_coeff = coeff
@@ -320,9 +328,41 @@ class RiskPremiumLoss(RiskClipPPOLoss):
             if event_replay
             else None
         )
-        self.delay_value = delay_value
-        if delay_value:
-            self._make_target_critic()
+        self.delay_value, self.target_head = bool(delay_value), bool(target_head)
+        #: the target critic (``delay_value``): a frozen copy of ``V`` (and of the head with
+        #: ``target_head``), moved by :meth:`make_target_updater`'s updater
+        self.target_critic_network = (
+            critic_network.target_copy(head=self.target_head) if delay_value else None
+        )
+        self.register_load_state_dict_pre_hook(_PremiumStateKeys(self))
+
+    def make_target_updater(self, eps: float) -> ForeachSoftUpdate:
+        """The Polyak update of :attr:`target_critic_network` after each optimiser step,
+        ``theta' <- eps * theta' + (1 - eps) * theta`` (TorchRL's ``SoftUpdate(eps=...)``
+        rule), as one ``torch._foreach_lerp_`` over the target's tensors.
+
+        Raises:
+            RuntimeError: the loss has no target critic (``delay_value=False``).
+        """
+        if self.target_critic_network is None:
+            raise RuntimeError(
+                "make_target_updater: this RiskPremiumLoss has no target critic; build it "
+                "with delay_value=True."
+            )
+        target = self.target_critic_network
+        names = [n for n, _ in target.named_parameters()]
+        if self.functional:
+            online = [self.critic_network_params.get(tuple(n.split("."))) for n in names]
+        else:
+            online = dict(self.critic_network.named_parameters())
+            online = [online[n] for n in names]
+        return ForeachSoftUpdate(online, list(target.parameters()), eps=eps)
+
+    def target_estimator_kwargs(self) -> dict:
+        """What the value estimator takes for the target critic: ``{"target_network": ...}``
+        with one, else ``{}``."""
+        net = self.target_critic_network
+        return {} if net is None else {"target_network": net}
 
     @property
     def alpha(self) -> float:
@@ -451,7 +491,7 @@ class RiskPremiumLoss(RiskClipPPOLoss):
             self.value_estimator(
                 tensordict,
                 params=self.critic_network_params.detach() if self.functional else None,
-                target_params=getattr(self, "target_critic_network_params", None),
+                **self.target_estimator_kwargs(),
             )
         td_out = super().forward(tensordict)
         if self.train_head:
@@ -463,6 +503,90 @@ class RiskPremiumLoss(RiskClipPPOLoss):
         kappa = tensordict.get(k.kappa, None)
         td_out.set("kappa", kappa.detach().mean() if kappa is not None else torch.zeros(()))
         return td_out
+
+
+class ForeachSoftUpdate:
+    r"""Polyak averaging of a target network, TorchRL's ``SoftUpdate`` rule as one call:
+    ``step()`` runs ``torch._foreach_lerp_(targets, sources, 1 - eps)``, i.e.
+    ``theta' <- eps * theta' + (1 - eps) * theta`` for every pair, the same float operation
+    as ``SoftUpdate`` (``lerp_`` with weight ``1 - eps``) without its Python loop over a
+    TensorDict. Built by :meth:`RiskPremiumLoss.make_target_updater`.
+
+    Args:
+        sources, targets: the online and the target tensors, pairwise (same shapes).
+        eps: the Polyak factor in ``(0, 1)``, per call of :meth:`step`.
+
+    Examples:
+        >>> import torch
+        >>> src, tgt = [torch.ones(2)], [torch.zeros(2)]
+        >>> ForeachSoftUpdate(src, tgt, eps=0.75).step()
+        >>> tgt[0]
+        tensor([0.2500, 0.2500])
+    """
+
+    def __init__(self, sources: list, targets: list, eps: float) -> None:
+        if len(sources) != len(targets) or any(
+            s.shape != t.shape for s, t in zip(sources, targets)
+        ):
+            raise ValueError("ForeachSoftUpdate: sources and targets must pair up by shape.")
+        if not 0.0 < float(eps) < 1.0:
+            raise ValueError(f"eps must lie in (0, 1) (the Polyak factor), got eps={eps!r}.")
+        self.eps = float(eps)
+        self._weight = 1 - self.eps  # (as SoftUpdate: lerp_ by 1 - eps)
+        self._sources, self._targets = list(sources), list(targets)
+
+    @torch.no_grad()
+    def step(self) -> None:
+        """One Polyak step of every target tensor towards its source."""
+        torch._foreach_lerp_(self._targets, self._sources, self._weight)
+
+    @torch.no_grad()
+    def init_(self) -> None:
+        """Copy the sources into the targets."""
+        torch._foreach_copy_(self._targets, self._sources)
+
+    def state_dict(self) -> dict:
+        """Nothing beyond the target tensors, which the loss's ``state_dict`` holds."""
+        return {}
+
+    def load_state_dict(self, state_dict: dict) -> None:
+        return None
+
+    def __repr__(self) -> str:
+        return f"ForeachSoftUpdate(eps={self.eps}, tensors={len(self._targets)})"
+
+
+class _PremiumStateKeys:
+    """``load_state_dict`` pre-hook of :class:`RiskPremiumLoss`: reads the state of a loss
+    saved before the plain target critic (checkpoints of runs before 2026-12-25, whose loss
+    was functional with TorchRL's ``target_critic_network_params``): ``*_network_params.``
+    keys go to ``*_network.`` when the loss is not functional (and back when it is), the
+    target's to ``target_critic_network.``; the old target head's tensors are dropped when the
+    target keeps ``V`` only."""
+
+    def __init__(self, loss: RiskPremiumLoss) -> None:
+        self._loss = weakref.ref(loss)
+
+    def __call__(self, module, state_dict, prefix, *args) -> None:
+        loss = self._loss()
+        if loss is None:
+            return
+        old_target = prefix + "target_critic_network_params."
+        renames = {old_target: prefix + "target_critic_network."}
+        for name in ("actor_network", "critic_network"):
+            functional, plain = prefix + name + "_params.", prefix + name + "."
+            src, dst = (plain, functional) if loss.functional else (functional, plain)
+            renames[src] = dst
+        for key in list(state_dict):
+            for src, dst in renames.items():
+                if key.startswith(src):
+                    value = state_dict.pop(key)
+                    if src == old_target and not loss.target_head:
+                        rest = key[len(src) :]
+                        if not rest.startswith("value_net."):
+                            break  # the old target head: nothing reads it now
+                    state_dict[dst + key[len(src) :]] = value
+                    break
 
 
 class ReservoirWriter(RoundRobinWriter):

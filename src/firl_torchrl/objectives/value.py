@@ -882,6 +882,7 @@ class RiskPremiumGAE(RiskEstimatorBase):
         *,
         params: TensorDictBase | None = None,
         target_params: TensorDictBase | None = None,
+        target_network: TensorDictModuleBase | None = None,
         time_dim: int | None = None,
     ) -> TensorDictBase:
         """Write the advantage and the targets (see the class docstring).
@@ -893,7 +894,12 @@ class RiskPremiumGAE(RiskEstimatorBase):
 
         Keyword Args:
             params: functional critic parameters (detached here).
-            target_params: parameters of the target critic for the head's ``y`` targets.
+            target_network: the target critic for the head's ``y`` targets, a module called
+                as the critic is (:meth:`RiskPremiumCritic.target_copy
+                <firl_torchrl.modules.RiskPremiumCritic.target_copy>`, what
+                :class:`~firl_torchrl.objectives.RiskPremiumLoss` keeps with ``delay_value``).
+            target_params: instead of ``target_network``, functional parameters of the whole
+                critic (V and the head) for it.
             time_dim: overrides the time dimension.
         """
         self._check_time_dim(tensordict)
@@ -909,20 +915,31 @@ class RiskPremiumGAE(RiskEstimatorBase):
         net = self.value_network
         if params is not None:
             params = params.detach()
+        if target_network is not None and target_params is not None:
+            raise ValueError("pass target_network or target_params, not both.")
         with torch.no_grad():
             cur = tensordict.select(*net.in_keys, strict=False).copy()
             if self.premium_params == "target":
-                if target_params is None:
+                if target_params is None and target_network is None:
                     raise ValueError(
                         "premium_params='target' reads kappa from the target critic's head, "
-                        "but no target_params were given; build the loss with "
-                        "delay_value=True (method.loss.delay_value=true) or set "
+                        "but no target critic was given; build the loss with "
+                        "delay_value=True, target_head=True (method.loss.delay_value=true "
+                        "method.loss.target_head=true) or set premium_params='online'."
+                    )
+                if target_network is not None and getattr(target_network, "head_net", 1) is None:
+                    raise ValueError(
+                        "premium_params='target' reads kappa from the target critic's head, "
+                        "but this target critic keeps V only; build the loss with "
+                        "target_head=True (method.loss.target_head=true) or set "
                         "premium_params='online'."
                     )
-                head_params = target_params.detach()
+            cur = self._call_net(net, cur, params)
+            if self.premium_params == "target" and target_network is not None:
+                cur = target_network.head(cur)
             else:
-                head_params = params
-            cur = self._call_net(net, self._call_net(net, cur, params), head_params, "head")
+                head_params = params if self.premium_params == "online" else target_params.detach()
+                cur = self._call_net(net, cur, head_params, "head")
             value = cur.get(net.value_key)
             if value.shape != reward.shape:
                 raise RuntimeError(
@@ -931,11 +948,14 @@ class RiskPremiumGAE(RiskEstimatorBase):
                 )
             obs_next = nxt.select(*net.obs_keys)
             next_value = self._call_net(net, obs_next.copy(), params).get(net.value_key)
-            next_target = (
-                next_value
-                if target_params is None
-                else self._call_net(net, obs_next.copy(), target_params.detach()).get(net.value_key)
-            )
+            if target_network is not None:
+                next_target = target_network(obs_next.copy()).get(net.value_key)
+            elif target_params is not None:
+                next_target = self._call_net(net, obs_next.copy(), target_params.detach()).get(
+                    net.value_key
+                )
+            else:
+                next_target = next_value
             if self._alpha == 1.0:
                 kappa = torch.zeros_like(reward)
             else:

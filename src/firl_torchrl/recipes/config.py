@@ -231,6 +231,7 @@ class RiskPremiumLossConfig(LossConfig):
     event_replay_writer: str = "fifo"
     head_epochs: int | None = None
     delay_value: bool = False
+    target_head: bool = False
     clip_epsilon: float = 0.2
     entropy_bonus: bool = True
     entropy_coeff: float | None = None

@@ -581,14 +581,17 @@ def make_value_estimator(cfg: DictConfig, critic: TensorDictModule):
 
 
 def make_target_updater(cfg: DictConfig, loss: nn.Module):
-    """TorchRL's :class:`~torchrl.objectives.SoftUpdate` of the loss's target critic, or ``None``.
+    """The Polyak update of the loss's target critic, or ``None``.
 
     A loss built with ``delay_value=True`` (``method.loss.delay_value``) keeps a target copy
     of its critic; the value estimator then bootstraps ``V(x')`` from it and after every
     optimiser step the copy moves by Polyak averaging,
     ``theta_target <- eps * theta_target + (1 - eps) * theta`` with
-    ``eps = method.target_polyak`` (default 0.995). Without ``delay_value`` (every GAE method)
-    nothing changes and this returns ``None``.
+    ``eps = method.target_polyak`` (default 0.995). A loss with its own
+    ``make_target_updater`` (:class:`~firl_torchrl.objectives.RiskPremiumLoss`: a plain
+    ``V``-only target module, one ``torch._foreach_lerp_`` per step) builds it; the others get
+    TorchRL's :class:`~torchrl.objectives.SoftUpdate`. Without ``delay_value`` (every GAE
+    method) nothing changes and this returns ``None``.
     """
     if not getattr(loss, "delay_value", False):
         return None
@@ -600,6 +603,8 @@ def make_target_updater(cfg: DictConfig, loss: nn.Module):
             f"method.target_polyak must lie in (0, 1) (the Polyak factor of the target critic), "
             f"got {eps!r}; e.g. method.target_polyak=0.995."
         )
+    if hasattr(loss, "make_target_updater"):
+        return loss.make_target_updater(eps)
     return SoftUpdate(loss, eps=eps)
 
 

@@ -290,8 +290,8 @@ def train_tabular_premium(
     )
     loss.set_keys(event=event_key)
     loss.make_value_estimator(gamma=gamma, lmbda=lmbda)
-    target = SoftUpdate(loss, eps=polyak) if delay else None
-    tp = {"target_params": loss.target_critic_network_params} if delay else {}
+    target = loss.make_target_updater(polyak) if delay else None
+    tp = loss.target_estimator_kwargs()
     params = [p for p in (critic.parameters() if fixed_policy is not None else loss.parameters())]
     optim = torch.optim.Adam([p for p in params if p.requires_grad], lr=lr)
     collector = Collector(

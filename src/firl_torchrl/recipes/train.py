@@ -503,7 +503,8 @@ def _update_epoch(
     """One epoch of minibatch updates on ``data``; adds the loss's scalars to ``sums``
     (``{key: [sum, count]}``: a key that only some minibatches output, such as
     ``loss_premium`` with ``head_epochs``, is averaged over those);
-    ``target_updater`` (TorchRL's ``SoftUpdate``) moves the target critic after each step;
+    ``target_updater`` (:func:`~firl_torchrl.recipes.graph.make_target_updater`) moves the
+    target critic after each step;
     ``loss_fn`` (:func:`~firl_torchrl.recipes.speed.loss_and_total` of ``loss_module`` by
     default, or its :func:`~firl_torchrl.recipes.speed.compile_loss`) computes each minibatch's loss output and total."""
     loss_fn = loss_fn or speed.loss_and_total(loss_module)
@@ -639,11 +640,12 @@ def train(cfg: DictConfig) -> TrainResult:
     loss_fn = speed.compile_loss(loss_module) if use_compile else speed.loss_and_total(loss_module)
     optim = graph.make_optimizer(cfg, loss_module)
     target_updater = graph.make_target_updater(cfg, loss_module)
-    target_params = (
-        {}
-        if target_updater is None
-        else {"target_params": loss_module.target_critic_network_params}
-    )
+    if target_updater is None:
+        target_params = {}
+    elif hasattr(loss_module, "target_estimator_kwargs"):  # firl: the plain target module
+        target_params = loss_module.target_estimator_kwargs()
+    else:
+        target_params = {"target_params": loss_module.target_critic_network_params}
 
     try:
         run_dir.mkdir(parents=True, exist_ok=True)

@@ -43,6 +43,9 @@ loss:
   # layout, but 2 of 10 DirectionalTerrain seeds stall at the demo budget (0 of 10 at 0.03)
   entropy_coeff: ${task.firl.entropy_coeff}
   delay_value: true
+  # the target critic is a plain V-only module beside the networks (RiskPremiumLoss), so the
+  # loss calls its networks directly, as ppo_finsler does
+  functional: false
   loss_critic_type: l2
 value:
   alpha: ${method.loss.alpha}
