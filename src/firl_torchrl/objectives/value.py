@@ -875,6 +875,32 @@ class RiskPremiumGAE(RiskEstimatorBase):
                 return torch.zeros_like(logit)
             return two_point_kappa(torch.sigmoid(logit), y_event, y_other, self._alpha, check=False)
 
+    def _critic_outputs(self, cur, obs_next, params, target_network, target_params):
+        """``V(x)``, ``V(x')``, the target's ``V'(x')`` and the head's three outputs at
+        ``(x, a)``. ``V(x)`` and ``V(x')`` come from one call on the stacked ``[x; x']``, as
+        TorchRL's GAE does (the critic is row-wise, so each row is what a call on its own
+        half gives)."""
+        net = self.value_network
+        n = cur.batch_size[0]
+        both = torch.cat([cur.select(*net.obs_keys), obs_next], 0)
+        v = self._call_net(net, both, params).get(net.value_key)
+        value, next_value = v[:n], v[n:]
+        if self.premium_params == "target" and target_network is not None:
+            out = target_network.head(cur)
+        else:
+            head_params = params if self.premium_params == "online" else target_params.detach()
+            out = self._call_net(net, cur, head_params, "head")
+        head = tuple(out.get(key) for key in _head_keys_of(net))
+        if target_network is not None:
+            next_target = target_network(obs_next.copy()).get(net.value_key)
+        elif target_params is not None:
+            next_target = self._call_net(net, obs_next.copy(), target_params.detach()).get(
+                net.value_key
+            )
+        else:
+            next_target = next_value
+        return value, next_value, next_target, head
+
     @dispatch
     def forward(
         self,
@@ -934,32 +960,19 @@ class RiskPremiumGAE(RiskEstimatorBase):
                         "target_head=True (method.loss.target_head=true) or set "
                         "premium_params='online'."
                     )
-            cur = self._call_net(net, cur, params)
-            if self.premium_params == "target" and target_network is not None:
-                cur = target_network.head(cur)
-            else:
-                head_params = params if self.premium_params == "online" else target_params.detach()
-                cur = self._call_net(net, cur, head_params, "head")
-            value = cur.get(net.value_key)
+            obs_next = nxt.select(*net.obs_keys)
+            value, next_value, next_target, head = self._critic_outputs(
+                cur, obs_next, params, target_network, target_params
+            )
             if value.shape != reward.shape:
                 raise RuntimeError(
                     f"the critic's V {tuple(value.shape)} does not match the reward "
                     f"{tuple(reward.shape)}: expected [..., 1]."
                 )
-            obs_next = nxt.select(*net.obs_keys)
-            next_value = self._call_net(net, obs_next.copy(), params).get(net.value_key)
-            if target_network is not None:
-                next_target = target_network(obs_next.copy()).get(net.value_key)
-            elif target_params is not None:
-                next_target = self._call_net(net, obs_next.copy(), target_params.detach()).get(
-                    net.value_key
-                )
-            else:
-                next_target = next_value
             if self._alpha == 1.0:
                 kappa = torch.zeros_like(reward)
             else:
-                logit, y_other, y_event = (cur.get(key) for key in _head_keys_of(net))
+                logit, y_other, y_event = head
                 kappa = two_point_kappa(
                     torch.sigmoid(logit), y_event, y_other, self._alpha, check=False
                 )
