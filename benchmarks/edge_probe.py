@@ -88,7 +88,7 @@ def probe(run: str) -> list[str]:
         td = env.rollout(300, actor, break_when_any_done=False).reshape(-1)
     env.close()
     pairs = TensorDict({"observation": td["observation"], "action": td["action"]}, td.batch_size)
-    with loss.critic_network_params.to_module(loss.critic_network):
+    with torch.no_grad():
         h = loss.critic_network.head(pairs)
     keys = loss.critic_network.head_keys
     p = torch.sigmoid(h.get(keys[0])).squeeze(-1)
@@ -108,8 +108,7 @@ def probe(run: str) -> list[str]:
     with set_exploration_type(ExplorationType.RANDOM):
         td = env.rollout(300, actor, break_when_any_done=False)
     env.close()
-    target = getattr(loss, "target_critic_network_params", None)
-    est(td, params=loss.critic_network_params, target_params=target)
+    est(td, **loss.target_estimator_kwargs())
     o = td["observation"]
     eps = (torch.atanh(td["action"].clamp(-0.999999, 0.999999)) - td["loc"]) / td["scale"]
     adv = td["advantage"].squeeze(-1)
@@ -140,7 +139,7 @@ def probe(run: str) -> list[str]:
             ],
             -1,
         )
-        with loss.critic_network_params.to_module(loss.critic_network):
+        with torch.no_grad():
             v = loss.critic_network(TensorDict({"observation": obs}, [n]))["state_value"].squeeze(
                 -1
             )

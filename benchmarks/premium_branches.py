@@ -47,19 +47,19 @@ def branches(run_dir: str, seed: int = 0, steps: int = 200, envs: int = 128) -> 
     nxt = td["next", "observation"][:, :2]
     inside = torch.hypot(nxt[:, 0] - cx, nxt[:, 1] - cy) < r
     td = td[inside]
-    head_params = (
-        loss.target_critic_network_params
+    head_critic = (
+        loss.target_critic_network
         if getattr(est, "premium_params", "online") == "target"
-        else loss.critic_network_params
+        else loss.critic_network
     )
     pairs = TensorDict({"observation": td["observation"], "action": td["action"]}, td.batch_size)
-    with head_params.to_module(loss.critic_network):
-        h = loss.critic_network.head(pairs)
+    with torch.no_grad():
+        h = head_critic.head(pairs)
     keys = loss.critic_network.head_keys
     p_hat = torch.sigmoid(h.get(keys[0])).squeeze(-1)
     y_other_hat, y_event_hat = (h.get(k).squeeze(-1) for k in keys[1:])
-    with loss.target_critic_network_params.to_module(loss.critic_network):
-        v_next = loss.critic_network(
+    with torch.no_grad():
+        v_next = loss.target_critic_network(
             TensorDict({"observation": td["next", "observation"]}, td.batch_size)
         )["state_value"].squeeze(-1)
     term = td["next", "terminated"].squeeze(-1).float()

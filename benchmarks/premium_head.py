@@ -78,6 +78,7 @@ def _v(
     return [
         f"++task.train_env_kwargs.start_noise={start_noise}",
         f"method.value.premium_params={premium}",
+        f"method.loss.target_head={'true' if premium == 'target' else 'false'}",
         f"method.event_head.logit_init={logit_init}",
         f"ppo.lmbda={lmbda}",
         f"method.target_polyak={polyak}",
@@ -276,8 +277,8 @@ def probe(run_dir: str, seed: int, steps: int = 200, envs: int = 128) -> dict:
     out = {}
     # the head the estimator reads kappa from (the target critic's with premium_params=target)
     target = getattr(est, "premium_params", "online") == "target"
-    params = loss.target_critic_network_params if target else loss.critic_network_params
-    with params.to_module(loss.critic_network):
+    critic = loss.target_critic_network if target else loss.critic_network
+    with torch.no_grad():  # (the head read from the critic module itself)
         for mode, et in (("stoch", ExplorationType.RANDOM), ("det", ExplorationType.DETERMINISTIC)):
             with set_exploration_type(et):
                 td = env.rollout(steps, actor, break_when_any_done=False)
@@ -285,9 +286,9 @@ def probe(run_dir: str, seed: int, steps: int = 200, envs: int = 128) -> dict:
             pairs = TensorDict(
                 {"observation": td["observation"], "action": td["action"]}, td.batch_size
             )
-            h = loss.critic_network.head(pairs.clone())
+            h = critic.head(pairs.clone())
             p_hat = torch.sigmoid(h.get(loss.critic_network.head_keys[0])).squeeze(-1)
-            kappa = est.premium(pairs.clone(), params=params).squeeze(-1)
+            kappa = est.premium(pairs.clone(), network=critic).squeeze(-1)
             nxt = td["next", "observation"][:, :2]
             d = torch.hypot(nxt[:, 0] - cx, nxt[:, 1] - cy)
             inside, far = d < r, d >= r + 1.0
@@ -340,8 +341,8 @@ def probe(run_dir: str, seed: int, steps: int = 200, envs: int = 128) -> dict:
         pairs = TensorDict(
             {"observation": obs, "action": torch.tensor([[1.0, 0.0]]).expand(n, 2)}, [n]
         )
-        with params.to_module(loss.critic_network):
-            h = loss.critic_network.head(pairs)
+        with torch.no_grad():
+            h = critic.head(pairs)
         p_hat = torch.sigmoid(h.get(loss.critic_network.head_keys[0])).squeeze(-1)
         nx = xs + 1.5 * float(base.dt)
         d = torch.hypot(nx - cx, torch.full_like(nx, yv) - cy)

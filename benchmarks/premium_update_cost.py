@@ -65,7 +65,12 @@ def _update(arm: str, split: bool = False):
     data = next(iter(collector))
     collector.shutdown()
     target = graph.make_target_updater(cfg, loss)
-    target_params = {} if target is None else {"target_params": loss.target_critic_network_params}
+    if hasattr(loss, "target_estimator_kwargs"):  # firl: its plain target module
+        target_params = loss.target_estimator_kwargs()
+    else:
+        target_params = (
+            {} if target is None else {"target_params": loss.target_critic_network_params}
+        )
     optim = graph.make_optimizer(cfg, loss)
     loss_fn = speed.compile_loss(loss) if cfg.compile else speed.loss_and_total(loss)
     if getattr(loss, "event_memory", None) is not None:

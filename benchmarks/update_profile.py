@@ -84,7 +84,10 @@ def recipe_profile(method: str, overrides: list[str], rounds: int) -> dict[str, 
     actor, _, loss, advantage = build_modules(cfg, 0)
     optim = graph.make_optimizer(cfg, loss)
     target = graph.make_target_updater(cfg, loss)
-    tp = {} if target is None else {"target_params": loss.target_critic_network_params}
+    if hasattr(loss, "target_estimator_kwargs"):  # firl: its plain target module
+        tp = loss.target_estimator_kwargs()
+    else:
+        tp = {} if target is None else {"target_params": loss.target_critic_network_params}
     collector = graph.make_collector(cfg, actor, 0, total_frames=fpb * 4)
     compiled = compile_loss(loss) if check_compile(cfg) else None
     stream = iter(collector)
@@ -255,7 +258,10 @@ def cpu_floor(rounds: int = 3) -> None:
         collector = graph.make_collector(cfg, actor, 0)
         data = next(iter(collector))
         collector.shutdown()
-        tp = {"target_params": loss.target_critic_network_params}
+        if hasattr(loss, "target_estimator_kwargs"):  # firl: its plain target module
+            tp = loss.target_estimator_kwargs()
+        else:
+            tp = {"target_params": loss.target_critic_network_params}
         with torch.no_grad():
             adv(data, **(tp if getattr(loss, "delay_value", False) else {}))
         fn = compile_loss(loss)

@@ -865,11 +865,17 @@ class RiskPremiumGAE(RiskEstimatorBase):
         k = self.tensor_keys
         return [k.advantage, k.value_target, k.value, k.kappa, k.premium_target]
 
-    def premium(self, tensordict: TensorDictBase, params=None) -> torch.Tensor:
-        """``kappa(x, a)`` ``[..., 1]`` of the head at the input's pairs (no gradients)."""
+    def premium(self, tensordict: TensorDictBase, params=None, network=None) -> torch.Tensor:
+        """``kappa(x, a)`` ``[..., 1]`` of the head at the input's pairs (no gradients): the
+        estimator's critic's (with the functional ``params`` when given), or the head of
+        ``network`` (a target copy with a head, ``RiskPremiumLoss(target_head=True)``)."""
         net = self.value_network
         with torch.no_grad():
-            out = self._call_net(net, tensordict.select(*net.in_keys, strict=False), params, "head")
+            pairs = tensordict.select(*net.in_keys, strict=False)
+            if network is not None:
+                out = network.head(pairs)
+            else:
+                out = self._call_net(net, pairs, params, "head")
             logit, y_other, y_event = (out.get(k) for k in _head_keys_of(net))
             if self._alpha == 1.0:
                 return torch.zeros_like(logit)
