@@ -2,7 +2,10 @@
 
 * ``method.loss.functional=false`` (TorchRL's ``ClipPPOLoss`` calls the actor and critic
   directly instead of swapping a parameter TensorDict into them at every call): the same
-  computation, so bit-equal. The scalar-critic PPO recipes (ppo, ppo_finsler) use it.
+  computation, so bit-equal. The scalar-critic PPO recipes (ppo, ppo_finsler) and firl (its
+  target critic a plain module beside the loss) use it.
+* ``compile=true`` compiles firl's estimator's network part as well
+  (:func:`~firl_torchrl.recipes.speed.compile_estimator`): equal within float32 rounding.
 * ``optim.fused=true`` (torch's fused CPU Adam kernel): the same update rule in another
   order of float32 operations, so equal within a stated tolerance, not bit for bit.
 """
@@ -11,6 +14,7 @@ from __future__ import annotations
 
 import pytest
 import torch
+from tensordict import TensorDict
 
 from conftest import TINY
 from firl_torchrl.recipes import RecipeError, compose, train
@@ -30,13 +34,13 @@ def _params(res) -> dict[str, torch.Tensor]:
     }
 
 
-@pytest.mark.parametrize("method", ["ppo", "ppo_finsler"])
+@pytest.mark.parametrize("method", ["ppo", "ppo_finsler", "firl"])
 def test_the_scalar_ppo_recipes_run_torchrls_loss_non_functionally(method):
     cfg = compose([f"method={method}", *RUN])
     assert cfg.method.loss.functional is False
 
 
-@pytest.mark.parametrize("method", ["ppo", "ppo_finsler"])
+@pytest.mark.parametrize("method", ["ppo", "ppo_finsler", "firl"])
 def test_a_non_functional_ppo_loss_trains_bit_for_bit_like_the_functional_one(tmp_path, method):
     a = _train(tmp_path, "functional", f"method={method}", "method.loss.functional=true")
     b = _train(tmp_path, "direct", f"method={method}", "method.loss.functional=false")
@@ -163,3 +167,45 @@ def test_epoch_minibatches_are_torchrls_replay_buffer_batches_rng_included():
     ours = run(lambda: epoch_minibatches(data, 32))
     theirs = run(torchrl_epoch)
     assert len(ours) == len(theirs) and all(torch.equal(a, b) for a, b in zip(ours, theirs))
+
+
+def test_the_compiled_premium_estimator_equals_the_eager_one_within_float32_rounding():
+    """compile=true: firl's estimator runs its network part (V on [x; x'], the head, the
+    target's V', kappa, y) compiled and TorchRL's GAE kernel eager; the other estimators are
+    left as they are."""
+    from firl_torchrl.recipes.speed import compile_estimator
+    from firl_torchrl.recipes.train import build_modules
+
+    cfg = compose(["method=firl", *RUN])
+    _, _, loss, est = build_modules(cfg, 0)
+    cfg_ppo = compose(["method=ppo", *RUN])
+    _, _, _, gae = build_modules(cfg_ppo, 0)
+    assert compile_estimator(gae) is gae and not hasattr(gae, "compile_terms")
+    g = torch.Generator().manual_seed(0)
+    B, T = 4, 16
+    obs = est.value_network.obs_keys[0]
+    D = loss.critic_network.value_net[0].in_features
+    A = loss.critic_network.action_dim
+    done = torch.rand(B, T, 1, generator=g) < 0.1
+    td = TensorDict(
+        {
+            obs: torch.randn(B, T, D, generator=g),
+            "action": torch.rand(B, T, A, generator=g) * 2 - 1,
+            "next": {
+                obs: torch.randn(B, T, D, generator=g),
+                "reward": torch.randn(B, T, 1, generator=g),
+                "done": done,
+                "terminated": done.clone(),
+                "task": {"fall": done.clone()},
+            },
+        },
+        [B, T],
+    )
+    kw = loss.target_estimator_kwargs()
+    with torch.no_grad():
+        eager = est(td.clone(), **kw)
+        assert compile_estimator(est) is est and est._compiled_terms is not None
+        fast = est(td.clone(), **kw)
+    for key in ("advantage", "value_target", "state_value", ("premium", "kappa")):
+        torch.testing.assert_close(fast[key], eager[key], rtol=1e-5, atol=1e-6, msg=str(key))
+    torch.testing.assert_close(fast["premium", "target"], eager["premium", "target"])

@@ -838,6 +838,8 @@ class RiskPremiumGAE(RiskEstimatorBase):
         self.vectorized = vectorized
         self.time_dim = time_dim
         self.premium_params = premium_params
+        #: :meth:`compile_terms`' compiled network part, ``None`` while eager
+        self._compiled_terms = None
 
     @property
     def alpha(self) -> float:
@@ -880,6 +882,40 @@ class RiskPremiumGAE(RiskEstimatorBase):
             if self._alpha == 1.0:
                 return torch.zeros_like(logit)
             return two_point_kappa(torch.sigmoid(logit), y_event, y_other, self._alpha, check=False)
+
+    def _terms(
+        self, cur, obs_next, reward, terminated, gamma, params, target_network, target_params
+    ):
+        """The network part of :meth:`forward`, before TorchRL's GAE kernel: ``V(x)``,
+        ``V(x')``, ``kappa`` and the head's target ``y`` (what :meth:`compile_terms`
+        compiles)."""
+        value, next_value, next_target, head = self._critic_outputs(
+            cur, obs_next, params, target_network, target_params
+        )
+        if value.shape != reward.shape:
+            raise RuntimeError(
+                f"the critic's V {tuple(value.shape)} does not match the reward "
+                f"{tuple(reward.shape)}: expected [..., 1]."
+            )
+        if self._alpha == 1.0:
+            kappa = torch.zeros_like(reward)
+        else:
+            logit, y_other, y_event = head
+            kappa = two_point_kappa(
+                torch.sigmoid(logit), y_event, y_other, self._alpha, check=False
+            )
+        not_term = (~terminated.bool()).to(reward.dtype)
+        y = reward + gamma * not_term * next_target
+        return value, next_value, kappa, y
+
+    def compile_terms(self, **compile_kwargs) -> RiskPremiumGAE:
+        """``torch.compile`` the network part of each call (:meth:`_terms`: ``V`` on
+        ``[x; x']``, the head, the target's ``V'``, ``kappa``, ``y``), the recipes' fast path
+        (``compile=true``). TorchRL's GAE kernel after it stays eager: it splits the batch
+        into trajectories at ``done``, a shape that changes with every batch. The values equal
+        the eager ones within float32 rounding. Returns ``self``."""
+        self._compiled_terms = torch.compile(self._terms, **compile_kwargs)
+        return self
 
     def _critic_outputs(self, cur, obs_next, params, target_network, target_params):
         """``V(x)``, ``V(x')``, the target's ``V'(x')`` and the head's three outputs at
@@ -967,27 +1003,14 @@ class RiskPremiumGAE(RiskEstimatorBase):
                         "premium_params='online'."
                     )
             obs_next = nxt.select(*net.obs_keys)
-            value, next_value, next_target, head = self._critic_outputs(
-                cur, obs_next, params, target_network, target_params
+            terms = self._compiled_terms or self._terms
+            value, next_value, kappa, y = terms(
+                cur, obs_next, reward, terminated, gamma, params, target_network, target_params
             )
-            if value.shape != reward.shape:
-                raise RuntimeError(
-                    f"the critic's V {tuple(value.shape)} does not match the reward "
-                    f"{tuple(reward.shape)}: expected [..., 1]."
-                )
-            if self._alpha == 1.0:
-                kappa = torch.zeros_like(reward)
-            else:
-                logit, y_other, y_event = head
-                kappa = two_point_kappa(
-                    torch.sigmoid(logit), y_event, y_other, self._alpha, check=False
-                )
             time_dim = self._get_time_dim(time_dim, tensordict)
             adv, value_target = self._gae(
                 gamma, value, next_value, reward + kappa, done, terminated, time_dim
             )
-            not_term = (~terminated.bool()).to(reward.dtype)
-            y = reward + gamma * not_term * next_target
             adv = self._standardised(adv)
         tensordict.set(k.advantage, adv)
         tensordict.set(k.value_target, value_target)

@@ -4,7 +4,8 @@ r"""The speed keys of a recipe and the compile checks.
 ``auto``: :func:`resolve_speed` replaces each by what the run uses (the fast path for a MuJoCo
 task trained for at least :data:`AUTO_MIN_ITERATIONS` iterations, the exact path otherwise).
 :func:`check_compile` says whether ``torch.compile`` can run here; :func:`compile_loss` and
-:func:`loss_and_total` are one minibatch's loss, compiled or eager.
+:func:`loss_and_total` are one minibatch's loss, compiled or eager; :func:`compile_estimator`
+compiles the value estimator's network part where it has one (firl's premium GAE).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ __all__ = [
     "COMPILE_NOTE",
     "auto_workers",
     "check_compile",
+    "compile_estimator",
     "compile_loss",
     "loss_and_total",
     "num_iterations",
@@ -190,6 +192,18 @@ def compile_loss(loss_module: nn.Module) -> Any:
     minibatch compiles (tens of seconds on a CPU, :data:`COMPILE_NOTE`); the updates equal the eager ones within float32 rounding (tests/test_speed_paths.py).
     """
     return torch.compile(loss_and_total(loss_module))
+
+
+def compile_estimator(estimator: nn.Module) -> nn.Module:
+    """The fast path's value estimator: one with a ``compile_terms`` method
+    (:class:`~firl_torchrl.objectives.RiskPremiumGAE`: ``V`` on ``[x; x']``, the event head,
+    the target's ``V'``, ``kappa`` and the head's targets, once per epoch) gets its network part
+    compiled, with TorchRL's GAE kernel after it eager (its shapes follow the episodes' ends);
+    any other is returned as it is (TorchRL's GAE on a scalar critic: one network call). The
+    first epoch compiles (seconds on a CPU); the values equal the eager ones within float32
+    rounding (tests/test_speed_paths.py)."""
+    compile_terms = getattr(estimator, "compile_terms", None)
+    return compile_terms() if callable(compile_terms) else estimator
 
 
 def num_iterations(cfg: DictConfig) -> int:

@@ -640,6 +640,8 @@ def train(cfg: DictConfig) -> TrainResult:
     loss_fn = speed.compile_loss(loss_module) if use_compile else speed.loss_and_total(loss_module)
     optim = graph.make_optimizer(cfg, loss_module)
     target_updater = graph.make_target_updater(cfg, loss_module)
+    if use_compile:  # firl: the estimator's network part too
+        advantage = speed.compile_estimator(advantage)
     if target_updater is None:
         target_params = {}
     elif hasattr(loss_module, "target_estimator_kwargs"):  # firl: the plain target module
