@@ -73,6 +73,8 @@ def _update(arm: str, split: bool = False):
         )
     optim = graph.make_optimizer(cfg, loss)
     loss_fn = speed.compile_loss(loss) if cfg.compile else speed.loss_and_total(loss)
+    if cfg.compile and hasattr(speed, "compile_estimator"):  # as train() does
+        advantage = speed.compile_estimator(advantage)
     if getattr(loss, "event_memory", None) is not None:
         for _ in range(4):
             loss.remember_events(data)
