@@ -44,9 +44,9 @@ test-long: $(STAMP)
 	$(BIN)/python -m pytest $(PYTEST_ARGS) -m long
 
 lint: $(STAMP)
-	$(BIN)/ruff check src tests benchmarks examples
-	$(BIN)/ruff format --check src tests benchmarks examples
+	$(BIN)/ruff check src tests benchmarks studies examples
+	$(BIN)/ruff format --check src tests benchmarks studies examples
 
 format: $(STAMP)
-	$(BIN)/ruff format src tests benchmarks examples
-	$(BIN)/ruff check --fix src tests benchmarks examples
+	$(BIN)/ruff format src tests benchmarks studies examples
+	$(BIN)/ruff check --fix src tests benchmarks studies examples

@@ -2,7 +2,7 @@
 
 On the contour layout the goal lies on the start's contour line and a slip disc (a fall with
 probability 0.01 per step inside it) sits on the straight line. The exact lattice optima
-(docs/contour_exact.md, ``benchmarks/contour_alpha.py``) say the mean optimum crosses the disc
+(docs/contour_exact.md, ``studies/contour_alpha.py``) say the mean optimum crosses the disc
 (P(fall) 0.182) and the nested CVaR_0.1 optimum detours round it (P(fall) 0, a margin of 1.06
 in nested value over the crossing). Both methods train on the task's recipe (starts spread
 +-1.5 m per axis for every method, ``task.train_env_kwargs``; evaluation on the task's +-0.25 m)
@@ -11,7 +11,7 @@ at 4x the demo budget (491,520 frames), FiRL at its recipe's alpha 0.1, and are 
 
 A trained outcome differs from CPU to CPU, so the assertions are over seeds, with the margin
 the measured spread supports (docs/risk_measurements.md, "The risk level you set is the risk you get",
-this machine, 2026-12-24, ``benchmarks/premium_head.py`` with the same recipe):
+this machine, 2026-12-24, ``studies/premium_head.py`` with the same recipe):
 
 - FiRL: 15 of 15 seeds (0-14) detour, falls 0.000-0.007 and success 0.99-1.00. Asserted: fall
   <= 0.03 and success >= 0.9 on at least 1 of the 2 seeds.

@@ -355,7 +355,7 @@ def test_lattice_critic_and_deterministic_kappa_one_hot():
     learner's own final (greedy) policy (``TabularMDP.evaluate``), and the visit-weighted mean
     learned kappa on deterministic pairs is within 1% of the per-move reward scale (mean
     |r| = 0.34) of 0. Budget: 30 it x 256 envs x 32 steps, 8 epochs x 8 minibatches, lr 1e-2
-    (``benchmarks/risk_premium_lattice.py scratch --onehot --lr 1e-2``). With the lattice's
+    (``studies/risk_premium_lattice.py scratch --onehot --lr 1e-2``). With the lattice's
     4-D features (x, y, goal offset) neither holds at this budget (docs/risk_measurements.md)."""
     from firl_torchrl.exact.directional_lattice import directional_lattice
 

@@ -16,7 +16,7 @@
   ids, x-z profile otherwise;
   the limits follow the data;
 * :func:`draw_terrain`, :func:`draw_exact_paths`: the terrain and exact-path drawing shared
-  with ``benchmarks/terrain_exact.py`` (docs/img/terrain_exact.png);
+  with ``studies/terrain_exact.py`` (docs/img/terrain_exact.png);
 * :func:`robustness`: success and CVaR_0.1 against slope angle (``firl sweep-slope``): the
   pooled rate with its Wilson interval and the pooled CVaR with its bootstrap interval, as the
   tables (a rate's bar never leaves [0, 1]).
@@ -77,7 +77,7 @@ def draw_terrain(ax, terrain, *, shade: bool = True, legend: bool = False, level
     edge) in dark red, ``levels`` labelled height contours (m), the start (black dot) and
     the goal disc (gold); equal aspect, axis labels. ``legend``: proxy entries for the slip
     line, start and goal. The one drawing of the seeds' terrain
-    (``benchmarks/terrain_exact.py`` and :func:`trajectories`).
+    (``studies/terrain_exact.py`` and :func:`trajectories`).
 
     Returns:
         The shading's ``QuadMesh`` (for a colour bar), or ``None`` without ``shade``.

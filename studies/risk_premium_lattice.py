@@ -1,9 +1,9 @@
 """The risk-premium learner against the exact solver: corridors, the contour lattice, the
 improvement step (docs/risk_measurements.md quotes its output).
 
-    python benchmarks/risk_premium_lattice.py corridor --length 20 --hazard 0.002 --seeds 0,1,2
-    python benchmarks/risk_premium_lattice.py scratch --seeds 0,1,2 --alpha 0.1
-    python benchmarks/risk_premium_lattice.py improve --seeds 0,1,2 --alpha 0.1
+    python studies/risk_premium_lattice.py corridor --length 20 --hazard 0.002 --seeds 0,1,2
+    python studies/risk_premium_lattice.py scratch --seeds 0,1,2 --alpha 0.1
+    python studies/risk_premium_lattice.py improve --seeds 0,1,2 --alpha 0.1
 
 Each run prints one JSON line per seed (``RESULT {...}``).
 

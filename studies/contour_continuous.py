@@ -14,7 +14,7 @@ evaluation seeds), then reads every run back and measures
 and writes ``docs/contour_continuous.md`` and ``docs/img/contour_continuous_paths.png`` (plan
 view, every seed). ``--reuse`` reads a finished ``firl compare`` folder instead of training.
 
-``python benchmarks/contour_continuous.py [--frames 983040] [--episodes 300]
+``python studies/contour_continuous.py [--frames 983040] [--episodes 300]
 [--out results/contour] [--reuse]``
 """
 
@@ -76,7 +76,7 @@ def main() -> None:
     lines = [
         f"# {TASK}: firl against ppo_finsler on the continuous task",
         "",
-        f"Written by `benchmarks/contour_continuous.py` from `firl compare task={TASK} "
+        f"Written by `studies/contour_continuous.py` from `firl compare task={TASK} "
         f"methods=[{','.join(METHODS)}] seeds=[0,1,2] episodes={args.episodes}` with the demo "
         f"preset and collector.total_frames={args.frames} per run. Success and falls: "
         f"{args.episodes} evaluation episodes per seed (Wilson 95% intervals). Paths: 16 "

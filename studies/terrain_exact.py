@@ -7,7 +7,7 @@ docstring for the model) under the travel-time discount. Every number of the tab
 (the greedy path is deterministic, only the fall is random). Prints the table and writes
 ``docs/terrain_exact.md`` and ``docs/img/terrain_exact.png``.
 
-    .venv/bin/python benchmarks/terrain_exact.py [--no-write] [--no-sweep] [--set key=value ...]
+    .venv/bin/python studies/terrain_exact.py [--no-write] [--no-sweep] [--set key=value ...]
 """
 
 from __future__ import annotations
@@ -294,7 +294,7 @@ def main() -> None:
 
 TEMPLATE = """# The seeds' terrain: exact optima
 
-Written by `benchmarks/terrain_exact.py` ({seconds} s on this machine, one thread). The lattice
+Written by `studies/terrain_exact.py` ({seconds} s on this machine, one thread). The lattice
 model is `firl_torchrl.exact.terrain_lattice` (its docstring gives every modelling choice), the
 hazard `firl_torchrl.geometry.hazard`, the solver `firl_torchrl.exact.value_iteration` under
 the travel-time discount (`TravelTimeOperator`). No learning: these are the exact optima of

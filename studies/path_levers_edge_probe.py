@@ -20,7 +20,7 @@ For each trained ``method=firl`` run (its checkpoint) on ``DirectionalTerrain-co
 mean position and speed at a few steps (respawned robots included) and where the falls happen
 (a stalled policy's readout).
 
-    python benchmarks/edge_probe.py [--track] <run dir> [<run dir> ...]
+    python studies/path_levers_edge_probe.py [--track] <run dir> [<run dir> ...]
 """
 
 from __future__ import annotations

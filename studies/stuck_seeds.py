@@ -10,7 +10,7 @@ the previous ones (``old``: gamma 0.99 per step, progress weight 1, cost_coef 0.
 CPPO threshold 30), whose exact shaped optimum beat standing still by 1.16 only
 (docs/terrain_exact.md).
 
-    .venv/bin/python benchmarks/stuck_seeds.py [--params new,old] [--methods ppo,firl]
+    .venv/bin/python studies/stuck_seeds.py [--params new,old] [--methods ppo,firl]
         [--seeds 0-9] [--episodes 300] [--jobs 2] [--report]
 
 Each run's evaluation is saved as it finishes (``results/stuck_seeds/<params>/<method>-seed<k>.pt``,
@@ -172,7 +172,7 @@ def report() -> str:
     lines = [
         "# Stuck seeds on DirectionalTerrain: every method, training seeds 0-9",
         "",
-        "Written by `benchmarks/stuck_seeds.py` (`--report` rewrites this page from the CSVs in",
+        "Written by `studies/stuck_seeds.py` (`--report` rewrites this page from the CSVs in",
         "`docs/stuck_seeds/`). Each method trains on every seed at the demo's budget",
         "(`firl_torchrl.recipes.demo.PRESET`, 122,880 frames) and is evaluated deterministically.",
         f"A seed is **stuck** when it succeeds in fewer than {REACH_MIN:.0%} of its episodes",

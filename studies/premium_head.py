@@ -17,7 +17,7 @@ The disc's centre, radius and ``slip_prob`` are read from the env for the truth 
 learner never sees them. One JSON line per run (``--out``/``runs.jsonl``); ``--variant`` names
 an entry of :data:`VARIANTS` (overrides of the recipe).
 
-    python benchmarks/premium_head.py --variant separate --seed 0 [--alpha 0.1] [--frames 491520]
+    python studies/premium_head.py --variant separate --seed 0 [--alpha 0.1] [--frames 491520]
 """
 
 from __future__ import annotations

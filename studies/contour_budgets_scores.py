@@ -10,11 +10,11 @@ and its **static** CVaR_alpha (the worst alpha-fraction of the episodes' discoun
 Static is not nested. ``firl`` and ``dist_ppo`` optimise the *nested* CVaR (the CVaR of each
 step's randomness, compounded; ``firl_torchrl.objectives.nested``), which is not a function
 of the episode returns and cannot be read off rollouts. It is computed exactly on a lattice
-model: ``TabularMDP.evaluate(policy, ...)["nested_value"]`` (``benchmarks/directional_exact.py``
+model: ``TabularMDP.evaluate(policy, ...)["nested_value"]`` (``studies/directional_exact.py``
 prints both, static and nested, for the exact optima of DirectionalTerrain-contour). This
 script does not score nested CVaR; its columns say "static".
 
-``python benchmarks/score_policies.py RUN_DIR [RUN_DIR ...] [--method firl]
+``python studies/contour_budgets_scores.py RUN_DIR [RUN_DIR ...] [--method firl]
 [--task DirectionalTerrain] [--episodes 500] [--alpha 0.1] [--seed 123]``
 """
 

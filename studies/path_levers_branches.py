@@ -1,7 +1,7 @@
 """The premium's branch means against their own targets at the visited pairs inside the slip disc.
 
 The head's premium inside the disc is ``kappa = two_point_kappa(p_hat, y_event_hat,
-y_other_hat, alpha)``; with ``p_hat`` calibrated (``benchmarks/premium_head.py``) it still
+y_other_hat, alpha)``; with ``p_hat`` calibrated (``studies/premium_head.py``) it still
 reads -0.05 to -0.12 per step against about -0.13 exact. This probe splits that gap. For a
 trained ``method=firl`` run (its checkpoint) it rolls out 128 robots x 200 steps of the
 stochastic policy on ``DirectionalTerrain-contour`` and, at the pairs whose next position lies
@@ -14,7 +14,7 @@ in the disc, compares
 * the head's ``kappa`` with the premium of the same closed form on the true ``p`` and the
   empirical branch means.
 
-    python benchmarks/premium_branches.py <run dir> [<run dir> ...]
+    python studies/path_levers_branches.py <run dir> [<run dir> ...]
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from firl_torchrl.risk.premium import two_point_kappa
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from edge_probe import _env, _load  # noqa: E402  (the sibling script's run loader)
+from path_levers_edge_probe import _env, _load  # noqa: E402  (the sibling script's run loader)
 
 
 @torch.no_grad()

@@ -8,7 +8,7 @@ For each CVaR level ``alpha`` of ``--alphas``:
   minus the nested value (at the same alpha) of the optimum of the other path's objective
   (the mean optimum crosses, the nested CVaR_0.1 optimum detours). A margin is therefore an
   upper bound on the margin over every policy of the other path;
-* **learned**: the runs of ``benchmarks/premium_head.py`` (``method=firl`` at that alpha, one
+* **learned**: the runs of ``studies/premium_head.py`` (``method=firl`` at that alpha, one
   row per training seed in ``--runs``) and ``ppo_finsler``'s: fall rate and success of 300
   deterministic evaluation episodes per seed, their mean and spread over seeds.
 
@@ -18,12 +18,12 @@ recipe's budget, FiRL at 1, 2 and 4 times that budget where such runs exist, the
 the exact optimum switches paths (bisection to 0.01) and the event head against the truth at
 the pairs each trained policy visits, split by the path it takes.
 
-    python benchmarks/contour_alpha.py [--runs results/premium-head/runs.jsonl]
+    python studies/contour_alpha.py [--runs results/premium-head/runs.jsonl]
 
 The runs are grouped by method (:data:`RECIPE_VARIANTS`: the premium_head.py variants equal to
 ``method=firl`` and ``method=ppo_finsler``, and the control ``st15_oracle``: the recipe with the
 env's own fall law as its event head, drawn beside; the figure also shades the exact switch
-over the lattice models of ``benchmarks/contour_switch_models.py`` when its CSV exists) and by the training start noise each row records:
+over the lattice models of ``studies/contour_switch_models.py`` when its CSV exists) and by the training start noise each row records:
 the task's recipe trains every method on starts spread +-1.5 m since 2026-12-24
 (``task.train_env_kwargs.start_noise``); the rows before trained on the env's +-0.25 m and are
 drawn beside.
@@ -41,7 +41,7 @@ from pathlib import Path
 import torch
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "benchmarks"))
+sys.path.insert(0, str(ROOT / "studies"))
 from directional_exact import path_stats  # noqa: E402
 from firl_torchrl.exact.directional_lattice import directional_lattice  # noqa: E402
 
@@ -339,7 +339,7 @@ def main() -> None:
             textcoords="offset points",
         )
     models = ROOT / "docs" / "contour_switch_models.csv"
-    if models.exists():  # benchmarks/contour_switch_models.py: the switch over lattice models
+    if models.exists():  # studies/contour_switch_models.py: the switch over lattice models
         with open(models) as f:
             mids = [
                 0.5 * (float(r["detours_at"]) + float(r["crosses_at"]))

@@ -19,11 +19,11 @@ cells per axis in the same time, i.e. a choice of speed up to ``reach * speed`` 
 
 It writes ``docs/contour_switch_models.csv`` and ``docs/img/contour_switch_models.png`` (the
 switch against ``k``). ``--probe RUN_DIR ...`` instead measures trained runs of
-``benchmarks/premium_head.py``: their deterministic policy's speed (128 robots, 400 steps, the
+``studies/premium_head.py``: their deterministic policy's speed (128 robots, 400 steps, the
 task's evaluation starts), the env steps it spends in the disc per first episode and the
 fall chance ``1 - (1 - slip_prob)^n`` those steps give.
 
-    python benchmarks/contour_switch_models.py [--fine] [--probe RUN_DIR ...]
+    python studies/contour_switch_models.py [--fine] [--probe RUN_DIR ...]
 """
 
 from __future__ import annotations

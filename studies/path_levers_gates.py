@@ -10,7 +10,7 @@ a cell of the column ``x = slip_center_x`` other than ``(x, y0)`` is given a rew
 scored on the unconstrained MDP (``evaluate``: nested value, P(fall), success). The margin of a
 gate is the unconstrained optimum's nested value minus the gate's.
 
-    python benchmarks/contour_gates.py [--alpha 0.1] [--gates -1.5,-1.25,...]
+    python studies/path_levers_gates.py [--alpha 0.1] [--gates -1.5,-1.25,...]
 """
 
 from __future__ import annotations

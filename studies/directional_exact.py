@@ -5,7 +5,7 @@ Task reward / Finsler-shaped reward x mean (alpha = 1) / nested CVaR_0.1, solved
 docstring for the model). Prints a table and writes ``docs/contour_exact.md`` and
 ``docs/img/contour_exact.png``.
 
-    .venv/bin/python benchmarks/directional_exact.py [--cell 0.25] [--speed 2.0]
+    .venv/bin/python studies/directional_exact.py [--cell 0.25] [--speed 2.0]
         [--connectivity 8] [--fall-penalty 0] [--no-write]
 
 P(fall), success and the mean return are exact (finite-horizon recursions over the policy's
@@ -159,7 +159,7 @@ def main():
         doc = [
             "# DirectionalTerrain-contour: exact optima of the lattice model",
             "",
-            "Written by `benchmarks/directional_exact.py` (the model: "
+            "Written by `studies/directional_exact.py` (the model: "
             "`firl_torchrl.exact.directional_lattice`). P(fall), success and the mean return "
             "are exact; the static CVaR_0.1 of the discounted return is Monte-Carlo (100,000 "
             "episodes); `nested CVaR_0.1` is each policy's own nested value at the start, "

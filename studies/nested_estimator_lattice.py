@@ -8,7 +8,7 @@ Trains a categorical actor (8 moves) and the nested-CVaR critic with ``FiRLLoss`
 most likely path against the exact one, and the greedy policy's exact fall probability,
 success and nested value (``TabularMDP.evaluate``).
 
-``python benchmarks/nested_lattice.py [--cell 0.5] [--iterations 60] [--seeds 1]
+``python studies/nested_estimator_lattice.py [--cell 0.5] [--iterations 60] [--seeds 1]
 [--explore 0.0] [--onehot] [--action-conditioned]`` (``--explore w``: start a fraction ``w`` of the episodes in a
 uniformly drawn cell, so that the critic sees the cells off the current path;
 ``--action-conditioned``: the critic's VaR atom is that of ``y | x, a``, ``NestedCVaRQCritic``).
