@@ -22,10 +22,10 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 # the main job: `firl compare` on DirectionalTerrain, ppo / ppo_finsler / cvar_ppo / dist_ppo / firl x 5 seeds
-# (recipes/demo.py: METHODS, SEEDS)
+# (`firl demo`; its recipe in src/firl_torchrl/recipes/demo.py: METHODS, SEEDS, PRESET)
 # (it writes only under results/demo; it never modifies a tracked file)
 demo: $(STAMP)
-	$(BIN)/python -m firl_torchrl.recipes.demo
+	$(BIN)/firl demo
 
 # the API reference, from the docstrings (pdoc, in the dev extra): build/api/index.html (git-ignored)
 docs: $(STAMP)
@@ -34,7 +34,7 @@ docs: $(STAMP)
 # maintainers, after `make demo`: copy results/demo's table into README.md (and any docs/*.md)
 # between the <!-- demo-table:start/end --> markers, and its figures to docs/img/demo_*.png
 docs-results: $(STAMP)
-	$(BIN)/python -m firl_torchrl.recipes.demo publish
+	$(BIN)/firl demo publish
 
 test: $(STAMP)
 	$(BIN)/python -m pytest $(PYTEST_ARGS)

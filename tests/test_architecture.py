@@ -13,8 +13,8 @@ no import circles between packages; function-level imports may reach across one 
    they read the tasks' layouts from ``geometry`` (``geometry.terrain``), never an env;
 3. ``envs``, ``evaluation``: tasks and their measurement;
 4. ``recipes``, ``plots``: training graphs and figures;
-5. ``cli``, ``cost_demo``, ``recipes.demo``: entry points (they may import each other:
-   ``make demo`` runs ``firl compare``).
+5. ``cli``, ``cost_demo``: entry points (they may import each other; ``make demo`` is
+   ``firl demo``, whose recipe is ``recipes.demo``).
 """
 
 from __future__ import annotations
@@ -43,7 +43,6 @@ LAYERS = {
     "plots": 4,
     "cli": 5,
     "cost_demo": 5,
-    "recipes.demo": 5,
 }
 
 

@@ -55,13 +55,15 @@ def test_demo_writes_only_under_its_output_folder(tmp_path, monkeypatch):
     (tmp_path / "docs" / "img").mkdir(parents=True)
     monkeypatch.chdir(tmp_path)
 
-    def fake_compare(args):
+    from firl_torchrl import cli
+
+    def fake_compare(args, imports=()):
         out = Path(next(a for a in args if a.startswith("out=")).split("=", 1)[1])
         _fake_demo_output(out)
         return 0
 
-    monkeypatch.setattr(demo, "cli_main", fake_compare)
-    assert demo.main([]) == 0
+    monkeypatch.setattr(cli, "cmd_compare", fake_compare)
+    assert cli.main(["demo"]) == 0  # what make demo runs
     written = sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*") if p.is_file())
     assert written and all(p.startswith("results/demo/") for p in written), written
 
@@ -88,3 +90,33 @@ def test_publish_copies_the_table_between_the_markers_and_the_figures(tmp_path):
 def test_publish_without_a_demo_run_says_run_make_demo(tmp_path):
     with pytest.raises(FileNotFoundError, match="run `make demo` first"):
         demo.publish(tmp_path / "results" / "demo", root=tmp_path)
+
+
+def test_firl_demo_is_the_compare_the_docs_describe(monkeypatch):
+    """``firl demo`` (``make demo``) runs ``firl compare`` with the demo's recipe, the user's
+    arguments last; ``python -m firl_torchrl.recipes.demo`` points to it."""
+    import subprocess
+    import sys
+
+    from firl_torchrl import cli
+
+    seen = []
+    monkeypatch.setattr(cli, "cmd_compare", lambda args, imports=(): seen.append(args) or 0)
+    assert cli.main(["demo", "seeds=[0]"]) == 0
+    assert seen == [demo.compare_args(["seeds=[0]"])]
+    assert seen[0] == [
+        "task=DirectionalTerrain",
+        f"methods=[{','.join(demo.METHODS)}]",
+        "seeds=[0,1,2,3,4]",
+        f"episodes={demo.EPISODES}",
+        "jobs=2",
+        *demo.PRESET,
+        "seeds=[0]",  # the user's arguments win
+        f"out={demo.OUT}",
+    ]
+    make = (ROOT / "Makefile").read_text(encoding="utf-8")
+    assert "\t$(BIN)/firl demo\n" in make and "\t$(BIN)/firl demo publish\n" in make
+    old = subprocess.run(
+        [sys.executable, "-m", "firl_torchrl.recipes.demo"], capture_output=True, text=True
+    )
+    assert old.returncode == 2 and "firl demo" in old.stderr

@@ -464,6 +464,25 @@ def cmd_compare(args: Sequence[str], imports: Sequence[str] = ()) -> int:
     return 0
 
 
+def cmd_demo(args: Sequence[str], imports: Sequence[str] = ()) -> int:
+    """``firl demo``: the main job, ``firl compare`` with the demo's recipe
+    (:func:`firl_torchrl.recipes.demo.compare_args`); ``firl demo publish [out=...]`` copies a
+    finished demo's table and figures into the docs (:func:`~firl_torchrl.recipes.demo.publish`)."""
+    import time
+
+    from firl_torchrl.recipes import demo
+
+    if args[:1] == ["publish"]:
+        outs = [a.split("=", 1)[1] for a in args[1:] if a.startswith("out=")]
+        for path in demo.publish(outs[-1] if outs else demo.OUT):
+            print(f"updated {path}")
+        return 0
+    t0 = time.perf_counter()
+    rc = cmd_compare(demo.compare_args(args), imports)
+    print(f"demo wall time: {time.perf_counter() - t0:.0f} s")
+    return rc
+
+
 def cmd_sweep(args: Sequence[str], imports: Sequence[str] = ()) -> int:
     a, rest = _compare_args("sweep-slope", args)
     rest = _with_imports(a["task"], rest, imports)
@@ -533,6 +552,16 @@ COMMANDS: dict[str, Command] = {
         "train and evaluate methods x seeds on one task; table (CSV, Markdown) and figures",
         ("firl compare [task=<t>] [methods=[...]] [seeds=[...]] [key=value ...]",),
         dict(_COMPARE_KEYS),
+        overrides=True,
+    ),
+    "demo": Command(
+        cmd_demo,
+        "the main job (make demo): compare on DirectionalTerrain, 5 methods x 5 seeds",
+        ("firl demo [out=<folder>] [key=value ...]", "firl demo publish [out=results/demo]"),
+        {
+            "out": ("results/demo", "the output folder"),
+            "publish": ("", "copy a finished demo's table and figures into README.md and docs/"),
+        },
         overrides=True,
     ),
     "sweep-slope": Command(

@@ -1,7 +1,6 @@
 """The main job: ``firl compare`` on DirectionalTerrain, ppo / ppo_finsler / cvar_ppo / dist_ppo / firl x 5 seeds.
 
-``python -m firl_torchrl.recipes.demo [out=<folder>] [extra overrides]`` (what ``make demo``
-runs) is the same as::
+``firl demo [out=<folder>] [extra overrides]`` (what ``make demo`` runs) is the same as::
 
     firl compare task=DirectionalTerrain methods=[ppo,ppo_finsler,cvar_ppo,dist_ppo,firl] \\
         seeds=[0,1,2,3,4] episodes=1000 jobs=2 out=results/demo <PRESET overrides>
@@ -16,10 +15,12 @@ K = 32 made the quantile methods twice as slow as PPO). Every method gets the sa
 Five seeds, because learning can fail: the table counts the seeds that reach the goal.
 
 The demo writes only under ``out`` (``results/demo``): it never touches a tracked file.
-``python -m firl_torchrl.recipes.demo publish [out=results/demo]`` (``make docs-results``,
+``firl demo publish [out=results/demo]`` (``make docs-results``,
 for maintainers, after a demo) copies the demo's table into README.md and the docs pages
 between the markers ``<!-- demo-table:start -->`` and ``<!-- demo-table:end -->`` and its
-figures to ``docs/img/demo_*.png`` (:func:`publish`).
+figures to ``docs/img/demo_*.png`` (:func:`publish`). This module holds the demo's recipe
+(:data:`PRESET`, :data:`METHODS`, :data:`SEEDS`, :data:`EPISODES`; :func:`compare_args`) and
+:func:`publish`; the command itself is ``firl demo`` (:mod:`firl_torchrl.cli`).
 """
 
 from __future__ import annotations
@@ -27,10 +28,8 @@ from __future__ import annotations
 import re
 import shutil
 import sys
-import time
+from collections.abc import Sequence
 from pathlib import Path
-
-from firl_torchrl.cli import main as cli_main
 
 #: the per-run budget of the demo (hydra overrides on top of the recipes, for every method)
 PRESET = (
@@ -100,31 +99,32 @@ def publish(out: str | Path = OUT, root: str | Path = ".") -> list[Path]:
     return written
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = list(sys.argv[1:] if argv is None else argv)
-    if args[:1] == ["publish"]:
-        outs = [a.split("=", 1)[1] for a in args[1:] if a.startswith("out=")]
-        for path in publish(outs[-1] if outs else OUT):
-            print(f"updated {path}")
-        return 0
+def compare_args(args: Sequence[str] = ()) -> list[str]:
+    """The ``firl compare`` arguments of the demo, ``args`` last (they win), and
+    ``out=`` :data:`OUT` unless ``args`` name one.
+
+    Examples:
+        >>> compare_args(["seeds=[0]"])[:3], compare_args()[-1]
+        (['task=DirectionalTerrain', 'methods=[ppo,ppo_finsler,cvar_ppo,dist_ppo,firl]', 'seeds=[0,1,2,3,4]'], 'out=results/demo')
+    """
+    args = list(args)
     if not any(a.startswith("out=") for a in args):
         args.append(f"out={OUT}")
-    t0 = time.perf_counter()
-    rc = cli_main(
-        [
-            "compare",
-            "task=DirectionalTerrain",
-            f"methods=[{','.join(METHODS)}]",
-            f"seeds=[{','.join(map(str, SEEDS))}]",
-            f"episodes={EPISODES}",
-            "jobs=2",
-            *PRESET,
-            *args,
-        ]
-    )
-    print(f"demo wall time: {time.perf_counter() - t0:.0f} s")
-    return rc
+    return [
+        "task=DirectionalTerrain",
+        f"methods=[{','.join(METHODS)}]",
+        f"seeds=[{','.join(map(str, SEEDS))}]",
+        f"episodes={EPISODES}",
+        "jobs=2",
+        *PRESET,
+        *args,
+    ]
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    print(
+        "python -m firl_torchrl.recipes.demo is now `firl demo` (what `make demo` runs; "
+        "`firl demo publish` for `make docs-results`).",
+        file=sys.stderr,
+    )
+    sys.exit(2)
