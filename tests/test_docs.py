@@ -10,7 +10,7 @@ import pytest
 
 import firl_torchrl
 
-SKIP = {"firl_torchrl.cost_demo", "firl_torchrl.cli", "firl_torchrl.recipes.demo"}
+SKIP = {"firl_torchrl.cost_demo", "firl_torchrl.cli"}
 MODULES = sorted(
     m.name
     for m in pkgutil.walk_packages(firl_torchrl.__path__, prefix="firl_torchrl.")
