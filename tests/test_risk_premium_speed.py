@@ -133,3 +133,17 @@ def test_a_checkpoint_of_the_functional_loss_with_torchrl_target_params_loads(fu
     loss.load_state_dict(old)
     for a, b in zip(saved.state_dict().values(), loss.state_dict().values()):
         assert torch.equal(a, b)
+
+
+def test_a_copied_loss_loads_its_own_state():
+    """The old-key hook reads the loss it is called on (a deepcopy loads into itself)."""
+    import copy
+
+    loss = _premium_loss(seed=3, functional=False)
+    other = copy.deepcopy(loss)
+    with torch.no_grad():
+        for p in other.parameters():
+            p.add_(1.0)
+    other.load_state_dict(loss.state_dict())
+    for a, b in zip(loss.state_dict().values(), other.state_dict().values()):
+        assert torch.equal(a, b)

@@ -41,7 +41,6 @@ mean, so the premium counts only the event's tail (``docs/risk.md``).
 from __future__ import annotations
 
 import math
-import weakref
 from contextlib import nullcontext
 from dataclasses import dataclass
 
@@ -334,7 +333,7 @@ class RiskPremiumLoss(RiskClipPPOLoss):
         self.target_critic_network = (
             critic_network.target_copy(head=self.target_head) if delay_value else None
         )
-        self.register_load_state_dict_pre_hook(_PremiumStateKeys(self))
+        self.register_load_state_dict_pre_hook(_rename_old_premium_keys)
 
     def make_target_updater(self, eps: float) -> ForeachSoftUpdate:
         """The Polyak update of :attr:`target_critic_network` after each optimiser step,
@@ -556,37 +555,29 @@ class ForeachSoftUpdate:
         return f"ForeachSoftUpdate(eps={self.eps}, tensors={len(self._targets)})"
 
 
-class _PremiumStateKeys:
-    """``load_state_dict`` pre-hook of :class:`RiskPremiumLoss`: reads the state of a loss
-    saved before the plain target critic (checkpoints of runs before 2026-12-25, whose loss
-    was functional with TorchRL's ``target_critic_network_params``): ``*_network_params.``
-    keys go to ``*_network.`` when the loss is not functional (and back when it is), the
-    target's to ``target_critic_network.``; the old target head's tensors are dropped when the
-    target keeps ``V`` only."""
-
-    def __init__(self, loss: RiskPremiumLoss) -> None:
-        self._loss = weakref.ref(loss)
-
-    def __call__(self, module, state_dict, prefix, *args) -> None:
-        loss = self._loss()
-        if loss is None:
-            return
-        old_target = prefix + "target_critic_network_params."
-        renames = {old_target: prefix + "target_critic_network."}
-        for name in ("actor_network", "critic_network"):
-            functional, plain = prefix + name + "_params.", prefix + name + "."
-            src, dst = (plain, functional) if loss.functional else (functional, plain)
-            renames[src] = dst
-        for key in list(state_dict):
-            for src, dst in renames.items():
-                if key.startswith(src):
-                    value = state_dict.pop(key)
-                    if src == old_target and not loss.target_head:
-                        rest = key[len(src) :]
-                        if not rest.startswith("value_net."):
-                            break  # the old target head: nothing reads it now
-                    state_dict[dst + key[len(src) :]] = value
-                    break
+def _rename_old_premium_keys(loss, state_dict, prefix, *args) -> None:
+    """``load_state_dict`` pre-hook of :class:`RiskPremiumLoss` (called with the loss itself):
+    reads the state of a loss saved before the plain target critic (checkpoints of runs before
+    2026-12-25, whose loss was functional with TorchRL's ``target_critic_network_params``):
+    ``*_network_params.`` keys go to ``*_network.`` when the loss is not functional (and back
+    when it is), the target's to ``target_critic_network.``; the old target head's tensors are
+    dropped when the target keeps ``V`` only."""
+    old_target = prefix + "target_critic_network_params."
+    renames = {old_target: prefix + "target_critic_network."}
+    for name in ("actor_network", "critic_network"):
+        functional, plain = prefix + name + "_params.", prefix + name + "."
+        src, dst = (plain, functional) if loss.functional else (functional, plain)
+        renames[src] = dst
+    for key in list(state_dict):
+        for src, dst in renames.items():
+            if key.startswith(src):
+                value = state_dict.pop(key)
+                if src == old_target and not loss.target_head:
+                    rest = key[len(src) :]
+                    if not rest.startswith("value_net."):
+                        break  # the old target head: nothing reads it now
+                state_dict[dst + key[len(src) :]] = value
+                break
 
 
 class ReservoirWriter(RoundRobinWriter):
