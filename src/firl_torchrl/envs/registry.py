@@ -39,7 +39,7 @@ Task ids (``list_tasks()`` gives the registered ones):
   exact optima: docs/terrain_exact.md); ``DirectionalTerrain-contour``: the same robot on the
   earlier layout, the mean-vs-CVaR test (goal on the start's contour line, slip disc on the
   straight line, a steep uphill band; ``firl_torchrl.envs.directional``; exact optima:
-  ``benchmarks/directional_exact.py``);
+  ``studies/directional_exact.py``);
 * ``SpotRamp``, ``SpotStairs``, ``SpotBeam``: Boston Dynamics Spot on MjSpec terrains (extra
   ``quadruped``: ``pip install firl-torchrl[quadruped]``).
 

@@ -743,6 +743,12 @@ class RiskPremiumGAE(RiskEstimatorBase):
             (``params``); ``"target"``: from the head of the Polyak-averaged target critic
             (``target_params``, required then), which averages the head over the last updates,
             as a target network averages ``V``.
+        premium_after_event: no premium until the head has seen an event (default
+            ``False``): ``kappa = 0`` in every call until one after a batch that held an
+            event (the buffer ``event_seen``, set without a host read and kept in
+            ``state_dict``). An untrained head's ``p_hat`` is its prior, not the hazard; on a
+            task whose falls come only once the policy moves (MuJoCo) that prior would price
+            a risk nothing has shown yet.
 
     Keys (``set_keys``): TorchRL's estimator keys plus ``event`` (read under ``"next"``; default
     ``("task", "fall")``, the tasks' fall flag; ``"terminated"`` for any TorchRL env),
@@ -812,6 +818,7 @@ class RiskPremiumGAE(RiskEstimatorBase):
         device: torch.device | None = None,
         deactivate_vmap: bool = False,
         premium_params: str = "online",
+        premium_after_event: bool = False,
     ):
         if premium_params not in ("online", "target"):
             raise ValueError(
@@ -840,6 +847,10 @@ class RiskPremiumGAE(RiskEstimatorBase):
         self.premium_params = premium_params
         #: :meth:`compile_terms`' compiled network part, ``None`` while eager
         self._compiled_terms = None
+        self.premium_after_event = bool(premium_after_event)
+        if self.premium_after_event:
+            #: whether a batch given to an earlier call held an event (``premium_after_event``)
+            self.register_buffer("event_seen", torch.zeros((), dtype=torch.bool))
 
     @property
     def alpha(self) -> float:
@@ -1007,6 +1018,11 @@ class RiskPremiumGAE(RiskEstimatorBase):
             value, next_value, kappa, y = terms(
                 cur, obs_next, reward, terminated, gamma, params, target_network, target_params
             )
+            if self.premium_after_event:  # (0 until an earlier call's batch held an event)
+                kappa = kappa * self.event_seen
+                event = nxt.get(k.event, None)
+                if event is not None:
+                    self.event_seen |= event.any()
             time_dim = self._get_time_dim(time_dim, tensordict)
             adv, value_target = self._gae(
                 gamma, value, next_value, reward + kappa, done, terminated, time_dim

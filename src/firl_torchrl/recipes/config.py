@@ -253,6 +253,7 @@ class RiskPremiumGAEConfig(LossConfig):
     average_gae: bool = False
     vectorized: bool = True
     premium_params: str = "online"
+    premium_after_event: bool = False
     _target_: str = "firl_torchrl.objectives.RiskPremiumGAE"
 
 
@@ -295,6 +296,13 @@ class MethodConfig:
     it; the other methods do not pay for it). ``target_polyak``: the Polyak factor of the
     target critic that a loss with ``delay_value: true`` keeps
     (:func:`~firl_torchrl.recipes.graph.make_target_updater`); unused otherwise.
+    ``target_polyak_steps``: the optimiser steps per iteration at which ``target_polyak`` is
+    stated; the factor per step is then ``target_polyak ** (target_polyak_steps / steps)``, so
+    the target's half-life in iterations does not depend on the minibatch count (``None``: per
+    step, whatever their count). ``clip_per_group``: clip the actor's gradient norm and the
+    critic's (every other parameter: V, an event head) apart, each at ``optim.max_grad_norm``,
+    so that a large critic gradient cannot shrink the actor's step (``False``: one norm over
+    all, TorchRL's PPO examples' clipping).
     """
 
     name: str = MISSING
@@ -303,6 +311,8 @@ class MethodConfig:
     finsler: Any = None
     episode_return: bool = False
     target_polyak: float = 0.995
+    target_polyak_steps: Optional[int] = None  # noqa: UP045 (omegaconf reads Optional)
+    clip_per_group: bool = False
     #: ``method.critic=quasimetric``: the IQE critic's ``components``, ``dim_per_component``
     quasimetric: dict[str, Any] = field(default_factory=dict)
     #: ``method.critic=premium``: the event head (:class:`EventHeadConfig`)
@@ -319,9 +329,15 @@ class FirlTaskConfig:
 
     Attributes:
         entropy_coeff: the loss's entropy bonus (``method.loss.entropy_coeff``); 0 as ppo's.
+        clip_per_group: the actor's gradient norm clipped apart from the critic's and the
+            event head's (``method.clip_per_group``).
+        premium_after_event: no premium until the head has seen an event
+            (``method.value.premium_after_event``).
     """
 
     entropy_coeff: float = 0.0
+    clip_per_group: bool = True
+    premium_after_event: bool = True
 
 
 @dataclass

@@ -63,6 +63,7 @@ __all__ = [
     "CRITICS",
     "CriticSpec",
     "build_train_env",
+    "clip_groups",
     "critic_spec",
     "make_actor",
     "make_collector",
@@ -587,7 +588,10 @@ def make_target_updater(cfg: DictConfig, loss: nn.Module):
     of its critic; the value estimator then bootstraps ``V(x')`` from it and after every
     optimiser step the copy moves by Polyak averaging,
     ``theta_target <- eps * theta_target + (1 - eps) * theta`` with
-    ``eps = method.target_polyak`` (default 0.995). A loss with its own
+    ``eps = method.target_polyak`` (default 0.995) per step, or, with
+    ``method.target_polyak_steps = k``, ``eps = target_polyak ** (k / steps)`` at ``steps``
+    optimiser steps per iteration (``ppo.epochs * frames_per_batch / mini_batch_size``): the
+    target then moves as far per iteration at any minibatch count. A loss with its own
     ``make_target_updater`` (:class:`~firl_torchrl.objectives.RiskPremiumLoss`: a plain
     ``V``-only target module, one ``torch._foreach_lerp_`` per step) builds it; the others get
     TorchRL's :class:`~torchrl.objectives.SoftUpdate`. Without ``delay_value`` (every GAE
@@ -603,9 +607,47 @@ def make_target_updater(cfg: DictConfig, loss: nn.Module):
             f"method.target_polyak must lie in (0, 1) (the Polyak factor of the target critic), "
             f"got {eps!r}; e.g. method.target_polyak=0.995."
         )
+    ref = OmegaConf.select(cfg, "method.target_polyak_steps", default=None)
+    if ref is not None:
+        if isinstance(ref, bool) or not isinstance(ref, int) or ref < 1:
+            raise RecipeError(
+                f"method.target_polyak_steps={ref!r} must be an int >= 1 (the optimiser steps "
+                "per iteration at which method.target_polyak is stated) or null."
+            )
+        steps = int(cfg.ppo.epochs) * (
+            int(cfg.collector.frames_per_batch) // int(cfg.ppo.mini_batch_size)
+        )
+        eps = eps ** (ref / steps)  # (ref == steps: eps itself, bit for bit)
     if hasattr(loss, "make_target_updater"):
         return loss.make_target_updater(eps)
     return SoftUpdate(loss, eps=eps)
+
+
+def clip_groups(cfg: DictConfig, loss: nn.Module) -> list[list[torch.Tensor]]:
+    """The parameter groups whose gradient norms the update clips at ``optim.max_grad_norm``:
+    every trainable parameter of the loss in one group, or with ``method.clip_per_group`` the
+    actor's apart from the rest (the critic's: V, an event head).
+
+    Examples:
+        >>> from firl_torchrl.recipes.config import compose
+        >>> from firl_torchrl.recipes.train import build_modules
+        >>> cfg = compose(["method=firl", "task=SlopedHopper-12"])
+        >>> _, _, loss, _ = build_modules(cfg, 0)
+        >>> len(clip_groups(cfg, loss)), cfg.method.clip_per_group
+        (2, True)
+    """
+    params = [p for p in loss.parameters() if p.requires_grad]
+    if not bool(OmegaConf.select(cfg, "method.clip_per_group", default=False)):
+        return [params]
+    actor = getattr(loss, "actor_network", None)
+    if actor is None or getattr(loss, "functional", False):
+        raise RecipeError(
+            "method.clip_per_group=true clips the actor's gradient apart, but this loss "
+            f"({type(loss).__name__}) has no plain actor_network (functional losses keep copies "
+            "of their parameters); set method.clip_per_group=false."
+        )
+    mine = {id(p) for p in actor.parameters()}
+    return [[p for p in params if id(p) in mine], [p for p in params if id(p) not in mine]]
 
 
 def make_optimizer(cfg: DictConfig, loss: nn.Module) -> torch.optim.Optimizer:
@@ -688,15 +730,14 @@ def _wandb_offline(requested: bool | None) -> bool:
 def truncate_csv_logs(log_dir: str | os.PathLike, step: int) -> list[Path]:
     """Drop the rows after ``step`` from every ``<log_dir>/*/scalars/*.csv`` (``step,value``).
 
-        Returns the files that were rewritten (each atomically, like the checkpoints).
+    Returns the files that were rewritten (each atomically, like the checkpoints).
 
-        Examples:
-            >>> import tempfile
-    import warnings
-            >>> d = Path(tempfile.mkdtemp()); (d / "run" / "scalars").mkdir(parents=True)
-            >>> f = d / "run" / "scalars" / "loss.csv"; _ = f.write_text("64,1.0\\n128,2.0\\n192,3.0\\n")
-            >>> [p.name for p in truncate_csv_logs(d, 128)], f.read_text()
-            (['loss.csv'], '64,1.0\\n128,2.0\\n')
+    Examples:
+        >>> import tempfile
+        >>> d = Path(tempfile.mkdtemp()); (d / "run" / "scalars").mkdir(parents=True)
+        >>> f = d / "run" / "scalars" / "loss.csv"; _ = f.write_text("64,1.0\\n128,2.0\\n192,3.0\\n")
+        >>> [p.name for p in truncate_csv_logs(d, 128)], f.read_text()
+        (['loss.csv'], '64,1.0\\n128,2.0\\n')
     """
     changed = []
     for path in sorted(Path(log_dir).glob("*/scalars/*.csv")):

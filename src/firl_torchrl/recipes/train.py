@@ -499,6 +499,7 @@ def _update_epoch(
     sums: dict[str, list],
     target_updater: Any = None,
     loss_fn: Any = None,
+    groups: list | None = None,
 ) -> None:
     """One epoch of minibatch updates on ``data``; adds the loss's scalars to ``sums``
     (``{key: [sum, count]}``: a key that only some minibatches output, such as
@@ -506,13 +507,17 @@ def _update_epoch(
     ``target_updater`` (:func:`~firl_torchrl.recipes.graph.make_target_updater`) moves the
     target critic after each step;
     ``loss_fn`` (:func:`~firl_torchrl.recipes.speed.loss_and_total` of ``loss_module`` by
-    default, or its :func:`~firl_torchrl.recipes.speed.compile_loss`) computes each minibatch's loss output and total."""
+    default, or its :func:`~firl_torchrl.recipes.speed.compile_loss`) computes each minibatch's loss output and total;
+    ``groups`` (:func:`~firl_torchrl.recipes.graph.clip_groups`; default: all the loss's
+    parameters in one) are clipped at ``max_grad_norm`` each."""
     loss_fn = loss_fn or speed.loss_and_total(loss_module)
+    groups = [list(loss_module.parameters())] if groups is None else groups
     for batch in epoch_minibatches(data, mini_batch_size):
         out, total = loss_fn(batch)
         total = _checked_total_loss(out, iteration, total)
         total.backward()
-        torch.nn.utils.clip_grad_norm_(loss_module.parameters(), max_grad_norm)
+        for group in groups:
+            torch.nn.utils.clip_grad_norm_(group, max_grad_norm)
         optim.step()
         optim.zero_grad(set_to_none=True)
         if target_updater is not None:
@@ -640,6 +645,7 @@ def train(cfg: DictConfig) -> TrainResult:
     loss_fn = speed.compile_loss(loss_module) if use_compile else speed.loss_and_total(loss_module)
     optim = graph.make_optimizer(cfg, loss_module)
     target_updater = graph.make_target_updater(cfg, loss_module)
+    groups = graph.clip_groups(cfg, loss_module)
     if use_compile:  # firl: the estimator's network part too
         advantage = speed.compile_estimator(advantage)
     if target_updater is None:
@@ -677,6 +683,8 @@ def train(cfg: DictConfig) -> TrainResult:
     }
     if ckpt is not None:
         start, frames, history = checkpoint.load_resume_state(ckpt, loss_module, optim, window)
+        if "estimator" in ckpt:  # (a checkpoint from before 2026-12-25 has none)
+            advantage.load_state_dict(ckpt["estimator"])
         if obs_norm is not None:  # (in place: the workers' envs share these tensors)
             obs_norm.update_(TensorDict(ckpt["obs_norm"], []))
     else:
@@ -695,6 +703,8 @@ def train(cfg: DictConfig) -> TrainResult:
             "actor": actor.state_dict(),
             "critic": critic.state_dict(),
             "optim": optim.state_dict(),
+            # the value estimator's buffers (firl's premium_after_event gate, gamma, lambda)
+            "estimator": advantage.state_dict(),
             "rng": checkpoint.rng_state(),
             "window": {k: list(v) for k, v in window.items()},
             "history": history,
@@ -786,6 +796,7 @@ def train(cfg: DictConfig) -> TrainResult:
                     sums,
                     target_updater,
                     loss_fn,
+                    groups,
                 )
             if not overlap:
                 collector.update_policy_weights_()

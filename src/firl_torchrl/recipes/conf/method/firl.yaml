@@ -13,8 +13,14 @@ defaults:
 
 name: firl
 critic: premium
-# the Polyak target critic behind the head's bootstrapped one-step targets
+# the Polyak target critic behind the head's bootstrapped one-step targets: 0.98 per optimiser
+# step at 32 steps per iteration (the demo's), i.e. 0.98 ** (32 / steps) per step at any
+# minibatch count: a half-life of 1.07 iterations on every task
 target_polyak: 0.98
+target_polyak_steps: 32
+# the actor's gradient norm clipped apart from V's and the event head's (the task's: on for
+# MuJoCo, off on the DirectionalTerrain tasks, where the demo was measured)
+clip_per_group: ${task.firl.clip_per_group}
 
 finsler:
   w_energy: ${task.finsler.w_energy}
@@ -50,3 +56,6 @@ loss:
 value:
   alpha: ${method.loss.alpha}
   lmbda: ${ppo.lmbda}
+  # no premium until the head has seen an event (the task's: on for MuJoCo, off on the
+  # DirectionalTerrain tasks, whose first batch already holds falls)
+  premium_after_event: ${task.firl.premium_after_event}

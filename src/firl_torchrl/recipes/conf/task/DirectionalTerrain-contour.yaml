@@ -1,5 +1,5 @@
 # DirectionalTerrain with its layout fixed as the mean-vs-CVaR test: goal on the start's contour
-# line, slip disc on the straight line (exact optima: benchmarks/directional_exact.py)
+# line, slip disc on the straight line (exact optima: studies/directional_exact.py)
 # (firl_torchrl.envs.make_env("DirectionalTerrain-contour", ...); task.env_kwargs are make_env overrides)
 id: DirectionalTerrain-contour
 num_envs: 64
@@ -19,5 +19,6 @@ eval_num_envs: 50
 cvar_return_threshold: 4.0
 # FiRL's recipe on this task (method=firl reads task.firl; the MuJoCo tasks keep its defaults):
 # the entropy bonus 0.03, measured here (docs/risk.md): a correct premium that arrives after the
-# policy has settled on a path does not move it, so the policy must keep exploring
-firl: {entropy_coeff: 0.03}
+# policy has settled on a path does not move it, so the policy must keep exploring; one gradient
+# norm over actor, V and head, and the premium from the first batch (as the demo was measured)
+firl: {entropy_coeff: 0.03, clip_per_group: false, premium_after_event: false}

@@ -24,5 +24,6 @@ eval_num_envs: 1000
 cvar_return_threshold: 43.0
 # FiRL's recipe on this task (method=firl reads task.firl; the MuJoCo tasks keep its defaults):
 # the entropy bonus 0.03, measured here (docs/risk.md): a correct premium that arrives after the
-# policy has settled on a path does not move it, so the policy must keep exploring
-firl: {entropy_coeff: 0.03}
+# policy has settled on a path does not move it, so the policy must keep exploring; one gradient
+# norm over actor, V and head, and the premium from the first batch (as the demo was measured)
+firl: {entropy_coeff: 0.03, clip_per_group: false, premium_after_event: false}
