@@ -28,3 +28,18 @@ TINY = (
 #: (the seeds' terrain: 600 steps of 0.05 s by default, each about 2x the contour layout's
 #: cost): 100 steps (hydra override of ``make_env``'s ``horizon``)
 SHORT = "+task.env_kwargs.horizon=100"
+
+
+def rollout_observations(env, actions):
+    """``[T, *B, obs]`` next observations of ``env`` driven by the fixed ``actions``
+    (``[T, *B, act]``) from a reset: the open-loop rollout two envs are compared on."""
+    from torchrl.envs.utils import step_mdp
+
+    td = env.reset()
+    out = []
+    for a in actions:
+        td["action"] = a
+        td = env.step(td)
+        out.append(td["next", "observation"].clone())
+        td = step_mdp(td)
+    return torch.stack(out)

@@ -9,22 +9,11 @@ import torch
 from torchrl.envs import VecNormV2
 from torchrl.envs.utils import step_mdp
 
-from conftest import TINY
+from conftest import TINY, rollout_observations
 from firl_torchrl.recipes import RecipeError, compose, graph, train
 from firl_torchrl.recipes.compare import _evaluate, evaluate_checkpoint, load_actor
 
 MONITOR = {"w_energy": 1.0, "w_drift": 1.0, "w_friction": 1.0, "beta": 1.0, "lam": 1.0}
-
-
-def _rollout(env, actions):
-    td = env.reset()
-    out = []
-    for a in actions:
-        td["action"] = a
-        td = env.step(td)
-        out.append(td["next", "observation"].clone())
-        td = step_mdp(td)
-    return torch.stack(out)
 
 
 def _stats(task="SlopedHopper-12"):
@@ -43,7 +32,7 @@ def test_statistics_pool_the_batch_and_are_shared():
     assert stats.is_shared() and stats["loc", "observation"].shape == (11,)
     env = graph.build_train_env("SlopedHopper-12", 4, {}, None, MONITOR, seed=0, obs_norm=stats)
     torch.manual_seed(0)
-    _rollout(env, torch.rand(20, 4, 3) * 2 - 1)
+    rollout_observations(env, torch.rand(20, 4, 3) * 2 - 1)
     # the env's transform writes into the very tensors the learner holds
     # the first reset (no statistics yet) and 20 steps, of 4 envs each; later resets don't count
     assert int(stats["count", "observation"]) == 4 * 21
@@ -71,7 +60,7 @@ def test_frozen_policy_normalises_as_the_training_env():
         td = norm_env.step(td)
         normed.append(td["next", "observation"].clone())
         td = step_mdp(td)
-    raw = _rollout(raw_env, actions)
+    raw = rollout_observations(raw_env, actions)
     policy = graph.normalized_policy(torch.nn.Identity(), frozen)
     from tensordict import TensorDict
 

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 
+from conftest import rollout_observations
 from firl_torchrl import keys
 from firl_torchrl.envs import list_tasks, make_env, task_info
 from firl_torchrl.envs.sloped import sloped_xml
@@ -57,20 +58,10 @@ def test_stress_task_is_the_calm_task_plus_gusts():
     torch.manual_seed(0)
     actions = torch.rand(40, 2, 3) * 2 - 1
 
-    from torchrl.envs.utils import step_mdp
-
-    def run2(env):
-        td = env.reset()
-        out = []
-        for a in actions:
-            td["action"] = a
-            td = env.step(td)
-            out.append(td["next", "observation"].clone())
-            td = step_mdp(td)
-        return torch.stack(out)
-
-    assert torch.equal(run2(windy), run2(tuned))
-    assert not torch.equal(run2(windy), run2(calm))
+    assert torch.equal(rollout_observations(windy, actions), rollout_observations(tuned, actions))
+    assert not torch.equal(
+        rollout_observations(windy, actions), rollout_observations(calm, actions)
+    )
 
 
 def test_explicit_wind_override_replaces_the_gusts():
