@@ -126,8 +126,9 @@ def bench_task(task: str, seconds: float, sizes: list[int]) -> list[tuple[str, f
 
         from firl_torchrl.envs.sloped import SLOPED_ROBOTS, sloped_xml
 
+        # Sloped<Robot>-<deg>, or its stress variant Sloped<Robot>-<deg>-wind (the same physics)
         robot = task.split("-")[0].removeprefix("Sloped")
-        angle = float(task.split("-", 1)[1])
+        angle = float(task.split("-", 1)[1].removesuffix("-wind"))
         xml, gym_id = sloped_xml(robot, angle), SLOPED_ROBOTS[robot]["gym_id"]
         rows.append(("gymnasium step", gym_rate(gym_id, xml, seconds)))
         rows.append(("torchrl GymEnv", torchrl_rate(GymEnv(gym_id, xml_file=xml), seconds)))
