@@ -32,9 +32,20 @@ def test_the_demo_recipe_is_unchanged():
 
 
 def test_the_mujoco_recipe():
+    """The pilots' decision: entropy 0 (and obs_norm); clipping per group, the premium gate
+    and the target's half-life in iterations stay options, off."""
     cfg, loss = _modules("method=firl", "task=SlopedHopper-12-wind")
-    assert cfg.method.loss.entropy_coeff == 0.0
-    assert cfg.method.value.premium_after_event is True
+    assert cfg.method.loss.entropy_coeff == 0.0 and cfg.task.obs_norm is True
+    assert cfg.method.value.premium_after_event is False
+    assert cfg.method.clip_per_group is False and cfg.method.target_polyak_steps is None
+    assert graph.make_target_updater(cfg, loss).eps == 0.98
+    assert len(graph.clip_groups(cfg, loss)) == 1
+
+
+def test_clipping_per_group_splits_the_actor_from_the_critic():
+    cfg, loss = _modules(
+        "method=firl", "task=SlopedHopper-12-wind", "task.firl.clip_per_group=true"
+    )
     actor, rest = graph.clip_groups(cfg, loss)
     assert {id(p) for p in actor} == {id(p) for p in loss.actor_network.parameters()}
     assert not {id(p) for p in actor} & {id(p) for p in rest}
@@ -46,6 +57,7 @@ def test_target_half_life_does_not_depend_on_the_minibatch_count(epochs, batch, 
     cfg, loss = _modules(
         "method=firl",
         "task=SlopedHopper-12",
+        "method.target_polyak_steps=32",
         f"ppo.epochs={epochs}",
         f"collector.frames_per_batch={batch}",
         f"ppo.mini_batch_size={mbs}",
@@ -56,7 +68,7 @@ def test_target_half_life_does_not_depend_on_the_minibatch_count(epochs, batch, 
 
 
 def test_target_polyak_steps_null_is_per_step_and_bad_values_are_named():
-    cfg, loss = _modules("method=firl", "task=SlopedHopper-12", "method.target_polyak_steps=null")
+    cfg, loss = _modules("method=firl", "task=SlopedHopper-12")  # the default: per step
     assert graph.make_target_updater(cfg, loss).eps == 0.98
     cfg, loss = _modules("method=firl", "task=SlopedHopper-12", "method.target_polyak_steps=0")
     with pytest.raises(RecipeError, match="method.target_polyak_steps=0"):

@@ -310,7 +310,7 @@ def test_each_methods_own_keys_have_their_meaning_and_firls_are_the_event_heads(
         "method.event_head.net=separate",
         "method.event_head.fourier_features=64",
         "method.loss.event_weight=10.0",
-        "method.target_polyak_steps=32",
+        "method.target_polyak_steps=null",
     ):
         assert needle in firl, (needle, firl)
     assert "num_quantiles" not in firl and "kappa" not in firl and "critic_target" not in firl

@@ -56,10 +56,7 @@ def test_the_target_trails_the_online_critic_by_polyak_averaging(tmp_path):
     assert any(float(v) > 0 for v in moved.values(True, True))
     assert any(float(v) > 0 for v in apart.values(True, True))
     updater.step()
-    # 0.98 per step at 32 steps per iteration (method.target_polyak_steps): TINY has 2
-    eps = 0.98 ** (32 / 2)
-    assert updater.eps == pytest.approx(eps)
-    expected = target + (online - target) * (1.0 - eps)
+    expected = target + (online - target) * (1.0 - 0.98)
     after = TensorDict.from_module(loss.target_critic_network)
     for key, value in expected.items(True, True):
         torch.testing.assert_close(after.get(key), value, rtol=1e-5, atol=1e-6)
@@ -73,9 +70,7 @@ def test_the_foreach_update_is_softupdate_bit_for_bit():
     assert cfg.method.loss.functional is False
     _, _, loss, _ = build_modules(cfg, 0)
     updater = make_target_updater(cfg, loss)
-    # 0.98 at 32 steps per iteration (method.target_polyak_steps); this recipe takes 320
-    eps = 0.98 ** (32 / 320)
-    assert isinstance(updater, ForeachSoftUpdate) and updater.eps == eps
+    assert isinstance(updater, ForeachSoftUpdate) and updater.eps == 0.98
     with torch.no_grad():
         for p in loss.critic_network.value_net.parameters():
             p.add_(torch.randn_like(p))
@@ -83,7 +78,7 @@ def test_the_foreach_update_is_softupdate_bit_for_bit():
     expected = TensorDict.from_module(loss.target_critic_network).detach().clone()
     for _ in range(3):
         updater.step()
-        expected.lerp_(online.detach(), 1 - eps)  # SoftUpdate._step
+        expected.lerp_(online.detach(), 1 - 0.98)  # SoftUpdate._step
     after = TensorDict.from_module(loss.target_critic_network)
     for key, value in expected.items(True, True):
         assert torch.equal(after.get(key), value), key

@@ -324,8 +324,10 @@ class MethodConfig:
 @dataclass
 class FirlTaskConfig:
     """The keys of FiRL's recipe that belong to the task (``task.firl``; method/firl.yaml
-    reads them). The defaults are the MuJoCo recipe (issue 42,
-    docs/notes/2026-12-25_firl-mujoco-recipe.md); the DirectionalTerrain tasks set their own.
+    reads them). The defaults are the MuJoCo recipe: its pilots (docs/notes/2026-12-25_firl-
+    mujoco-recipe.md) kept the entropy change and left clipping per group and the premium gate
+    off (on, with the target's half-life in iterations, the pilot succeeded less often); the
+    DirectionalTerrain tasks set their own.
 
     Attributes:
         entropy_coeff: the loss's entropy bonus (``method.loss.entropy_coeff``); 0 as ppo's.
@@ -336,8 +338,8 @@ class FirlTaskConfig:
     """
 
     entropy_coeff: float = 0.0
-    clip_per_group: bool = True
-    premium_after_event: bool = True
+    clip_per_group: bool = False
+    premium_after_event: bool = False
 
 
 @dataclass

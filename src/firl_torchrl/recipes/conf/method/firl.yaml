@@ -14,12 +14,13 @@ defaults:
 name: firl
 critic: premium
 # the Polyak target critic behind the head's bootstrapped one-step targets: 0.98 per optimiser
-# step at 32 steps per iteration (the demo's), i.e. 0.98 ** (32 / steps) per step at any
-# minibatch count: a half-life of 1.07 iterations on every task
+# step. method.target_polyak_steps=32 would state it at the demo's 32 steps per iteration (the
+# same half-life in iterations at any minibatch count); with clipping per group and the premium
+# gate it lost its MuJoCo pilot to the recipe without them (docs/notes/2026-12-25_firl-mujoco-recipe.md)
 target_polyak: 0.98
-target_polyak_steps: 32
-# the actor's gradient norm clipped apart from V's and the event head's (the task's: on for
-# MuJoCo, off on the DirectionalTerrain tasks, where the demo was measured)
+target_polyak_steps: null
+# the actor's gradient norm clipped apart from V's and the event head's: the task's (off by
+# default, and on the DirectionalTerrain tasks, where the demo was measured)
 clip_per_group: ${task.firl.clip_per_group}
 
 finsler:
@@ -56,6 +57,6 @@ loss:
 value:
   alpha: ${method.loss.alpha}
   lmbda: ${ppo.lmbda}
-  # no premium until the head has seen an event (the task's: on for MuJoCo, off on the
+  # no premium until the head has seen an event: the task's (off by default, and on the
   # DirectionalTerrain tasks, whose first batch already holds falls)
   premium_after_event: ${task.firl.premium_after_event}
