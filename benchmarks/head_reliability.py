@@ -102,8 +102,10 @@ def collect(run: Path, frames: int, seed: int) -> dict[str, Any]:
         # (break_when_any_done=False: a finished sim resets and goes on, as in training)
         roll = env.rollout(steps, actor, break_when_any_done=False)
         loss.value_estimator(roll)
+        flat = roll.reshape(-1)
+        head = loss.critic_network.head(flat.select(*loss.critic_network.in_keys))
     out = {
-        "p": torch.sigmoid(roll[k.event_logit]).reshape(-1),
+        "p": torch.sigmoid(head[k.event_logit]).reshape(-1),
         "event": roll[("next", *_tuple(k.event))].reshape(-1).float(),
         "kappa": roll[k.kappa].reshape(-1),
         "reward": roll["next", "reward"].reshape(-1),
