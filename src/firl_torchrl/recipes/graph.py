@@ -631,10 +631,12 @@ def clip_groups(cfg: DictConfig, loss: nn.Module) -> list[list[torch.Tensor]]:
     Examples:
         >>> from firl_torchrl.recipes.config import compose
         >>> from firl_torchrl.recipes.train import build_modules
-        >>> cfg = compose(["method=firl", "task=SlopedHopper-12"])
+        >>> cfg = compose(["method=firl", "task=SlopedHopper-12", "task.firl.clip_per_group=true"])
         >>> _, _, loss, _ = build_modules(cfg, 0)
         >>> len(clip_groups(cfg, loss)), cfg.method.clip_per_group
         (2, True)
+        >>> len(clip_groups(compose(["method=firl", "task=SlopedHopper-12"]), loss))
+        1
     """
     params = [p for p in loss.parameters() if p.requires_grad]
     if not bool(OmegaConf.select(cfg, "method.clip_per_group", default=False)):
