@@ -362,6 +362,8 @@ def run_one(
         "iterations": int(result.iterations),
         # the recipe's observation normalisation (task.obs_norm; the calm grids trained without)
         "obs_norm": int(bool(cfg.task.get("obs_norm", False))),
+        # the shaping coefficient's rule (task.cost_rule), for the methods that shape
+        "cost_rule": str(cfg.task.get("cost_rule", "fixed")) if cfg.method.finsler else "",
         "episodes": int(eps.batch_size[0]),
         **{k: float(sub[k][0]) for k in METRIC_COLUMNS if k in sub.keys()},
         **{f"{STOCHASTIC}{k}": float(stoch[k][0]) for k in METRIC_COLUMNS if k in stoch.keys()},
@@ -1100,6 +1102,11 @@ NEW_RECIPE = (
     "the recipes of 2026-12-25 on: observations normalised (`task.obs_norm`, TorchRL's "
     "VecNormV2), firl's entropy bonus the task's (`task.firl`, 0 on MuJoCo)"
 )
+#: what a shaping run with ``obs_norm = 1`` and ``cost_rule = auto`` trained on
+AUTO_RECIPE = (
+    NEW_RECIPE + ", the shaping coefficient by `task.cost_rule=auto` (the shaping held at "
+    "`task.cost_fraction` 0.2 of the task reward's running scale)"
+)
 
 
 def recipe_line(records: Sequence[dict[str, Any]]) -> str:
@@ -1112,7 +1119,10 @@ def recipe_line(records: Sequence[dict[str, Any]]) -> str:
     kinds = {}
     for r in records:
         new = str(r["metrics"].get("obs_norm", "")).strip() in ("1", "1.0")
-        kinds.setdefault(NEW_RECIPE if new else OLD_RECIPE, set()).add(r["metrics"]["method"])
+        kind = NEW_RECIPE if new else OLD_RECIPE
+        if new and str(r["metrics"].get("cost_rule", "")).strip() == "auto":
+            kind = AUTO_RECIPE
+        kinds.setdefault(kind, set()).add(r["metrics"]["method"])
     if len(kinds) == 1:
         return f"Recipe: {next(iter(kinds))}."
     parts = [f"{', '.join(sorted(ms))}: {k}" for k, ms in kinds.items()]

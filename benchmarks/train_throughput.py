@@ -23,7 +23,10 @@ iteration each), alternating which goes first, so that machine load hits them al
 table reports the median over rounds and the per-round ratios.
 
 Writes docs/bench_train_throughput.md.
-``python benchmarks/train_throughput.py [iterations] [rounds]``.
+``python benchmarks/train_throughput.py [iterations] [rounds]``; ``python
+benchmarks/train_throughput.py overlapped [iterations] [rounds]`` times firl, ppo_finsler and
+SB3 over the overlapped iterations only and writes docs/bench_train_overlapped.md
+(:func:`overlapped`).
 """
 
 from __future__ import annotations
@@ -114,10 +117,15 @@ RECIPES = {
 
 
 def firl_recipe(
-    iterations: int, num_envs: int = 8, method: str = "firl", overrides: tuple = ()
+    iterations: int,
+    num_envs: int = 8,
+    method: str = "firl",
+    overrides: tuple = (),
+    skip: int = 1,
 ) -> tuple[float, float, str]:
-    """``(median frames/s over the iterations after the first, the run's wall seconds from
-    compose to return, the resolved speed keys)`` of the recipe."""
+    """``(median frames/s over the iterations after the first ``skip``, the run's wall seconds
+    from compose to return, the resolved speed keys)`` of the recipe (``iterations`` measured
+    iterations after one warm-up, so ``iterations + 1`` in all)."""
     import statistics
 
     from firl_torchrl.recipes import compose, train
@@ -144,13 +152,13 @@ def firl_recipe(
         ]
         res = train(compose([*base, *speed, f"max_iterations={iterations + 1}"]))
     wall = time.perf_counter() - t0
-    rows = res.history[1:]  # the first iteration is the warm-up
+    rows = res.history[skip:]  # the first iteration (or the first ``skip``) is the warm-up
     # the learner's wait for each batch (the whole collection when collect-then-update)
-    wait = [r["frames"] - p["frames"] for p, r in zip(res.history, rows)]
+    wait = [r["frames"] - p["frames"] for p, r in zip(res.history[skip - 1 :], rows)]
     wait = [n / r["fps_collect"] for n, r in zip(wait, rows)]
-    step = [(r["frames"] - p["frames"]) / r["fps"] for p, r in zip(res.history, rows)]
-    cpu = [c["learner"] for c in res.cpu[1:]]
-    cpu_c = [c["collect"] for c in res.cpu[1:]]
+    step = [(r["frames"] - p["frames"]) / r["fps"] for p, r in zip(res.history[skip - 1 :], rows)]
+    cpu = [c["learner"] for c in res.cpu[skip:]]
+    cpu_c = [c["collect"] for c in res.cpu[skip:]]
     print(
         f"{method} {' '.join(overrides)}: s per iteration {[round(t, 3) for t in step]}, "
         f"of it waiting for the batch {[round(t, 3) for t in wait]}; CPU s of the learner "
@@ -315,5 +323,90 @@ def _write(names, runs, walls, keys, rss, loads, iterations, rounds) -> None:
     out.write_text(text, encoding="utf-8")
 
 
+#: ``overlapped`` mode: the first iteration whose collection ran beside the previous update
+#: with the compile warm-up behind it (iterations 1-21 are skipped: the compile, the worker's
+#: start and the first overlapped batch, as in issue 43's figures)
+OVERLAP_SKIP = 21
+
+#: ``overlapped`` mode's arms: the default recipes of ppo_finsler and firl, and SB3
+OVERLAP_ARMS = ("ppo_finsler", "firl", "sb3")
+
+
+def _measure_overlapped(name: str, iterations: int) -> tuple[float, float]:
+    """``(frames/s, wall s)`` of one arm over the overlapped iterations, in this worker."""
+    torch.set_num_threads(1)
+    if name == "sb3":
+        fps, wall, _ = sb3_ppo(iterations)
+        return fps, wall
+    fps, wall, _ = firl_recipe(iterations, 8, method=name, skip=OVERLAP_SKIP)
+    return fps, wall
+
+
+def overlapped(iterations: int = 63, rounds: int = 2) -> None:
+    """firl against ppo_finsler and SB3 on the default path, over the overlapped iterations.
+
+    Each arm runs ``iterations + 1`` iterations of 2,048 frames in a fresh process; the
+    recipes' figure is the median ``fps`` of iterations ``OVERLAP_SKIP + 1`` on, SB3's the
+    median of its iterations after the first (SB3 has no warm-up to skip). The arms
+    interleave, the order reversed every other round. Writes docs/bench_train_overlapped.md.
+    """
+    import multiprocessing as mp
+    import statistics
+    from concurrent.futures import ProcessPoolExecutor
+
+    runs: dict[str, list[float]] = {n: [] for n in OVERLAP_ARMS}
+    loads: list[str] = []
+    ctx = mp.get_context("spawn")
+    for r in range(rounds):
+        order = OVERLAP_ARMS if r % 2 == 0 else OVERLAP_ARMS[::-1]
+        for name in order:
+            loads.append(f"{name} {_load()}")
+            with ProcessPoolExecutor(1, mp_context=ctx) as pool:
+                fps, _ = pool.submit(_measure_overlapped, name, iterations).result()
+            runs[name].append(fps)
+            print(f"round {r + 1}/{rounds}: {name} {fps:.0f} frames/s", flush=True)
+    loads.append(f"end {_load()}")
+    med = {n: statistics.median(v) for n, v in runs.items()}
+
+    def per(a: str, b: str) -> str:
+        return ", ".join(f"{x / y:.2f}" for x, y in zip(runs[a], runs[b]))
+
+    rows = [
+        f"| {n} | " + " | ".join(f"{v:.0f}" for v in runs[n]) + f" | {med[n]:.0f} |"
+        for n in OVERLAP_ARMS
+    ]
+    text = (
+        "# Training throughput over the overlapped iterations: firl, ppo_finsler, SB3\n\n"
+        f"`python benchmarks/train_throughput.py overlapped {iterations} {rounds}`: "
+        "`SlopedHopper-12`, the default keys as a 1M-frame run resolves them (compile, fused "
+        "Adam, collection overlapped with the update), 8 batched sims, 2,048 frames per "
+        "batch, 10 epochs of minibatch 64, one torch thread per process; each arm "
+        f"{iterations + 1} iterations in a fresh process, the recipes' figure the median "
+        f"frames/s of iterations {OVERLAP_SKIP + 1}-{iterations + 1}; SB3 PPO "
+        "(`MlpPolicy`, `firl/SlopedHopper-12-v0`, one env, the same batch and epochs) the "
+        "median over its iterations after the first. The arms interleave, the order "
+        "reversed every other round. Load average (1, 5, 15 min; two shared cores) before "
+        "each arm: " + "; ".join(loads) + ".\n\n"
+        "| arm | " + " | ".join(f"round {i + 1}" for i in range(rounds)) + " | median |\n"
+        "| --- | "
+        + " | ".join("---:" for _ in range(rounds))
+        + " | ---: |\n"
+        + "\n".join(rows)
+        + "\n\n| ratio | of the medians | per round |\n| --- | ---: | --- |\n"
+        f"| firl / ppo_finsler | {med['firl'] / med['ppo_finsler']:.2f} | "
+        f"{per('firl', 'ppo_finsler')} |\n"
+        f"| firl / sb3 | {med['firl'] / med['sb3']:.2f} | {per('firl', 'sb3')} |\n"
+        f"| ppo_finsler / sb3 | {med['ppo_finsler'] / med['sb3']:.2f} | "
+        f"{per('ppo_finsler', 'sb3')} |\n\n"
+        "Goals (issue 43): firl / ppo_finsler >= 0.85, firl / sb3 >= 2.0.\n"
+    )
+    print(text)
+    out = Path(__file__).resolve().parent.parent / "docs" / "bench_train_overlapped.md"
+    out.write_text(text, encoding="utf-8")
+
+
 if __name__ == "__main__":
-    main(*(int(a) for a in sys.argv[1:3]))
+    if sys.argv[1:2] == ["overlapped"]:
+        overlapped(*(int(a) for a in sys.argv[2:4]))
+    else:
+        main(*(int(a) for a in sys.argv[1:3]))

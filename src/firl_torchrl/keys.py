@@ -42,6 +42,8 @@ FINSLER_COST = "finsler_cost"
 
 #: the untouched task reward kept by ``FinslerTransform(reward_coef>0)``
 TASK_REWARD = "task_reward"
+#: the shaping coefficient in use, written by ``FinslerTransform(reward_coef="auto")``
+SHAPING_COEF = "shaping_coef"
 
 # -- task progress (every registered task writes these; see firl_torchrl.envs) -------------
 #: the sub-TensorDict of the task's per-step progress

@@ -364,6 +364,12 @@ class TaskConfig:
     #: belongs to the task's time scale (DirectionalTerrain: 0.9975, docs/terrain_exact.md)
     gamma: float = 0.99
     cost_coef: float = 0.02
+    #: the shaping coefficient's rule: ``fixed`` (``cost_coef``) or ``auto``
+    #: (:func:`~firl_torchrl.transforms.auto_reward_coef`: the shaping held at
+    #: ``cost_fraction`` of the task reward's running scale, the same for every shaping
+    #: method; ``cost_coef`` then weighs only the scoring objective of the reports)
+    cost_rule: str = "fixed"
+    cost_fraction: float = 0.2
     finsler: dict[str, Any] = field(
         default_factory=lambda: {
             "w_energy": 1.0,

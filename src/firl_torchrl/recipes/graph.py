@@ -275,7 +275,23 @@ def make_env_factory(
     if cfg.method.finsler is not None:
         node = OmegaConf.to_container(cfg.method.finsler, resolve=True)
         node.pop("_target_", None)
-        if float(node.get("reward_coef", 0.0)) <= 0:
+        rule = cfg.task.get("cost_rule", "fixed")
+        if rule not in ("fixed", "auto"):
+            raise RecipeError(
+                f"task.cost_rule must be 'fixed' (reward = task_reward - task.cost_coef * F) "
+                f"or 'auto' (the shaping held at task.cost_fraction of the task reward's "
+                f"running scale), got task.cost_rule={rule!r}."
+            )
+        if rule == "auto":
+            if cfg.task.get("fall_cost"):
+                raise RecipeError(
+                    "task.cost_rule=auto sets the shaping coefficient as the run goes, and "
+                    "task.fall_cost=true prices the fall with a fixed task.cost_coef; set "
+                    "task.fall_cost=false or task.cost_rule=fixed."
+                )
+            node["reward_coef"] = "auto"
+            node["shaping_fraction"] = float(cfg.task.cost_fraction)
+        elif float(node.get("reward_coef", 0.0)) <= 0:
             raise RecipeError(
                 f"method {cfg.method.name!r} shapes the reward with the Finsler cost but "
                 f"reward_coef={node.get('reward_coef')}; set task.cost_coef > 0."

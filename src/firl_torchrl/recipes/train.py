@@ -55,7 +55,13 @@ from torch import nn
 from tqdm.auto import tqdm
 
 from firl_torchrl._deprecated import moved
-from firl_torchrl.keys import EPISODE_FINSLER, EPISODE_PEAK_FORCE, TASK_FALL, TASK_SUCCESS
+from firl_torchrl.keys import (
+    EPISODE_FINSLER,
+    EPISODE_PEAK_FORCE,
+    SHAPING_COEF,
+    TASK_FALL,
+    TASK_SUCCESS,
+)
 from firl_torchrl.objectives.hooks import batch_hooks, run_batch_hooks
 from firl_torchrl.recipes import checkpoint, graph, speed
 from firl_torchrl.recipes.config import RecipeError, to_yaml
@@ -816,6 +822,8 @@ def train(cfg: DictConfig) -> TrainResult:
                     "train/reward": float(data["next", "reward"].mean()),
                 }
             )
+            if ("next", SHAPING_COEF) in data.keys(True):  # task.cost_rule=auto
+                row["train/shaping_coef"] = float(data["next", SHAPING_COEF].mean())
             row.update(_window_metrics(window))
             cpu_rows.append({"learner": time.process_time() - cpu0, "collect": cpu_collect})
             history.append(row)

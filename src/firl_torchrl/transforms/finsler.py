@@ -13,9 +13,41 @@ from torchrl.envs import Transform
 from firl_torchrl import keys
 from firl_torchrl.geometry.cost import BetaSpec, FinslerCost
 
-__all__ = ["FinslerTransform"]
+__all__ = ["FinslerTransform", "auto_reward_coef"]
 
 TASK_REWARD = keys.TASK_REWARD
+
+
+def auto_reward_coef(
+    reward_scale: torch.Tensor, cost_scale: torch.Tensor, fraction: float
+) -> torch.Tensor:
+    r"""The shaping coefficient that holds the shaping at a fraction of the task reward's scale.
+
+    .. math::
+
+        c = \rho\, \frac{S_r}{S_F}, \qquad
+        S_r = \overline{|r_\text{task}|}, \quad S_F = \overline{F},
+
+    so that the shaping's mean size ``c S_F`` is ``rho`` times the task reward's mean size
+    ``S_r`` (``rho = fraction``): a correction to the task, whatever the units of ``F`` and of
+    the reward. ``S_r`` and ``S_F`` are running means (any common weighting: an exponential
+    moving average's bias correction cancels in the ratio). ``c = 0`` where ``S_F = 0`` (no
+    cost to shape). Scalar tensors in, a scalar tensor out; no host read.
+
+    Args:
+        reward_scale: ``S_r >= 0``, the running mean of ``|task reward|`` per step.
+        cost_scale: ``S_F >= 0``, the running mean of ``F`` per step.
+        fraction: ``rho > 0``.
+
+    Examples:
+        >>> import torch
+        >>> auto_reward_coef(torch.tensor(2.0), torch.tensor(8.0), 0.1)  # 0.1 * 2 / 8
+        tensor(0.0250)
+        >>> auto_reward_coef(torch.tensor(2.0), torch.tensor(0.0), 0.1)
+        tensor(0.)
+    """
+    safe = torch.where(cost_scale > 0, cost_scale, torch.ones_like(cost_scale))
+    return torch.where(cost_scale > 0, fraction * reward_scale / safe, torch.zeros_like(safe))
 
 
 class FinslerTransform(Transform):
@@ -43,7 +75,15 @@ class FinslerTransform(Transform):
     With ``reward_coef > 0`` the transform also shapes the reward,
     ``reward = task_reward - reward_coef * finsler_cost``, and keeps the untouched reward under
     ``"task_reward"``, so relabelling stored data with new weights is exact and idempotent.
-    There is no inverse.
+    There is no inverse. ``reward_coef="auto"`` needs no per-task weight: the coefficient is
+    :func:`auto_reward_coef`, ``shaping_fraction`` times the running mean of ``|task_reward|``
+    over the running mean of ``F`` (exponential moving averages with ``scale_decay`` per
+    call, over every env of the batch), updated at every call that shapes a reward, so the
+    shaping stays that fraction of the task reward's scale as the policy changes. The
+    coefficient in use is written under ``"shaping_coef"`` (``[..., 1]``, in the observation
+    spec) and the running means are buffers (``reward_scale``, ``cost_scale``,
+    ``shaping_coef`` in the ``state_dict``); each worker env holds its own, as TorchRL's
+    ``VecNorm`` does without shared statistics.
 
     Two modes:
 
@@ -66,7 +106,12 @@ class FinslerTransform(Transform):
             tacks). ``0`` (default): the plain drift. With ``up_key=None`` (the drift on the
             against-gravity ``up = e_z``) it is the lattice's
             :func:`~firl_torchrl.geometry.distance.terrain_finsler_cost` per unit time.
-        reward_coef: if positive, subtract ``reward_coef * finsler_cost`` from the reward.
+        reward_coef: if positive, subtract ``reward_coef * finsler_cost`` from the reward;
+            ``"auto"``: the coefficient of :func:`auto_reward_coef` (see above).
+        shaping_fraction: ``rho > 0`` of ``reward_coef="auto"``: the shaping's mean size over
+            the task reward's (read only by ``"auto"``).
+        scale_decay: the running means' decay per call, in ``[0, 1)``, for ``"auto"``
+            (``0.999``: a horizon of about 1,000 env steps).
         velocity_key: velocity-only mode (see above).
         qvel_key, mass_matrix_key, body_linvel_key, up_key, normal_key, heading_key: in-keys.
         up, normal, heading: fixed vectors used when the corresponding key is ``None``.
@@ -98,7 +143,9 @@ class FinslerTransform(Transform):
         lam: float = 1.0,
         *,
         grade_gain: float = 0.0,
-        reward_coef: float = 0.0,
+        reward_coef: float | str = 0.0,
+        shaping_fraction: float = 0.2,
+        scale_decay: float = 0.999,
         velocity_key: NestedKey | None = None,
         qvel_key: NestedKey = keys.QVEL,
         mass_matrix_key: NestedKey | None = keys.MASS_MATRIX,
@@ -113,11 +160,26 @@ class FinslerTransform(Transform):
         reward_key: NestedKey = "reward",
         validate: bool | str = "first",
     ) -> None:
-        if not (isinstance(reward_coef, (int, float)) and reward_coef >= 0):
+        auto = reward_coef == "auto"
+        if not auto and not (
+            isinstance(reward_coef, (int, float))
+            and not isinstance(reward_coef, bool)
+            and reward_coef >= 0
+        ):
             raise ValueError(
                 f"reward_coef must be a non-negative number (reward = task_reward - "
-                f"reward_coef * finsler_cost), got reward_coef={reward_coef!r}."
+                f"reward_coef * finsler_cost) or 'auto', got reward_coef={reward_coef!r}."
             )
+        if auto:
+            if not (isinstance(shaping_fraction, (int, float)) and shaping_fraction > 0):
+                raise ValueError(
+                    "shaping_fraction must be a positive number (the shaping's mean size over "
+                    f"the task reward's), got shaping_fraction={shaping_fraction!r}."
+                )
+            if not (isinstance(scale_decay, (int, float)) and 0 <= scale_decay < 1):
+                raise ValueError(
+                    f"scale_decay must lie in [0, 1), got scale_decay={scale_decay!r}."
+                )
         if velocity_key is not None:
             qvel_key = body_linvel_key = velocity_key
             mass_matrix_key = up_key = normal_key = heading_key = None
@@ -138,8 +200,32 @@ class FinslerTransform(Transform):
         self.register_buffer("up_vector", torch.as_tensor(up, dtype=torch.float32))
         self.register_buffer("normal_vector", torch.as_tensor(normal, dtype=torch.float32))
         self.register_buffer("heading_vector", torch.as_tensor(heading, dtype=torch.float32))
-        self.reward_coef = float(reward_coef)
+        self.auto = auto
+        self.reward_coef = "auto" if auto else float(reward_coef)
+        self.shaping_fraction, self.scale_decay = float(shaping_fraction), float(scale_decay)
+        if auto:  # the running means of |task reward| and of F, and the coefficient in use
+            self.register_buffer("reward_scale", torch.zeros(()))
+            self.register_buffer("cost_scale", torch.zeros(()))
+            self.register_buffer("shaping_coef", torch.zeros(()))
         self.reward_key = reward_key
+
+    @property
+    def shapes(self) -> bool:
+        """Whether the transform shapes the reward (``reward_coef`` ``"auto"`` or ``> 0``)."""
+        return self.auto or self.reward_coef > 0
+
+    def _coef(self, task_reward: torch.Tensor, f: torch.Tensor) -> torch.Tensor | float:
+        """The coefficient of this call: fixed, or ``"auto"``'s after updating its means."""
+        if not self.auto:
+            return self.reward_coef
+        d = self.scale_decay
+        with torch.no_grad():
+            self.reward_scale.mul_(d).add_((1 - d) * task_reward.detach().abs().mean())
+            self.cost_scale.mul_(d).add_((1 - d) * f.detach().mean())
+            self.shaping_coef.copy_(
+                auto_reward_coef(self.reward_scale, self.cost_scale, self.shaping_fraction)
+            )
+        return self.shaping_coef
 
     @property
     def out_key(self) -> NestedKey:
@@ -190,7 +276,7 @@ class FinslerTransform(Transform):
     def _write_cost(self, td: TensorDictBase, shape_reward: bool) -> TensorDictBase:
         f = self.compute(td)
         td.set(self.out_key, f)
-        if shape_reward and self.reward_coef > 0:
+        if shape_reward and self.shapes:
             task_reward = td.get(TASK_REWARD, None)
             if task_reward is None:
                 task_reward = td.get(self.reward_key, None)
@@ -200,7 +286,10 @@ class FinslerTransform(Transform):
                         "missing; set reward_key= or reward_coef=0."
                     )
                 td.set(TASK_REWARD, task_reward)
-            td.set(self.reward_key, task_reward - self.reward_coef * f.to(task_reward.dtype))
+            coef = self._coef(task_reward, f)
+            td.set(self.reward_key, task_reward - coef * f.to(task_reward.dtype))
+            if self.auto:
+                td.set(keys.SHAPING_COEF, self.shaping_coef.expand_as(f).clone())
         return td
 
     # -- Transform API --------------------------------------------------------------------
@@ -213,10 +302,13 @@ class FinslerTransform(Transform):
         self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
     ) -> TensorDictBase:
         self._write_cost(tensordict_reset, shape_reward=False)
-        if self.reward_coef > 0:
+        if self.shapes:
             # declared in the observation spec, so present (as zeros) at reset too
             spec = self.parent.full_reward_spec[self.reward_key]
             tensordict_reset.set(TASK_REWARD, spec.zero())
+        if self.auto:  # the coefficient in use (no update at reset: there is no reward)
+            f = tensordict_reset.get(self.out_key)
+            tensordict_reset.set(keys.SHAPING_COEF, self.shaping_coef.expand_as(f).clone())
         return tensordict_reset
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -244,7 +336,13 @@ class FinslerTransform(Transform):
             dtype=torch.float32,
             device=observation_spec.device,
         )
-        if self.reward_coef > 0:
+        if self.auto:
+            observation_spec[keys.SHAPING_COEF] = Unbounded(
+                shape=(*observation_spec.shape, 1),
+                dtype=torch.float32,
+                device=observation_spec.device,
+            )
+        if self.shapes:
             parent = self.parent
             reward_spec = parent.full_reward_spec[self.reward_key] if parent is not None else None
             observation_spec[TASK_REWARD] = (
@@ -256,4 +354,7 @@ class FinslerTransform(Transform):
 
     def __repr__(self) -> str:
         mode = f"velocity_key={self.velocity_key!r}" if self.velocity_key else "physics keys"
-        return f"{type(self).__name__}({self.cost.extra_repr()}, reward_coef={self.reward_coef}, {mode})"
+        coef = f"reward_coef={self.reward_coef!r}"
+        if self.auto:
+            coef += f", shaping_fraction={self.shaping_fraction}, scale_decay={self.scale_decay}"
+        return f"{type(self).__name__}({self.cost.extra_repr()}, {coef}, {mode})"
