@@ -398,7 +398,7 @@ def overlapped(iterations: int = 63, rounds: int = 2) -> None:
         f"| firl / sb3 | {med['firl'] / med['sb3']:.2f} | {per('firl', 'sb3')} |\n"
         f"| ppo_finsler / sb3 | {med['ppo_finsler'] / med['sb3']:.2f} | "
         f"{per('ppo_finsler', 'sb3')} |\n\n"
-        "Goals (issue 43): firl / ppo_finsler >= 0.85, firl / sb3 >= 2.0.\n"
+        "Goals: firl / ppo_finsler >= 0.85, firl / sb3 >= 2.0.\n"
     )
     print(text)
     out = Path(__file__).resolve().parent.parent / "docs" / "bench_train_overlapped.md"
