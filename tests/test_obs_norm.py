@@ -135,3 +135,34 @@ def test_policy_file_evaluates_without_the_checkpoint(tmp_path):
     )
     with pytest.raises(RecipeError, match="policy.pt"):
         ckpts.load_resume_checkpoint(result.run_dir)
+
+
+def test_the_per_leaf_update_is_vecnormv2s_bit_for_bit():
+    """_StepVecNorm's update and normalisation (plain tensor ops per leaf) against VecNormV2's
+    own (TensorDict ops) on a real env: every normalised observation and every statistic equal,
+    through steps and partial resets."""
+
+    class TensorDictOps(graph._StepVecNorm):
+        _stateful_update = VecNormV2._stateful_update
+        _stateful_norm = VecNormV2._stateful_norm
+
+    outs, stats = [], []
+    for cls in (graph._StepVecNorm, TensorDictOps):
+        shared = _stats()
+        env = graph.build_train_env("SlopedHopper-12-wind", 4, {}, None, MONITOR, seed=3)
+        env.append_transform(
+            cls(
+                in_keys=[graph.OBS_NORM_KEY],
+                decay=graph.OBS_NORM_DECAY,
+                eps=graph.OBS_NORM_EPS,
+                shared_data=shared,
+                reduce_batch_dims=True,
+            )
+        )
+        torch.manual_seed(0)
+        # 120 steps of random actions: the hopper falls, so the envs reset partially
+        outs.append(rollout_observations(env, torch.rand(120, 4, 3) * 2 - 1))
+        stats.append(shared.clone())
+        env.close()
+    assert torch.equal(outs[0], outs[1])
+    assert (stats[0] == stats[1]).all()

@@ -146,6 +146,44 @@ class _StepVecNorm(VecNormV2):
     counting those observations would make a resumed run's statistics depend on when its
     worker started."""
 
+    # VecNormV2's own update and normalisation, written per leaf tensor: the same torch ops in
+    # the same order (bit-identical: tests/test_obs_norm.py), without a TensorDict operation
+    # per arithmetic step, which cost about a fifth of a SlopedHopper-12 collection
+    # (docs/bench_train_throughput.md)
+    def _stateful_update(self, data: TensorDictBase) -> None:
+        if self.frozen:
+            return
+        data = self._maybe_cast_to_float(data)
+        dims = tuple(range(data.ndim))
+        n = data.numel() if self.reduce_batch_dims and data.ndim else 1
+        for key, x in data.items(True, True):
+            loc, var, count = self._loc.get(key), self._var.get(key), self._count.get(key)
+            count += n
+            if self.reduce_batch_dims and data.ndim:
+                x2, mean = x.pow(2).mean(dim=dims), x.mean(dim=dims)
+                weight = 1 - self.decay**n if self.decay != 1.0 else n / count
+            else:
+                x2, mean = x.pow(2), x
+                weight = 1 - self.decay if self.decay != 1.0 else 1 / count
+            loc.lerp_(end=mean.to(loc.device), weight=weight)
+            var.lerp_(end=x2.to(var.device), weight=weight)
+
+    def _stateful_norm(self, data: TensorDictBase) -> TensorDictBase:
+        if self.out_keys[: len(self.in_keys)] != self.in_keys:  # (renamed keys: VecNormV2's)
+            return super()._stateful_norm(data)
+        out = data.empty()
+        for key, x in data.items(True, True):
+            loc, var = self._loc.get(key).to(x.device), self._var.get(key).to(x.device)
+            count = self._count.get(key).to(x.device)
+            if self.decay < 1.0:
+                bias = (1 - (count * math.log(self.decay)).exp()).to(x.dtype)
+            else:
+                bias = 1
+            var = var - loc.pow(2)
+            loc, var = loc / bias, var / bias
+            out.set(key, (x - loc) / var.sqrt().clamp_min(self.eps))
+        return out
+
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase):
         if self._count is None or any(int(c) == 0 for c in self._count.values(True, True)):
             return super()._reset(tensordict, tensordict_reset)
