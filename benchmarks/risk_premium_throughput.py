@@ -4,7 +4,7 @@
 DirectionalTerrain at the demo PRESET's batch shape (4096 frames from 128 robots, 4 epochs of 512;
 ``--task T``: another task at its recipe's defaults, e.g. ``SlopedHopper-12`` on its default
 collection path, ``collector.sync=auto``, which overlaps from 20 iterations on):
-``method=ppo_finsler``, ``method=firl`` (the recipe default: ``RiskPremiumLoss``,
+``method=ppo_finsler``, ``method=firl`` (the recipe default: ``FiRLLoss``,
 ``RiskPremiumGAE``, the premium critic) and ``method=firl_nested`` (the one-step nested
 learner). Each round runs each arm for ``iterations`` iterations, alternating the order; the
 fps of an arm is the median over its iterations after the first. Timings are only comparable

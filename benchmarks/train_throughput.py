@@ -7,8 +7,8 @@ each measurement in a fresh worker process (so each arm's peak resident memory i
 * ``plain``: a TorchRL PPO script (``Collector`` + ``GAE`` + ``ClipPPOLoss``, scalar critic,
   ``make_env("SlopedHopper-12")`` without any FiRL transform);
 * ``firl``: ``firl_torchrl.recipes.train`` with ``method=firl`` (FinslerTransform shaping,
-  monitoring transforms, the nested-CVaR critic (16 tail atoms + V_alpha), NestedCVaR,
-  FiRLLoss);
+  monitoring transforms, the premium critic (V and the event head), RiskPremiumGAE,
+  FiRLLoss; pages measured before 2026-12-23 ran the nested learner, now ``FiRLNestedLoss``);
 * ``ppo``: ``firl_torchrl.recipes.train`` with ``method=ppo`` (scalar critic, GAE, ClipPPOLoss,
   the monitoring transforms every recipe carries);
 * ``ppo+cf``, ``firl+cf``: the same recipes with ``compile=true optim.fused=true``; ``+2w``
@@ -284,7 +284,7 @@ def _write(names, runs, walls, keys, rss, loads, iterations, rounds) -> None:
     med = {n: statistics.median(v) for n, v in runs.items()}
     label = {
         "ppo": "ppo recipe, default (scalar critic, GAE, ClipPPOLoss, monitoring transforms)",
-        "firl": "firl recipe, default (FinslerTransform + nested-CVaR critic + FiRLLoss)",
+        "firl": "firl recipe, default (FinslerTransform + premium critic + FiRLLoss)",
         "firl+2w": "firl recipe, default, collector.num_workers=2 (2 workers x 4 sims)",
         "firl-exact": "firl recipe, exact path (the defaults before: eager, for-loop Adam, sync)",
         "firl-cf-sync": "firl recipe, compile + fused Adam, collect-then-update",

@@ -4,11 +4,11 @@
 The pieces a TorchRL user already knows: an env, a ``Collector``, a ``ProbabilisticActor``
 and a critic, a ``LossModule`` with its value estimator, and Adam. firl-torchrl supplies the
 risk-sensitive ones: the nested-CVaR critic (``K`` tail atoms and ``V_alpha``), its estimator
-``NestedCVaR`` (the one-step CVaR advantage) and ``FiRLLoss`` (clipped PPO on that advantage,
+``NestedCVaR`` (the one-step CVaR advantage) and ``FiRLNestedLoss`` (clipped PPO on that advantage,
 the quantile regression of the critic). The env is ``DirectionalTerrain``, a torch-batched
 point robot on a slope whose reward already carries the task; the Finsler cost could shape it
 (``FinslerTransform(reward_coef=...)``), as in ``own_env_finsler.py``. ``method=firl`` is the
-risk-premium learner (``RiskPremiumLoss``, ``RiskPremiumGAE``, the premium critic: docs/risk.md).
+risk-premium learner (``FiRLLoss``, ``RiskPremiumGAE``, the premium critic: docs/risk.md).
 
 Run: ``python examples/own_loss_loop.py`` (about 10 s on one CPU core).
 """
@@ -20,7 +20,7 @@ from torchrl.collectors import Collector
 
 import firl_torchrl as firl
 from firl_torchrl.modules import make_nested_cvar_critic, make_tanh_normal_actor
-from firl_torchrl.objectives import FiRLLoss
+from firl_torchrl.objectives import FiRLNestedLoss
 
 
 def main(iterations: int = 4, num_envs: int = 16, steps: int = 32, seed: int = 0) -> list[float]:
@@ -31,7 +31,7 @@ def main(iterations: int = 4, num_envs: int = 16, steps: int = 32, seed: int = 0
     actor = make_tanh_normal_actor(env.action_spec, in_features=obs_dim, num_cells=(32, 32))
     critic = make_nested_cvar_critic(8, in_features=obs_dim, num_cells=(32, 32))
     # alpha = 0.1: the critic learns CVaR_0.1 of the one-step target, the actor improves it
-    loss_module = FiRLLoss(actor, critic, alpha=0.1, entropy_coeff=0.01)
+    loss_module = FiRLNestedLoss(actor, critic, alpha=0.1, entropy_coeff=0.01)
     loss_module.make_value_estimator(gamma=0.99)  # NestedCVaR, the loss's default estimator
     optim = torch.optim.Adam(loss_module.parameters(), lr=3e-4)
     frames = num_envs * steps

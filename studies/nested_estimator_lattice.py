@@ -1,6 +1,6 @@
 """T3 of issue 9: FiRL's nested-CVaR learner on the lattice model of DirectionalTerrain-contour.
 
-Trains a categorical actor (8 moves) and the nested-CVaR critic with ``FiRLLoss`` +
+Trains a categorical actor (8 moves) and the nested-CVaR critic with ``FiRLNestedLoss`` +
 ``NestedCVaR`` (:func:`firl_torchrl.recipes.tabular.train_tabular`) on
 :func:`firl_torchrl.exact.directional_lattice.directional_lattice` (shaped reward), at
 ``alpha = 0.1`` and ``alpha = 1``, and judges the result against the exact solver

@@ -48,13 +48,13 @@ def test_the_api_reference_builds_and_documents_the_public_names(tmp_path):
     assert "~firl_torchrl" not in top and "~torchrl" not in top  # Sphinx's ~ is dropped
     objectives = (api / "firl_torchrl" / "objectives.html").read_text(encoding="utf-8")
     for name in (
-        "FiRLLoss",
+        "FiRLNestedLoss",
         "QuantileCriticLoss",
         "CVaRGAE",
         "NestedCVaR",
         "CVaRPPOLoss",
         "RiskPremiumGAE",
-        "RiskPremiumLoss",
+        "FiRLLoss",
     ):
         assert f'id="{name}"' in objectives, name
     risk = (api / "firl_torchrl" / "risk.html").read_text(encoding="utf-8")

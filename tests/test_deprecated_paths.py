@@ -88,3 +88,74 @@ def test_names_that_stayed_do_not_warn(recwarn):
     from firl_torchrl.risk import cvar, two_point_kappa  # noqa: F401
 
     assert not [w for w in recwarn if issubclass(w.category, DeprecationWarning)]
+
+
+RENAMED = [
+    ("firl_torchrl.objectives", "RiskPremiumLoss", "firl_torchrl.objectives.FiRLLoss"),
+    (
+        "firl_torchrl.objectives.premium",
+        "RiskPremiumLoss",
+        "firl_torchrl.objectives.premium.FiRLLoss",
+    ),
+    (
+        "firl_torchrl.objectives.losses",
+        "FiRLLoss",
+        "firl_torchrl.objectives.losses.FiRLNestedLoss",
+    ),
+    (
+        "firl_torchrl.recipes.config",
+        "RiskPremiumLossConfig",
+        "firl_torchrl.recipes.config.FiRLLossConfig",
+    ),
+]
+
+
+@pytest.mark.parametrize(("old", "name", "new"), RENAMED, ids=lambda v: str(v))
+def test_old_name_warns_and_returns_the_renamed_object(old, name, new):
+    module = importlib.import_module(old)
+    with pytest.warns(DeprecationWarning, match=f"was renamed {new}") as record:
+        obj = getattr(module, name)
+    home, _, new_name = new.rpartition(".")
+    assert obj is getattr(importlib.import_module(home), new_name)
+    assert f"{old}.{name}" in str(record[0].message)
+    assert record[0].filename == __file__
+
+
+def test_firl_loss_with_a_nested_critic_builds_the_nested_learner_with_a_warning():
+    """``FiRLLoss`` was the one-step nested learner's name: for one release, ``FiRLLoss(...)``
+    with a critic that is not a ``RiskPremiumCritic`` builds a ``FiRLNestedLoss`` and says so;
+    with the premium critic it is the risk-premium learner, without a warning."""
+    import warnings
+
+    from firl_torchrl.modules import (
+        make_categorical_actor,
+        make_nested_cvar_critic,
+        make_risk_premium_critic,
+    )
+    from firl_torchrl.objectives import FiRLLoss, FiRLNestedLoss
+
+    actor = make_categorical_actor(2, in_features=3)
+    with pytest.warns(DeprecationWarning, match="FiRLNestedLoss") as record:
+        old = FiRLLoss(actor, make_nested_cvar_critic(4, in_features=3), alpha=0.2, kappa=0.5)
+    assert type(old) is FiRLNestedLoss and (old.alpha, old.kappa) == (0.2, 0.5)
+    assert record[0].filename == __file__
+    with pytest.warns(DeprecationWarning, match="FiRLNestedLoss"):  # the keyword call (hydra's)
+        assert type(FiRLLoss(actor_network=actor, critic_network=old.critic_network)) is (
+            FiRLNestedLoss
+        )
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", DeprecationWarning)
+        new = FiRLLoss(actor, make_risk_premium_critic(in_features=3, num_actions=2))
+    assert type(new) is FiRLLoss
+
+
+def test_the_old_loss_group_name_still_composes():
+    """``loss/firl`` (the nested learner's config before the rename) stays for one release."""
+    from hydra.core.config_store import ConfigStore
+
+    from firl_torchrl.recipes.config import FiRLNestedLossConfig, register_configs
+
+    register_configs()
+    repo = ConfigStore.instance().repo["loss"]
+    assert repo["firl.yaml"].node._target_ == repo["firl_nested.yaml"].node._target_
+    assert repo["firl_nested.yaml"].node._target_ == FiRLNestedLossConfig._target_

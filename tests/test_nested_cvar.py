@@ -1,7 +1,7 @@
 """The nested-CVaR critic and actor (issue 9): math, estimator, losses, and trained agents
 judged against the exact solver (``TabularMDP.solve`` = ``exact.value_iteration``).
 
-T1 (three-state example) and T2 (corridor) train deep agents with ``FiRLLoss`` and
+T1 (three-state example) and T2 (corridor) train deep agents with ``FiRLNestedLoss`` and
 ``NestedCVaR`` through :func:`firl_torchrl.recipes.tabular.train_tabular`; the lattice test
 T3 lives in ``tests/test_nested_lattice.py``.
 """
@@ -24,7 +24,7 @@ from firl_torchrl.modules import (
 )
 from firl_torchrl.objectives import (
     CVaRGAE,
-    FiRLLoss,
+    FiRLNestedLoss,
     NestedCVaR,
     QuantileCriticLoss,
     RiskValueEstimators,
@@ -159,12 +159,12 @@ def test_estimator_reads_values_without_a_network_and_names_missing_keys():
 
 def test_losses_default_to_the_nested_estimator_and_keep_the_return_one_explicit():
     actor = make_categorical_actor(2, in_features=3)
-    loss = FiRLLoss(actor, make_nested_cvar_critic(4, in_features=3), entropy_coeff=0.01)
+    loss = FiRLNestedLoss(actor, make_nested_cvar_critic(4, in_features=3), entropy_coeff=0.01)
     loss.make_value_estimator()
     assert isinstance(loss.value_estimator, NestedCVaR) and loss.value_estimator.alpha == 0.1
     loss.alpha = 0.3
     assert loss.value_estimator.alpha == 0.3
-    ret = FiRLLoss(actor, make_quantile_critic(4, in_features=3), critic_target="return")
+    ret = FiRLNestedLoss(actor, make_quantile_critic(4, in_features=3), critic_target="return")
     ret.make_value_estimator()
     assert isinstance(ret.value_estimator, CVaRGAE)
     with pytest.raises(NotImplementedError):
@@ -197,7 +197,7 @@ def test_bad_input_names_the_parameter_and_the_fix():
     critic = make_nested_cvar_critic(4, in_features=3)
     for alpha in (0.0, 1.5, -0.1, float("nan")):
         with pytest.raises(ValueError, match=r"alpha must lie in \(0, 1\]"):
-            FiRLLoss(actor, critic, alpha=alpha)
+            FiRLNestedLoss(actor, critic, alpha=alpha)
         with pytest.raises(ValueError, match="alpha"):
             NestedCVaR(gamma=0.9, value_network=critic, alpha=alpha)
         with pytest.raises(ValueError, match="alpha"):
@@ -210,21 +210,21 @@ def test_bad_input_names_the_parameter_and_the_fix():
     with pytest.raises(
         ValueError, match=r"do not fit alpha=0.1.*tail_quantile_levels\(K, alpha=0.1\)"
     ):
-        FiRLLoss(actor, critic, alpha=0.1, quantile_levels=tail_quantile_levels(4, 0.25))
-    fitted = FiRLLoss(actor, critic, alpha=0.1, quantile_levels=tail_quantile_levels(4, 0.1))
+        FiRLNestedLoss(actor, critic, alpha=0.1, quantile_levels=tail_quantile_levels(4, 0.25))
+    fitted = FiRLNestedLoss(actor, critic, alpha=0.1, quantile_levels=tail_quantile_levels(4, 0.1))
     with pytest.raises(ValueError, match="do not fit alpha=0.5"):
         fitted.alpha = 0.5  # the explicit levels were made for 0.1
     with pytest.raises(ValueError, match="quantile_levels applies to critic_target='nested'"):
-        FiRLLoss(
+        FiRLNestedLoss(
             actor, critic, critic_target="return", quantile_levels=tail_quantile_levels(4, 0.1)
         )
     with pytest.raises(ValueError, match=r"critic_target must be 'nested'.*or 'return'.*'td0'"):
-        FiRLLoss(actor, critic, critic_target="td0")
+        FiRLNestedLoss(actor, critic, critic_target="td0")
     with pytest.raises(ValueError, match=r"critic_target must be"):
         QuantileCriticLoss(critic, critic_target="nestd")
     with pytest.raises(ValueError, match=r"target must be 'td0' or 'lambda_shift'"):
         CVaRGAE(gamma=0.9, lmbda=0.5, value_network=None, target="nested")
-    loss = FiRLLoss(actor, critic, quantile_levels=tail_quantile_levels(3, 0.1))
+    loss = FiRLNestedLoss(actor, critic, quantile_levels=tail_quantile_levels(3, 0.1))
     with pytest.raises(ValueError, match="3 levels but the critic writes 4 atoms"):
         td = _transitions(B=2, T=1).reshape(-1)
         with torch.no_grad():

@@ -1,8 +1,8 @@
-"""firl_torchrl.objectives: CVaRGAE, QuantileCriticLoss, FiRLLoss, CVaRPPOLoss.
+"""firl_torchrl.objectives: CVaRGAE, QuantileCriticLoss, FiRLNestedLoss, CVaRPPOLoss.
 
 TorchRL's loss bar (shared/DESIGN.md) for each loss, the estimator's maths against TorchRL's
 own GAE, truncation vs termination, the CPPO penalty bookkeeping, and a small stochastic
-chain on which FiRLLoss learns the risk-averse policy at alpha=0.1 and the risk-neutral one
+chain on which FiRLNestedLoss learns the risk-averse policy at alpha=0.1 and the risk-neutral one
 at alpha=1.
 """
 
@@ -28,7 +28,7 @@ from firl_torchrl.modules import (
 from firl_torchrl.objectives import (
     CVaRGAE,
     CVaRPPOLoss,
-    FiRLLoss,
+    FiRLNestedLoss,
     QuantileCriticLoss,
     RiskValueEstimators,
     trajectory_returns,
@@ -99,13 +99,15 @@ def _make(name, seed=0, **kw):
         loss = QuantileCriticLoss(_qcritic(seed + 1), alpha=0.25, critic_target="return", **kw)
         loss.make_value_estimator(gamma=0.9, lmbda=0.5)
     elif name == "firl":
-        loss = FiRLLoss(_actor(seed), _qcritic(seed + 1), alpha=0.25, critic_target="return", **kw)
+        loss = FiRLNestedLoss(
+            _actor(seed), _qcritic(seed + 1), alpha=0.25, critic_target="return", **kw
+        )
         loss.make_value_estimator(gamma=0.9, lmbda=0.5)
     elif name == "quantile_critic_nested":
         loss = QuantileCriticLoss(_ncritic(seed + 1), alpha=0.25, **kw)
         loss.make_value_estimator(gamma=0.9)
     elif name == "firl_nested":
-        loss = FiRLLoss(_actor(seed), _ncritic(seed + 1), alpha=0.25, **kw)
+        loss = FiRLNestedLoss(_actor(seed), _ncritic(seed + 1), alpha=0.25, **kw)
         loss.make_value_estimator(gamma=0.9)
     else:
         loss = CVaRPPOLoss(
@@ -317,7 +319,7 @@ def test_outputs_named_and_diagnostics_not_loss(name):
 @pytest.mark.parametrize("name", LOSSES)
 def test_forward_leaves_no_state_and_diagnostics_only_in_output(name):
     # diagnostics leave the loss in its output TensorDict (TorchRL's way), never through a
-    # mutable attribute: forward changes no attribute of the module, and FiRLLoss does not
+    # mutable attribute: forward changes no attribute of the module, and FiRLNestedLoss does not
     # leak the names of ClipPPOLoss's critic slots it fills with its own diagnostics
     loss = _make(name)
     data = _data_for(loss)
@@ -489,7 +491,7 @@ def test_make_value_estimator_paths(name):
     fresh = (
         QuantileCriticLoss(_qcritic(), critic_target="return")
         if name == "quantile_critic"
-        else FiRLLoss(_actor(), _qcritic(), critic_target="return")
+        else FiRLNestedLoss(_actor(), _qcritic(), critic_target="return")
     )
     fresh(_data_for(fresh) if name == "firl" else _batch())
     assert isinstance(fresh.value_estimator, CVaRGAE)
@@ -651,13 +653,13 @@ def test_cppo_bad_args():
 
 def test_firl_rejects_value_clipping_and_bad_alpha():
     with pytest.raises(ValueError, match="clip_value"):
-        FiRLLoss(_actor(), _qcritic(), clip_value=0.2)
+        FiRLNestedLoss(_actor(), _qcritic(), clip_value=0.2)
     with pytest.raises(ValueError, match="alpha"):
-        FiRLLoss(_actor(), _qcritic(), alpha=0.0)
+        FiRLNestedLoss(_actor(), _qcritic(), alpha=0.0)
     with pytest.raises(ValueError, match="kappa"):
         QuantileCriticLoss(_qcritic(), kappa=-1.0)
     # set later, alpha is validated as well (the losses skip per-call checks)
-    for loss in (FiRLLoss(_actor(), _qcritic()), QuantileCriticLoss(_qcritic())):
+    for loss in (FiRLNestedLoss(_actor(), _qcritic()), QuantileCriticLoss(_qcritic())):
         with pytest.raises(ValueError, match="alpha"):
             loss.alpha = 1.5
 
@@ -706,7 +708,7 @@ def _train_chain(alpha, seed=0, iters=50, epochs=4, batch=128, lmbda=0.5):
     actor = make_categorical_actor(2, in_features=3, num_cells=())
     critic = make_quantile_critic(20, in_features=3, num_cells=(32,))
     # kappa=1 (Huber): the return critic this chain was measured with (the default is now 0)
-    loss = FiRLLoss(
+    loss = FiRLNestedLoss(
         actor, critic, alpha=alpha, entropy_coeff=0.0, critic_target="return", kappa=1.0
     )
     loss.make_value_estimator(gamma=0.99, lmbda=lmbda)

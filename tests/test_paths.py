@@ -192,10 +192,10 @@ def test_firl_loss_under_dynamo_calls_no_lru_cache_wrapped_function(recwarn):
     import warnings
 
     from firl_torchrl.modules import make_categorical_actor, make_nested_cvar_critic
-    from firl_torchrl.objectives import FiRLLoss
+    from firl_torchrl.objectives import FiRLNestedLoss
     from firl_torchrl.objectives.losses import _tail_levels
 
-    loss = FiRLLoss(
+    loss = FiRLNestedLoss(
         make_categorical_actor(2, in_features=3), make_nested_cvar_critic(8, in_features=3)
     )
     atoms = torch.zeros(4, 8)
@@ -395,16 +395,16 @@ def test_the_layer_map_and_the_makefile_match_the_code():
 
 
 def test_the_losses_default_to_the_pinball_critic_the_recipes_use():
-    """``FiRLLoss(kappa=...)`` defaulted to 1.0 (Huber), what docs/risk_measurements.md calls a measured
+    """``FiRLNestedLoss(kappa=...)`` defaulted to 1.0 (Huber), what docs/risk_measurements.md calls a measured
     pitfall of the nested target; the library default is now the recipes' 0."""
     from firl_torchrl.modules import make_categorical_actor, make_nested_cvar_critic
-    from firl_torchrl.objectives import FiRLLoss, QuantileCriticLoss
-    from firl_torchrl.recipes.config import FiRLLossConfig, QuantileCriticLossConfig
+    from firl_torchrl.objectives import FiRLNestedLoss, QuantileCriticLoss
+    from firl_torchrl.recipes.config import FiRLNestedLossConfig, QuantileCriticLossConfig
 
     critic = make_nested_cvar_critic(4, in_features=3)
-    assert FiRLLoss(make_categorical_actor(2, in_features=3), critic).kappa == 0.0
+    assert FiRLNestedLoss(make_categorical_actor(2, in_features=3), critic).kappa == 0.0
     assert QuantileCriticLoss(critic).kappa == 0.0
-    assert FiRLLossConfig().kappa == 0.0 and QuantileCriticLossConfig().kappa == 0.0
+    assert FiRLNestedLossConfig().kappa == 0.0 and QuantileCriticLossConfig().kappa == 0.0
 
 
 @pytest.mark.parametrize(

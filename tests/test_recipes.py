@@ -63,7 +63,7 @@ def test_defaults_follow_the_torchrl_ppo_mujoco_recipe():
     # firl: the risk-premium learner (GAE on r + kappa, the event-head critic, a target critic)
     firl = compose(["method=firl"]).method
     assert (firl.critic, firl.loss.delay_value) == ("premium", True)
-    assert firl.loss._target_ == "firl_torchrl.objectives.RiskPremiumLoss"
+    assert firl.loss._target_ == "firl_torchrl.objectives.FiRLLoss"
     assert firl.value._target_ == "firl_torchrl.objectives.RiskPremiumGAE"
     assert firl.value.alpha == firl.loss.alpha == 0.1
     # firl_nested and dist_ppo: the nested-CVaR critic and actor (issue 9), with an entropy floor

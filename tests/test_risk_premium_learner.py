@@ -1,4 +1,4 @@
-"""The risk-premium learner: RiskPremiumCritic, RiskPremiumGAE, RiskPremiumLoss.
+"""The risk-premium learner: RiskPremiumCritic, RiskPremiumGAE, FiRLLoss.
 
 Component checks (TorchRL's LossModule bar, DESIGN.md) and the learned checks on small
 tabular MDPs (T1, corridors) through :func:`firl_torchrl.recipes.tabular.train_tabular_premium`.
@@ -15,7 +15,7 @@ from torchrl.objectives.value.functional import generalized_advantage_estimate
 
 from firl_torchrl.exact import corridor, three_state_example
 from firl_torchrl.modules import make_categorical_actor, make_risk_premium_critic
-from firl_torchrl.objectives import RiskPremiumGAE, RiskPremiumLoss, RiskValueEstimators
+from firl_torchrl.objectives import FiRLLoss, RiskPremiumGAE, RiskValueEstimators
 from firl_torchrl.objectives.premium import premium_head_loss
 from firl_torchrl.recipes import checkpoint as ckpts
 from firl_torchrl.recipes.tabular import premium_report, train_tabular_premium
@@ -49,7 +49,7 @@ def _modules(alpha=0.1, **kw):
     critic = make_risk_premium_critic(
         in_features=3, num_actions=2, num_cells=(8,), last_layer_gain=1.0
     )
-    loss = RiskPremiumLoss(actor, critic, alpha=alpha, **kw)
+    loss = FiRLLoss(actor, critic, alpha=alpha, **kw)
     loss.make_value_estimator(gamma=0.9, lmbda=0.8)
     return actor, critic, loss
 
@@ -216,8 +216,8 @@ def test_bad_input_names_the_parameter_and_the_fix():
     critic = make_risk_premium_critic(in_features=3, num_actions=2, num_cells=(8,))
     for alpha in (0.0, 1.5, -1.0):
         with pytest.raises(ValueError, match="alpha"):
-            RiskPremiumLoss(actor, critic, alpha=alpha)
-    loss = RiskPremiumLoss(actor, critic, alpha=0.1)
+            FiRLLoss(actor, critic, alpha=alpha)
+    loss = FiRLLoss(actor, critic, alpha=0.1)
     for lmbda in (-0.1, 1.1):
         with pytest.raises(ValueError, match="lmbda must be a scalar in \\[0, 1\\]"):
             loss.make_value_estimator(gamma=0.99, lmbda=lmbda)
@@ -234,7 +234,10 @@ def test_bad_input_names_the_parameter_and_the_fix():
     with pytest.raises(ValueError, match="exactly one of action_spec"):
         make_risk_premium_critic(in_features=3)
     with pytest.raises(TypeError, match="RiskPremiumCritic"):
-        RiskPremiumLoss(actor, make_categorical_actor(2, in_features=3), alpha=0.1)
+        FiRLLoss(actor, None, alpha=0.1)
+    # another critic is the old FiRLLoss's (the nested learner) for one release, with a warning
+    with pytest.warns(DeprecationWarning, match="takes a RiskPremiumCritic"):
+        FiRLLoss(actor, make_categorical_actor(2, in_features=3), alpha=0.1)
     # the event flag missing
     loss.make_value_estimator(gamma=0.99, lmbda=0.95)
     td = _batch()
@@ -344,8 +347,8 @@ def test_a_target_head_needs_a_target_critic():
     actor = make_categorical_actor(2, in_features=3, num_cells=(8,))
     critic = make_risk_premium_critic(in_features=3, num_actions=2, num_cells=(8,))
     with pytest.raises(ValueError, match="target_head=True .* needs delay_value=True"):
-        RiskPremiumLoss(actor, critic, target_head=True)
-    RiskPremiumLoss(actor, critic, delay_value=True, functional=False)  # fine
+        FiRLLoss(actor, critic, target_head=True)
+    FiRLLoss(actor, critic, delay_value=True, functional=False)  # fine
 
 
 @pytest.mark.long  # minutes: make test-long (docs/risk_measurements.md has the measured times)
@@ -427,7 +430,7 @@ def test_event_weight_one_is_plain_bce_and_bad_weights_name_the_fix():
     critic = make_risk_premium_critic(in_features=3, num_actions=2, num_cells=(8,))
     for bad in (0.5, float("inf"), float("nan")):
         with pytest.raises(ValueError, match="event_weight must be a finite number >= 1"):
-            RiskPremiumLoss(actor, critic, event_weight=bad)
+            FiRLLoss(actor, critic, event_weight=bad)
 
 
 def test_separate_event_head_with_fourier_features():
@@ -464,7 +467,7 @@ def test_separate_event_head_with_fourier_features():
     )
     # a training step through the loss module
     actor, _, _ = _modules()
-    lm = RiskPremiumLoss(actor, critic, alpha=0.1, event_weight=10.0)
+    lm = FiRLLoss(actor, critic, alpha=0.1, event_weight=10.0)
     lm.make_value_estimator(gamma=0.9, lmbda=0.8)
     batch = _batch(fall_at=(1, 3))
     with torch.no_grad():
@@ -497,7 +500,7 @@ def test_event_memory_stores_batches_replays_them_and_is_saved():
 
     actor, _, _ = _modules()
     critic = make_risk_premium_critic(in_features=3, num_actions=2, num_cells=(8,))
-    loss = RiskPremiumLoss(actor, critic, alpha=0.1, event_replay=30, event_replay_batch=7)
+    loss = FiRLLoss(actor, critic, alpha=0.1, event_replay=30, event_replay_batch=7)
     loss.make_value_estimator(gamma=0.9, lmbda=0.8)
     (hook,) = batch_hooks(loss)
     assert isinstance(hook, EventReplayHook)
@@ -529,20 +532,20 @@ def test_event_memory_stores_batches_replays_them_and_is_saved():
         for p in loss.critic_network_params.values(True, True)
     )
     # the memory travels with the loss's state_dict (a resumed run keeps it)
-    fresh = RiskPremiumLoss(actor, critic, alpha=0.1, event_replay=30, event_replay_batch=7)
+    fresh = FiRLLoss(actor, critic, alpha=0.1, event_replay=30, event_replay_batch=7)
     fresh.load_state_dict(loss.state_dict())
     assert len(fresh.event_memory) == 30
     torch.testing.assert_close(fresh.event_memory[:]["observation"], stored["observation"])
     # no memory: no hook and no replay term
-    plain = RiskPremiumLoss(actor, critic, alpha=0.1)
+    plain = FiRLLoss(actor, critic, alpha=0.1)
     assert batch_hooks(plain) == () and "loss_event_replay" not in plain.out_keys
     with pytest.raises(RuntimeError, match="event_replay > 0"):
         plain.remember_events(batch)
     for bad in (-1, 1.5, True):
         with pytest.raises(ValueError, match="event_replay must be an int >= 0"):
-            RiskPremiumLoss(actor, critic, event_replay=bad)
+            FiRLLoss(actor, critic, event_replay=bad)
     with pytest.raises(ValueError, match="event_replay_batch must be an int >= 1"):
-        RiskPremiumLoss(actor, critic, event_replay=10, event_replay_batch=0)
+        FiRLLoss(actor, critic, event_replay=10, event_replay_batch=0)
 
 
 @pytest.mark.parametrize("writer", ["fifo", "reservoir"])
@@ -641,7 +644,7 @@ def test_event_memory_writer_option():
 
     actor, _, _ = _modules()
     critic = make_risk_premium_critic(in_features=3, num_actions=2, num_cells=(8,))
-    loss = RiskPremiumLoss(actor, critic, event_replay=30, event_replay_writer="reservoir")
+    loss = FiRLLoss(actor, critic, event_replay=30, event_replay_writer="reservoir")
     assert isinstance(loss.event_memory.writer, ReservoirWriter)
     batch = _batch(fall_at=(1, 3))
     with torch.no_grad():
@@ -649,11 +652,11 @@ def test_event_memory_writer_option():
     for _ in range(5):  # 60 pairs into 30 slots
         loss.remember_events(batch)
     assert len(loss.event_memory) == 30 and loss.event_memory.writer.seen == 60
-    fresh = RiskPremiumLoss(actor, critic, event_replay=30, event_replay_writer="reservoir")
+    fresh = FiRLLoss(actor, critic, event_replay=30, event_replay_writer="reservoir")
     fresh.load_state_dict(loss.state_dict())
     assert fresh.event_memory.writer.seen == 60
     with pytest.raises(ValueError, match="event_replay_writer must be one of"):
-        RiskPremiumLoss(actor, critic, event_replay=30, event_replay_writer="lifo")
+        FiRLLoss(actor, critic, event_replay=30, event_replay_writer="lifo")
 
 
 def test_head_epochs_trains_the_head_in_the_first_epochs_only():
@@ -664,7 +667,7 @@ def test_head_epochs_trains_the_head_in_the_first_epochs_only():
     critic = make_risk_premium_critic(
         in_features=3, num_actions=2, num_cells=(8,), event_net="separate"
     )
-    loss = RiskPremiumLoss(actor, critic, alpha=0.1, head_epochs=2, event_replay=30)
+    loss = FiRLLoss(actor, critic, alpha=0.1, head_epochs=2, event_replay=30)
     loss.make_value_estimator(gamma=0.9, lmbda=0.8)
     hooks = batch_hooks(loss)
     assert [type(h) for h in hooks] == [HeadEpochsHook, EventReplayHook]
@@ -691,10 +694,10 @@ def test_head_epochs_trains_the_head_in_the_first_epochs_only():
     with torch.no_grad():
         loss.value_estimator(batch)
     assert (batch["premium", "kappa"] < 0).any()
-    assert batch_hooks(RiskPremiumLoss(actor, critic)) == ()
+    assert batch_hooks(FiRLLoss(actor, critic)) == ()
     for bad in (0, -1, 1.5, True, "1"):
         with pytest.raises(ValueError, match="head_epochs must be None"):
-            RiskPremiumLoss(actor, critic, head_epochs=bad)
+            FiRLLoss(actor, critic, head_epochs=bad)
 
 
 def test_firl_recipe_with_head_epochs_averages_the_head_terms_over_its_own_minibatches(tmp_path):

@@ -99,12 +99,12 @@ def test_the_kernel_choice_is_read_at_construction_and_after_a_load(gamma, lmbda
 
 def _premium_loss(seed=0, **kw):
     from firl_torchrl.modules import make_tanh_normal_actor
-    from firl_torchrl.objectives import RiskPremiumLoss
+    from firl_torchrl.objectives import FiRLLoss
 
     torch.manual_seed(seed)
     actor = make_tanh_normal_actor(action_dim=2, in_features=3, num_cells=(8,))
     critic = make_risk_premium_critic(in_features=3, action_dim=2, num_cells=(8,))
-    return RiskPremiumLoss(actor, critic, delay_value=True, **kw)
+    return FiRLLoss(actor, critic, delay_value=True, **kw)
 
 
 @pytest.mark.parametrize("functional", [False, True])

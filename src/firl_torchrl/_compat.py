@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from tensordict import TensorDict, TensorDictBase
 
-# what LossModule.convert_to_functional(create_target_params=True) applies: FiRLLoss builds the
+# what LossModule.convert_to_functional(create_target_params=True) applies: FiRLNestedLoss builds the
 # target critic for a critic that ClipPPOLoss has already made functional
 from torchrl.objectives.common import _make_target_param as make_target_param  # noqa: F401
 

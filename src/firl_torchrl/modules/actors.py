@@ -2,7 +2,7 @@
 
 Both return a :class:`~torchrl.modules.ProbabilisticActor` that samples an action and writes
 its log-probability (``return_log_prob=True``), which is what
-:class:`~torchrl.objectives.ClipPPOLoss`, :class:`~firl_torchrl.objectives.FiRLLoss` and
+:class:`~torchrl.objectives.ClipPPOLoss`, :class:`~firl_torchrl.objectives.FiRLNestedLoss` and
 :class:`~firl_torchrl.objectives.CVaRPPOLoss` read.
 """
 

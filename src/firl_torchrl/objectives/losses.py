@@ -1,4 +1,4 @@
-"""QuantileCriticLoss and FiRLLoss: distributional critic + CVaR-advantage clipped PPO."""
+"""QuantileCriticLoss and FiRLNestedLoss: distributional critic + CVaR-advantage clipped PPO."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule, d
 from tensordict.utils import NestedKey
 from torchrl.objectives import ClipPPOLoss, LossModule
 
+from firl_torchrl._deprecated import renamed
 from firl_torchrl.keys import STATE_VALUE_QUANTILES, VALUE_TARGET_QUANTILES
 from firl_torchrl.objectives.ppo import EstimatorKeys, RiskClipPPOLoss
 from firl_torchrl.objectives.value import (
@@ -36,7 +37,7 @@ from firl_torchrl.risk.quantile import (
 CriticTarget = Literal["nested", "return"]
 _CRITIC_TARGETS = ("nested", "return")
 
-__all__ = ["QuantileCriticLoss", "FiRLLoss"]
+__all__ = ["QuantileCriticLoss", "FiRLNestedLoss"]
 
 _REDUCTIONS = ("none", "mean", "sum")
 
@@ -415,11 +416,11 @@ class QuantileCriticLoss(_CVaRLevel, EstimatorKeys, LossModule):
         )
 
 
-class FiRLLoss(_CVaRLevel, RiskClipPPOLoss):
+class FiRLNestedLoss(_CVaRLevel, RiskClipPPOLoss):
     r"""FiRL-AC: clipped PPO on the CVaR advantage, a quantile critic, and an entropy bonus.
 
     The loss of the recipes' ``method=firl_nested`` and ``method=dist_ppo`` (``method=firl`` is
-    :class:`~firl_torchrl.objectives.RiskPremiumLoss`).
+    :class:`~firl_torchrl.objectives.FiRLLoss`).
 
     * actor: TorchRL's :class:`~torchrl.objectives.ClipPPOLoss` objective (this class
       subclasses it, so clipping, ``normalize_advantage``, composite actions,
@@ -467,10 +468,10 @@ class FiRLLoss(_CVaRLevel, RiskClipPPOLoss):
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from firl_torchrl.modules import make_nested_cvar_critic, make_tanh_normal_actor
-        >>> from firl_torchrl.objectives import FiRLLoss
+        >>> from firl_torchrl.objectives import FiRLNestedLoss
         >>> actor = make_tanh_normal_actor(action_dim=2, in_features=3)
         >>> critic = make_nested_cvar_critic(16, in_features=3)
-        >>> loss = FiRLLoss(actor, critic, alpha=0.1, entropy_coeff=0.01)
+        >>> loss = FiRLNestedLoss(actor, critic, alpha=0.1, entropy_coeff=0.01)
         >>> loss.make_value_estimator(gamma=0.99)  # NestedCVaR
         >>> B, T = 4, 5
         >>> td = TensorDict(
@@ -525,10 +526,10 @@ class FiRLLoss(_CVaRLevel, RiskClipPPOLoss):
         **kwargs,
     ):
         if critic_network is None:
-            raise TypeError("FiRLLoss needs a quantile critic_network.")
+            raise TypeError("FiRLNestedLoss needs a quantile critic_network.")
         if kwargs.get("clip_value"):
             raise ValueError(
-                "clip_value is not supported by FiRLLoss: PPO value clipping is defined for a "
+                "clip_value is not supported by FiRLNestedLoss: PPO value clipping is defined for a "
                 "scalar value, not for a set of quantile atoms. Leave it unset."
             )
         kwargs.pop("clip_value", None)
@@ -563,7 +564,7 @@ class FiRLLoss(_CVaRLevel, RiskClipPPOLoss):
 
         Returns ``(loss, cvar_value, quantile_spread)``: the same three slots as
         ``ClipPPOLoss.loss_critic`` (``loss, value_clip_fraction, explained_variance``), which
-        FiRLLoss leaves unused (no value clipping, no explained variance for atoms). The
+        FiRLNestedLoss leaves unused (no value clipping, no explained variance for atoms). The
         two detached scalars are the mean CVaR of the predicted atoms and their spread;
         :meth:`forward` writes them to its output as ``cvar_value`` / ``quantile_spread``.
         """
@@ -592,3 +593,8 @@ class FiRLLoss(_CVaRLevel, RiskClipPPOLoss):
             td_out.set("cvar_value", td_out.pop("value_clip_fraction"))
             td_out.set("quantile_spread", td_out.pop("explained_variance"))
         return td_out
+
+
+# FiRLLoss is the risk-premium learner now (objectives.premium); the old name of this module's
+# nested learner reads it for one release
+__getattr__ = renamed(__name__, {"FiRLLoss": f"{__name__}.FiRLNestedLoss"})

@@ -3,7 +3,7 @@ r"""The one-step nested (time-consistent) CVaR actor-critic: its targets and adv
 :func:`nested_cvar_advantage` is the pure function; its estimator is
 :class:`~firl_torchrl.objectives.NestedCVaR` (:mod:`firl_torchrl.objectives.value`). The
 recipes' ``method=firl_nested`` and ``method=dist_ppo`` train with it (with
-:class:`~firl_torchrl.objectives.FiRLLoss`); ``method=firl`` is the risk-premium learner of
+:class:`~firl_torchrl.objectives.FiRLNestedLoss`); ``method=firl`` is the risk-premium learner of
 :mod:`firl_torchrl.objectives.premium`.
 
 The nested CVaR of DESIGN.md, in reward form (the worst tail of a return is its lower tail):

@@ -1,7 +1,7 @@
 """What the losses of firl-torchrl share: the value-estimator key plumbing
 (:class:`EstimatorKeys`) and the clipped-PPO base (:class:`RiskClipPPOLoss`).
 
-:class:`~firl_torchrl.objectives.FiRLLoss`, :class:`~firl_torchrl.objectives.RiskPremiumLoss`
+:class:`~firl_torchrl.objectives.FiRLNestedLoss`, :class:`~firl_torchrl.objectives.FiRLLoss`
 and :class:`~firl_torchrl.objectives.CVaRPPOLoss` subclass TorchRL's
 :class:`~torchrl.objectives.ClipPPOLoss` through it. Their constructors take ClipPPOLoss's
 keyword arguments (``clip_epsilon``, ``entropy_bonus``, ``entropy_coeff``, ``critic_coeff``,

@@ -1,6 +1,6 @@
-r"""The risk-premium learner (FiRL, the recipes' ``method=firl``): nested CVaR as GAE on
-``r~ = r + kappa(x, a)``. (The one-step nested learner, ``method=firl_nested``, is
-:mod:`firl_torchrl.objectives.nested`.)
+r"""The risk-premium learner (FiRL, :class:`FiRLLoss`, the recipes' ``method=firl``): nested
+CVaR as GAE on ``r~ = r + kappa(x, a)``. (The one-step nested learner, ``method=firl_nested``,
+is :class:`~firl_torchrl.objectives.FiRLNestedLoss`, :mod:`firl_torchrl.objectives.nested`.)
 
 **The identity.** For each pair, ``CVaR_alpha[y | x, a] = E[y | x, a] + kappa(x, a)`` with
 ``kappa <= 0`` and ``y = r + gamma (1 - terminated) V(x')``. So the nested value of a policy
@@ -12,7 +12,7 @@ the reward ``r~ = r + kappa(x, a)`` (:mod:`firl_torchrl.risk.premium`; policy it
   every transition, forms ``r~`` and runs TorchRL's GAE(lambda) on it with a scalar ``V``. It
   is called once per epoch (the recipes' loop), so ``kappa`` is refreshed with ``V``. It also
   writes the head's regression target ``y`` (bootstrapped on the target critic when given).
-* :class:`RiskPremiumLoss` (LossModule): TorchRL's ``ClipPPOLoss`` on that advantage, its
+* :class:`FiRLLoss` (LossModule): TorchRL's ``ClipPPOLoss`` on that advantage, its
   critic loss for ``V`` on the lambda-return of ``r~``, and ``loss_premium`` for the head.
 
 **Why lambda does not bias the objective here.** ``r~`` is an ordinary reward of a fixed
@@ -41,6 +41,7 @@ mean, so the premium counts only the event's tail (``docs/risk.md``).
 from __future__ import annotations
 
 import math
+import warnings
 from contextlib import nullcontext
 from dataclasses import dataclass
 
@@ -56,6 +57,7 @@ from torchrl.data import RoundRobinWriter
 from torchrl.objectives import ClipPPOLoss
 
 from firl_torchrl import keys as _keys
+from firl_torchrl._deprecated import renamed
 from firl_torchrl.keys import (
     PREMIUM_EVENT_LOGIT,
     PREMIUM_KAPPA,
@@ -63,6 +65,7 @@ from firl_torchrl.keys import (
     PREMIUM_Y_EVENT,
     PREMIUM_Y_OTHER,
 )
+from firl_torchrl.objectives.losses import FiRLNestedLoss
 from firl_torchrl.objectives.ppo import RiskClipPPOLoss
 from firl_torchrl.objectives.value import (
     RiskPremiumGAE,
@@ -80,7 +83,7 @@ __all__ = [
     "HeadEpochsHook",
     "ReservoirWriter",
     "RiskPremiumGAE",
-    "RiskPremiumLoss",
+    "FiRLLoss",
     "event_bce",
     "premium_head_loss",
 ]
@@ -136,7 +139,7 @@ def premium_head_loss(
     return bce + 0.5 * (1.0 - e) * (y_other - y).pow(2) + 0.5 * e * (y_event - y).pow(2)
 
 
-class RiskPremiumLoss(RiskClipPPOLoss):
+class FiRLLoss(RiskClipPPOLoss):
     r"""FiRL's risk-premium learner: clipped PPO on GAE of ``r~ = r + kappa``, the scalar
     critic on its lambda-return, and the event head (module docstring).
 
@@ -203,10 +206,10 @@ class RiskPremiumLoss(RiskClipPPOLoss):
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from firl_torchrl.modules import make_categorical_actor, make_risk_premium_critic
-        >>> from firl_torchrl.objectives import RiskPremiumLoss
+        >>> from firl_torchrl.objectives import FiRLLoss
         >>> actor = make_categorical_actor(2, in_features=3)
         >>> critic = make_risk_premium_critic(in_features=3, num_actions=2)
-        >>> loss = RiskPremiumLoss(actor, critic, alpha=0.1)
+        >>> loss = FiRLLoss(actor, critic, alpha=0.1)
         >>> loss.make_value_estimator(gamma=0.99, lmbda=0.95)  # RiskPremiumGAE
         >>> B, T = 4, 5
         >>> td = TensorDict(
@@ -250,6 +253,22 @@ class RiskPremiumLoss(RiskClipPPOLoss):
     default_value_estimator = RiskValueEstimators.PremiumGAE
     SUPPORTED_VALUE_ESTIMATORS = (RiskValueEstimators.PremiumGAE,)
 
+    def __new__(cls, actor_network=None, critic_network=None, *args, **kwargs):
+        # FiRLLoss was the one-step nested learner's name until 2026-12-25: for one release,
+        # that usage (a critic without the event head) builds a FiRLNestedLoss, with a warning
+        if cls is FiRLLoss and critic_network is not None and not hasattr(critic_network, "head"):
+            warnings.warn(
+                "FiRLLoss is the risk-premium learner of method=firl (it was RiskPremiumLoss) and "
+                "takes a RiskPremiumCritic; the one-step nested learner (method=firl_nested) is "
+                "now FiRLNestedLoss. FiRLLoss with this critic "
+                f"({type(critic_network).__name__}) builds a FiRLNestedLoss for this release "
+                "only: use FiRLNestedLoss.",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+            return FiRLNestedLoss(actor_network, critic_network, *args, **kwargs)
+        return super().__new__(cls, actor_network, critic_network, *args, **kwargs)
+
     def __init__(
         self,
         actor_network: ProbabilisticTensorDictSequential,
@@ -269,7 +288,7 @@ class RiskPremiumLoss(RiskClipPPOLoss):
     ):
         if critic_network is None or not hasattr(critic_network, "head"):
             raise TypeError(
-                "RiskPremiumLoss needs a RiskPremiumCritic as critic_network (V(x) and the "
+                "FiRLLoss needs a RiskPremiumCritic as critic_network (V(x) and the "
                 "event head at (x, a)); build it with "
                 f"firl_torchrl.modules.make_risk_premium_critic, got {type(critic_network).__name__}."
             )
@@ -345,7 +364,7 @@ class RiskPremiumLoss(RiskClipPPOLoss):
         """
         if self.target_critic_network is None:
             raise RuntimeError(
-                "make_target_updater: this RiskPremiumLoss has no target critic; build it "
+                "make_target_updater: this FiRLLoss has no target critic; build it "
                 "with delay_value=True."
             )
         target = self.target_critic_network
@@ -509,7 +528,7 @@ class ForeachSoftUpdate:
     ``step()`` runs ``torch._foreach_lerp_(targets, sources, 1 - eps)``, i.e.
     ``theta' <- eps * theta' + (1 - eps) * theta`` for every pair, the same float operation
     as ``SoftUpdate`` (``lerp_`` with weight ``1 - eps``) without its Python loop over a
-    TensorDict. Built by :meth:`RiskPremiumLoss.make_target_updater`.
+    TensorDict. Built by :meth:`FiRLLoss.make_target_updater`.
 
     Args:
         sources, targets: the online and the target tensors, pairwise (same shapes).
@@ -556,7 +575,7 @@ class ForeachSoftUpdate:
 
 
 def _rename_old_premium_keys(loss, state_dict, prefix, *args) -> None:
-    """``load_state_dict`` pre-hook of :class:`RiskPremiumLoss` (called with the loss itself):
+    """``load_state_dict`` pre-hook of :class:`FiRLLoss` (called with the loss itself):
     reads the state of a loss saved before the plain target critic (checkpoints of runs before
     2026-12-25, whose loss was functional with TorchRL's ``target_critic_network_params``):
     ``*_network_params.`` keys go to ``*_network.`` when the loss is not functional (and back
@@ -693,23 +712,23 @@ class _EventMemory(torch.nn.Module):
 
 
 class HeadEpochsHook:
-    """Trains a :class:`RiskPremiumLoss`'s event head in the first ``loss.head_epochs`` PPO
+    """Trains a :class:`FiRLLoss`'s event head in the first ``loss.head_epochs`` PPO
     epochs of each batch only, as a :class:`~firl_torchrl.objectives.hooks.BatchHook`:
     ``on_batch(data, epoch)`` sets ``loss.train_head = epoch < loss.head_epochs`` and reports
     nothing.
 
     Examples:
         >>> from firl_torchrl.modules import make_categorical_actor, make_risk_premium_critic
-        >>> from firl_torchrl.objectives import RiskPremiumLoss
+        >>> from firl_torchrl.objectives import FiRLLoss
         >>> actor = make_categorical_actor(2, in_features=3)
         >>> critic = make_risk_premium_critic(in_features=3, num_actions=2)
-        >>> loss = RiskPremiumLoss(actor, critic, head_epochs=1)
+        >>> loss = FiRLLoss(actor, critic, head_epochs=1)
         >>> (hook,) = loss.batch_hooks()
         >>> [(hook.on_batch(None, epoch), loss.train_head) for epoch in range(3)]
         [({}, True), ({}, False), ({}, False)]
     """
 
-    def __init__(self, loss: RiskPremiumLoss) -> None:
+    def __init__(self, loss: FiRLLoss) -> None:
         self.loss = loss
 
     def on_batch(self, data: TensorDictBase | None, epoch: int) -> dict[str, float]:
@@ -721,19 +740,19 @@ class HeadEpochsHook:
 
 
 class EventReplayHook:
-    """Stores each new batch in a :class:`RiskPremiumLoss`'s event memory, as a
+    """Stores each new batch in a :class:`FiRLLoss`'s event memory, as a
     :class:`~firl_torchrl.objectives.hooks.BatchHook`: ``on_batch(data, epoch)`` calls
-    :meth:`RiskPremiumLoss.remember_events` in the first epoch of a batch and reports the
+    :meth:`FiRLLoss.remember_events` in the first epoch of a batch and reports the
     memory's size as ``event_memory``; later epochs do nothing.
 
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from firl_torchrl.modules import make_categorical_actor, make_risk_premium_critic
-        >>> from firl_torchrl.objectives import RiskPremiumLoss
+        >>> from firl_torchrl.objectives import FiRLLoss
         >>> actor = make_categorical_actor(2, in_features=3)
         >>> critic = make_risk_premium_critic(in_features=3, num_actions=2)
-        >>> loss = RiskPremiumLoss(actor, critic, event_replay=100, event_replay_batch=8)
+        >>> loss = FiRLLoss(actor, critic, event_replay=100, event_replay_batch=8)
         >>> (hook,) = loss.batch_hooks()
         >>> td = TensorDict(
         ...     {
@@ -747,7 +766,7 @@ class EventReplayHook:
         ({'event_memory': 20.0}, {})
     """
 
-    def __init__(self, loss: RiskPremiumLoss) -> None:
+    def __init__(self, loss: FiRLLoss) -> None:
         self.loss = loss
 
     def on_batch(self, data: TensorDictBase, epoch: int) -> dict[str, float]:
@@ -760,3 +779,6 @@ class EventReplayHook:
             f"EventReplayHook(capacity={self.loss.event_replay}, "
             f"writer={self.loss.event_replay_writer!r})"
         )
+
+
+__getattr__ = renamed(__name__, {"RiskPremiumLoss": f"{__name__}.FiRLLoss"})

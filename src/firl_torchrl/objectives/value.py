@@ -881,7 +881,7 @@ class RiskPremiumGAE(RiskEstimatorBase):
     def premium(self, tensordict: TensorDictBase, params=None, network=None) -> torch.Tensor:
         """``kappa(x, a)`` ``[..., 1]`` of the head at the input's pairs (no gradients): the
         estimator's critic's (with the functional ``params`` when given), or the head of
-        ``network`` (a target copy with a head, ``RiskPremiumLoss(target_head=True)``)."""
+        ``network`` (a target copy with a head, ``FiRLLoss(target_head=True)``)."""
         net = self.value_network
         with torch.no_grad():
             pairs = tensordict.select(*net.in_keys, strict=False)
@@ -976,7 +976,7 @@ class RiskPremiumGAE(RiskEstimatorBase):
             target_network: the target critic for the head's ``y`` targets, a module called
                 as the critic is (:meth:`RiskPremiumCritic.target_copy
                 <firl_torchrl.modules.RiskPremiumCritic.target_copy>`, what
-                :class:`~firl_torchrl.objectives.RiskPremiumLoss` keeps with ``delay_value``).
+                :class:`~firl_torchrl.objectives.FiRLLoss` keeps with ``delay_value``).
             target_params: instead of ``target_network``, functional parameters of the whole
                 critic (V and the head) for it.
             time_dim: overrides the time dimension.

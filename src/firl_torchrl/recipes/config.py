@@ -6,9 +6,11 @@ Two layers:
   :mod:`torchrl.trainers.algorithms.configs` (``TransformConfig``, ``LossConfig``,
   ``EnvConfig``) with a ``_target_``, registered in TorchRL's ConfigStore groups next to
   TorchRL's own entries: ``transform/finsler``, ``transform/energy_meter``, ``env/firl_task``,
-  ``loss/firl``, ``loss/quantile_critic``, ``loss/cvar_ppo``, ``value/cvar_gae``. A TorchRL
-  user composes them like any TorchRL node (``loss=firl``); our method recipes pull them in
-  the same way (``- /loss@loss: firl``) beside TorchRL's ``loss/ppo`` (:class:`PPOLossConfig`)
+  ``loss/risk_premium`` (FiRL, :class:`FiRLLossConfig`), ``loss/firl_nested``,
+  ``loss/quantile_critic``, ``loss/cvar_ppo``, ``value/premium_gae``, ``value/nested_cvar``,
+  ``value/cvar_gae``. A TorchRL user composes them like any TorchRL node
+  (``loss=risk_premium``); our method recipes pull them in the same way
+  (``- /loss@loss: risk_premium``) beside TorchRL's ``loss/ppo`` (:class:`PPOLossConfig`)
   and ``value/gae`` (:class:`GAEConfig`);
 * the **training schema** :class:`TrainConfig` (stored as ``firl_train_schema``), the
   structured root of ``recipes/config.yaml``: it fixes every key and type, so a misspelt
@@ -40,6 +42,8 @@ from torchrl.trainers.algorithms.configs.envs import EnvConfig
 from torchrl.trainers.algorithms.configs.objectives import LossConfig
 from torchrl.trainers.algorithms.configs.transforms import TransformConfig
 
+from firl_torchrl._deprecated import renamed
+
 __all__ = [
     "CONF_DIR",
     "CVaRGAEConfig",
@@ -49,6 +53,7 @@ __all__ = [
     "CollectorSection",
     "EnergyMeterConfig",
     "FiRLLossConfig",
+    "FiRLNestedLossConfig",
     "FinslerTransformConfig",
     "MethodConfig",
     "OptimSection",
@@ -56,7 +61,6 @@ __all__ = [
     "QuantileCriticLossConfig",
     "RecipeError",
     "RiskPremiumGAEConfig",
-    "RiskPremiumLossConfig",
     "TaskConfig",
     "TaskEnvConfig",
     "TrainConfig",
@@ -124,8 +128,9 @@ class TaskEnvConfig(EnvConfig):
 
 
 @dataclass
-class FiRLLossConfig(LossConfig):
-    """:class:`~firl_torchrl.objectives.FiRLLoss` (clipped PPO on the CVaR advantage)."""
+class FiRLNestedLossConfig(LossConfig):
+    """:class:`~firl_torchrl.objectives.FiRLNestedLoss` (clipped PPO on the one-step CVaR
+    advantage; ``loss/firl_nested``, ``method=firl_nested`` and ``dist_ppo``)."""
 
     actor_network: Any = None
     critic_network: Any = None
@@ -140,7 +145,7 @@ class FiRLLossConfig(LossConfig):
     entropy_coeff: float | None = None
     critic_coeff: float | None = None
     normalize_advantage: bool = False
-    _target_: str = "firl_torchrl.objectives.FiRLLoss"
+    _target_: str = "firl_torchrl.objectives.FiRLNestedLoss"
 
 
 @dataclass
@@ -217,9 +222,9 @@ class NestedCVaRConfig(LossConfig):
 
 
 @dataclass
-class RiskPremiumLossConfig(LossConfig):
-    """:class:`~firl_torchrl.objectives.RiskPremiumLoss` (clipped PPO on GAE of ``r + kappa``,
-    the scalar critic and the termination-event head)."""
+class FiRLLossConfig(LossConfig):
+    """:class:`~firl_torchrl.objectives.FiRLLoss` (clipped PPO on GAE of ``r + kappa``,
+    the scalar critic and the termination-event head; ``loss/risk_premium``, ``method=firl``)."""
 
     actor_network: Any = None
     critic_network: Any = None
@@ -239,7 +244,7 @@ class RiskPremiumLossConfig(LossConfig):
     loss_critic_type: str = "l2"
     normalize_advantage: bool = False
     functional: bool = True
-    _target_: str = "firl_torchrl.objectives.RiskPremiumLoss"
+    _target_: str = "firl_torchrl.objectives.FiRLLoss"
 
 
 @dataclass
@@ -507,12 +512,14 @@ def register_configs() -> None:
     cs.store(group="transform", name="finsler", node=FinslerTransformConfig)
     cs.store(group="transform", name="energy_meter", node=EnergyMeterConfig)
     cs.store(group="env", name="firl_task", node=TaskEnvConfig)
-    cs.store(group="loss", name="firl", node=FiRLLossConfig)
+    cs.store(group="loss", name="firl_nested", node=FiRLNestedLossConfig)
+    # the old name of loss/firl_nested, kept for one release (CHANGELOG.md)
+    cs.store(group="loss", name="firl", node=FiRLNestedLossConfig)
     cs.store(group="loss", name="quantile_critic", node=QuantileCriticLossConfig)
     cs.store(group="loss", name="cvar_ppo", node=CVaRPPOLossConfig)
     cs.store(group="value", name="cvar_gae", node=CVaRGAEConfig)
     cs.store(group="value", name="nested_cvar", node=NestedCVaRConfig)
-    cs.store(group="loss", name="risk_premium", node=RiskPremiumLossConfig)
+    cs.store(group="loss", name="risk_premium", node=FiRLLossConfig)
     cs.store(group="value", name="premium_gae", node=RiskPremiumGAEConfig)
     cs.store(name="firl_train_schema", node=TrainConfig)
 
@@ -763,3 +770,6 @@ def _check_task(cfg: DictConfig) -> None:
 def to_yaml(cfg: DictConfig) -> str:
     """The resolved config as YAML (what a run folder stores)."""
     return OmegaConf.to_yaml(cfg, resolve=True)
+
+
+__getattr__ = renamed(__name__, {"RiskPremiumLossConfig": f"{__name__}.FiRLLossConfig"})

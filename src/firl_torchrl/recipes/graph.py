@@ -646,7 +646,7 @@ def make_target_updater(cfg: DictConfig, loss: nn.Module):
     ``method.target_polyak_steps = k``, ``eps = target_polyak ** (k / steps)`` at ``steps``
     optimiser steps per iteration (``ppo.epochs * frames_per_batch / mini_batch_size``): the
     target then moves as far per iteration at any minibatch count. A loss with its own
-    ``make_target_updater`` (:class:`~firl_torchrl.objectives.RiskPremiumLoss`: a plain
+    ``make_target_updater`` (:class:`~firl_torchrl.objectives.FiRLLoss`: a plain
     ``V``-only target module, one ``torch._foreach_lerp_`` per step) builds it; the others get
     TorchRL's :class:`~torchrl.objectives.SoftUpdate`. Without ``delay_value`` (every GAE
     method) nothing changes and this returns ``None``.

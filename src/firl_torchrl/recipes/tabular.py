@@ -3,7 +3,7 @@ r"""Train FiRL's losses on a finite MDP and judge the result against the exact s
 The recipe of the ground-truth tests (``tests/test_nested_cvar.py``), top to bottom (CleanRL-style, TorchRL parts):
 a :class:`~firl_torchrl.envs.tabular.TabularEnv` (batched), TorchRL's
 :class:`~torchrl.collectors.Collector`, a categorical actor and the nested-CVaR critic
-(:func:`~firl_torchrl.modules.make_nested_cvar_critic`), :class:`~firl_torchrl.objectives.FiRLLoss`
+(:func:`~firl_torchrl.modules.make_nested_cvar_critic`), :class:`~firl_torchrl.objectives.FiRLNestedLoss`
 with its :class:`~firl_torchrl.objectives.NestedCVaR` estimator, a Polyak target critic
 (:class:`~torchrl.objectives.SoftUpdate`) for the bootstrap ``V_alpha(x')``, and Adam.
 :func:`greedy_report` then reads the trained actor and critic on every state, so that a test
@@ -31,7 +31,7 @@ from firl_torchrl import keys
 from firl_torchrl.envs.tabular import TabularEnv
 from firl_torchrl.exact import TabularMDP
 from firl_torchrl.modules import make_categorical_actor, make_nested_cvar_critic
-from firl_torchrl.objectives import FiRLLoss
+from firl_torchrl.objectives import FiRLNestedLoss
 
 __all__ = [
     "PremiumRun",
@@ -49,7 +49,7 @@ class TabularRun:
 
     actor: torch.nn.Module
     critic: torch.nn.Module
-    loss: FiRLLoss
+    loss: FiRLNestedLoss
     history: list[dict[str, float]] = field(default_factory=list)
 
 
@@ -72,7 +72,7 @@ def train_tabular(
     horizon: int | None = None,
     action_conditioned: bool = False,
 ) -> TabularRun:
-    """Train a categorical actor and a nested-CVaR critic on ``mdp`` with :class:`FiRLLoss`.
+    """Train a categorical actor and a nested-CVaR critic on ``mdp`` with :class:`FiRLNestedLoss`.
 
     Each iteration collects ``num_envs * steps`` transitions with TorchRL's ``Collector``,
     then runs ``epochs`` full-batch updates; before each update the :class:`NestedCVaR`
@@ -108,7 +108,7 @@ def train_tabular(
         num_cells=hidden,
         num_actions=mdp.num_actions if action_conditioned else None,
     )
-    loss = FiRLLoss(
+    loss = FiRLNestedLoss(
         actor,
         critic,
         alpha=alpha,
@@ -235,7 +235,7 @@ def train_tabular_premium(
     event_key=keys.TASK_FALL,
     event_logit_init: float = -5.0,
 ) -> PremiumRun:
-    """Train the risk-premium learner (:class:`~firl_torchrl.objectives.RiskPremiumLoss`) on ``mdp``.
+    """Train the risk-premium learner (:class:`~firl_torchrl.objectives.FiRLLoss`) on ``mdp``.
 
     Each iteration collects ``num_envs * steps`` transitions with TorchRL's ``Collector``
     (``[num_envs, steps]``, persistent episodes), then runs ``epochs`` full-batch updates;
@@ -264,7 +264,7 @@ def train_tabular_premium(
     """
     from firl_torchrl.envs.tabular import TABULAR_STATE
     from firl_torchrl.modules import make_risk_premium_critic
-    from firl_torchrl.objectives import RiskPremiumLoss
+    from firl_torchrl.objectives import FiRLLoss
 
     torch.manual_seed(seed)
     env = TabularEnv(mdp, num_envs=num_envs, horizon=horizon, seed=seed)
@@ -280,7 +280,7 @@ def train_tabular_premium(
         event_logit_init=event_logit_init,
     )
     delay = polyak is not None
-    loss = RiskPremiumLoss(
+    loss = FiRLLoss(
         actor,
         critic,
         alpha=alpha,

@@ -2,7 +2,7 @@
 # task reward only (no Finsler shaping). The return-distribution variant of rsl_rl's DPPO is
 # one override away: method.critic=quantile value@method.value=cvar_gae method.loss.critic_target=return method.loss.delay_value=false
 defaults:
-  - /loss@loss: firl          # firl_torchrl.recipes.config.FiRLLossConfig
+  - /loss@loss: firl_nested   # firl_torchrl.recipes.config.FiRLNestedLossConfig
   - /value@value: nested_cvar # firl_torchrl.recipes.config.NestedCVaRConfig
   - _ppo_base                 # the shared loss/value block
   - _self_

@@ -2,10 +2,10 @@
 # nested CVaR_alpha as GAE(lambda) on r~ = r + kappa(x, a) (RiskPremiumGAE), where kappa <= 0 is
 # the closed-form CVaR premium of the termination-event head of the premium critic
 # (RiskPremiumCritic: V(x), p(fall | x, a), E[y | x, a, fall], E[y | x, a, no fall]);
-# RiskPremiumLoss (clipped PPO + V's least squares + the head's loss). docs/risk.md.
+# FiRLLoss (clipped PPO + V's least squares + the head's loss). docs/risk.md.
 # The one-step nested learner that was `firl` before is `method=firl_nested`.
 defaults:
-  - /loss@loss: risk_premium   # firl_torchrl.recipes.config.RiskPremiumLossConfig
+  - /loss@loss: risk_premium   # firl_torchrl.recipes.config.FiRLLossConfig
   - /value@value: premium_gae  # firl_torchrl.recipes.config.RiskPremiumGAEConfig
   - /transform@finsler: finsler
   - _ppo_base                  # the shared loss/value block
@@ -50,7 +50,7 @@ loss:
   # layout, but 2 of 10 DirectionalTerrain seeds stall at the demo budget (0 of 10 at 0.03)
   entropy_coeff: ${task.firl.entropy_coeff}
   delay_value: true
-  # the target critic is a plain V-only module beside the networks (RiskPremiumLoss), so the
+  # the target critic is a plain V-only module beside the networks (FiRLLoss), so the
   # loss calls its networks directly, as ppo_finsler does
   functional: false
   loss_critic_type: l2

@@ -1,11 +1,11 @@
 # firl_nested: the one-step nested-CVaR learner (`method=firl` before 2026-12-23; `firl` is now the
 # risk-premium learner, firl.yaml). reward = task_reward - cost_coef * F(x, v) (FinslerTransform), the nested-CVaR critic
 # (K tail atoms + V_alpha) and actor (NestedCVaR: one-step Rockafellar-Uryasev advantage),
-# FiRLLoss (clipped PPO + pinball/least-squares critic). No GAE lambda: it would mix the mean
+# FiRLNestedLoss (clipped PPO + pinball/least-squares critic). No GAE lambda: it would mix the mean
 # of later steps back in (firl_torchrl.objectives.nested). The entropy bonus is the floor the
 # CVaR advantage needs (it counts the policy's own noise as risk).
 defaults:
-  - /loss@loss: firl          # firl_torchrl.recipes.config.FiRLLossConfig
+  - /loss@loss: firl_nested   # firl_torchrl.recipes.config.FiRLNestedLossConfig
   - /value@value: nested_cvar # firl_torchrl.recipes.config.NestedCVaRConfig
   - /transform@finsler: finsler
   - _ppo_base                 # the shared loss/value block
