@@ -14,6 +14,7 @@ from firl_torchrl.modules.critics import (
     STATE_VALUE_QUANTILES,
     VALUE_TARGET_QUANTILES,
     NestedCVaRQCritic,
+    PremiumEventHead,
     RandomFourierFeatures,
     RiskPremiumCritic,
     TwoPartEventHead,
@@ -26,6 +27,7 @@ from firl_torchrl.modules.critics import (
 
 __all__ = [
     "NestedCVaRQCritic",
+    "PremiumEventHead",
     "RandomFourierFeatures",
     "RiskPremiumCritic",
     "TwoPartEventHead",

@@ -8,8 +8,8 @@
   at :func:`~firl_torchrl.risk.tail_quantile_levels`, state-only or action-conditioned
   (:class:`NestedCVaRQCritic`, which also writes the mean ``m(x, a)``);
 * :func:`make_risk_premium_critic`: :class:`RiskPremiumCritic`, ``V(x)`` and the event head at
-  ``(x, a)`` (event logit, ``y_other``, ``y_event``; :class:`TwoPartEventHead`, optionally on
-  :class:`RandomFourierFeatures`).
+  ``(x, a)`` (:class:`PremiumEventHead`: event logit, ``y_other``, ``y_event``;
+  :class:`TwoPartEventHead`, optionally on :class:`RandomFourierFeatures`).
 
 Atoms may cross: every consumer (:func:`~firl_torchrl.risk.cvar`, the losses) sorts them or
 treats them as samples. The key names are those of :mod:`firl_torchrl.keys`.
@@ -44,6 +44,7 @@ __all__ = [
     "STATE_VALUE_QUANTILES",
     "VALUE_TARGET_QUANTILES",
     "NestedCVaRQCritic",
+    "PremiumEventHead",
     "PREMIUM_EVENT_LOGIT",
     "PREMIUM_Y_EVENT",
     "PREMIUM_Y_OTHER",
@@ -369,10 +370,21 @@ class RiskPremiumCritic(TensorDictModuleBase):
 
     The premium is the closed form :func:`~firl_torchrl.risk.premium.two_point_kappa` of these
     three: ``0`` where ``p`` is ``0`` or ``1``, so a deterministic move pays no premium whatever
-    the jitter of ``y``. Calling the module writes ``V`` only (what PPO's critic loss and the
-    bootstrap at the next state need); :meth:`head` writes the head's three outputs (what the
-    estimator and ``loss_premium`` read), so each minibatch evaluates each network once. The logit's bias starts at ``event_logit_init`` (a prior ``p`` of
+    the jitter of ``y``. The logit's bias starts at ``event_logit_init`` (a prior ``p`` of
     ``sigmoid(-5) = 0.7%``). Built by :func:`make_risk_premium_critic`.
+
+    Two TensorDict modules, each writing every key it declares:
+
+    * the critic itself, ``V(x)``: ``in_keys`` the observation keys, ``out_keys``
+      ``[value_key]`` (what PPO's critic loss and the bootstrap at the next state call);
+    * :attr:`head`, a :class:`PremiumEventHead`: ``in_keys`` the observation keys and
+      ``action_key``, ``out_keys`` :attr:`head_keys` (what the estimator and ``loss_premium``
+      call), so each minibatch evaluates each network once. The losses and the estimator
+      that read the head point its ``out_keys`` at their own keys on ``set_keys``
+      (:meth:`set_head_keys`).
+
+    The parameters are the critic's (``value_net.*``, ``head_net.*``): :attr:`head` holds none of
+    its own.
 
     Raises (at call time):
         ValueError: an action whose width does not fit the head (``num_actions`` or
@@ -397,8 +409,10 @@ class RiskPremiumCritic(TensorDictModuleBase):
         self.value_net, self.head_net = value_net, head_net
         self.obs_keys = list(in_keys)
         self.action_key, self.num_actions, self.action_dim = action_key, num_actions, action_dim
-        self.in_keys = [*self.obs_keys, action_key]
-        self.out_keys = [value_key, event_logit_key, y_other_key, y_event_key]
+        self.in_keys = list(self.obs_keys)
+        self.out_keys = [value_key]
+        head = PremiumEventHead(self, [event_logit_key, y_other_key, y_event_key])
+        object.__setattr__(self, "head", head)  # (not a child: the parameters stay head_net.*)
 
     @property
     def value_key(self) -> NestedKey:
@@ -406,8 +420,18 @@ class RiskPremiumCritic(TensorDictModuleBase):
 
     @property
     def head_keys(self) -> list[NestedKey]:
-        """``[event_logit_key, y_other_key, y_event_key]``."""
-        return self.out_keys[1:]
+        """``[event_logit_key, y_other_key, y_event_key]``: the :attr:`head`'s ``out_keys``."""
+        return list(self.head.out_keys)
+
+    def set_head_keys(
+        self,
+        event_logit: NestedKey | None = None,
+        y_other: NestedKey | None = None,
+        y_event: NestedKey | None = None,
+    ) -> None:
+        """Point the :attr:`head`'s outputs at other keys (``None`` keeps one)."""
+        new = (event_logit, y_other, y_event)
+        self.head.out_keys = [k if n is None else n for k, n in zip(self.head.out_keys, new)]
 
     def _obs(self, tensordict: TensorDictBase) -> torch.Tensor:
         obs = [tensordict.get(k) for k in self.obs_keys]
@@ -444,30 +468,15 @@ class RiskPremiumCritic(TensorDictModuleBase):
             )
         return action.to(obs.dtype)
 
-    def head(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """Write the three head outputs at ``(x, a)`` (``[..., 1]`` each)."""
-        if self.head_net is None:
-            raise RuntimeError(
-                "this RiskPremiumCritic is a target copy without the event head "
-                "(target_copy(head=False)); build the loss with target_head=True "
-                "(method.loss.target_head=true) for a target head."
-            )
-        obs = self._obs(tensordict)
-        action = self._action(tensordict.get(self.action_key), obs)
-        out = self.head_net(torch.cat((obs, action), -1))
-        for i, key in enumerate(self.head_keys):
-            tensordict.set(key, out[..., i : i + 1])
-        return tensordict
-
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """Write ``V(x)`` (``value_key``); the head is :meth:`head`."""
+        """Write ``V(x)`` (``value_key``); the head is :attr:`head`."""
         tensordict.set(self.value_key, self.value_net(self._obs(tensordict)))
         return tensordict
 
     def target_copy(self, head: bool = False) -> RiskPremiumCritic:
         """A frozen copy for a target critic: ``V`` (and the head when ``head``), every
-        parameter a copy with ``requires_grad=False``. Without the head, :meth:`head` of the
-        copy raises; calling it writes ``V(x)`` as this critic does."""
+        parameter a copy with ``requires_grad=False``. Without the head, the copy's
+        :attr:`head` raises; calling the copy writes ``V(x)`` as this critic does."""
         held = self.head_net
         self.head_net = None  # (not copied when the target has no head)
         try:
@@ -478,6 +487,37 @@ class RiskPremiumCritic(TensorDictModuleBase):
             target.head_net = copy.deepcopy(held)
         target.requires_grad_(False)
         return target
+
+
+class PremiumEventHead(TensorDictModuleBase):
+    """The event head of a :class:`RiskPremiumCritic` as a TensorDict module (its
+    :attr:`~RiskPremiumCritic.head`): reads the observation and the action (``in_keys``) and
+    writes the event logit, ``E[y | x, a, no event]`` and ``E[y | x, a, event]`` (``out_keys``,
+    ``[..., 1]`` each). Its network is the critic's ``head_net``, run with whatever parameters
+    the critic holds (functional ones included); it owns no parameters. (Its example:
+    :func:`make_risk_premium_critic`.)
+    """
+
+    def __init__(self, critic: RiskPremiumCritic, out_keys: Sequence[NestedKey]) -> None:
+        super().__init__()
+        object.__setattr__(self, "_critic", critic)  # (not a child: no parameters of its own)
+        self.in_keys = [*critic.obs_keys, critic.action_key]
+        self.out_keys = list(out_keys)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        critic = self._critic
+        if critic.head_net is None:
+            raise RuntimeError(
+                "this RiskPremiumCritic is a target copy without the event head "
+                "(target_copy(head=False)); build the loss with target_head=True "
+                "(method.loss.target_head=true) for a target head."
+            )
+        obs = critic._obs(tensordict)
+        action = critic._action(tensordict.get(critic.action_key), obs)
+        out = critic.head_net(torch.cat((obs, action), -1))
+        for i, key in enumerate(self.out_keys):
+            tensordict.set(key, out[..., i : i + 1])
+        return tensordict
 
 
 class RandomFourierFeatures(nn.Module):
@@ -592,6 +632,8 @@ def make_risk_premium_critic(
         >>> td = critic.head(critic(td))
         >>> td["state_value"].shape, td["premium", "event_logit"].shape
         (torch.Size([5, 1]), torch.Size([5, 1]))
+        >>> critic.out_keys, critic.head.in_keys, critic.head.out_keys[0]
+        (['state_value'], ['observation', 'action'], ('premium', 'event_logit'))
     """
     given = [x is not None for x in (action_spec, num_actions, action_dim)]
     if sum(given) != 1:

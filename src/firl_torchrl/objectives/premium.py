@@ -68,6 +68,7 @@ from firl_torchrl.keys import (
 from firl_torchrl.objectives.losses import FiRLNestedLoss
 from firl_torchrl.objectives.ppo import RiskClipPPOLoss
 from firl_torchrl.objectives.value import (
+    _HEAD_KEYS,
     RiskPremiumGAE,
     RiskValueEstimators,
     _next,
@@ -239,7 +240,9 @@ class FiRLLoss(RiskClipPPOLoss):
         Attributes:
             event: the event flag under ``"next"``. Defaults to ``("task", "fall")``.
             kappa, premium_target: written by the estimator, read here.
-            event_logit, y_other, y_event: the head's outputs.
+            event_logit, y_other, y_event: the head's outputs, read here and by the estimator;
+                they start at the critic's head keys, and ``set_keys`` points the critic's head
+                (and the target's) at the new ones.
         """
 
         event: NestedKey = _keys.TASK_FALL
@@ -353,6 +356,8 @@ class FiRLLoss(RiskClipPPOLoss):
             critic_network.target_copy(head=self.target_head) if delay_value else None
         )
         self.register_load_state_dict_pre_hook(_rename_old_premium_keys)
+        # the head's outputs are read where the critic writes them
+        self.set_keys(**dict(zip(_HEAD_KEYS, critic_network.head_keys)))
 
     def make_target_updater(self, eps: float) -> ForeachSoftUpdate:
         """The Polyak update of :attr:`target_critic_network` after each optimiser step,
@@ -412,6 +417,15 @@ class FiRLLoss(RiskClipPPOLoss):
         "y_event",
     )
 
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        # a new head key: the critic's head (and the target's) writes where the loss reads
+        if any(name in kwargs for name in _HEAD_KEYS):
+            k = self.tensor_keys
+            for net in (self.critic_network, getattr(self, "target_critic_network", None)):
+                if net is not None:
+                    net.set_head_keys(k.event_logit, k.y_other, k.y_event)
+        super()._forward_value_estimator_keys(**kwargs)
+
     def _set_in_keys(self):
         super()._set_in_keys()
         extra = [_next(self.tensor_keys.event)]
@@ -431,7 +445,7 @@ class FiRLLoss(RiskClipPPOLoss):
         return hooks + ((EventReplayHook(self),) if self.event_memory is not None else ())
 
     def _memory_keys(self) -> list:
-        return list(self.critic_network.in_keys)
+        return list(self.critic_network.head.in_keys)
 
     @torch.no_grad()
     def remember_events(self, tensordict: TensorDictBase) -> int:
@@ -492,7 +506,7 @@ class FiRLLoss(RiskClipPPOLoss):
                 f"flag {_next(k.event)!r} (set_keys(event='terminated') for an env without a "
                 "fall flag)."
             )
-        td = tensordict.select(*self.critic_network.in_keys, strict=False)
+        td = tensordict.select(*self.critic_network.head.in_keys, strict=False)
         if self.separate_losses:
             td = td.detach()
         with self._critic_params():

@@ -703,8 +703,8 @@ class NestedCVaR(_QuantileEstimator):
         return tensordict
 
 
-def _head_keys_of(net) -> tuple:
-    return tuple(getattr(net, "head_keys", (PREMIUM_EVENT_LOGIT, PREMIUM_Y_OTHER, PREMIUM_Y_EVENT)))
+#: the estimator's and the loss's names of the head's three outputs, in the head's order
+_HEAD_KEYS = ("event_logit", "y_other", "y_event")
 
 
 @register_value_estimator(
@@ -753,7 +753,9 @@ class RiskPremiumGAE(RiskEstimatorBase):
     Keys (``set_keys``): TorchRL's estimator keys plus ``event`` (read under ``"next"``; default
     ``("task", "fall")``, the tasks' fall flag; ``"terminated"`` for any TorchRL env),
     ``kappa``, ``premium_target`` (written) and ``event_logit``, ``y_other``, ``y_event``
-    (the head's outputs).
+    (the head's outputs, read here; they start at the critic's head keys, and ``set_keys``
+    points the critic's head at the new ones,
+    :meth:`~firl_torchrl.modules.RiskPremiumCritic.set_head_keys`).
 
     Examples:
         >>> import torch
@@ -851,6 +853,21 @@ class RiskPremiumGAE(RiskEstimatorBase):
         if self.premium_after_event:
             #: whether a batch given to an earlier call held an event (``premium_after_event``)
             self.register_buffer("event_seen", torch.zeros((), dtype=torch.bool))
+        # the head's outputs are read where the critic writes them
+        self.set_keys(**dict(zip(_HEAD_KEYS, value_network.head_keys)))
+
+    def set_keys(self, **kwargs) -> None:
+        """TorchRL's ``set_keys``; a new ``event_logit``, ``y_other`` or ``y_event`` also points
+        the critic's head at it (:meth:`~firl_torchrl.modules.RiskPremiumCritic.set_head_keys`),
+        so the head writes where this estimator reads."""
+        super().set_keys(**kwargs)
+        net = self.__dict__.get("value_network")  # (TorchRL keeps it out of the submodules)
+        if net is not None and any(name in kwargs for name in _HEAD_KEYS):
+            net.set_head_keys(*self._head_keys())
+
+    def _head_keys(self) -> tuple:
+        k = self.tensor_keys
+        return k.event_logit, k.y_other, k.y_event
 
     @property
     def alpha(self) -> float:
@@ -863,7 +880,7 @@ class RiskPremiumGAE(RiskEstimatorBase):
 
     @property
     def in_keys(self):
-        net_in = list(self.value_network.in_keys)
+        net_in = list(self.value_network.head.in_keys)
         k = self.tensor_keys
         return net_in + [
             _next(k.reward),
@@ -884,12 +901,12 @@ class RiskPremiumGAE(RiskEstimatorBase):
         ``network`` (a target copy with a head, ``FiRLLoss(target_head=True)``)."""
         net = self.value_network
         with torch.no_grad():
-            pairs = tensordict.select(*net.in_keys, strict=False)
+            pairs = tensordict.select(*net.head.in_keys, strict=False)
             if network is not None:
                 out = network.head(pairs)
             else:
                 out = self._call_net(net, pairs, params, "head")
-            logit, y_other, y_event = (out.get(k) for k in _head_keys_of(net))
+            logit, y_other, y_event = (out.get(k) for k in self._head_keys())
             if self._alpha == 1.0:
                 return torch.zeros_like(logit)
             return two_point_kappa(torch.sigmoid(logit), y_event, y_other, self._alpha, check=False)
@@ -943,7 +960,7 @@ class RiskPremiumGAE(RiskEstimatorBase):
         else:
             head_params = params if self.premium_params == "online" else target_params.detach()
             out = self._call_net(net, cur, head_params, "head")
-        head = tuple(out.get(key) for key in _head_keys_of(net))
+        head = tuple(out.get(key) for key in self._head_keys())
         if target_network is not None:
             next_target = target_network(obs_next.copy()).get(net.value_key)
         elif target_params is not None:
@@ -997,7 +1014,7 @@ class RiskPremiumGAE(RiskEstimatorBase):
         if target_network is not None and target_params is not None:
             raise ValueError("pass target_network or target_params, not both.")
         with torch.no_grad():
-            cur = tensordict.select(*net.in_keys, strict=False).copy()
+            cur = tensordict.select(*net.head.in_keys, strict=False).copy()
             if self.premium_params == "target":
                 if target_params is None and target_network is None:
                     raise ValueError(
