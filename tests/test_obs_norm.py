@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 import torch
-from torchrl.envs import VecNormV2
+from torchrl.envs import ObservationNorm, VecNormV2
 from torchrl.envs.utils import step_mdp
 
 from conftest import TINY, rollout_observations
@@ -61,10 +61,12 @@ def test_frozen_policy_normalises_as_the_training_env():
         normed.append(td["next", "observation"].clone())
         td = step_mdp(td)
     raw = rollout_observations(raw_env, actions)
-    policy = graph.normalized_policy(torch.nn.Identity(), frozen)
     from tensordict import TensorDict
+    from tensordict.nn import TensorDictModule
 
-    out = policy[0](TensorDict({"observation": raw[30]}, [2]))["observation"]
+    ident = TensorDictModule(torch.nn.Identity(), in_keys=["observation"], out_keys=["seen"])
+    policy = graph.normalized_policy(ident, frozen)
+    out = policy(TensorDict({"observation": raw[30]}, [2]))["seen"]
     torch.testing.assert_close(out, normed[30], rtol=1e-5, atol=1e-5)
     assert not torch.allclose(raw[30], normed[30])
 
@@ -97,7 +99,7 @@ def test_checkpoint_carries_the_statistics_and_evaluate_repeats_the_run(tmp_path
         ckpt["obs_norm"]["loc"]["observation"], result.obs_norm["loc", "observation"]
     )
     policy, saved = load_actor(result.run_dir)
-    assert isinstance(policy, torch.nn.Sequential)
+    assert isinstance(policy[0], ObservationNorm)  # raw observations in
     # firl evaluate of the folder = the run's own evaluation through result.policy
     a = _evaluate(result.policy, cfg, 4, [10000])
     b = evaluate_checkpoint(result.run_dir, episodes=4)
@@ -166,3 +168,27 @@ def test_the_per_leaf_update_is_vecnormv2s_bit_for_bit():
         env.close()
     assert torch.equal(outs[0], outs[1])
     assert (stats[0] == stats[1]).all()
+
+
+def test_a_normalized_policy_rolls_out_as_the_actor_does(tmp_path):
+    """``env.rollout(n, policy)`` takes the evaluation policy (raw observations in) as it takes
+    a TensorDictModule actor: TorchRL does not wrap it with the env's observation keys."""
+    res = train(
+        compose(
+            [
+                "task=SlopedHopper-12",
+                "method=ppo",
+                f"run_dir={tmp_path}",
+                "max_iterations=1",
+                "compile=false",
+                "collector.sync=true",
+                *TINY,
+            ]
+        )
+    )
+    from firl_torchrl.envs import make_env
+
+    env = make_env("SlopedHopper-12", num_envs=2, seed=0)  # raw observations, as a user's
+    td = env.rollout(4, res.policy, break_when_any_done=False)
+    assert td["action"].shape == (2, 4, 3)
+    env.close()

@@ -385,6 +385,12 @@ def cmd_evaluate(args: Sequence[str], imports: Sequence[str] = ()) -> int:
     episodes = positive_int("episodes", mine.get("episodes", 100), raw.get("episodes"))
     seeds = int_list("seeds", mine["seeds"], raw.get("seeds")) if "seeds" in mine else None
     deterministic = parse_deterministic(mine.get("deterministic", True), raw.get("deterministic"))
+    video = str(raw.get("video") or mine.get("video") or "")
+    if video and not video.endswith((".gif", ".png")):
+        raise UsageError(
+            f"video={video}: give a .gif (an animation of the episode) or a .png (a strip of "
+            "frames; DirectionalTerrain: the trajectory figure)."
+        )
     import_modules(_recorded_imports(raw["checkpoint"]))
     from firl_torchrl.recipes.compare import evaluate_checkpoint
 
@@ -405,6 +411,11 @@ def cmd_evaluate(args: Sequence[str], imports: Sequence[str] = ()) -> int:
                 f"energy {sub['energy'].mean():.3f} J  CVaR_0.1 cost {sub['cvar_cost'].mean():.3f}  "
                 f"CVaR_0.1 impact {sub['cvar_impact'].mean():.3f}"
             )
+    if video:
+        from firl_torchrl.recipes.compare import record_video
+
+        seed = None if seeds is None else seeds[0]
+        print(f"video: {record_video(raw['checkpoint'], video, seed=seed)}")
     return 0
 
 
@@ -544,6 +555,11 @@ COMMANDS: dict[str, Command] = {
             "deterministic": (
                 "true",
                 "true: the mean action; false: sampled actions; both: one result each",
+            ),
+            "video": (
+                "",
+                "also write the first deterministic episode: <file>.gif (MuJoCo, Spot), "
+                "<file>.png (a strip of frames; DirectionalTerrain: the trajectory figure)",
             ),
         },
     ),

@@ -55,6 +55,7 @@ __all__ = [
     "job_order",
     "load_actor",
     "pooled_intervals",
+    "record_video",
     "rollout_paths",
     "run_one",
     "summary_rows",
@@ -176,6 +177,89 @@ def evaluate_checkpoint(
     actor, cfg = load_actor(checkpoint)
     seeds = default_eval_seeds(cfg) if seeds is None else list(seeds)
     return _evaluate(actor, cfg, episodes, seeds, deterministic)
+
+
+#: frames kept by a MuJoCo video: every ``VIDEO_SKIP``-th step (real time at 1 / (skip dt))
+VIDEO_SKIP = 4
+
+
+def record_video(
+    checkpoint: str | Path,
+    path: str | Path,
+    seed: int | None = None,
+    width: int = 320,
+    height: int = 240,
+    max_steps: int = 2000,
+) -> Path:
+    """``firl evaluate ... video=<path>``: what a saved run's deterministic policy does.
+
+    MuJoCo and Spot tasks: one episode on the evaluation seed (default: the run's
+    :func:`default_eval_seeds`, the first episode ``firl evaluate`` scores), rendered off
+    screen by :class:`~firl_torchrl.envs.render.MujocoPixels` and recorded by TorchRL's
+    :class:`~torchrl.record.VideoRecorder` (every :data:`VIDEO_SKIP`-th step, through a
+    ``CSVLogger``), written as an animated GIF at real-time speed (``path`` ending ``.gif``)
+    or a strip of six frames (``.png``). DirectionalTerrain tasks: the trajectory figure of
+    the deterministic paths over the terrain (``.png``).
+
+    Raises:
+        ValueError: ``path`` ends neither in ``.gif`` nor ``.png`` (or a DirectionalTerrain
+            task with ``.gif``).
+    """
+    import tempfile
+
+    from omegaconf import OmegaConf
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+    from torchrl.record import VideoRecorder
+    from torchrl.record.loggers.csv import CSVLogger
+
+    from firl_torchrl.envs import make_env
+    from firl_torchrl.envs.render import MujocoPixels, frame_strip, write_gif
+    from firl_torchrl.transforms.energy import env_dt
+
+    path = Path(path)
+    if path.suffix not in (".gif", ".png"):
+        raise ValueError(
+            f"video={path}: give a .gif (an animation) or a .png (a strip of frames; the "
+            "trajectory figure on DirectionalTerrain)."
+        )
+    actor, cfg = load_actor(checkpoint)
+    seed = default_eval_seeds(cfg)[0] if seed is None else int(seed)
+    if str(cfg.task.id).startswith("DirectionalTerrain"):
+        if path.suffix != ".png":
+            raise ValueError(
+                f"video={path}: DirectionalTerrain is drawn as its trajectory figure; give a .png."
+            )
+        from firl_torchrl.plots import trajectories
+
+        paths = rollout_paths(actor, cfg, episodes=FIGURE_PATHS, max_steps=600, seed=seed)
+        return trajectories(
+            {cfg.method.name: {int(cfg.seed): paths}},
+            path,
+            task=cfg.task.id,
+            terrain=task_terrain(cfg),
+        )
+    kwargs = OmegaConf.to_container(cfg.task.env_kwargs, resolve=True)
+    env = make_env(cfg.task.id, num_envs=1, seed=seed, **kwargs)
+    with tempfile.TemporaryDirectory() as tmp:
+        logger = CSVLogger(exp_name="video", log_dir=tmp, video_format="pt")
+        recorder = VideoRecorder(logger, tag="episode", skip=VIDEO_SKIP, make_grid=False)
+        env.append_transform(MujocoPixels(cfg.task.id, width, height))
+        env.append_transform(recorder)
+        try:
+            with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+                env.rollout(max_steps, actor)  # (stops at the episode's end)
+            recorder.dump()
+            (saved,) = Path(tmp).rglob("*.pt")
+            video = torch.load(saved, weights_only=True)
+            fps = 1.0 / (VIDEO_SKIP * env_dt(env))
+        finally:
+            env.close()
+    if path.suffix == ".gif":
+        return write_gif(video, path, fps=fps)
+    n = video.shape[1]
+    steps = torch.linspace(0, n - 1, min(6, n)).round().int().tolist()
+    labels = [f"t = {k / fps:.1f} s" for k in steps]
+    return frame_strip(video, path, count=6, labels=labels)
 
 
 def rollout_paths(

@@ -51,7 +51,7 @@ import torch
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDict, TensorDictBase
-from tensordict.nn import TensorDictModule
+from tensordict.nn import TensorDictModule, TensorDictSequential
 from torch import nn
 from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.envs import Compose, EnvBase, ObservationNorm, RewardSum, TransformedEnv, VecNormV2
@@ -209,15 +209,16 @@ def obs_norm_transform(stats: TensorDictBase) -> VecNormV2:
 
 def normalized_policy(actor: nn.Module, stats: TensorDictBase | dict | None) -> nn.Module:
     """``actor`` behind the frozen normalisation of ``stats`` (the training env's, saved in the
-    checkpoint as ``"obs_norm"``): ``nn.Sequential(ObservationNorm, actor)``, so the policy
-    reads raw observations as a user's env gives them. ``stats=None``: ``actor`` itself."""
+    checkpoint as ``"obs_norm"``): ``TensorDictSequential(ObservationNorm, actor)``, so the
+    policy reads raw observations as a user's env gives them, and ``env.rollout(n, policy)``
+    takes it as it takes the actor. ``stats=None``: ``actor`` itself."""
     if stats is None:
         return actor
     stats = stats if isinstance(stats, TensorDictBase) else TensorDict(stats, [])
     vecnorm = obs_norm_transform(stats.clone())
     norm = vecnorm.to_observation_norm()
     assert isinstance(norm, ObservationNorm)
-    return nn.Sequential(norm, actor)
+    return TensorDictSequential(norm, actor)
 
 
 def build_train_env(
