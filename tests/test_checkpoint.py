@@ -84,6 +84,13 @@ def test_non_finite_loss_stops_with_iteration_and_key(tmp_path, monkeypatch):
             super().__init__()
             self.inner, self.calls = inner, 0
 
+        def make_value_estimator(self, *args, **kwargs):  # (the recipe builds the loss's own)
+            return self.inner.make_value_estimator(*args, **kwargs)
+
+        @property
+        def value_estimator(self):
+            return self.inner.value_estimator
+
         def forward(self, td):
             out = self.inner(td)
             self.calls += 1

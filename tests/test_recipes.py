@@ -57,15 +57,16 @@ def test_defaults_follow_the_torchrl_ppo_mujoco_recipe():
         0.95,
         0.2,
     )
-    assert (cfg.method.loss.alpha, cfg.method.value.alpha) == (0.1, 0.1)
+    # alpha is set once, on the loss (its value estimator is the loss's own)
+    assert cfg.method.loss.alpha == 0.1 and "alpha" not in cfg.method.value
     nested = compose(["method=firl_nested", "task=SlopedHopper-12"]).method
-    assert (nested.num_quantiles, nested.loss.alpha, nested.value.alpha) == (16, 0.1, 0.1)
+    assert (nested.num_quantiles, nested.loss.alpha) == (16, 0.1) and "alpha" not in nested.value
     # firl: the risk-premium learner (GAE on r + kappa, the event-head critic, a target critic)
     firl = compose(["method=firl"]).method
     assert (firl.critic, firl.loss.delay_value) == ("premium", True)
     assert firl.loss._target_ == "firl_torchrl.objectives.FiRLLoss"
     assert firl.value._target_ == "firl_torchrl.objectives.RiskPremiumGAE"
-    assert firl.value.alpha == firl.loss.alpha == 0.1
+    assert firl.loss.alpha == 0.1 and "alpha" not in firl.value
     # firl_nested and dist_ppo: the nested-CVaR critic and actor (issue 9), with an entropy floor
     for name in ("firl_nested", "dist_ppo"):
         m = compose([f"method={name}"]).method

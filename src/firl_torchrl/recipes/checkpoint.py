@@ -35,6 +35,7 @@ from firl_torchrl.recipes.config import RecipeError
 
 __all__ = [
     "CHECKPOINT",
+    "ESTIMATOR_PREFIX",
     "POLICY",
     "load_checkpoint",
     "load_resume_checkpoint",
@@ -186,6 +187,10 @@ def load_resume_checkpoint(run_dir: str | os.PathLike) -> dict[str, Any]:
     return ckpt
 
 
+#: where a TorchRL loss's state_dict holds its value estimator's
+ESTIMATOR_PREFIX = "_value_estimator."
+
+
 def load_resume_state(
     ckpt: dict[str, Any],
     loss_module: nn.Module,
@@ -194,9 +199,18 @@ def load_resume_state(
 ) -> tuple[int, int, list[dict[str, float]]]:
     """Load a checkpoint into the modules, the optimiser, the episode window and the RNGs.
 
+    The loss's state holds its own value estimator's (TorchRL's ``_value_estimator.*``); a
+    checkpoint from before the estimator was the loss's holds it apart, as ``"estimator"``
+    (and one from before 2026-12-25 not at all: the estimator stays as built).
+
     Returns ``(iteration, frames, history)`` of the checkpoint.
     """
-    loss_module.load_state_dict(ckpt["loss"])
+    state = dict(ckpt["loss"])
+    estimator = getattr(loss_module, "_value_estimator", None)
+    if estimator is not None and not any(k.startswith(ESTIMATOR_PREFIX) for k in state):
+        saved = ckpt.get("estimator", estimator.state_dict())
+        state.update({ESTIMATOR_PREFIX + k: v for k, v in saved.items()})
+    loss_module.load_state_dict(state)
     optim.load_state_dict(ckpt["optim"])
     for k, v in ckpt["window"].items():
         window[k].extend(v)

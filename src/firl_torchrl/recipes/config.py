@@ -195,12 +195,13 @@ def make_cvar_ppo_loss(*, extra: dict | None = None, **kwargs: Any):
 
 @dataclass
 class CVaRGAEConfig(LossConfig):
-    """:class:`~firl_torchrl.objectives.CVaRGAE` (GAE on the CVaR of a quantile critic)."""
+    """:class:`~firl_torchrl.objectives.CVaRGAE` (GAE on the CVaR of a quantile critic). The
+    recipes build it as the loss's own estimator (:func:`~firl_torchrl.recipes.graph.make_value_estimator`),
+    whose ``alpha`` is the loss's."""
 
     gamma: float = 0.99
     lmbda: float = 0.95
     value_network: Any = None
-    alpha: float = 0.1
     tail: str = "lower"
     target: str = "td0"
     average_gae: bool = False
@@ -211,11 +212,11 @@ class CVaRGAEConfig(LossConfig):
 
 @dataclass
 class NestedCVaRConfig(LossConfig):
-    """:class:`~firl_torchrl.objectives.NestedCVaR` (the nested-CVaR actor-critic's estimator)."""
+    """:class:`~firl_torchrl.objectives.NestedCVaR` (the nested-CVaR actor-critic's estimator;
+    ``alpha``: the loss's)."""
 
     gamma: float = 0.99
     value_network: Any = None
-    alpha: float = 0.1
     tail: str = "lower"
     average_gae: bool = False
     _target_: str = "firl_torchrl.objectives.NestedCVaR"
@@ -249,12 +250,12 @@ class FiRLLossConfig(LossConfig):
 
 @dataclass
 class RiskPremiumGAEConfig(LossConfig):
-    """:class:`~firl_torchrl.objectives.RiskPremiumGAE` (GAE(lambda) on ``r + kappa(x, a)``)."""
+    """:class:`~firl_torchrl.objectives.RiskPremiumGAE` (GAE(lambda) on ``r + kappa(x, a)``;
+    ``alpha``: the loss's)."""
 
     gamma: float = 0.99
     lmbda: float = 0.95
     value_network: Any = None
-    alpha: float = 0.1
     average_gae: bool = False
     vectorized: bool = True
     premium_params: str = "online"

@@ -11,8 +11,8 @@ checkpoints: :mod:`firl_torchrl.recipes.checkpoint`).
 Every method of the recipes is built from the same nodes; only the config differs
 (``method.finsler``: the reward shaping transform, ``method.critic``: a name of the critic
 registry :data:`CRITICS` (``scalar``, ``quantile``, ``nested``, ``nested_q``, ``premium``; more with
-:func:`register_critic`), ``method.loss`` / ``method.value``: instantiable loss and
-value-estimator nodes).
+:func:`register_critic`), ``method.loss``: an instantiable loss node, ``method.value``: the
+type and hyperparameters of the loss's own value estimator).
 
 The training env of every method carries, after the task's own transforms,
 
@@ -631,9 +631,59 @@ def make_loss(
     return instantiate(cfg.method.loss, **_accepted(get_object(cfg.method.loss._target_), offered))
 
 
-def make_value_estimator(cfg: DictConfig, critic: TensorDictModule):
-    """Instantiate ``method.value`` (GAE / CVaRGAE) on the critic."""
-    return instantiate(cfg.method.value, value_network=critic)
+#: ``method.value``'s ``_target_`` -> the value-estimator type the loss builds (TorchRL's
+#: ``value/gae`` node names its factory, not the class)
+_VALUE_FACTORIES = {"torchrl.trainers.algorithms.configs.objectives._make_gae": "GAE"}
+
+
+def make_value_estimator(cfg: DictConfig, loss: nn.Module) -> nn.Module:
+    """The loss's own value estimator, ``loss.make_value_estimator(type, **method.value)`` as
+    TorchRL builds it, and returned: ``method.value`` gives its type (``_target_``) and
+    hyperparameters (``gamma``, ``lmbda``, ``premium_after_event``, ...); the loss gives the
+    critic, its keys and its risk level ``alpha`` (``method.loss.alpha``, the one place it is
+    set), so ``loss.set_keys`` and the ``alpha`` setter reach the estimator the loop calls.
+
+    Raises:
+        RecipeError: ``method.value.alpha`` differs from ``method.loss.alpha``.
+    """
+    from hydra.utils import get_object
+    from torchrl.objectives.utils import ValueEstimators
+    from torchrl.objectives.value import GAE
+
+    from firl_torchrl.objectives import CVaRGAE, NestedCVaR, RiskPremiumGAE, RiskValueEstimators
+
+    hp = OmegaConf.to_container(cfg.method.value, resolve=True)
+    target = hp.pop("_target_")
+    hp.pop("_partial_", None), hp.pop("value_network", None)
+    estimator = GAE if target in _VALUE_FACTORIES else get_object(target)
+    value_type = {
+        GAE: ValueEstimators.GAE,
+        CVaRGAE: RiskValueEstimators.CVaRGAE,
+        NestedCVaR: RiskValueEstimators.NestedCVaR,
+        RiskPremiumGAE: RiskValueEstimators.PremiumGAE,
+    }.get(estimator, estimator)
+    if "alpha" in hp:  # (the saved config of a run from before 2026-12-25 copies the loss's)
+        alpha = hp.pop("alpha")
+        if alpha != getattr(loss, "alpha", alpha):
+            raise RecipeError(
+                f"method.value.alpha={alpha} differs from method.loss.alpha={loss.alpha}: the "
+                "value estimator takes the loss's CVaR level; set method.loss.alpha only."
+            )
+    # (TorchRL's value/gae keys: a YAML list is a nested key; valid_key goes through set_keys)
+    group_key, valid_key = (_nested_key(hp.pop(name, None)) for name in ("group_key", "valid_key"))
+    if group_key is not None:
+        hp["group_key"] = group_key
+    loss.make_value_estimator(value_type, **hp)
+    if valid_key is not None:  # (TorchRL's value/gae node applies it with set_keys)
+        loss.value_estimator.set_keys(valid=valid_key)
+    return loss.value_estimator
+
+
+def _nested_key(key: Any) -> Any:
+    """A key from YAML: a list is a nested key (one name: that name)."""
+    if isinstance(key, list):
+        return key[0] if len(key) == 1 else tuple(key)
+    return key
 
 
 def make_target_updater(cfg: DictConfig, loss: nn.Module):

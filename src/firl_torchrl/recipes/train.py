@@ -401,10 +401,10 @@ def build_modules(cfg: DictConfig, seed: int) -> tuple[nn.Module, nn.Module, nn.
     """The seeded actor, critic, loss module and value estimator of ``cfg``.
 
     The method's config builds them: ``method.critic`` names a builder of the critic
-    registry (:data:`~firl_torchrl.recipes.graph.CRITICS`), ``method.loss`` and
-    ``method.value`` are instantiated with the networks they take
-    (:func:`~firl_torchrl.recipes.graph.make_loss`,
-    :func:`~firl_torchrl.recipes.graph.make_value_estimator`).
+    registry (:data:`~firl_torchrl.recipes.graph.CRITICS`), ``method.loss`` is instantiated
+    with the networks it takes (:func:`~firl_torchrl.recipes.graph.make_loss`) and builds its
+    own value estimator from ``method.value``
+    (:func:`~firl_torchrl.recipes.graph.make_value_estimator`).
 
     Raises:
         RecipeError: a node rejects its config (e.g. ``method.num_quantiles=0`` or a bad
@@ -430,7 +430,7 @@ def build_modules(cfg: DictConfig, seed: int) -> tuple[nn.Module, nn.Module, nn.
         where = "method.loss"
         loss_module = graph.make_loss(cfg, actor, critic)
         where = "method.value"
-        advantage = graph.make_value_estimator(cfg, critic)
+        advantage = graph.make_value_estimator(cfg, loss_module)
     except RecipeError:
         raise
     except (InstantiationException, ValueError, TypeError) as err:
@@ -689,8 +689,6 @@ def train(cfg: DictConfig) -> TrainResult:
     }
     if ckpt is not None:
         start, frames, history = checkpoint.load_resume_state(ckpt, loss_module, optim, window)
-        if "estimator" in ckpt:  # (a checkpoint from before 2026-12-25 has none)
-            advantage.load_state_dict(ckpt["estimator"])
         if obs_norm is not None:  # (in place: the workers' envs share these tensors)
             obs_norm.update_(TensorDict(ckpt["obs_norm"], []))
     else:
@@ -705,12 +703,10 @@ def train(cfg: DictConfig) -> TrainResult:
         return {
             "iteration": iteration,
             "frames": done_frames,  # of completed iterations (an interrupted one is redone)
-            "loss": loss_module.state_dict(),
+            "loss": loss_module.state_dict(),  # (with its value estimator's buffers)
             "actor": actor.state_dict(),
             "critic": critic.state_dict(),
             "optim": optim.state_dict(),
-            # the value estimator's buffers (firl's premium_after_event gate, gamma, lambda)
-            "estimator": advantage.state_dict(),
             "rng": checkpoint.rng_state(),
             "window": {k: list(v) for k, v in window.items()},
             "history": history,

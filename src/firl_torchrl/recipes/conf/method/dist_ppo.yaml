@@ -13,6 +13,7 @@ num_quantiles: 16
 target_polyak: 0.98
 finsler: null
 loss:
+  # the CVaR level of the loss and of its value estimator (the loss builds it: one place)
   alpha: 0.1
   kappa: 0.0
   critic_target: nested
@@ -21,5 +22,3 @@ loss:
   # target (slope 1/alpha in V_alpha(x') where the VaR atom lags) diverged on
   # DirectionalTerrain, the seeds' terrain (V_alpha -2 per iteration, docs/risk.md)
   delay_value: true
-value:
-  alpha: ${method.loss.alpha}

@@ -39,6 +39,7 @@ event_head:
   fourier_features: 64
   fourier_scale: 4.0
 loss:
+  # the CVaR level of the loss and of its value estimator (the loss builds it: one place)
   alpha: 0.1
   # the rare event's cross-entropy weighted 10x, prior-corrected (p_hat stays calibrated)
   event_weight: 10.0
@@ -55,7 +56,6 @@ loss:
   functional: false
   loss_critic_type: l2
 value:
-  alpha: ${method.loss.alpha}
   lmbda: ${ppo.lmbda}
   # no premium until the head has seen an event: the task's (off by default, and on the
   # DirectionalTerrain tasks, whose first batch already holds falls)
