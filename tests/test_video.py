@@ -88,3 +88,17 @@ def test_directional_terrain_draws_its_trajectory_figure(tmp_path):
         assert im.size[0] > 100
     with pytest.raises(ValueError, match="png"):
         record_video(run, tmp_path / "paths.gif")
+
+
+def test_the_shipped_policy_evaluates_and_records(tmp_path, capsys):
+    """examples/policies/: the README's policy loads from its policy.pt alone (no checkpoint,
+    no run folder), evaluates and records."""
+    from pathlib import Path
+
+    policy = (
+        Path(__file__).resolve().parents[1]
+        / "examples/policies/SlopedHopper-12-firl-seed0/policy.pt"
+    )
+    out = tmp_path / "ep.png"
+    assert main(["evaluate", f"checkpoint={policy}", "episodes=1", f"video={out}"]) == 0
+    assert out.exists() and "deterministic: success" in capsys.readouterr().out
