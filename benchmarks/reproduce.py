@@ -1005,6 +1005,113 @@ def claims(tables: dict[str, tuple]) -> list[tuple[str, str, str]]:
     return out
 
 
+#: the stress test's seeds per method: a target is judged only on all of them
+STRESS_SEEDS = (0, 1, 2)
+
+
+def _goal_seeds(per_seed: Sequence[dict[str, Any]], method: str) -> tuple[int, int]:
+    """``(seeds whose deterministic success rate is above 0, seeds finished)`` of a method."""
+    rs = [r for r in per_seed if r["method"] == method and int(r["seed"]) in STRESS_SEEDS]
+    return sum(float(r["success_rate"]) > 0 for r in rs), len(rs)
+
+
+def stress_claims(tables: dict[str, tuple]) -> list[tuple[str, str, str]]:
+    """The stress test's targets (issue 42's acceptance, fixed before its firl runs):
+    ``[(target, verdict, the numbers)]``, verdict ``met`` / ``not met`` / ``not measured``
+    (a method without all of :data:`STRESS_SEEDS` finished).
+
+    * on each ``-wind`` task, firl reaches the goal on at least as many seeds as ppo (a seed
+      reaches it when its success rate is above 0) and its pooled success is at least ppo's;
+    * on SlopedHopper-12-wind, firl's CVaR_0.1 cost at most 0.65x ppo's with the 95%
+      intervals apart, and its energy at most 0.85x ppo's (the seeds' mean of firl / ppo on
+      the same seed);
+    * the shaping rule (``task.cost_rule: auto``, docs/notes/2026-12-25_auto-shaping.md): on
+      SlopedWalker2d-5-wind, ppo_finsler and firl each reach the goal on at least as many
+      seeds as ppo.
+
+    Examples:
+        >>> stress_claims({})[0][1]
+        'not measured'
+    """
+    out = []
+    n = len(STRESS_SEEDS)
+
+    def counts(label, methods):
+        rows = {r["method"]: r for r in tables[label][0]} if label in tables else {}
+        per_seed = tables[label][1] if label in tables else []
+        seeds = {m: _goal_seeds(per_seed, m) for m in methods}
+        missing = [f"{m} {seeds[m][1]} of {n}" for m in methods if seeds[m][1] < n]
+        return rows, seeds, missing
+
+    for task in STRESS_TASKS:
+        target = (
+            f"{task}: firl reaches the goal on at least as many seeds as ppo, and its pooled "
+            "success is at least ppo's"
+        )
+        rows, seeds, missing = counts(task, ("ppo", "firl"))
+        if missing:
+            out.append((target, "not measured", "seeds finished: " + ", ".join(missing)))
+            continue
+        p, f = rows["ppo"], rows["firl"]
+        ok = seeds["firl"][0] >= seeds["ppo"][0] and (
+            f["success_rate_pooled"] >= p["success_rate_pooled"]
+        )
+        out.append(
+            (
+                target,
+                "met" if ok else "not met",
+                f"firl reaches it on {seeds['firl'][0]} of {n} seeds, ppo on "
+                f"{seeds['ppo'][0]} of {n}; pooled success firl "
+                f"{f['success_rate_pooled']:.1%} [{f['success_rate_ci_low']:.1%}, "
+                f"{f['success_rate_ci_high']:.1%}], ppo {p['success_rate_pooled']:.1%} "
+                f"[{p['success_rate_ci_low']:.1%}, {p['success_rate_ci_high']:.1%}]",
+            )
+        )
+    task = "SlopedHopper-12-wind"
+    rows, seeds, missing = counts(task, ("ppo", "firl"))
+    for target in (
+        f"{task}: firl's CVaR_0.1 cost at most 0.65x ppo's, the intervals apart",
+        f"{task}: firl's energy at most 0.85x ppo's",
+    ):
+        if missing:
+            out.append((target, "not measured", "seeds finished: " + ", ".join(missing)))
+            continue
+        p, f = rows["ppo"], rows["firl"]
+        if "CVaR" in target:
+            ratio = f["cvar_cost_pooled"] / p["cvar_cost_pooled"]
+            ok = ratio <= 0.65 and f["cvar_cost_ci_high"] < p["cvar_cost_ci_low"]
+            nums = (
+                f"firl {_fmt(f['cvar_cost_pooled'])} [{_fmt(f['cvar_cost_ci_low'])}, "
+                f"{_fmt(f['cvar_cost_ci_high'])}] against ppo {_fmt(p['cvar_cost_pooled'])} "
+                f"[{_fmt(p['cvar_cost_ci_low'])}, {_fmt(p['cvar_cost_ci_high'])}]: "
+                f"{ratio:.2f}x (the tail holds the long successful walks on this task: "
+                "docs/notes/2026-12-25_head-features.md)"
+            )
+        else:
+            ratio = f["energy_norm"]
+            ok = ratio <= 0.85
+            nums = f"firl / ppo on the same seed: {_fmt(ratio)} ± {_fmt(f['energy_norm_std'])}"
+        out.append((target, "met" if ok else "not met", nums))
+    task = "SlopedWalker2d-5-wind"
+    target = (
+        f"{task}, the shaping rule: ppo_finsler and firl each reach the goal on at least as "
+        "many seeds as ppo"
+    )
+    rows, seeds, missing = counts(task, ("ppo", "ppo_finsler", "firl"))
+    if missing:
+        out.append((target, "not measured", "seeds finished: " + ", ".join(missing)))
+    else:
+        ok = all(seeds[m][0] >= seeds["ppo"][0] for m in ("ppo_finsler", "firl"))
+        out.append(
+            (
+                target,
+                "met" if ok else "not met",
+                ", ".join(f"{m} {seeds[m][0]} of {n}" for m in ("ppo", "ppo_finsler", "firl")),
+            )
+        )
+    return out
+
+
 def _page_table(rows: Sequence[dict[str, Any]], label: str) -> str:
     """Ours beside the page's numbers (the page gives MuJoCo aggregates, Spot ramp rows)."""
     by = {r["method"]: r for r in rows}
@@ -1113,7 +1220,7 @@ def recipe_line(records: Sequence[dict[str, Any]]) -> str:
     """Which recipe the runs of a table trained on (a table never mixes them silently).
 
     Examples:
-        >>> recipe_line([{"metrics": {"method": "ppo"}}])[:40]
+        >>> recipe_line([{"metrics": {"method": "ppo"}}])[:39]
         'Recipe: the recipes before 2026-12-25: '
     """
     kinds = {}
@@ -1282,6 +1389,18 @@ def report(
         "page's effect); for the success claim, each rate within 10 points of "
         "the page's and FiRL's interval above PPO's; \"not measured\" when a run is missing.",
     ]
+    lines += [
+        "",
+        "## The stress test's targets",
+        "",
+        "The `-wind` tasks (gusts along the slope, docs/tasks.md), 3 seeds x 1M frames each, "
+        "the deterministic policy; the targets were fixed before any firl run on them.",
+        "",
+        "| target | verdict | the numbers |",
+        "| --- | --- | --- |",
+    ]
+    for target, verdict, nums in stress_claims(tables):
+        lines.append(f"| {target} | **{verdict}** | {nums} |")
     hop = data.get("SlopedHopper-12", [])
     short = sorted({int(r["metrics"]["frames"]) for r in hop if r["metrics"]["frames"] < 1e6})
     if short:
@@ -1292,7 +1411,13 @@ def report(
             'reproduced" says that this budget does not show the claim, not that 1M frames '
             "would not.",
         ]
-    order = ["SlopedHopper-12", "SlopedWalker2d-5", "SlopedHalfCheetah-5", "SpotRamp"]
+    order = [
+        "SlopedHopper-12",
+        "SlopedWalker2d-5",
+        "SlopedHalfCheetah-5",
+        *STRESS_TASKS,
+        "SpotRamp",
+    ]
     labels = [lb for lb in order if lb in data] + sorted(
         lb
         for lb in data

@@ -290,3 +290,47 @@ def test_the_objective_table_scores_every_method_on_the_tasks_training_reward():
         "| ppo | 19 (s0) | 10 (s0) |",
         "| firl | 29 (s0), 19 (s1) | 20 (s0), 10 (s1) |",
     ]
+
+
+def test_stress_targets_count_seeds_and_judge_only_complete_methods():
+    """stress_claims: "not measured" until every seed of a method is in; then seeds that
+    reach the goal (success above 0) and pooled success decide, on each -wind task."""
+
+    def row(m, succ, lo, hi, cvar=100.0, clo=95.0, chi=105.0, en=1.0):
+        return {
+            "method": m,
+            "success_rate_pooled": succ,
+            "success_rate_ci_low": lo,
+            "success_rate_ci_high": hi,
+            "cvar_cost_pooled": cvar,
+            "cvar_cost_ci_low": clo,
+            "cvar_cost_ci_high": chi,
+            "energy_norm": en,
+            "energy_norm_std": 0.1,
+        }
+
+    def seeds(m, rates):
+        return [{"method": m, "seed": k, "success_rate": r} for k, r in enumerate(rates)]
+
+    tables = {
+        "SlopedHopper-12-wind": (
+            [row("ppo", 0.2, 0.15, 0.25), row("firl", 0.5, 0.45, 0.55, 60.0, 55.0, 64.0, 0.8)],
+            seeds("ppo", [0.1, 0.0, 0.5]) + seeds("firl", [0.4, 0.3, 0.8]),
+        ),
+        "SlopedWalker2d-5-wind": (
+            [row("ppo", 0.6, 0.55, 0.65), row("firl", 0.3, 0.25, 0.35)],
+            seeds("ppo", [0.6, 0.6, 0.6]) + seeds("firl", [0.3, 0.0, 0.6]),
+        ),
+    }
+    got = {t: (v, n) for t, v, n in rp.stress_claims(tables)}
+    hop = [v for t, (v, _) in got.items() if t.startswith("SlopedHopper-12-wind")]
+    assert hop == ["met", "met", "met"]  # seeds 3 >= 2, success, CVaR 0.60x apart, energy 0.8
+    walker = got[
+        "SlopedWalker2d-5-wind: firl reaches the goal on at least as many seeds as "
+        "ppo, and its pooled success is at least ppo's"
+    ]
+    assert walker[0] == "not met" and "2 of 3 seeds, ppo on 3 of 3" in walker[1]
+    cheetah = [v for t, (v, n) in got.items() if t.startswith("SlopedHalfCheetah-5-wind")]
+    assert cheetah == ["not measured"]
+    rule = [v for t, (v, n) in got.items() if "shaping rule" in t]
+    assert rule == ["not measured"]  # no ppo_finsler seeds
