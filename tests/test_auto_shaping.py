@@ -176,3 +176,47 @@ def test_the_loop_logs_the_coefficient(tmp_path):
         ]
     )
     assert "train/shaping_coef" not in train(cfg).history[-1]
+
+
+def test_the_running_state_is_shared_and_checkpointed(tmp_path):
+    """``graph.make_shaping_stats``: the workers' shaping transform updates the learner's
+    shared tensors, and the checkpoint carries them (so a resumed run goes on exactly:
+    tests/test_overlap.py's exact-resume test trains a MuJoCo task under the rule)."""
+    from firl_torchrl.recipes import checkpoint
+
+    cfg = compose(["method=ppo_finsler", "task=SlopedHopper-12", *TINY])
+    stats = graph.make_shaping_stats(cfg)
+    assert stats.is_shared() and float(stats["cost_scale"]) == 0.0
+    env = graph.make_env_factory(cfg, 0, shaping_stats=stats)()
+    td = env.rollout(5)
+    assert float(stats["cost_scale"]) > 0
+    last = td["next", "shaping_coef"][:, -1]  # [envs, 1]: the coefficient of the last step
+    torch.testing.assert_close(last, stats["shaping_coef"].expand_as(last))
+    env.close()
+    assert graph.make_shaping_stats(compose(["method=ppo", "task=SlopedHopper-12"])) is None
+    fixed = compose(["method=ppo_finsler", "task=SlopedHopper-12", "task.cost_rule=fixed"])
+    assert graph.make_shaping_stats(fixed) is None
+    run = tmp_path / "run"
+    train(
+        compose(
+            [
+                "method=ppo_finsler",
+                "task=SlopedHopper-12",
+                f"run_dir={run}",
+                "max_iterations=1",
+                "compile=false",
+                "collector.sync=true",
+                *TINY,
+            ]
+        )
+    )
+    saved = checkpoint.load_checkpoint(run)["shaping"]
+    assert set(saved) == {"reward_scale", "cost_scale", "shaping_coef"}
+    assert float(saved["shaping_coef"]) > 0
+
+
+def test_scale_state_is_checked():
+    with pytest.raises(ValueError, match="scale_state"):
+        _auto(scale_state=TensorDict({"reward_scale": torch.zeros(())}, []))
+    with pytest.raises(ValueError, match="scale_state"):
+        FinslerTransform(velocity_key="vel", scale_state=TensorDict({}, []))

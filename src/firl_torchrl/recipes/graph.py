@@ -70,6 +70,7 @@ __all__ = [
     "make_critic",
     "make_env_factory",
     "make_obs_norm",
+    "make_shaping_stats",
     "normalized_policy",
     "obs_norm_transform",
     "train_env_kwargs",
@@ -136,6 +137,22 @@ def make_obs_norm(cfg: DictConfig) -> TensorDictBase | None:
         [],
     )
     return stats.share_memory_()
+
+
+def make_shaping_stats(cfg: DictConfig) -> TensorDictBase | None:
+    """The shared running state of ``task.cost_rule: auto`` (``None`` for the fixed rule, a
+    method that does not shape, or ``collector.backend=ray``, where each worker keeps its
+    own): a shared-memory TensorDict of the scalars
+    :data:`~firl_torchrl.transforms.finsler.SCALE_KEYS` that the shaping ``FinslerTransform``
+    of every collector worker's env updates in place; the learner checkpoints it
+    (``"shaping"``) and restores it on resume, as it does the observation statistics."""
+    from firl_torchrl.transforms.finsler import SCALE_KEYS
+
+    if cfg.method.finsler is None or cfg.task.get("cost_rule", "fixed") != "auto":
+        return None
+    if cfg.collector.backend == "ray":
+        return None
+    return TensorDict({k: torch.zeros(()) for k in SCALE_KEYS}, []).share_memory_()
 
 
 class _StepVecNorm(VecNormV2):
@@ -231,6 +248,7 @@ def build_train_env(
     fall_penalty: float | None = None,
     episode_return: bool = False,
     obs_norm: TensorDictBase | None = None,
+    shaping_stats: TensorDictBase | None = None,
 ) -> EnvBase:
     """The training env: ``make_env(task_id)`` + reward shaping + cost/energy monitoring.
 
@@ -247,6 +265,8 @@ def build_train_env(
             CPPO trajectory constraint reads).
         obs_norm: shared running statistics (:func:`make_obs_norm`): normalise
             ``"observation"`` first (:func:`obs_norm_transform`); ``None``: raw observations.
+        shaping_stats: the shared running state of ``reward_coef="auto"``
+            (:func:`make_shaping_stats`); ``None``: the shaping transform's own.
     """
     from firl_torchrl.envs import make_env
     from firl_torchrl.transforms import EnergyMeter, FallCost, FinslerTransform
@@ -262,6 +282,8 @@ def build_train_env(
     monitor.update(geometry)
     if shaping is not None:
         shaping = {**dict(shaping), **geometry}
+        if shaping_stats is not None:
+            shaping["scale_state"] = shaping_stats
         same = all(
             float(shaping.get(k, _DEFAULT_WEIGHT[k])) == monitor.get(k, _DEFAULT_WEIGHT[k])
             for k in _WEIGHT_KEYS
@@ -305,7 +327,10 @@ def train_env_kwargs(cfg: DictConfig) -> dict[str, Any]:
 
 
 def make_env_factory(
-    cfg: DictConfig, seed: int | None = None, obs_norm: TensorDictBase | None = None
+    cfg: DictConfig,
+    seed: int | None = None,
+    obs_norm: TensorDictBase | None = None,
+    shaping_stats: TensorDictBase | None = None,
 ) -> functools.partial:
     """A picklable factory of the training env of ``cfg`` (one per collector worker):
     ``make_env`` with :func:`train_env_kwargs`, normalising the observation over the shared
@@ -347,6 +372,7 @@ def make_env_factory(
         float(cfg.task.fall_penalty) if shaping is not None and cfg.task.get("fall_cost") else None,
         bool(cfg.method.get("episode_return", False)),
         obs_norm,
+        shaping_stats,
     )
 
 
@@ -516,9 +542,11 @@ def make_collector(
     seed: int,
     total_frames: int = -1,
     obs_norm: TensorDictBase | None = None,
+    shaping_stats: TensorDictBase | None = None,
 ):
     """TorchRL collection of ``collector.frames_per_batch`` frames per iteration (the envs
-    normalising their observation over the shared ``obs_norm`` statistics when given).
+    normalising their observation over the shared ``obs_norm`` statistics when given, and
+    shaping with the shared ``shaping_stats`` of ``task.cost_rule: auto`` when given).
 
     ``backend="direct"`` and ``num_workers=1``: :class:`~torchrl.collectors.Collector` (the
     batched env steps as one TensorDict in this process); ``backend="process"`` or
@@ -559,14 +587,14 @@ def make_collector(
         per = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
         per.task.num_envs = num_envs // workers
         return OverlapCollector(
-            [make_env_factory(per, seed, obs_norm)] * workers,
+            [make_env_factory(per, seed, obs_norm, shaping_stats)] * workers,
             policy,
             fpb,
             envs_per_worker=num_envs // workers,
             device=str(cfg.device),
             torch_threads=int(cfg.torch_threads),
         )
-    env_fn = make_env_factory(cfg, seed, obs_norm)
+    env_fn = make_env_factory(cfg, seed, obs_norm, shaping_stats)
     if fpb % (num_envs * workers):
         raise RecipeError(
             f"collector.frames_per_batch={fpb} must be a multiple of task.num_envs * "

@@ -679,8 +679,9 @@ def train(cfg: DictConfig) -> TrainResult:
         cfg, run_dir, resume_step=None if ckpt is None else int(ckpt["frames"])
     )
     obs_norm = graph.make_obs_norm(cfg)  # the shared observation statistics, or None
+    shaping = graph.make_shaping_stats(cfg)  # the shared state of task.cost_rule=auto, or None
     collector = graph.make_collector(
-        cfg, actor, seed, total_frames=n_iters * fpb, obs_norm=obs_norm
+        cfg, actor, seed, total_frames=n_iters * fpb, obs_norm=obs_norm, shaping_stats=shaping
     )
 
     start, frames, history = 0, 0, []
@@ -691,6 +692,8 @@ def train(cfg: DictConfig) -> TrainResult:
         start, frames, history = checkpoint.load_resume_state(ckpt, loss_module, optim, window)
         if obs_norm is not None:  # (in place: the workers' envs share these tensors)
             obs_norm.update_(TensorDict(ckpt["obs_norm"], []))
+        if shaping is not None and ckpt.get("shaping") is not None:  # (in place, likewise)
+            shaping.update_(TensorDict(ckpt["shaping"], []))
     else:
         checkpoint.seed_everything(seed + 1)
     if ckpt is not None and not overlap:  # the collector's policy gets the restored weights
@@ -720,6 +723,10 @@ def train(cfg: DictConfig) -> TrainResult:
             "obs_norm": None
             if obs_norm is None
             else (obs_norm if norm_at is None else norm_at).clone().to_dict(),
+            # the running state of task.cost_rule=auto, the same way
+            "shaping": None
+            if shaping is None
+            else (shaping if shaping_at is None else shaping_at).clone().to_dict(),
         }
 
     bar = tqdm(
@@ -734,8 +741,10 @@ def train(cfg: DictConfig) -> TrainResult:
     completed, failed, interrupted, done_frames = start, False, False, frames
     # overlapped collection: iteration -> the actor weights its batch is collected with
     behaviour: dict[int, torch.Tensor] = {}
-    # overlapped collection with task.obs_norm: the statistics at the last receive
+    # overlapped collection with task.obs_norm (task.cost_rule=auto): the statistics (the
+    # shaping's running state) at the last receive
     norm_at: TensorDictBase | None = None
+    shaping_at: TensorDictBase | None = None
     cpu_rows: list[dict[str, float]] = []
     stop = _DeferredInterrupt().__enter__()  # left in the finally below
     try:
@@ -756,6 +765,8 @@ def train(cfg: DictConfig) -> TrainResult:
                 cpu_collect = collector.last_cpu_s
                 if obs_norm is not None:  # (the worker waits: the statistics hold still)
                     norm_at = obs_norm.clone()
+                if shaping is not None:
+                    shaping_at = shaping.clone()
                 behaviour = {it: behaviour[it], it + 1: flat_parameters(actor)}
                 if it + 1 < n_iters:
                     boundary = (it + 1) % every == 0

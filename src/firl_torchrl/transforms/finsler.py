@@ -13,9 +13,12 @@ from torchrl.envs import Transform
 from firl_torchrl import keys
 from firl_torchrl.geometry.cost import BetaSpec, FinslerCost
 
-__all__ = ["FinslerTransform", "auto_reward_coef"]
+__all__ = ["SCALE_KEYS", "FinslerTransform", "auto_reward_coef"]
 
 TASK_REWARD = keys.TASK_REWARD
+#: the running state of ``reward_coef="auto"``: the means of |task reward| and of F, and the
+#: coefficient in use (scalars)
+SCALE_KEYS = ("reward_scale", "cost_scale", "shaping_coef")
 
 
 def auto_reward_coef(
@@ -112,6 +115,11 @@ class FinslerTransform(Transform):
             the task reward's (read only by ``"auto"``).
         scale_decay: the running means' decay per call, in ``[0, 1)``, for ``"auto"``
             (``0.999``: a horizon of about 1,000 env steps).
+        scale_state: for ``"auto"``, a TensorDict of the three scalar tensors
+            ``reward_scale``, ``cost_scale`` and ``shaping_coef`` to hold the running means in
+            (e.g. shared memory that a learner checkpoints and restores, so that a resumed run
+            goes on exactly; the recipes' ``graph.make_shaping_stats``); ``None``: buffers of
+            this transform's own.
         velocity_key: velocity-only mode (see above).
         qvel_key, mass_matrix_key, body_linvel_key, up_key, normal_key, heading_key: in-keys.
         up, normal, heading: fixed vectors used when the corresponding key is ``None``.
@@ -146,6 +154,7 @@ class FinslerTransform(Transform):
         reward_coef: float | str = 0.0,
         shaping_fraction: float = 0.2,
         scale_decay: float = 0.999,
+        scale_state: TensorDictBase | None = None,
         velocity_key: NestedKey | None = None,
         qvel_key: NestedKey = keys.QVEL,
         mass_matrix_key: NestedKey | None = keys.MASS_MATRIX,
@@ -204,9 +213,19 @@ class FinslerTransform(Transform):
         self.reward_coef = "auto" if auto else float(reward_coef)
         self.shaping_fraction, self.scale_decay = float(shaping_fraction), float(scale_decay)
         if auto:  # the running means of |task reward| and of F, and the coefficient in use
-            self.register_buffer("reward_scale", torch.zeros(()))
-            self.register_buffer("cost_scale", torch.zeros(()))
-            self.register_buffer("shaping_coef", torch.zeros(()))
+            for name in SCALE_KEYS:
+                held = torch.zeros(()) if scale_state is None else scale_state.get(name, None)
+                if held is None or held.shape != ():
+                    raise ValueError(
+                        f"scale_state must hold the scalar tensors {list(SCALE_KEYS)}, got "
+                        f"{scale_state!r}."
+                    )
+                self.register_buffer(name, held)  # (the given tensor itself: shared storage)
+        elif scale_state is not None:
+            raise ValueError(
+                "scale_state holds the running means of reward_coef='auto'; got "
+                f"reward_coef={reward_coef!r}: pass reward_coef='auto' or no scale_state."
+            )
         self.reward_key = reward_key
 
     @property
