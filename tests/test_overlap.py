@@ -119,9 +119,9 @@ def test_sigint_inside_the_loss_stops_at_an_iteration_boundary(tmp_path, monkeyp
     tensordict to boolean" RuntimeError) stops the run after the iteration in hand, with the
     checkpoint of the iterations it completed."""
 
-    train_mod = importlib.import_module("firl_torchrl.recipes.train")
+    graph = importlib.import_module("firl_torchrl.recipes.graph")
 
-    build = train_mod.build_modules
+    build = graph.make_modules
     calls = {"n": 0}
 
     def built(cfg, seed):
@@ -135,7 +135,7 @@ def test_sigint_inside_the_loss_stops_at_an_iteration_boundary(tmp_path, monkeyp
         critic.register_forward_hook(ctrl_c)
         return actor, critic, loss, advantage
 
-    monkeypatch.setattr(train_mod, "build_modules", built)
+    monkeypatch.setattr(graph, "make_modules", built)
     res = _run(tmp_path, "run", f"collector.sync={sync}", "collector.num_workers=1",
                "compile=false", "max_iterations=50")  # fmt: skip
     assert res.interrupted and res.iterations == 1

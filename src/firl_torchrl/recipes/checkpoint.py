@@ -28,10 +28,11 @@ from typing import Any
 
 import numpy as np
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDict, TensorDictBase
 from torch import nn
 
-from firl_torchrl.recipes.config import RecipeError
+from firl_torchrl.recipes.config import RecipeError, to_yaml
 
 __all__ = [
     "CHECKPOINT",
@@ -40,13 +41,16 @@ __all__ = [
     "load_checkpoint",
     "load_resume_checkpoint",
     "load_resume_state",
+    "make_run_dir",
     "open_run",
     "resolve_run_dir",
     "rng_state",
     "save_checkpoint",
     "save_policy",
+    "save_run",
     "seed_everything",
     "set_rng_state",
+    "start_state",
 ]
 
 #: file name of the latest checkpoint in a run folder
@@ -116,6 +120,13 @@ def save_policy(path: str | os.PathLike, state: dict[str, Any]) -> Path:
     return save_checkpoint(
         path, {"kind": "policy", **{k: state[k] for k in _POLICY_KEYS if k in state}}
     )
+
+
+def save_run(run_dir: str | os.PathLike, state: dict[str, Any]) -> None:
+    """The exit of a run: ``state`` as ``<run_dir>/checkpoint.pt`` (:func:`save_checkpoint`)
+    and its policy as ``<run_dir>/policy.pt`` (:func:`save_policy`)."""
+    save_checkpoint(Path(run_dir) / CHECKPOINT, state)
+    save_policy(Path(run_dir) / POLICY, state)
 
 
 def load_checkpoint(run_dir: str | os.PathLike) -> dict[str, Any]:
@@ -236,3 +247,52 @@ def open_run(cfg: DictConfig) -> tuple[Path, dict[str, Any] | None]:
     if cfg.resume:
         return Path(cfg.resume), load_resume_checkpoint(cfg.resume)
     return resolve_run_dir(cfg), None
+
+
+def make_run_dir(cfg: DictConfig, run_dir: Path) -> DictConfig:
+    """Create the run folder and write its ``config.yaml``: ``cfg`` as this run used it
+    (``resume=null``, ``run_dir`` the folder), which is returned (every checkpoint holds it).
+
+    Raises:
+        RecipeError: the folder cannot be created (one line naming the key to change).
+    """
+    try:
+        run_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        key = "run_dir" if cfg.run_dir or cfg.resume else "runs_root"
+        raise RecipeError(
+            f"{key}={cfg.run_dir or cfg.resume or cfg.runs_root}: cannot create the run folder "
+            f"{str(run_dir)!r} ({err.strerror or err}); choose a writable folder."
+        ) from None
+    saved = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+    saved.resume = None
+    saved.run_dir = str(run_dir)
+    (run_dir / "config.yaml").write_text(to_yaml(saved))
+    return saved
+
+
+def start_state(
+    ckpt: dict[str, Any] | None,
+    loss_module: nn.Module,
+    optim: torch.optim.Optimizer,
+    window: dict[str, deque],
+    obs_norm: TensorDictBase | None,
+    seed: int,
+    shaping: TensorDictBase | None = None,
+) -> tuple[int, int, list[dict[str, float]]]:
+    """The training loop's top edge: a resumed run's checkpoint ``ckpt`` loaded
+    (:func:`load_resume_state`; the observation statistics and the shaping's running state
+    in place, since the collector's envs share them), or a new run's RNGs seeded with
+    ``seed + 1``.
+
+    Returns ``(iteration, frames, history)`` to start from (``(0, 0, [])`` for a new run).
+    """
+    if ckpt is None:
+        seed_everything(seed + 1)
+        return 0, 0, []
+    start = load_resume_state(ckpt, loss_module, optim, window)
+    if obs_norm is not None:
+        obs_norm.update_(TensorDict(ckpt["obs_norm"], []))
+    if shaping is not None and ckpt.get("shaping") is not None:  # (task.cost_rule=auto)
+        shaping.update_(TensorDict(ckpt["shaping"], []))
+    return start

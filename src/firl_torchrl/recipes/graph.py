@@ -5,6 +5,10 @@ One function per node of the graph, in data-flow order::
     make_env_factory -> make_actor / make_critic -> make_collector
     -> make_loss / make_value_estimator -> make_optimizer -> make_logger
 
+(:func:`make_modules`: the probe env, actor, critic, loss and its estimator;
+:func:`make_learner`: the optimiser, target updater, clipping groups, compile and entropy
+anneal around the loss)
+
 (the minibatches of an epoch: :func:`~firl_torchrl.recipes.train.epoch_minibatches`; seeds and
 checkpoints: :mod:`firl_torchrl.recipes.checkpoint`).
 
@@ -40,6 +44,7 @@ import functools
 import inspect
 import math
 import os
+import sys
 import tempfile
 import warnings
 from collections.abc import Callable, Sequence
@@ -536,6 +541,60 @@ def make_critic(env: EnvBase, cfg: DictConfig) -> TensorDictModule:
 
 
 # -------------------------------------------------------------------------- collector
+def _cause(err: BaseException) -> str:
+    """The innermost cause of a (hydra) instantiation error, as one line."""
+    from hydra.errors import InstantiationException
+
+    while isinstance(err, InstantiationException) and err.__cause__ is not None:
+        err = err.__cause__
+    return " ".join(str(err).split()) or type(err).__name__
+
+
+def make_modules(cfg: DictConfig, seed: int) -> tuple[nn.Module, nn.Module, nn.Module, nn.Module]:
+    """The actor, critic, loss module and value estimator of ``cfg`` (seed the global RNGs
+    first for reproducible weights: :func:`~firl_torchrl.recipes.train.build_modules`);
+    ``seed``: the probe env's.
+
+    The method's config builds them: ``method.critic`` names a builder of the critic
+    registry (:data:`CRITICS`), ``method.loss`` is instantiated with the networks it takes
+    (:func:`make_loss`) and builds its own value estimator from ``method.value``
+    (:func:`make_value_estimator`). A probe env of the task (:func:`make_env_factory`) gives
+    the specs.
+
+    Raises:
+        RecipeError: a node rejects its config (e.g. ``method.num_quantiles=0`` or a bad
+            ``method.loss`` argument), or the task's optional package is missing; the message
+            is the node's own, prefixed with the config key, without hydra's instantiation
+            traceback.
+    """
+    from hydra.errors import InstantiationException
+
+    try:
+        probe = make_env_factory(cfg, seed)()
+    except ImportError as err:  # a task whose optional package is missing (Spot: quadruped)
+        raise RecipeError(f"task.id={cfg.task.id}: {_cause(err)}") from None
+    where = f"hidden={list(cfg.hidden)}"
+    try:
+        actor = make_actor(probe, list(cfg.hidden))
+        spec = critic_spec(cfg)
+        where = ", ".join(
+            [f"method.critic={cfg.method.critic}"]
+            + [f"method.{key}={cfg.method.get(key)}" for key in spec.reads]
+        )
+        critic = make_critic(probe, cfg)
+        where = "method.loss"
+        loss_module = make_loss(cfg, actor, critic)
+        where = "method.value"
+        advantage = make_value_estimator(cfg, loss_module)
+    except RecipeError:
+        raise
+    except (InstantiationException, ValueError, TypeError) as err:
+        raise RecipeError(f"{where}: {_cause(err)}") from err
+    finally:
+        probe.close()
+    return actor, critic, loss_module, advantage
+
+
 def make_collector(
     cfg: DictConfig,
     policy: nn.Module,
@@ -570,30 +629,48 @@ def make_collector(
     workers = int(c.num_workers)
     if workers < 1:
         raise RecipeError(f"collector.num_workers must be >= 1, got {workers}.")
-    if not c.sync:
-        from firl_torchrl.recipes.overlap import OverlapCollector
+    if c.sync:
+        return _sync_collector(cfg, policy, seed, total_frames, obs_norm, shaping_stats)
+    from firl_torchrl.recipes.overlap import OverlapCollector
 
-        if num_envs % workers or fpb % num_envs:
-            raise RecipeError(
-                f"collector.sync=false: task.num_envs={num_envs} must be a multiple of "
-                f"collector.num_workers={workers}, and collector.frames_per_batch={fpb} of "
-                "task.num_envs."
-            )
-        if c.backend not in ("direct", "process"):
-            raise RecipeError(
-                f"collector.sync=false runs with backend 'direct' or 'process', got "
-                f"{c.backend!r}; set collector.sync=true."
-            )
-        per = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
-        per.task.num_envs = num_envs // workers
-        return OverlapCollector(
-            [make_env_factory(per, seed, obs_norm, shaping_stats)] * workers,
-            policy,
-            fpb,
-            envs_per_worker=num_envs // workers,
-            device=str(cfg.device),
-            torch_threads=int(cfg.torch_threads),
+    if num_envs % workers or fpb % num_envs:
+        raise RecipeError(
+            f"collector.sync=false: task.num_envs={num_envs} must be a multiple of "
+            f"collector.num_workers={workers}, and collector.frames_per_batch={fpb} of "
+            "task.num_envs."
         )
+    if c.backend not in ("direct", "process"):
+        raise RecipeError(
+            f"collector.sync=false runs with backend 'direct' or 'process', got "
+            f"{c.backend!r}; set collector.sync=true."
+        )
+    per = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+    per.task.num_envs = num_envs // workers
+    env_fns = [make_env_factory(per, seed, obs_norm, shaping_stats)] * workers
+    return OverlapCollector(
+        env_fns,
+        policy,
+        fpb,
+        envs_per_worker=num_envs // workers,
+        device=str(cfg.device),
+        torch_threads=int(cfg.torch_threads),
+    )
+
+
+def _sync_collector(
+    cfg: DictConfig,
+    policy: nn.Module,
+    seed: int,
+    total_frames: int,
+    obs_norm: TensorDictBase | None,
+    shaping_stats: TensorDictBase | None = None,
+):
+    """:func:`make_collector` with ``collector.sync=true``: TorchRL's collector of the
+    backend."""
+    c = cfg.collector
+    fpb = int(c.frames_per_batch)
+    num_envs = int(cfg.task.num_envs)
+    workers = int(c.num_workers)
     env_fn = make_env_factory(cfg, seed, obs_norm, shaping_stats)
     if fpb % (num_envs * workers):
         raise RecipeError(
@@ -823,6 +900,98 @@ def make_optimizer(cfg: DictConfig, loss: nn.Module) -> torch.optim.Optimizer:
         eps=float(o.eps),
         weight_decay=float(o.weight_decay),
         **({"fused": True} if fused else {}),
+    )
+
+
+def linear_anneal(
+    start: float, final: float, iteration: int, iterations: int, frac: float = 1.0
+) -> float:
+    """The linear schedule ``start + (final - start) * min(1, i / (frac * N))``.
+
+    ``start`` at iteration ``i = 0``, ``final`` from ``i = frac * N`` on (``N`` iterations in
+    the run, ``0 < frac <= 1``), held there. The entropy bonus's anneal
+    (``ppo.entropy_final``, ``ppo.entropy_anneal_frac``); a function of the iteration alone,
+    so a resumed run continues it exactly.
+
+    Examples:
+        >>> [round(linear_anneal(0.1, 0.0, i, 10, frac=0.5), 3) for i in (0, 1, 5, 9)]
+        [0.1, 0.08, 0.0, 0.0]
+    """
+    return start + (final - start) * min(1.0, iteration / (frac * iterations))
+
+
+def make_entropy_anneal(cfg: DictConfig, loss_module: nn.Module, iterations: int):
+    """``iteration -> coefficient`` of the entropy anneal from the loss's own
+    ``entropy_coeff`` to ``ppo.entropy_final`` (checked by
+    :func:`~firl_torchrl.recipes.train.check_config`) over ``iterations`` iterations
+    (:func:`linear_anneal` with ``ppo.entropy_anneal_frac``), or ``None`` when
+    ``ppo.entropy_final`` is null.
+
+    Raises:
+        RecipeError: a loss without one scalar ``entropy_coeff`` buffer (a per-head mapping
+            cannot be annealed as one).
+    """
+    final = cfg.ppo.get("entropy_final")
+    if final is None:
+        return None
+    final = float(final)
+    coeff = getattr(loss_module, "entropy_coeff", None)
+    if not isinstance(coeff, torch.Tensor) or getattr(loss_module, "_entropy_coeff_map", None):
+        raise RecipeError(
+            f"ppo.entropy_final={final:g}: the loss {type(loss_module).__name__} has no scalar "
+            "entropy_coeff to anneal; set ppo.entropy_final=null."
+        )
+    start, frac = float(coeff), float(cfg.ppo.entropy_anneal_frac)
+    return lambda it: linear_anneal(start, final, it, iterations, frac)
+
+
+@dataclass(frozen=True)
+class Learner:
+    """What updates the modules on a batch (:func:`make_learner`): the loss and its value
+    estimator, one minibatch's loss (compiled or eager), the optimiser, the target critic's
+    updater and the keyword arguments its target gives the estimator, the gradient-clipping
+    groups and the entropy anneal."""
+
+    loss: nn.Module
+    advantage: nn.Module
+    loss_fn: Any
+    optim: torch.optim.Optimizer
+    target_updater: Any
+    target_params: dict
+    groups: list
+    entropy_at: Any
+
+
+def make_learner(
+    cfg: DictConfig, loss_module: nn.Module, advantage: nn.Module, compile: bool, iterations: int
+) -> Learner:
+    """The :class:`Learner` of a run of ``cfg`` (``iterations`` long) around ``loss_module``
+    and its value estimator: :func:`make_entropy_anneal`, :func:`make_optimizer`,
+    :func:`make_target_updater`, :func:`clip_groups`, and with ``compile`` the loss and the
+    estimator's network part compiled (:mod:`~firl_torchrl.recipes.speed`).
+
+    Raises:
+        RecipeError: ``ppo.entropy_final`` set for a loss without a scalar entropy_coeff.
+    """
+    from firl_torchrl.recipes import speed
+
+    entropy_at = make_entropy_anneal(cfg, loss_module, iterations)
+    if compile and cfg.progress:  # the first update compiles for tens of seconds
+        print(speed.COMPILE_NOTE.format(method=cfg.method.name), file=sys.stderr, flush=True)
+    loss_fn = speed.compile_loss(loss_module) if compile else speed.loss_and_total(loss_module)
+    optim = make_optimizer(cfg, loss_module)
+    target_updater = make_target_updater(cfg, loss_module)
+    groups = clip_groups(cfg, loss_module)
+    if compile:  # firl: the estimator's network part too
+        advantage = speed.compile_estimator(advantage)
+    if target_updater is None:
+        target_params = {}
+    elif hasattr(loss_module, "target_estimator_kwargs"):  # firl: the plain target module
+        target_params = loss_module.target_estimator_kwargs()
+    else:
+        target_params = {"target_params": loss_module.target_critic_network_params}
+    return Learner(
+        loss_module, advantage, loss_fn, optim, target_updater, target_params, groups, entropy_at
     )
 
 

@@ -3,7 +3,7 @@ r"""The training loop of every recipe, top to bottom (CleanRL-style, TorchRL com
 ``train(cfg)`` runs one method on one task from a composed recipe
 (:func:`~firl_torchrl.recipes.config.compose`) and returns a :class:`TrainResult`. The loop
 knows no method: the method's config builds its critic, loss and value estimator
-(:func:`build_modules`), and a loss that acts on each collected batch (CPPO's dual update)
+(:func:`~firl_torchrl.recipes.graph.make_modules`), and a loss that acts on each collected batch (CPPO's dual update)
 does it through its per-batch hooks (:mod:`firl_torchrl.objectives.hooks`).
 
 Reproducibility and resume. The global RNGs are seeded from ``cfg.seed``; every
@@ -39,7 +39,6 @@ from __future__ import annotations
 
 import math
 import signal
-import sys
 import threading
 import time
 from collections import deque
@@ -50,7 +49,7 @@ from typing import Any
 
 import torch
 from omegaconf import DictConfig, OmegaConf
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from torch import nn
 from tqdm.auto import tqdm
 
@@ -70,6 +69,7 @@ from firl_torchrl.risk import cvar
 
 __all__ = [
     "NonFiniteLossError",
+    "RunConfig",
     "SEGMENT_SEED_STRIDE",
     "TrainResult",
     "build_modules",
@@ -77,6 +77,7 @@ __all__ = [
     "check_config",
     "check_device",
     "check_logger",
+    "resolve",
     "train",
 ]
 
@@ -163,23 +164,6 @@ RANGE_KEYS = {
 }
 
 
-def linear_anneal(
-    start: float, final: float, iteration: int, iterations: int, frac: float = 1.0
-) -> float:
-    """The linear schedule ``start + (final - start) * min(1, i / (frac * N))``.
-
-    ``start`` at iteration ``i = 0``, ``final`` from ``i = frac * N`` on (``N`` iterations in
-    the run, ``0 < frac <= 1``), held there. The entropy bonus's anneal
-    (``ppo.entropy_final``, ``ppo.entropy_anneal_frac``); a function of the iteration alone,
-    so a resumed run continues it exactly.
-
-    Examples:
-        >>> [round(linear_anneal(0.1, 0.0, i, 10, frac=0.5), 3) for i in (0, 1, 5, 9)]
-        [0.1, 0.08, 0.0, 0.0]
-    """
-    return start + (final - start) * min(1.0, iteration / (frac * iterations))
-
-
 def check_entropy_final(cfg: DictConfig) -> float | None:
     """``ppo.entropy_final`` as a float (``None`` when null).
 
@@ -202,25 +186,18 @@ def check_entropy_final(cfg: DictConfig) -> float | None:
 
 
 def entropy_schedule(cfg: DictConfig, loss_module: nn.Module):
-    """``iteration -> coefficient`` of the entropy anneal, or ``None`` when
-    ``ppo.entropy_final`` is null. The start is the loss's own ``entropy_coeff``.
+    """``iteration -> coefficient`` of the entropy anneal of a run of ``cfg``
+    (:func:`~firl_torchrl.recipes.graph.make_entropy_anneal` over
+    :func:`~firl_torchrl.recipes.speed.num_iterations`), or ``None`` when
+    ``ppo.entropy_final`` is null.
 
     Raises:
         RecipeError: ``ppo.entropy_final`` negative or not a number, or a loss without one
             scalar ``entropy_coeff`` buffer (a per-head mapping cannot be annealed as one).
     """
-    final = check_entropy_final(cfg)
-    if final is None:
+    if check_entropy_final(cfg) is None:
         return None
-    coeff = getattr(loss_module, "entropy_coeff", None)
-    if not isinstance(coeff, torch.Tensor) or getattr(loss_module, "_entropy_coeff_map", None):
-        raise RecipeError(
-            f"ppo.entropy_final={final:g}: the loss {type(loss_module).__name__} has no scalar "
-            "entropy_coeff to anneal; set ppo.entropy_final=null."
-        )
-    start, frac = float(coeff), float(cfg.ppo.entropy_anneal_frac)
-    n_iters = speed.num_iterations(cfg)
-    return lambda it: linear_anneal(start, final, it, n_iters, frac)
+    return graph.make_entropy_anneal(cfg, loss_module, speed.num_iterations(cfg))
 
 
 def check_config(cfg: DictConfig) -> None:
@@ -388,56 +365,18 @@ def check_device(cfg: DictConfig) -> None:
         raise RecipeError(f"device={value}: the recipes run on cpu, cuda or mps; e.g. device=cpu.")
 
 
-def _cause(err: BaseException) -> str:
-    """The innermost cause of a (hydra) instantiation error, as one line."""
-    from hydra.errors import InstantiationException
-
-    while isinstance(err, InstantiationException) and err.__cause__ is not None:
-        err = err.__cause__
-    return " ".join(str(err).split()) or type(err).__name__
-
-
 def build_modules(cfg: DictConfig, seed: int) -> tuple[nn.Module, nn.Module, nn.Module, nn.Module]:
-    """The seeded actor, critic, loss module and value estimator of ``cfg``.
-
-    The method's config builds them: ``method.critic`` names a builder of the critic
-    registry (:data:`~firl_torchrl.recipes.graph.CRITICS`), ``method.loss`` is instantiated
-    with the networks it takes (:func:`~firl_torchrl.recipes.graph.make_loss`) and builds its
-    own value estimator from ``method.value``
-    (:func:`~firl_torchrl.recipes.graph.make_value_estimator`).
+    """The actor, critic, loss module and value estimator of ``cfg``
+    (:func:`~firl_torchrl.recipes.graph.make_modules`), built right after the global RNGs
+    are seeded with ``seed`` (:func:`~firl_torchrl.recipes.checkpoint.seed_everything`), as
+    :func:`train` builds them.
 
     Raises:
-        RecipeError: a node rejects its config (e.g. ``method.num_quantiles=0`` or a bad
-            ``method.loss`` argument); the message is the node's own, prefixed with the
-            config key, without hydra's instantiation traceback.
+        RecipeError: a node rejects its config (see
+            :func:`~firl_torchrl.recipes.graph.make_modules`).
     """
-    from hydra.errors import InstantiationException
-
     checkpoint.seed_everything(seed)
-    try:
-        probe = graph.make_env_factory(cfg, seed)()
-    except ImportError as err:  # a task whose optional package is missing (Spot: quadruped)
-        raise RecipeError(f"task.id={cfg.task.id}: {_cause(err)}") from None
-    where = f"hidden={list(cfg.hidden)}"
-    try:
-        actor = graph.make_actor(probe, list(cfg.hidden))
-        spec = graph.critic_spec(cfg)
-        where = ", ".join(
-            [f"method.critic={cfg.method.critic}"]
-            + [f"method.{key}={cfg.method.get(key)}" for key in spec.reads]
-        )
-        critic = graph.make_critic(probe, cfg)
-        where = "method.loss"
-        loss_module = graph.make_loss(cfg, actor, critic)
-        where = "method.value"
-        advantage = graph.make_value_estimator(cfg, loss_module)
-    except RecipeError:
-        raise
-    except (InstantiationException, ValueError, TypeError) as err:
-        raise RecipeError(f"{where}: {_cause(err)}") from err
-    finally:
-        probe.close()
-    return actor, critic, loss_module, advantage
+    return graph.make_modules(cfg, seed)
 
 
 def _checked_total_loss(
@@ -503,20 +442,21 @@ def _update_epoch(
     max_grad_norm: float,
     iteration: int,
     sums: dict[str, list],
-    target_updater: Any = None,
-    loss_fn: Any = None,
+    target_updater: Any,
+    loss_fn: Any,
     groups: list | None = None,
 ) -> None:
     """One epoch of minibatch updates on ``data``; adds the loss's scalars to ``sums``
     (``{key: [sum, count]}``: a key that only some minibatches output, such as
     ``loss_premium`` with ``head_epochs``, is averaged over those);
-    ``target_updater`` (:func:`~firl_torchrl.recipes.graph.make_target_updater`) moves the
-    target critic after each step;
-    ``loss_fn`` (:func:`~firl_torchrl.recipes.speed.loss_and_total` of ``loss_module`` by
-    default, or its :func:`~firl_torchrl.recipes.speed.compile_loss`) computes each minibatch's loss output and total;
+    ``target_updater`` (:func:`~firl_torchrl.recipes.graph.make_target_updater`; ``None``
+    without a target critic) moves the target critic after each step;
+    ``loss_fn`` (:func:`~firl_torchrl.recipes.speed.loss_and_total` of ``loss_module``, or
+    its :func:`~firl_torchrl.recipes.speed.compile_loss`: the learner's,
+    :func:`~firl_torchrl.recipes.graph.make_learner`) computes each minibatch's loss output
+    and total;
     ``groups`` (:func:`~firl_torchrl.recipes.graph.clip_groups`; default: all the loss's
     parameters in one) are clipped at ``max_grad_norm`` each."""
-    loss_fn = loss_fn or speed.loss_and_total(loss_module)
     groups = [list(loss_module.parameters())] if groups is None else groups
     for batch in epoch_minibatches(data, mini_batch_size):
         out, total = loss_fn(batch)
@@ -605,248 +545,305 @@ def _shown(value: float | None, fmt: str) -> str:
     return "-" if value is None or not math.isfinite(value) else format(value, fmt)
 
 
-def train(cfg: DictConfig) -> TrainResult:
-    """Train ``cfg.method`` on ``cfg.task``; see the module docstring.
+@dataclass(frozen=True)
+class RunConfig:
+    """A recipe resolved once for one run (:func:`resolve`): the config as the run uses it,
+    read-only (speed keys resolved, interpolations resolved), and the numbers the loop reads
+    every iteration, read once (an OmegaConf lookup costs tens of microseconds per update)."""
 
-    The recipe is checked (:func:`check_config`) and the modules are built before the run
-    folder is made, so a bad recipe leaves nothing behind.
+    cfg: DictConfig
+    iterations: int
+    compile: bool
+    overlap: bool
+    seed: int
+    frames_per_batch: int
+    epochs: int
+    mini_batch_size: int
+    every: int
+    max_grad_norm: float
+    anneal_lr: bool
+    lr: float
+    fall_penalty: float
+    log_every: int
 
-    Each iteration: **collect** a batch (a segment boundary re-seeds and resets the envs);
-    per epoch, **estimate** the advantage (``method.value``) and run the loss's per-batch
-    hooks (:mod:`firl_torchrl.objectives.hooks`), then **update** on its minibatches;
-    **log** the iteration's row (the loss's scalars averaged over the updates, the hooks'
-    statistics, the episode window); **checkpoint** at a segment boundary.
+
+def resolve(cfg: DictConfig) -> RunConfig:
+    """``cfg`` checked (:func:`check_config`), its speed keys resolved
+    (:func:`~firl_torchrl.recipes.speed.resolve_speed`, :func:`~firl_torchrl.recipes.speed.check_compile`)
+    and frozen into a :class:`RunConfig`.
 
     Raises:
-        FileNotFoundError: ``resume`` names a folder without a checkpoint.
-        NonFiniteLossError: a loss term became non-finite.
-        RecipeError: an inconsistent recipe (e.g. frames_per_batch vs num_envs), a bad
-            value (``collector.total_frames=0``, ``method.loss.alpha=1.5``), or a ``resume``
-            folder whose checkpoint.pt is not a firl checkpoint.
+        RecipeError: as :func:`check_config` and the speed checks.
     """
     check_config(cfg)
     cfg = speed.resolve_speed(cfg)
-    use_compile = speed.check_compile(cfg)
-    n_iters = speed.num_iterations(cfg)
-    overlap = not cfg.collector.sync
-    torch.set_num_threads(int(cfg.torch_threads))
-    run_dir, ckpt = checkpoint.open_run(cfg)
-
-    fpb, epochs = int(cfg.collector.frames_per_batch), int(cfg.ppo.epochs)
-    mbs = int(cfg.ppo.mini_batch_size)
-    every = int(cfg.checkpoint.every)
-    seed = int(cfg.seed)
-    # read once: an OmegaConf attribute lookup costs tens of microseconds per update
-    max_grad_norm = float(cfg.optim.max_grad_norm)
-    anneal_lr, lr0 = bool(cfg.optim.anneal_lr), float(cfg.optim.lr)
-    fall_penalty = float(cfg.task.fall_penalty)
-    log_every = int(cfg.log_every)
-
-    # --- modules, loss, optimiser (seeded) ------------------------------------------
-    actor, critic, loss_module, advantage = build_modules(cfg, seed)
-    hooks = batch_hooks(loss_module)
-    entropy_at = entropy_schedule(cfg, loss_module)
-    if use_compile and cfg.progress:  # the first update compiles for tens of seconds
-        print(speed.COMPILE_NOTE.format(method=cfg.method.name), file=sys.stderr, flush=True)
-    loss_fn = speed.compile_loss(loss_module) if use_compile else speed.loss_and_total(loss_module)
-    optim = graph.make_optimizer(cfg, loss_module)
-    target_updater = graph.make_target_updater(cfg, loss_module)
-    groups = graph.clip_groups(cfg, loss_module)
-    if use_compile:  # firl: the estimator's network part too
-        advantage = speed.compile_estimator(advantage)
-    if target_updater is None:
-        target_params = {}
-    elif hasattr(loss_module, "target_estimator_kwargs"):  # firl: the plain target module
-        target_params = loss_module.target_estimator_kwargs()
-    else:
-        target_params = {"target_params": loss_module.target_critic_network_params}
-
-    try:
-        run_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        key = "run_dir" if cfg.run_dir or cfg.resume else "runs_root"
-        raise RecipeError(
-            f"{key}={cfg.run_dir or cfg.resume or cfg.runs_root}: cannot create the run folder "
-            f"{str(run_dir)!r} ({err.strerror or err}); choose a writable folder."
-        ) from None
-    saved = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
-    saved.resume = None
-    saved.run_dir = str(run_dir)
-    (run_dir / "config.yaml").write_text(to_yaml(saved))
-
-    # --- data: collector + replay buffer --------------------------------------------
-    logger = graph.make_logger(
-        cfg, run_dir, resume_step=None if ckpt is None else int(ckpt["frames"])
-    )
-    obs_norm = graph.make_obs_norm(cfg)  # the shared observation statistics, or None
-    shaping = graph.make_shaping_stats(cfg)  # the shared state of task.cost_rule=auto, or None
-    collector = graph.make_collector(
-        cfg, actor, seed, total_frames=n_iters * fpb, obs_norm=obs_norm, shaping_stats=shaping
+    use_compile, n_iters = speed.check_compile(cfg), speed.num_iterations(cfg)
+    cfg = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+    OmegaConf.set_readonly(cfg, True)
+    return RunConfig(
+        cfg,
+        iterations=n_iters,
+        compile=use_compile,
+        overlap=not cfg.collector.sync,
+        seed=int(cfg.seed),
+        frames_per_batch=int(cfg.collector.frames_per_batch),
+        epochs=int(cfg.ppo.epochs),
+        mini_batch_size=int(cfg.ppo.mini_batch_size),
+        every=int(cfg.checkpoint.every),
+        max_grad_norm=float(cfg.optim.max_grad_norm),
+        anneal_lr=bool(cfg.optim.anneal_lr),
+        lr=float(cfg.optim.lr),
+        fall_penalty=float(cfg.task.fall_penalty),
+        log_every=int(cfg.log_every),
     )
 
-    start, frames, history = 0, 0, []
-    window: dict[str, deque] = {
-        k: deque(maxlen=WINDOW) for k in ("cost", "impact", "success", "fall")
-    }
-    if ckpt is not None:
-        start, frames, history = checkpoint.load_resume_state(ckpt, loss_module, optim, window)
-        if obs_norm is not None:  # (in place: the workers' envs share these tensors)
-            obs_norm.update_(TensorDict(ckpt["obs_norm"], []))
-        if shaping is not None and ckpt.get("shaping") is not None:  # (in place, likewise)
-            shaping.update_(TensorDict(ckpt["shaping"], []))
-    else:
-        checkpoint.seed_everything(seed + 1)
-    if ckpt is not None and not overlap:  # the collector's policy gets the restored weights
-        collector.update_policy_weights_()
 
-    def segment_seed(i: int) -> int:
-        return seed + SEGMENT_SEED_STRIDE * (i // every)
+def update(learner: graph.Learner, hooks: Any, data: TensorDictBase, it: int, run: RunConfig):
+    """Iteration ``it``'s update on ``data``: the learning rate and entropy anneals, then per
+    epoch the advantage with this epoch's critic, the loss's per-batch ``hooks``
+    (:mod:`firl_torchrl.objectives.hooks`) and the minibatches of clipped PPO. Returns
+    ``(sums, hook_stats)``: the loss's scalars (``{key: [sum, count]}``) and the hooks'
+    statistics."""
+    loss_module, optim = learner.loss, learner.optim
+    if run.anneal_lr:
+        for group in optim.param_groups:
+            group["lr"] = run.lr * group.get("lr_scale", 1.0) * (1.0 - it / run.iterations)
+    if learner.entropy_at is not None:
+        loss_module.entropy_coeff.fill_(learner.entropy_at(it))
+    sums: dict[str, list] = {}
+    hook_stats: dict[str, float] = {}
+    for epoch in range(run.epochs):
+        with torch.no_grad():
+            learner.advantage(data, **learner.target_params)
+        hook_stats.update(run_batch_hooks(hooks, data, epoch))
+        _update_epoch(
+            data, run.mini_batch_size, loss_module, optim, run.max_grad_norm, it + 1, sums,
+            learner.target_updater, learner.loss_fn, learner.groups,
+        )  # fmt: skip
+    return sums, hook_stats
 
-    def state(iteration: int) -> dict[str, Any]:
+
+class Collection:
+    """The batches of a run, one per iteration, from ``collector``
+    (:func:`~firl_torchrl.recipes.graph.make_collector`).
+
+    ``collector.sync=true``: TorchRL's collector; a segment's first iteration (and a resumed
+    run's first) re-seeds and resets its envs, and the policy's weights are pushed after each
+    update (:meth:`updated`). ``collector.sync=false``: the overlapped workers collect batch
+    ``it + 1`` with the weights before the update on batch ``it``
+    (:class:`~firl_torchrl.recipes.overlap.OverlapCollector`); :meth:`state` records those
+    weights and the observation statistics at the last receive, so that a resume continues
+    exactly.
+    """
+
+    def __init__(self, collector: Any, actor: nn.Module, obs_norm: Any, run: RunConfig,
+                 start: int, resumed: bool, shaping: Any = None) -> None:  # fmt: skip
+        self.collector, self.actor, self.obs_norm, self.run = collector, actor, obs_norm, run
+        self.start, self.shaping = start, shaping
+        #: overlapped: iteration -> the actor weights its batch is collected with
+        self.behaviour: dict[int, torch.Tensor] = {}
+        #: overlapped with task.obs_norm (task.cost_rule=auto): the statistics (the
+        #: shaping's running state) at the last receive
+        self.norm_at: TensorDictBase | None = None
+        self.shaping_at: TensorDictBase | None = None
+        if resumed and not run.overlap:  # the collector's policy gets the restored weights
+            collector.update_policy_weights_()
+
+    def segment_seed(self, i: int) -> int:
+        """The env seed of iteration ``i``'s segment."""
+        return self.run.seed + SEGMENT_SEED_STRIDE * (i // self.run.every)
+
+    def begin(self, behaviour_actor: torch.Tensor | None = None) -> None:
+        """Start collecting at :attr:`start` (overlapped: the first request, with the weights
+        a resumed checkpoint recorded)."""
+        if self.run.overlap:
+            first = behaviour_actor
+            self.behaviour[self.start] = flat_parameters(self.actor) if first is None else first
+            self.collector.send(
+                self.start, self.behaviour[self.start], self.segment_seed(self.start)
+            )
+        else:
+            self.stream = iter(self.collector)
+
+    def collect(self, it: int, cpu0: float) -> tuple[TensorDictBase, float]:
+        """Batch ``it`` and the CPU seconds its collection took (the workers' when
+        overlapped; this process's since ``cpu0`` otherwise)."""
+        collector, run = self.collector, self.run
+        if run.overlap:
+            # batch it (collected with the weights before the last update); the workers
+            # start on batch it + 1 with the current weights at once
+            data = collector.receive()
+            if self.obs_norm is not None:  # (the worker waits: the statistics hold still)
+                self.norm_at = self.obs_norm.clone()
+            if self.shaping is not None:
+                self.shaping_at = self.shaping.clone()
+            self.behaviour = {it: self.behaviour[it], it + 1: flat_parameters(self.actor)}
+            if it + 1 < run.iterations:
+                boundary = (it + 1) % run.every == 0
+                seed = self.segment_seed(it + 1) if boundary else None
+                collector.send(it + 1, self.behaviour[it + 1], seed)
+            return data, collector.last_cpu_s
+        if (it % run.every == 0 or it == self.start) and hasattr(collector, "reset"):
+            # (RayCollector has no reset: Ray runs resume from fresh remote envs)
+            collector.set_seed(self.segment_seed(it))
+            collector.reset()
+        data = next(self.stream)
+        return data, time.process_time() - cpu0
+
+    def updated(self) -> None:
+        """After an update: the sync collector's policy gets the new weights."""
+        if not self.run.overlap:
+            self.collector.update_policy_weights_()
+
+    def state(self, iteration: int) -> dict[str, Any]:
+        """The checkpoint's collection entries before batch ``iteration``: the actor weights
+        it is collected with (overlapped) and the observation statistics it is collected
+        from (``task.obs_norm``; overlapped: as the worker had them when it finished batch
+        ``iteration - 1``)."""
+        stats = self.obs_norm if self.norm_at is None else self.norm_at
+        shaping = self.shaping if self.shaping_at is None else self.shaping_at
         return {
-            "iteration": iteration,
-            "frames": done_frames,  # of completed iterations (an interrupted one is redone)
-            "loss": loss_module.state_dict(),  # (with its value estimator's buffers)
-            "actor": actor.state_dict(),
-            "critic": critic.state_dict(),
-            "optim": optim.state_dict(),
-            "rng": checkpoint.rng_state(),
-            "window": {k: list(v) for k, v in window.items()},
-            "history": history,
-            "config": to_yaml(saved),
-            # overlapped collection: the actor weights batch `iteration` is collected with
-            # (those before the update on batch iteration - 1), so that resume continues
-            # exactly
-            "behaviour_actor": behaviour.get(iteration),
-            # the observation statistics the next batch is collected from (task.obs_norm;
-            # overlapped: as the worker had them when it finished batch iteration - 1)
-            "obs_norm": None
-            if obs_norm is None
-            else (obs_norm if norm_at is None else norm_at).clone().to_dict(),
+            "behaviour_actor": self.behaviour.get(iteration),
+            "obs_norm": None if self.obs_norm is None else stats.clone().to_dict(),
             # the running state of task.cost_rule=auto, the same way
-            "shaping": None
-            if shaping is None
-            else (shaping if shaping_at is None else shaping_at).clone().to_dict(),
+            "shaping": None if self.shaping is None else shaping.clone().to_dict(),
         }
 
-    bar = tqdm(
-        total=n_iters * fpb,
-        initial=start * fpb,
+
+def _state(iteration: int, frames: int, actor: nn.Module, critic: nn.Module,
+           learner: graph.Learner, window: dict[str, deque], history: list, saved: DictConfig,
+           feed: Collection) -> dict[str, Any]:  # fmt: skip
+    """The checkpoint after ``iteration`` iterations (``frames``: of the completed ones; an
+    interrupted iteration is redone)."""
+    return {
+        "iteration": iteration,
+        "frames": frames,
+        "loss": learner.loss.state_dict(),  # (with its value estimator's buffers)
+        "actor": actor.state_dict(),
+        "critic": critic.state_dict(),
+        "optim": learner.optim.state_dict(),
+        "rng": checkpoint.rng_state(),
+        "window": {k: list(v) for k, v in window.items()},
+        "history": history,
+        "config": to_yaml(saved),
+        **feed.state(iteration),
+    }
+
+
+def _row(it: int, frames: int, dt: float, t_collect: float, data: TensorDictBase,
+         sums: dict[str, list], hook_stats: dict[str, float], learner: graph.Learner,
+         window: dict[str, deque], run: RunConfig) -> dict[str, float]:  # fmt: skip
+    """Iteration ``it``'s log row: the hooks' statistics, the entropy coefficient, the
+    loss's scalars averaged over the updates, the throughput, the reward (and the shaping
+    coefficient with ``task.cost_rule=auto``) and the episode window."""
+    row = {f"train/{k}": v for k, v in hook_stats.items()}
+    if learner.entropy_at is not None:
+        row["train/entropy_coeff"] = float(learner.loss.entropy_coeff)
+    row.update({f"train/{k}": total / n for k, (total, n) in sums.items()})
+    row.update(
+        {
+            "iteration": it + 1,
+            "frames": frames,
+            "fps": run.frames_per_batch / dt,
+            "fps_collect": run.frames_per_batch / max(t_collect, 1e-9),
+            "train/reward": float(data["next", "reward"].mean()),
+        }
+    )
+    if ("next", SHAPING_COEF) in data.keys(True):  # task.cost_rule=auto
+        row["train/shaping_coef"] = float(data["next", SHAPING_COEF].mean())
+    row.update(_window_metrics(window))
+    return row
+
+
+def _show(row: dict[str, float], logger: Any, bar: Any, run: RunConfig) -> None:
+    """``row`` to the logger (every ``log_every`` iterations) and the progress bar."""
+    if row["iteration"] % run.log_every == 0:
+        for k, v in row.items():
+            if k not in ("iteration", "frames") and math.isfinite(v):
+                logger.log_scalar(k, v, step=row["frames"])
+    bar.update(run.frames_per_batch)
+    bar.set_postfix(
+        fps=f"{row['fps']:.0f}",
+        cvar=_shown(row.get("train/episode_cost_cvar0.1"), ".3g"),
+        succ=_shown(row.get("train/success_rate"), ".2f"),
+    )
+
+
+def _progress_bar(run: RunConfig, start: int) -> Any:
+    """The run's tqdm bar in frames (off with ``progress=false``)."""
+    cfg = run.cfg
+    return tqdm(
+        total=run.iterations * run.frames_per_batch,
+        initial=start * run.frames_per_batch,
         unit="frames",
         unit_scale=True,
         disable=not cfg.progress,
         desc=f"{cfg.method.name} {cfg.task.id}",
         dynamic_ncols=True,
     )
-    completed, failed, interrupted, done_frames = start, False, False, frames
-    # overlapped collection: iteration -> the actor weights its batch is collected with
-    behaviour: dict[int, torch.Tensor] = {}
-    # overlapped collection with task.obs_norm (task.cost_rule=auto): the statistics (the
-    # shaping's running state) at the last receive
-    norm_at: TensorDictBase | None = None
-    shaping_at: TensorDictBase | None = None
-    cpu_rows: list[dict[str, float]] = []
+
+
+def train(cfg: DictConfig) -> TrainResult:
+    """Train ``cfg.method`` on ``cfg.task``; see the module docstring.
+
+    The recipe is resolved once (:func:`resolve`) and the graph built once; a bad recipe
+    fails before the run folder is made. Checkpoints sit at the loop's edges: the resumed one
+    (or the loop's seed) at the top, one per segment boundary and one at exit at the bottom.
+
+    Raises:
+        FileNotFoundError: ``resume`` names a folder without a checkpoint.
+        NonFiniteLossError: a loss term became non-finite.
+        RecipeError: an inconsistent recipe or a bad value (one line naming the key), or a
+            ``resume`` folder whose checkpoint.pt is not a firl checkpoint.
+    """
+    run = resolve(cfg)
+    cfg = run.cfg
+    torch.set_num_threads(int(cfg.torch_threads))
+    run_dir, ckpt = checkpoint.open_run(cfg)
+    # --- the graph: modules (seeded), learner, run folder, logger, collector --------------
+    checkpoint.seed_everything(run.seed)
+    actor, critic, loss_module, advantage = graph.make_modules(cfg, run.seed)
+    learner = graph.make_learner(cfg, loss_module, advantage, run.compile, run.iterations)
+    hooks = batch_hooks(loss_module)
+    saved = checkpoint.make_run_dir(cfg, run_dir)
+    logger = graph.make_logger(cfg, run_dir, None if ckpt is None else int(ckpt["frames"]))
+    obs_norm = graph.make_obs_norm(cfg)  # the shared observation statistics, or None
+    shaping = graph.make_shaping_stats(cfg)  # the shared state of task.cost_rule=auto, or None
+    total = run.iterations * run.frames_per_batch
+    collector = graph.make_collector(cfg, actor, run.seed, total, obs_norm, shaping)
+    # --- top edge: the resume checkpoint, or the loop's seed -----------------------------
+    window = {k: deque(maxlen=WINDOW) for k in ("cost", "impact", "success", "fall")}
+    start, frames, history = checkpoint.start_state(
+        ckpt, loss_module, learner.optim, window, obs_norm, run.seed, shaping
+    )
+    feed = Collection(collector, actor, obs_norm, run, start, ckpt is not None, shaping)
+    bar = _progress_bar(run, start)
+    completed, failed, interrupted, done_frames, cpu_rows = start, False, False, frames, []
+
+    def state(iteration: int) -> dict[str, Any]:
+        return _state(iteration, done_frames, actor, critic, learner, window, history, saved, feed)
+
     stop = _DeferredInterrupt().__enter__()  # left in the finally below
     try:
-        if overlap:  # the first request: on resume, the weights the checkpoint recorded
-            first = None if ckpt is None else ckpt.get("behaviour_actor")
-            behaviour[start] = flat_parameters(actor) if first is None else first
-            collector.send(start, behaviour[start], segment_seed(start))
-        else:
-            stream = iter(collector)
-        for it in range(start, n_iters):
+        feed.begin(None if ckpt is None else ckpt.get("behaviour_actor"))
+        for it in range(start, run.iterations):
             stop.check()  # Ctrl-C: stop here, after `completed` whole iterations
             t0, cpu0 = time.perf_counter(), time.process_time()
-            # --- collect (a segment boundary re-seeds and resets the envs) ----------
-            if overlap:
-                # batch it (collected with the weights before the last update); the
-                # workers start on batch it + 1 with the current weights at once
-                data = collector.receive()
-                cpu_collect = collector.last_cpu_s
-                if obs_norm is not None:  # (the worker waits: the statistics hold still)
-                    norm_at = obs_norm.clone()
-                if shaping is not None:
-                    shaping_at = shaping.clone()
-                behaviour = {it: behaviour[it], it + 1: flat_parameters(actor)}
-                if it + 1 < n_iters:
-                    boundary = (it + 1) % every == 0
-                    collector.send(
-                        it + 1, behaviour[it + 1], segment_seed(it + 1) if boundary else None
-                    )
-            else:
-                if (it % every == 0 or it == start) and hasattr(collector, "reset"):
-                    # (RayCollector has no reset: Ray runs resume from fresh remote envs)
-                    collector.set_seed(segment_seed(it))
-                    collector.reset()
-                data = next(stream)
-                cpu_collect = time.process_time() - cpu0
+            data, cpu_collect = feed.collect(it, cpu0)  # (a segment boundary re-seeds)
             stop.check()  # (the weights are still those after `completed` iterations)
             frames += data.numel()
-            for k, v in _episode_stats(data, fall_penalty).items():
+            for k, v in _episode_stats(data, run.fall_penalty).items():
                 window[k].extend(v.tolist())
             t_collect = time.perf_counter() - t0
-
-            if anneal_lr:
-                for group in optim.param_groups:
-                    group["lr"] = lr0 * group.get("lr_scale", 1.0) * (1.0 - it / n_iters)
-            if entropy_at is not None:
-                loss_module.entropy_coeff.fill_(entropy_at(it))
-            sums: dict[str, list] = {}
-            hook_stats: dict[str, float] = {}
-            for epoch in range(epochs):
-                # --- estimate: the advantage with this epoch's critic, then the hooks --
-                with torch.no_grad():
-                    advantage(data, **target_params)
-                hook_stats.update(run_batch_hooks(hooks, data, epoch))
-                # --- update: the minibatches of clipped PPO --------------------------
-                _update_epoch(
-                    data,
-                    mbs,
-                    loss_module,
-                    optim,
-                    max_grad_norm,
-                    it + 1,
-                    sums,
-                    target_updater,
-                    loss_fn,
-                    groups,
-                )
-            if not overlap:
-                collector.update_policy_weights_()
-
-            # --- log -----------------------------------------------------------------
+            sums, hook_stats = update(learner, hooks, data, it, run)
+            feed.updated()
             dt = time.perf_counter() - t0
-            row = {f"train/{k}": v for k, v in hook_stats.items()}
-            if entropy_at is not None:
-                row["train/entropy_coeff"] = float(loss_module.entropy_coeff)
-            row.update({f"train/{k}": total / n for k, (total, n) in sums.items()})
-            row.update(
-                {
-                    "iteration": it + 1,
-                    "frames": frames,
-                    "fps": fpb / dt,
-                    "fps_collect": fpb / max(t_collect, 1e-9),
-                    "train/reward": float(data["next", "reward"].mean()),
-                }
-            )
-            if ("next", SHAPING_COEF) in data.keys(True):  # task.cost_rule=auto
-                row["train/shaping_coef"] = float(data["next", SHAPING_COEF].mean())
-            row.update(_window_metrics(window))
+            row = _row(it, frames, dt, t_collect, data, sums, hook_stats, learner, window, run)
             cpu_rows.append({"learner": time.process_time() - cpu0, "collect": cpu_collect})
             history.append(row)
-            if (it + 1) % log_every == 0:
-                for k, v in row.items():
-                    if k not in ("iteration", "frames") and math.isfinite(v):
-                        logger.log_scalar(k, v, step=frames)
-            bar.update(fpb)
-            bar.set_postfix(
-                fps=f"{row['fps']:.0f}",
-                cvar=_shown(row.get("train/episode_cost_cvar0.1"), ".3g"),
-                succ=_shown(row.get("train/success_rate"), ".2f"),
-            )
+            _show(row, logger, bar, run)
             completed, done_frames = it + 1, frames
-            # --- checkpoint at the segment boundary ------------------------------------
-            if (it + 1) % every == 0:
+            if (it + 1) % run.every == 0:  # bottom edge: the segment's checkpoint
                 checkpoint.save_checkpoint(run_dir / checkpoint.CHECKPOINT, state(it + 1))
     except KeyboardInterrupt:
         interrupted = True
@@ -858,35 +855,25 @@ def train(cfg: DictConfig) -> TrainResult:
     finally:
         bar.close()
         try:
-            if not failed:
-                final = state(completed)
-                checkpoint.save_checkpoint(run_dir / checkpoint.CHECKPOINT, final)
-                checkpoint.save_policy(run_dir / checkpoint.POLICY, final)
+            if not failed:  # the exit's checkpoint and policy
+                checkpoint.save_run(run_dir, state(completed))
         finally:
             stop.__exit__()
             collector.shutdown()
         exp = getattr(logger, "experiment", None)
-        if hasattr(exp, "finish"):
+        if hasattr(exp, "finish"):  # wandb
             exp.finish()
-    return TrainResult(
-        run_dir,
-        completed,
-        done_frames,
-        actor,
-        critic,
-        loss_module,
-        history,
-        interrupted,
-        cpu=cpu_rows,
-        obs_norm=None if obs_norm is None else obs_norm.clone(),
-    )
+    obs_stats = None if obs_norm is None else obs_norm.clone()
+    return TrainResult(run_dir, completed, done_frames, actor, critic, loss_module, history,
+                       interrupted, cpu=cpu_rows, obs_norm=obs_stats)  # fmt: skip
 
 
-# moved to firl_torchrl.recipes.speed / .checkpoint (one release of the old path, with a warning)
+# moved to firl_torchrl.recipes.speed / .checkpoint / .graph (one release of the old path, with a warning)
 __getattr__ = moved(
     __name__,
     {
         "resolve_run_dir": "firl_torchrl.recipes.checkpoint",
+        "linear_anneal": "firl_torchrl.recipes.graph",
         **{
             name: "firl_torchrl.recipes.speed"
             for name in (
