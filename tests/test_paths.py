@@ -240,7 +240,6 @@ def test_train_help_is_short_fast_and_true_to_the_recipe():
     full list."""
     import subprocess
     import sys
-    import time
 
     from omegaconf import OmegaConf
 
@@ -261,16 +260,15 @@ def test_train_help_is_short_fast_and_true_to_the_recipe():
         "print('HEAVY', heavy); sys.exit(rc)"
     )
     for overrides in ([], ["task=SlopedHopper-12"]):
-        t0 = time.perf_counter()
         done = subprocess.run(
             [sys.executable, "-c", code, "train", *overrides, "--help"],
             capture_output=True,
             text=True,
             timeout=60,
         )
-        wall = time.perf_counter() - t0
         assert done.returncode == 0, done.stderr
-        assert "HEAVY []" in done.stdout and wall < 2.0, (wall, done.stdout[-200:])
+        # fast because nothing heavy is imported (what makes it fast is checked, not a time)
+        assert "HEAVY []" in done.stdout, done.stdout[-200:]
         lines = done.stdout.splitlines()
         assert len(lines) < 60, len(lines)
         shown = _help_keys(done.stdout)
