@@ -21,9 +21,35 @@ IDS = ["firl/SlopedHopper-12-v0", "firl/SlopedWalker2d-5-v0", "firl/SlopedHalfCh
 
 def test_the_registered_sloped_tasks_have_ids():
     assert list(gym_ids.GYM_IDS) == IDS
-    assert gym_ids.register_gym_ids() == IDS  # idempotent
-    for env_id in IDS:
+    wind = [i.replace("-v0", "-wind-v0") for i in IDS]
+    assert list(gym_ids.GYM_STRESS_IDS) == wind
+    assert gym_ids.register_gym_ids() == IDS + wind  # idempotent
+    for env_id in IDS + wind:
         assert env_id in gym.registry
+
+
+@pytest.mark.parametrize("robot", ["Hopper", "Walker2d", "HalfCheetah"])
+def test_the_wind_ids_are_the_stress_tasks(robot):
+    """``firl/Sloped<robot>-<deg>-wind-v0``: the stress test's gusts (its task's std) on the
+    stock env, HalfCheetah's flip a termination, as the torchrl ``-wind`` tasks."""
+    from firl_torchrl.envs.sloped_gym import FlipTermination, stress_wind
+
+    (env_id,) = [i for i, (r, _) in gym_ids.GYM_STRESS_IDS.items() if r == robot]
+    angle = gym_ids.GYM_STRESS_IDS[env_id][1]
+    env = gym.make(env_id)
+    wrappers = []
+    e = env
+    while hasattr(e, "env"):
+        wrappers.append(e)
+        e = e.env
+    winds = [w for w in wrappers if hasattr(w, "wind")]
+    assert len(winds) == 1
+    assert winds[0].wind.gust == pytest.approx(stress_wind(robot, angle).gust)
+    assert any(isinstance(w, FlipTermination) for w in wrappers) == (robot == "HalfCheetah")
+    obs, _ = env.reset(seed=0)
+    for _ in range(5):
+        obs, *_ = env.step(env.action_space.sample())
+    env.close()
 
 
 @pytest.mark.parametrize("env_id", IDS)

@@ -4,7 +4,12 @@ Importing this module registers, once, in gymnasium's registry:
 
 * ``firl/SlopedHopper-12-v0``, ``firl/SlopedWalker2d-5-v0``, ``firl/SlopedHalfCheetah-5-v0``
   (the registered sloped tasks of :func:`~firl_torchrl.envs.make_env`; angles, robots and
-  horizons from ``envs/data/sloped_gym.json``).
+  horizons from ``envs/data/sloped_gym.json``);
+* their stress-test variants ``firl/SlopedHopper-12-wind-v0``, ``firl/SlopedWalker2d-5-wind-v0``
+  and ``firl/SlopedHalfCheetah-5-wind-v0`` (:data:`GYM_STRESS_IDS`): the same envs with the
+  gusts of :func:`~firl_torchrl.envs.sloped_gym.stress_wind` and, on HalfCheetah, a flip
+  ending the episode (:class:`~firl_torchrl.envs.sloped_gym.FlipTermination`), as the
+  ``-wind`` tasks of :func:`~firl_torchrl.envs.make_env`.
 
 Each id builds the **stock** gymnasium v5 env (``Hopper-v5``'s ``HopperEnv``, ...) on the
 MJCF of :func:`~firl_torchrl.envs.sloped.sloped_xml` (the same file the torchrl backends
@@ -55,7 +60,7 @@ from firl_torchrl.envs.sloped import SLOPED_ROBOTS, slope_axes, sloped_xml
 from firl_torchrl.envs.sloped_gym import AlongSlopeWind
 from firl_torchrl.envs.wind import Wind
 
-__all__ = ["GYM_IDS", "NAMESPACE", "make_sloped_env", "register_gym_ids"]
+__all__ = ["GYM_IDS", "GYM_STRESS_IDS", "NAMESPACE", "make_sloped_env", "register_gym_ids"]
 
 NAMESPACE = "firl"
 VERSION = 0
@@ -83,6 +88,10 @@ def gym_id(robot: str, slope_deg: float) -> str:
 GYM_IDS: dict[str, tuple[str, float]] = {
     gym_id(robot, float(info["default_slope_deg"])): (robot, float(info["default_slope_deg"]))
     for robot, info in SLOPED_ROBOTS.items()
+}
+#: gymnasium id -> ``(robot, slope_deg)`` of the stress test's ``-wind`` variants
+GYM_STRESS_IDS: dict[str, tuple[str, float]] = {
+    env_id.replace(f"-v{VERSION}", f"-wind-v{VERSION}"): value for env_id, value in GYM_IDS.items()
 }
 
 
@@ -167,38 +176,54 @@ class _Creator:
     """The entry point of one robot's ids: a picklable, importable ``make_sloped_env``.
 
     It carries the stock env's ``metadata`` so that ``gymnasium.make`` handles
-    ``render_mode`` as for the stock ids.
+    ``render_mode`` as for the stock ids. ``stress``: the ``-wind`` variant (the stress
+    test's gusts unless ``wind=`` is given, and HalfCheetah's flip as a fall).
     """
 
-    def __init__(self, robot: str) -> None:
-        self.robot = robot
+    def __init__(self, robot: str, stress: bool = False) -> None:
+        self.robot, self.stress = robot, stress
 
     @property
     def metadata(self) -> dict[str, Any]:
         return _stock_class(self.robot).metadata
 
     def __call__(self, **kwargs: Any) -> gym.Env:
-        return make_sloped_env(self.robot, **kwargs)
+        if not self.stress:
+            return make_sloped_env(self.robot, **kwargs)
+        from firl_torchrl.envs.sloped_gym import FlipTermination, stress_wind
+
+        slope = float(kwargs.get("slope_deg", SLOPED_ROBOTS[self.robot]["default_slope_deg"]))
+        kwargs.setdefault("wind", stress_wind(self.robot, slope))
+        env = make_sloped_env(self.robot, **kwargs)
+        return FlipTermination(env) if self.robot == "HalfCheetah" else env
 
 
 SlopedHopper = _Creator("Hopper")
 SlopedWalker2d = _Creator("Walker2d")
 SlopedHalfCheetah = _Creator("HalfCheetah")
+SlopedHopperWind = _Creator("Hopper", stress=True)
+SlopedWalker2dWind = _Creator("Walker2d", stress=True)
+SlopedHalfCheetahWind = _Creator("HalfCheetah", stress=True)
 
 
 def register_gym_ids() -> list[str]:
-    """Register :data:`GYM_IDS` in gymnasium (idempotent) and return them.
+    """Register :data:`GYM_IDS` and :data:`GYM_STRESS_IDS` in gymnasium (idempotent) and
+    return them.
 
     The entry points are strings (``"firl_torchrl.envs.gym_ids:SlopedHopper"``), so vector
     envs' worker processes import this module by themselves.
 
     Examples:
         >>> from firl_torchrl.envs.gym_ids import register_gym_ids
-        >>> register_gym_ids()
+        >>> register_gym_ids()[:3]
         ['firl/SlopedHopper-12-v0', 'firl/SlopedWalker2d-5-v0', 'firl/SlopedHalfCheetah-5-v0']
+        >>> register_gym_ids()[3:]
+        ['firl/SlopedHopper-12-wind-v0', 'firl/SlopedWalker2d-5-wind-v0', 'firl/SlopedHalfCheetah-5-wind-v0']
     """
-    for env_id, (robot, angle) in GYM_IDS.items():
-        entry_point = f"{__name__}:Sloped{robot}"
+    ids = [(i, r, a, "") for i, (r, a) in GYM_IDS.items()]
+    ids += [(i, r, a, "Wind") for i, (r, a) in GYM_STRESS_IDS.items()]
+    for env_id, robot, angle, variant in ids:
+        entry_point = f"{__name__}:Sloped{robot}{variant}"
         spec = gym.registry.get(env_id)
         if spec is not None and spec.entry_point == entry_point:
             continue
@@ -208,7 +233,7 @@ def register_gym_ids() -> list[str]:
             max_episode_steps=int(SLOPED_ROBOTS[robot]["max_episode_steps"]),
             kwargs={"slope_deg": angle},
         )
-    return list(GYM_IDS)
+    return [*GYM_IDS, *GYM_STRESS_IDS]
 
 
 register_gym_ids()
