@@ -1010,9 +1010,13 @@ STRESS_SEEDS = (0, 1, 2)
 
 
 def _goal_seeds(per_seed: Sequence[dict[str, Any]], method: str) -> tuple[int, int]:
-    """``(seeds whose deterministic success rate is above 0, seeds finished)`` of a method."""
+    """``(seeds that reach the goal, seeds finished)`` of a method: a seed reaches it when its
+    deterministic success rate is at least ``REACH_MIN`` (5%), the tables' "reaches the goal"
+    column (:data:`firl_torchrl.recipes.compare.REACH_MIN`)."""
+    from firl_torchrl.recipes.compare import REACH_MIN
+
     rs = [r for r in per_seed if r["method"] == method and int(r["seed"]) in STRESS_SEEDS]
-    return sum(float(r["success_rate"]) > 0 for r in rs), len(rs)
+    return sum(float(r["success_rate"]) >= REACH_MIN for r in rs), len(rs)
 
 
 def stress_claims(tables: dict[str, tuple]) -> list[tuple[str, str, str]]:
@@ -1021,7 +1025,8 @@ def stress_claims(tables: dict[str, tuple]) -> list[tuple[str, str, str]]:
     (a method without all of :data:`STRESS_SEEDS` finished).
 
     * on each ``-wind`` task, firl reaches the goal on at least as many seeds as ppo (a seed
-      reaches it when its success rate is above 0) and its pooled success is at least ppo's;
+      reaches it when its success rate is at least 5%, as the tables count it) and its
+      pooled success is at least ppo's;
     * on SlopedHopper-12-wind, firl's CVaR_0.1 cost at most 0.65x ppo's with the 95%
       intervals apart, and its energy at most 0.85x ppo's (the seeds' mean of firl / ppo on
       the same seed);

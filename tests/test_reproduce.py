@@ -294,7 +294,7 @@ def test_the_objective_table_scores_every_method_on_the_tasks_training_reward():
 
 def test_stress_targets_count_seeds_and_judge_only_complete_methods():
     """stress_claims: "not measured" until every seed of a method is in; then seeds that
-    reach the goal (success above 0) and pooled success decide, on each -wind task."""
+    reach the goal (success at least 5%, the tables' count) and pooled success decide."""
 
     def row(m, succ, lo, hi, cvar=100.0, clo=95.0, chi=105.0, en=1.0):
         return {
@@ -319,7 +319,8 @@ def test_stress_targets_count_seeds_and_judge_only_complete_methods():
         ),
         "SlopedWalker2d-5-wind": (
             [row("ppo", 0.6, 0.55, 0.65), row("firl", 0.3, 0.25, 0.35)],
-            seeds("ppo", [0.6, 0.6, 0.6]) + seeds("firl", [0.3, 0.0, 0.6]),
+            # 0.04 is under the tables' 5%: that seed does not reach the goal
+            seeds("ppo", [0.6, 0.6, 0.6]) + seeds("firl", [0.3, 0.04, 0.6]),
         ),
     }
     got = {t: (v, n) for t, v, n in rp.stress_claims(tables)}
